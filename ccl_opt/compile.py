@@ -1,0 +1,88 @@
+"""Compile hot CasADi Functions to C, cached on disk, with a fallback to CasADi's VM.
+
+``compiled(f)`` generates C for ``f`` (``casadi.Function.generate``), compiles it with the
+system C compiler into a shared library whose file name is the hash of the generated
+source, and loads it with ``casadi.external``. The library is reused by later calls and
+later processes. Where no compiler is present, or ``CCL_OPT_NO_COMPILE=1`` is set, or the
+build fails, the original Function is returned and runs on CasADi's virtual machine.
+
+Cache folder: ``$CCL_OPT_CACHE`` or ``~/.cache/ccl_opt``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import warnings
+from pathlib import Path
+
+import casadi as ca
+
+_LOCK = threading.Lock()
+_MEMO: dict[str, ca.Function] = {}
+#: Optimization flags. No -ffast-math: it would change results at the 1e-12 level.
+CFLAGS = ("-O2", "-fPIC", "-shared")
+
+
+def cache_dir() -> Path:
+    d = Path(os.environ.get("CCL_OPT_CACHE", Path.home() / ".cache" / "ccl_opt"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def compiler() -> str | None:
+    """The C compiler used, or None (then Functions run on CasADi's VM)."""
+    if os.environ.get("CCL_OPT_NO_COMPILE", "") not in ("", "0"):
+        return None
+    for cc in (os.environ.get("CC"), "gcc", "cc", "clang"):
+        if cc and shutil.which(cc):
+            return cc
+    return None
+
+
+def compiled(f: ca.Function) -> ca.Function:
+    """C-compiled twin of ``f`` (same name, inputs, outputs), or ``f`` itself as fallback.
+
+    The returned Function carries ``is_compiled`` information through :func:`is_compiled`.
+    """
+    cc = compiler()
+    if cc is None:
+        return f
+    with tempfile.TemporaryDirectory() as tmp:
+        cname = f"{f.name()}.c"
+        cg = ca.CodeGenerator(cname, {"with_header": False})
+        cg.add(f)
+        src_path = Path(tmp) / cname
+        cg.generate(tmp + os.sep)
+        src = src_path.read_bytes()
+    key = hashlib.sha256(src + " ".join(CFLAGS).encode() + ca.__version__.encode()).hexdigest()[:20]
+    with _LOCK:
+        if key in _MEMO:
+            return _MEMO[key]
+        lib = cache_dir() / f"{f.name()}_{key}.so"
+        if not lib.exists():
+            with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
+                c_file = Path(tmp) / cname
+                c_file.write_bytes(src)
+                out = Path(tmp) / lib.name
+                try:
+                    subprocess.run([cc, *CFLAGS, str(c_file), "-o", str(out), "-lm"], check=True,
+                                   capture_output=True, timeout=600)
+                except (subprocess.CalledProcessError, subprocess.TimeoutExpired, OSError) as exc:
+                    msg = getattr(exc, "stderr", b"") or b""
+                    warnings.warn(f"ccl_opt: compiling {f.name()} failed, using CasADi's VM: "
+                                  f"{msg.decode(errors='replace')[:500]}", RuntimeWarning, stacklevel=2)
+                    return f
+                os.replace(out, lib)  # atomic: concurrent builders never see half a library
+        g = ca.external(f.name(), str(lib))
+        _MEMO[key] = g
+        return g
+
+
+def is_compiled(f: ca.Function) -> bool:
+    """True if ``f`` runs from a compiled shared library (not CasADi's VM)."""
+    return f.class_name() == "GenericExternal" or "External" in f.class_name()

@@ -1,0 +1,260 @@
+"""The n-DOF model of a yoke plus panels as CasADi symbolic functions (Eqs. 1-29).
+
+The model knows no numbers of a particular array and no solver. Every physical
+quantity, including the design variables the sizing NLP differentiates with respect to
+(cable stiffness, pulley radii, pretension), is a symbolic *parameter* collected in one
+vector ``p`` whose layout is described by :class:`ParamLayout`. A model is built once per
+number of bodies ``n`` and reused for every array of that size.
+
+Functions (all ``casadi.Function`` with named inputs and outputs, see :class:`Model`):
+
+* ``mass_matrix``   (theta, p) -> M                 Eq. 22
+* ``bias``          (theta, dtheta, p) -> V         Eq. 23
+* ``spring_torque`` (theta, p) -> tau_s             Eq. 28
+* ``ccl``           (theta, dtheta, p) -> dF, tau_c, async_angle   Eq. 29
+* ``rhs``           (x, p) -> xdot                  Eq. 21 with Eqs. 26-29
+* ``energy``        (x, p) -> T, U                  Eqs. 17-18 plus the cable energy
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .array import Array
+
+
+class ParamLayout:
+    """Names and positions of the entries of the parameter vector ``p`` for n bodies.
+
+    Per body (n each): ``m`` kg, ``J`` kg*m^2, ``l`` m, ``e`` m.
+    Per hinge (n each): ``ks`` N*m/rad, ``theta0`` rad (Eq. 28 neutral angle),
+    ``theta_stow`` rad (theta_i(0)), ``ch`` N*m*s/rad (hinge damping).
+    Per CCL (n-1 each): ``kc`` N/m, ``ra`` m (pulley at hinge i), ``rb`` m (pulley at
+    hinge i+1), ``T0`` N (pretension), ``cc`` N*s/m (cable damping).
+    RHDA (1 each): ``tauA`` N*m, ``cA`` N*m*s/rad.
+    """
+
+    BODY = ("m", "J", "l", "e")
+    HINGE = ("ks", "theta0", "theta_stow", "ch")
+    CCL = ("kc", "ra", "rb", "T0", "cc")
+    RHDA = ("tauA", "cA")
+
+    def __init__(self, n: int):
+        if n < 2:
+            raise ValueError(f"ParamLayout: field 'n' = {n} must be >= 2")
+        self.n = n
+        self.slices: dict[str, slice] = {}
+        pos = 0
+        for names, size in ((self.BODY, n), (self.HINGE, n), (self.CCL, n - 1), (self.RHDA, 1)):
+            for name in names:
+                self.slices[name] = slice(pos, pos + size)
+                pos += size
+        self.size = pos
+
+    def split(self, p):
+        """Dict of named pieces of a parameter vector (numeric or symbolic)."""
+        return {k: p[s] for k, s in self.slices.items()}
+
+    def pack(self, array: Array) -> np.ndarray:
+        """Numeric parameter vector of an :class:`~ccl_opt.array.Array`."""
+        if array.n != self.n:
+            raise ValueError(f"ParamLayout.pack: array has n = {array.n}; this layout is for n = {self.n}")
+        p = np.zeros(self.size)
+        vals = {
+            "m": [b.mass_kg for b in array.bodies],
+            "J": [b.inertia_kgm2 for b in array.bodies],
+            "l": [b.length_m for b in array.bodies],
+            "e": [b.com_m for b in array.bodies],
+            "ks": [h.stiffness_Nm_per_rad for h in array.hinges],
+            "theta0": [h.neutral_angle_rad for h in array.hinges],
+            "theta_stow": [h.stowed_angle_rad for h in array.hinges],
+            "ch": [h.damping_Nms_per_rad for h in array.hinges],
+            "kc": [c.stiffness_N_per_m for c in array.ccls],
+            "ra": [c.radius_a_m for c in array.ccls],
+            "rb": [c.radius_b_m for c in array.ccls],
+            "T0": [c.pretension_N for c in array.ccls],
+            "cc": [c.damping_Ns_per_m for c in array.ccls],
+            "tauA": [array.rhda.torque_Nm],
+            "cA": [array.rhda.damping_Nms_per_rad],
+        }
+        for k, v in vals.items():
+            p[self.slices[k]] = v
+        return p
+
+
+def ldl_solve(M, b):
+    """Solve M x = b for a small symmetric positive definite SX matrix by an explicit
+    LDL^T factorization (no pivoting; M(theta) of Eq. 22 is SPD for positive masses)."""
+    n = M.shape[0]
+    L = [[None] * n for _ in range(n)]
+    d = [None] * n
+    for j in range(n):
+        s = M[j, j]
+        for k in range(j):
+            s = s - L[j][k] * L[j][k] * d[k]
+        d[j] = s
+        for i in range(j + 1, n):
+            s = M[i, j]
+            for k in range(j):
+                s = s - L[i][k] * L[j][k] * d[k]
+            L[i][j] = s / d[j]
+    y = [None] * n
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s = s - L[i][k] * y[k]
+        y[i] = s
+    x = [None] * n
+    for i in reversed(range(n)):
+        s = y[i] / d[i]
+        for k in range(i + 1, n):
+            s = s - L[k][i] * x[k]
+        x[i] = s
+    return ca.vertcat(*x)
+
+
+def _g(P, i, j):
+    """g_ij of Eq. 12 (0-based i, j; j <= i): l_j for j != i, e_j for j == i."""
+    return P["e"][j] if j == i else P["l"][j]
+
+
+def mass_matrix_expr(theta, P, n):
+    """M(theta) by Eq. 22, with s_uj of Eq. 24 and alpha_i of Eq. 11."""
+    alpha = [ca.sum1(theta[: i + 1]) for i in range(n)]
+    cos_jk = {(j, k): ca.cos(alpha[j] - alpha[k]) for k in range(n) for j in range(k)}
+    M = ca.SX.zeros(n, n)
+    for u in range(n):
+        for v in range(u, n):
+            val = 0
+            # first sum: sum_i sum_{j<=i} m_i g_ij^2 s_uj s_vj ; s_uj s_vj = [j >= max(u,v)]
+            for i in range(n):
+                for j in range(max(u, v), i + 1):
+                    val = val + P["m"][i] * _g(P, i, j) ** 2
+            # second sum: sum_{i>=2} m_i sum_{j<k<=i} g_ij g_ik (s_uk s_vj + s_uj s_vk) cos(a_j - a_k)
+            for i in range(1, n):
+                for j in range(i):
+                    for k in range(j + 1, i + 1):
+                        w = float((k >= u) and (j >= v)) + float((j >= u) and (k >= v))
+                        if w:
+                            val = val + w * P["m"][i] * _g(P, i, j) * _g(P, i, k) * cos_jk[(j, k)]
+            # third sum: sum_i J_i s_ui s_vi
+            for i in range(max(u, v), n):
+                val = val + P["J"][i]
+            M[u, v] = val
+            M[v, u] = val
+    return M
+
+
+def bias_expr(theta, dtheta, P, n):
+    """V(theta, dtheta) by Eq. 23 (centrifugal and Coriolis terms)."""
+    alpha = [ca.sum1(theta[: i + 1]) for i in range(n)]
+    da = [ca.sum1(dtheta[: i + 1]) for i in range(n)]
+    V = [0] * n
+    for u in range(n):
+        val = 0
+        for i in range(1, n):
+            for j in range(i):
+                for k in range(j + 1, i + 1):
+                    suj = float(j >= u)
+                    suk = float(k >= u)
+                    bracket = da[j] * da[k] * (suj - suk) - (suk * da[j] + suj * da[k]) * (da[j] - da[k])
+                    val = val + P["m"][i] * _g(P, i, j) * _g(P, i, k) * bracket * ca.sin(alpha[j] - alpha[k])
+        V[u] = val
+    return ca.vertcat(*V)
+
+
+def spring_torque_expr(theta, P):
+    """tau_s = k_s (theta_0 - theta), Eq. 28."""
+    return P["ks"] * (P["theta0"] - theta)
+
+
+def ccl_expr(theta, dtheta, P, n):
+    """CCL tension changes, joint torques and asynchronous angles, Eq. 29.
+
+    One pulley pair per CCL: ``ra`` at hinge i, ``rb`` at hinge i+1. The paper's ratio
+    theta_{i+1}(0)/theta_i(0) equals -ra/rb by the kinematic synchronization condition
+    (checked by :class:`~ccl_opt.array.Array`), so
+
+        async_i = (theta_{i+1}(0)/theta_i(0)) theta_i - theta_{i+1}
+        dF_i    = k_i rb_i async_i  (+ cable damping c_i rb_i d(async_i)/dt, optional)
+        tau_{i,i}   = 2 ra_i dF_i,   tau_{i+1,i} = 2 rb_i dF_i
+
+    With rho_i = -ra_i/rb_i used for the stretch, the CCL force is exactly the gradient
+    of the cable energy k_i (ra_i theta_i + rb_i theta_{i+1})^2 and does no net work
+    along the ideal motion.
+    """
+    m = n - 1
+    rho = -P["ra"] / P["rb"]
+    asyn = rho * theta[:m] - theta[1:]
+    dasyn = rho * dtheta[:m] - dtheta[1:]
+    dF = P["kc"] * P["rb"] * asyn + P["cc"] * P["rb"] * dasyn
+    tau = ca.vertcat(2 * P["ra"] * dF, 0) + ca.vertcat(0, 2 * P["rb"] * dF)
+    return dF, tau, asyn
+
+
+def kinetic_energy_expr(theta, dtheta, P, n):
+    """T = 1/2 dtheta^T M dtheta (Eq. 17 in matrix form)."""
+    M = mass_matrix_expr(theta, P, n)
+    return 0.5 * ca.dot(dtheta, ca.mtimes(M, dtheta))
+
+
+@dataclass(frozen=True)
+class Model:
+    """CasADi Functions of the n-DOF model. Build with :func:`build_model` (cached)."""
+
+    n: int
+    layout: ParamLayout
+    mass_matrix: ca.Function
+    bias: ca.Function
+    spring_torque: ca.Function
+    ccl: ca.Function
+    rhs: ca.Function
+    energy: ca.Function
+    hinge_torque: ca.Function
+
+    @property
+    def nx(self) -> int:
+        return 2 * self.n
+
+
+@lru_cache(maxsize=None)
+def build_model(n: int) -> Model:
+    """Build (once per n) the named CasADi Functions of the n-DOF model."""
+    lay = ParamLayout(n)
+    th = ca.SX.sym("theta", n)
+    dth = ca.SX.sym("dtheta", n)
+    p = ca.SX.sym("p", lay.size)
+    P = lay.split(p)
+    M = mass_matrix_expr(th, P, n)
+    V = bias_expr(th, dth, P, n)
+    tau_s = spring_torque_expr(th, P)
+    dF, tau_c, asyn = ccl_expr(th, dth, P, n)
+    # Eq. 26-27 plus the optional dampers: hinge viscous damping and the RHDA at hinge 1
+    tau_d = -P["ch"] * dth
+    tau_A = P["tauA"] - P["cA"] * dth[0]
+    tau = tau_s + tau_c + tau_d + ca.vertcat(tau_A, ca.SX.zeros(n - 1))
+    ddth = ldl_solve(M, tau - V)  # Eq. 21
+    x = ca.vertcat(th, dth)
+    T = 0.5 * ca.dot(dth, ca.mtimes(M, dth))
+    U_s = 0.5 * ca.sum1(P["ks"] * (P["theta0"] - th) ** 2)  # Eq. 18
+    stretch = P["ra"] * th[: n - 1] + P["rb"] * th[1:]
+    U_c = ca.sum1(P["kc"] * stretch**2)  # two strands, each (k/2) stretch^2
+    return Model(
+        n=n,
+        layout=lay,
+        mass_matrix=ca.Function("mass_matrix", [th, p], [M], ["theta", "p"], ["M"]),
+        bias=ca.Function("bias", [th, dth, p], [V], ["theta", "dtheta", "p"], ["V"]),
+        spring_torque=ca.Function("spring_torque", [th, p], [tau_s], ["theta", "p"], ["tau_s"]),
+        ccl=ca.Function(
+            "ccl", [th, dth, p], [dF, tau_c, asyn], ["theta", "dtheta", "p"], ["dF", "tau_c", "async_angle"]
+        ),
+        rhs=ca.Function("rhs", [x, p], [ca.vertcat(dth, ddth)], ["x", "p"], ["xdot"]),
+        energy=ca.Function("energy", [x, p], [T, U_s + U_c], ["x", "p"], ["T", "U"]),
+        hinge_torque=ca.Function(
+            "hinge_torque", [x, p], [tau, tau_s, tau_c], ["x", "p"], ["tau", "tau_s", "tau_c"]
+        ),
+    )
