@@ -34,8 +34,9 @@ from .model import ParamLayout, build_model, mass_matrix_expr, bias_expr, spring
 class IdealFunctions:
     """CasADi Functions of the ideal motion for n bodies (scalar theta_1 input).
 
-    ``curve``: (theta1, p) -> dtheta1, ddtheta1, tau_cc (n-1), dF (n-1),
-    residual_n (the n-th joint equation), J, T, U.
+    ``curve``: (theta1, p) -> dtheta1, ddtheta1, tau_cc (n-1, tau_ii of Eq. 45),
+    dF (n-1), residual_n (the n-th joint equation), tau_c (n, the joint CCL torques of
+    Eq. 43), J (Eq. 34), dJ (Eq. 36), T (Eq. 33), U (Eq. 37).
     ``curve_map``: the same mapped over a row of theta_1 values.
     ``dtau``: (theta1, p) -> d tau_cc/d theta1, d^2 tau_cc/d theta1^2.
     """
@@ -109,9 +110,9 @@ def build_ideal(n: int) -> IdealFunctions:
     curve = ca.Function(
         "ideal_curve",
         [th1, p],
-        [dth1, ddth1, tcc, dF, residual, J, Ek, U],
+        [dth1, ddth1, tcc, dF, residual, tau_c, J, dJ, Ek, U],
         ["theta1", "p"],
-        ["dtheta1", "ddtheta1", "tau_cc", "dF", "residual_n", "J", "T", "U"],
+        ["dtheta1", "ddtheta1", "tau_cc", "dF", "residual_n", "tau_c", "J", "dJ", "T", "U"],
     )
     d1 = ca.jacobian(tcc, th1)
     d2 = ca.jacobian(d1, th1)
