@@ -1,0 +1,316 @@
+"""MuJoCo validation peer: the same planar chain, modelled independently in MuJoCo.
+
+This module is the *independent validation peer* of :mod:`ccl_opt.model`. It writes
+the array as an MJCF model and lets MuJoCo's own multibody code do the dynamics; none
+of the CasADi model is used here, so agreement between the two is evidence that both
+are right.
+
+The MJCF model (:func:`mjcf`):
+
+* ``<compiler angle="radian"/>``: MJCF angles default to DEGREES, which would silently
+  corrupt ``springref`` (see ``shared/DOMAIN.md``).
+* gravity 0, contacts (and every other constraint) disabled, integrator RK4 by default.
+* body i has its frame at hinge i, hinge axis z; hinge 1 sits at the world origin and
+  body i+1 at ``pos = (l_i, 0, 0)`` in body i's frame, so MuJoCo's joint angle ``q_i``
+  is the paper's relative angle theta_i (Eq. 7) and body i's world angle is alpha_i.
+* body i's inertial: mass m_i at ``(e_i, 0, 0)``, ``diaginertia = (J_i, J_i, J_i)``;
+  Izz = J_i is the only entry that matters for the planar motion, the other two just
+  satisfy MuJoCo's inertia checks.
+* hinge springs: ``stiffness = ks``, ``springref = theta0`` (Eq. 28, tau = ks (theta0 - q)),
+  ``damping = hinge damping`` (+ the RHDA damping at hinge 1); armature, frictionloss 0,
+  no limits.
+* CCL i: one fixed tendon with joint coefficients (ra_i, rb_i), so its length is the
+  cable stretch L_i = ra_i theta_i + rb_i theta_{i+1}; ``stiffness = 2 k_i``,
+  ``springlength = 0``, ``damping = 2 c_i``. The tendon force is f = -2 k_i L_i - 2 c_i dL_i,
+  and its joint torques ra_i f and rb_i f are exactly the Eq. 29 torques 2 ra_i dF_i and
+  2 rb_i dF_i with dF_i = -k_i L_i - c_i dL_i (the energy is k_i L_i^2).
+
+  ``springlength`` must be given explicitly: its default ``-1`` means "the tendon length
+  in the spring reference configuration ``qpos_spring``", i.e. at the hinge springs'
+  neutral angles, which would give the cable a non-zero rest stretch.
+* RHDA: a motor actuator with gear 1 on hinge 1 driven by a constant ``ctrl = tauA``.
+
+Initial state: the stowed angles at rest.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+
+from .array import Array
+
+_INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
+
+
+def _f(x: float) -> str:
+    """Full-precision decimal for the XML (repr round-trips a float64 exactly)."""
+    return repr(float(x))
+
+
+def mjcf(array: Array, dt: float = 1e-3, integrator: str = "RK4") -> str:
+    """MJCF XML of the array's planar chain (see the module docstring for the mapping)."""
+    if integrator not in _INTEGRATORS:
+        raise ValueError(f"mjcf: field 'integrator' = {integrator!r}; expected one of {_INTEGRATORS}")
+    if not (dt > 0.0 and math.isfinite(dt)):
+        raise ValueError(f"mjcf: field 'dt' = {dt!r} must be a finite number > 0")
+    n = array.n
+    lines = [
+        '<mujoco model="ccl_array">',
+        '  <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>',
+        f'  <option timestep="{_f(dt)}" integrator="{integrator}" gravity="0 0 0">',
+        '    <flag contact="disable" constraint="disable" gravity="disable"/>',
+        "  </option>",
+        "  <worldbody>",
+    ]
+    indent = "    "
+    for i in range(n):
+        b, h = array.bodies[i], array.hinges[i]
+        pos = "0 0 0" if i == 0 else f"{_f(array.bodies[i - 1].length_m)} 0 0"
+        damping = h.damping_Nms_per_rad + (array.rhda.damping_Nms_per_rad if i == 0 else 0.0)
+        J = _f(b.inertia_kgm2)
+        lines += [
+            f'{indent}<body name="body{i + 1}" pos="{pos}">',
+            f'{indent}  <inertial pos="{_f(b.com_m)} 0 0" mass="{_f(b.mass_kg)}" diaginertia="{J} {J} {J}"/>',
+            f'{indent}  <joint name="hinge{i + 1}" type="hinge" axis="0 0 1" pos="0 0 0"'
+            f' stiffness="{_f(h.stiffness_Nm_per_rad)}" springref="{_f(h.neutral_angle_rad)}"'
+            f' damping="{_f(damping)}" armature="0" frictionloss="0" limited="false"/>',
+        ]
+        indent += "  "
+    for i in reversed(range(n)):
+        indent = indent[:-2]
+        lines.append(f"{indent}</body>")
+    lines += ["  </worldbody>", "  <tendon>"]
+    for i, c in enumerate(array.ccls):
+        lines += [
+            f'    <fixed name="ccl{i + 1}" stiffness="{_f(2.0 * c.stiffness_N_per_m)}" springlength="0"'
+            f' damping="{_f(2.0 * c.damping_Ns_per_m)}" limited="false" frictionloss="0" armature="0">',
+            f'      <joint joint="hinge{i + 1}" coef="{_f(c.radius_a_m)}"/>',
+            f'      <joint joint="hinge{i + 2}" coef="{_f(c.radius_b_m)}"/>',
+            "    </fixed>",
+        ]
+    lines += [
+        "  </tendon>",
+        "  <actuator>",
+        '    <motor name="rhda" joint="hinge1" gear="1" ctrllimited="false" forcelimited="false"/>',
+        "  </actuator>",
+        "</mujoco>",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def build(array: Array, dt: float = 1e-3, integrator: str = "RK4"):
+    """Compiled ``(MjModel, MjData)``; data at the stowed angles, at rest, ctrl = tauA."""
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_string(mjcf(array, dt, integrator))
+    d = mujoco.MjData(m)
+    d.qpos[:] = array.stowed_angles_rad
+    d.qvel[:] = 0.0
+    d.ctrl[:] = array.rhda.torque_Nm
+    mujoco.mj_forward(m, d)
+    return m, d
+
+
+def _set(m, d, array: Array, theta, dtheta=None) -> None:
+    import mujoco
+
+    d.qpos[:] = np.asarray(theta, dtype=float)
+    d.qvel[:] = 0.0 if dtheta is None else np.asarray(dtheta, dtype=float)
+    d.ctrl[:] = array.rhda.torque_Nm
+    mujoco.mj_forward(m, d)
+
+
+def mass_matrix(array: Array, theta) -> np.ndarray:
+    """Dense joint-space mass matrix M(theta) from MuJoCo (``mj_fullM`` after ``mj_forward``)."""
+    import mujoco
+
+    m, d = build(array)
+    _set(m, d, array, theta)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)  # MuJoCo 4 signature: (m, d, dst)
+    return M
+
+
+def qacc(array: Array, theta, dtheta) -> np.ndarray:
+    """Joint accelerations d2theta/dt2 from MuJoCo's ``mj_forward`` at one state."""
+    m, d = build(array)
+    _set(m, d, array, theta, dtheta)
+    return d.qacc.copy()
+
+
+def cable_force_change(array: Array, qpos, qvel) -> np.ndarray:
+    """dF_i = -k_i L_i - c_i dL_i (Eq. 29 sign) from the tendon stretch, for rows of states.
+
+    ``qpos``, ``qvel``: (..., n). Returns (..., n-1). L_i = ra_i theta_i + rb_i theta_{i+1}
+    is MuJoCo's fixed-tendon length (coefficients ra_i, rb_i).
+    """
+    q = np.asarray(qpos, dtype=float)
+    v = np.asarray(qvel, dtype=float)
+    ra = np.array([c.radius_a_m for c in array.ccls])
+    rb = np.array([c.radius_b_m for c in array.ccls])
+    k = np.array([c.stiffness_N_per_m for c in array.ccls])
+    cd = np.array([c.damping_Ns_per_m for c in array.ccls])
+    L = ra * q[..., :-1] + rb * q[..., 1:]
+    dL = ra * v[..., :-1] + rb * v[..., 1:]
+    return -k * L - cd * dL
+
+
+def _initial_state(m, d, array: Array, x0) -> np.ndarray:
+    import mujoco
+
+    n = array.n
+    if x0 is None:
+        d.qpos[:] = array.stowed_angles_rad
+        d.qvel[:] = 0.0
+    else:
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.shape != (2 * n,):
+            raise ValueError(f"rollout: field 'x0' has shape {x0.shape}; expected ({2 * n},) = (theta, dtheta)")
+        d.qpos[:] = x0[:n]
+        d.qvel[:] = x0[n:]
+    d.time = 0.0
+    d.ctrl[:] = array.rhda.torque_Nm
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
+    s = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, s, spec)
+    return s
+
+
+def _run(m, d, state0: np.ndarray, ctrl: float, n_steps: int) -> np.ndarray:
+    """States after steps 1..n_steps (n_steps x nstate) from one C rollout call."""
+    from mujoco import rollout as mj_rollout
+
+    control = np.full((1, 1, m.nu), ctrl)
+    out, _ = mj_rollout.rollout(m, d, state0[None, :], control, nstep=int(n_steps))
+    return out[0]
+
+
+def rollout(array: Array, dt: float, n_steps: int, x0=None, integrator: str = "RK4"):
+    """Fixed-step MuJoCo trajectory (RK4 by default) from ``x0`` (default: stowed, at rest).
+
+    Returns ``(t, qpos, qvel)`` with shapes (n_steps+1,), (n_steps+1, n), (n_steps+1, n);
+    row 0 is the initial state.
+    """
+    n_steps = int(n_steps)
+    if n_steps < 0:
+        raise ValueError(f"rollout: field 'n_steps' = {n_steps} must be >= 0")
+    m, d = build(array, dt, integrator)
+    s0 = _initial_state(m, d, array, x0)
+    n = array.n
+    states = np.vstack([s0[None, :], _run(m, d, s0, array.rhda.torque_Nm, n_steps)]) if n_steps else s0[None, :]
+    return states[:, 0].copy(), states[:, 1 : 1 + n].copy(), states[:, 1 + n : 1 + 2 * n].copy()
+
+
+def _hermite_root(t0, t1, y0, y1, v0, v1) -> float:
+    """Root in [t0, t1] of the cubic Hermite interpolant of (y, dy/dt); y0, y1 of opposite sign
+    (or y1 == 0)."""
+    h = t1 - t0
+
+    def p(s):  # s in [0, 1]
+        h00 = 2 * s**3 - 3 * s**2 + 1
+        h10 = s**3 - 2 * s**2 + s
+        h01 = -2 * s**3 + 3 * s**2
+        h11 = s**3 - s**2
+        return h00 * y0 + h10 * h * v0 + h01 * y1 + h11 * h * v1
+
+    a, b = 0.0, 1.0
+    pa = p(a)
+    if p(b) == 0.0:
+        return t1
+    for _ in range(200):  # bisection to machine precision (the cubic is cheap)
+        c = 0.5 * (a + b)
+        pc = p(c)
+        if pc == 0.0 or b - a < 1e-16:
+            a = b = c
+            break
+        if (pc > 0) == (pa > 0):
+            a, pa = c, pc
+        else:
+            b = c
+    return t0 + 0.5 * (a + b) * h
+
+
+def simulate_to_latch(
+    array: Array,
+    dt: float,
+    t_max_s: float = 600.0,
+    chunk_steps: int = 2048,
+    integrator: str = "RK4",
+    x0=None,
+) -> dict:
+    """Run MuJoCo from stowed (or ``x0``) until theta_1 crosses 0 (latch of the root hinge).
+
+    Rollouts run in chunks of ``chunk_steps`` C-side steps. The crossing time is the root
+    of the cubic Hermite interpolant of theta_1 (values and velocities at the two ends of
+    the crossing step).
+
+    Returns a dict:
+        ``latched`` (bool), ``t_latch_s`` (float, nan if not latched within t_max_s),
+        ``theta_latch_rad``, ``dtheta_latch_rad_s`` (state at latch: Hermite for
+        theta, linear for dtheta), ``max_abs_dF_N`` ((n-1,) max |dF_i| over the states up
+        to latch, including the interpolated latch state), ``n_steps`` (steps taken),
+        ``t``, ``qpos``, ``qvel``, ``dF`` (history from t=0 to the first state past the
+        latch; ``dF`` from :func:`cable_force_change`), ``wall_time_s``.
+    """
+    import time as _time
+
+    wall0 = _time.perf_counter()
+    n = array.n
+    m, d = build(array, dt, integrator)
+    s = _initial_state(m, d, array, x0)
+    th1_0 = s[1]
+    if th1_0 == 0.0:
+        raise ValueError("simulate_to_latch: theta_1 starts at 0; nothing to deploy")
+    sign = math.copysign(1.0, th1_0)
+    chunks = [s[None, :]]
+    steps = 0
+    k_cross = None
+    max_steps = int(math.ceil(t_max_s / dt))
+    while steps < max_steps:
+        nstep = min(chunk_steps, max_steps - steps)
+        out = _run(m, d, s, array.rhda.torque_Nm, nstep)
+        steps += nstep
+        chunks.append(out)
+        th1 = out[:, 1] * sign
+        hit = np.flatnonzero(th1 <= 0.0)
+        if hit.size:
+            k_cross = steps - nstep + int(hit[0]) + 1  # index into the full history (row 0 = initial)
+            break
+        s = out[-1]
+    states = np.vstack(chunks)
+    result: dict = {"latched": k_cross is not None, "n_steps": steps}
+    if k_cross is None:
+        t, q, v = states[:, 0], states[:, 1 : 1 + n], states[:, 1 + n : 1 + 2 * n]
+        dF = cable_force_change(array, q, v)
+        result.update(
+            t_latch_s=float("nan"),
+            theta_latch_rad=None,
+            dtheta_latch_rad_s=None,
+            max_abs_dF_N=np.max(np.abs(dF), axis=0),
+        )
+    else:
+        states = states[: k_cross + 1]
+        t, q, v = states[:, 0], states[:, 1 : 1 + n], states[:, 1 + n : 1 + 2 * n]
+        dF = cable_force_change(array, q, v)
+        i0, i1 = k_cross - 1, k_cross
+        t_l = _hermite_root(t[i0], t[i1], q[i0, 0], q[i1, 0], v[i0, 0], v[i1, 0])
+        h = t[i1] - t[i0]
+        s_ = (t_l - t[i0]) / h
+        h00 = 2 * s_**3 - 3 * s_**2 + 1
+        h10 = s_**3 - 2 * s_**2 + s_
+        h01 = -2 * s_**3 + 3 * s_**2
+        h11 = s_**3 - s_**2
+        q_l = h00 * q[i0] + h10 * h * v[i0] + h01 * q[i1] + h11 * h * v[i1]
+        v_l = (1 - s_) * v[i0] + s_ * v[i1]
+        dF_l = cable_force_change(array, q_l, v_l)
+        result.update(
+            t_latch_s=float(t_l),
+            theta_latch_rad=q_l,
+            dtheta_latch_rad_s=v_l,
+            max_abs_dF_N=np.maximum(np.max(np.abs(dF[:i1]), axis=0), np.abs(dF_l)),
+        )
+    result.update(t=t.copy(), qpos=q.copy(), qvel=v.copy(), dF=dF, wall_time_s=_time.perf_counter() - wall0)
+    return result
