@@ -1,0 +1,7 @@
+"""``python -m ccl_opt``: the ccl-opt command line (see :mod:`ccl_opt.cli`)."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,263 @@
+"""Results folders, written atomically.
+
+A study writes everything into a temporary folder next to its target
+(``results/.<name>.tmp-XXXX``) and the folder is renamed into place only at the very
+end, after ``meta.json`` and ``study.resolved.yaml`` are written. The previous results
+are moved aside and deleted only after the new folder is in place, so an exception or
+an interrupt part-way through leaves them intact. A folder that belongs to a different
+study (its ``meta.json`` names another study) or that is not a results folder at all (it
+has files but no ``meta.json``) is never overwritten: :class:`ResultsConflictError`.
+
+Usage::
+
+    with results_folder(Path("results/paper_table3"), "paper_table3", "paper_table3",
+                        resolved=study_dict) as rf:
+        rf.write_csv("table3.csv", df)
+        fig.savefig(rf.path("figure3.png"))
+        rf.meta["summary"] = {...}
+    # here results/paper_table3 holds the new files
+
+CSV files carry units in their column names (STYLE.md) and are written with
+:data:`FLOAT_FORMAT`, enough digits for the 1e-6 deg of the exact maxima.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import pandas as pd
+import yaml
+
+#: pandas float_format of every CSV: 12 significant digits.
+FLOAT_FORMAT = "%.12g"
+META_FILE = "meta.json"
+RESOLVED_FILE = "study.resolved.yaml"
+
+
+class ResultsConflictError(ValueError):
+    """The target folder exists and is not this study's results folder."""
+
+
+def git_revision(where: Path | None = None) -> tuple[str | None, bool | None]:
+    """(commit hash, dirty) of the git checkout holding ``where`` (default: this package),
+    or (None, None) when there is none. Dirty means a tracked file is modified or an
+    untracked file lies inside ``where``: the code that ran is not exactly the commit."""
+    where = Path(where) if where is not None else Path(__file__).resolve().parent
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=10
+        )
+        if rev.returncode != 0:
+            return None, None
+        prefix = subprocess.run(
+            ["git", "rev-parse", "--show-prefix"], cwd=where, capture_output=True, text=True, timeout=10
+        ).stdout.strip()
+        st = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=all"],
+            cwd=where, capture_output=True, text=True, timeout=10,
+        )
+        if st.returncode != 0:
+            return rev.stdout.strip() or None, None
+        # dirty: any tracked file modified, or an untracked file inside ``where`` (the package)
+        dirty = any(
+            not line.startswith("??") or line[3:].startswith(prefix)
+            for line in st.stdout.splitlines() if line.strip()
+        )
+        return rev.stdout.strip() or None, dirty
+    except (OSError, subprocess.SubprocessError):
+        return None, None
+
+
+def versions() -> dict[str, str | None]:
+    """Versions of the software a result depends on."""
+    import casadi
+    import numpy
+
+    try:
+        from . import __version__ as ccl_version
+    except ImportError:  # pragma: no cover - partial package
+        ccl_version = None
+    return {
+        "ccl_opt": ccl_version,
+        "casadi": getattr(casadi, "__version__", None),
+        "numpy": numpy.__version__,
+        "pandas": pd.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def read_meta(folder: Path) -> dict | None:
+    """The folder's meta.json as a dict, or None when it has none (or it is unreadable)."""
+    f = Path(folder) / META_FILE
+    try:
+        return json.loads(f.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def check_target(target: Path, study_name: str) -> None:
+    """Raise ResultsConflictError unless ``target`` is absent, empty, or this study's folder."""
+    target = Path(target)
+    if not target.exists():
+        return
+    if not target.is_dir():
+        raise ResultsConflictError(f"out = '{target}': exists and is not a folder; expected a results folder path")
+    meta = read_meta(target)
+    if meta is None:
+        if any(target.iterdir()):
+            raise ResultsConflictError(
+                f"out = '{target}': folder has files but no readable {META_FILE}; expected an empty folder "
+                f"or a results folder of study '{study_name}' (refusing to overwrite it)"
+            )
+        return
+    other = (meta.get("study") or {}).get("name")
+    if other != study_name:
+        raise ResultsConflictError(
+            f"out = '{target}': holds the results of study '{other}'; expected study '{study_name}' "
+            "(refusing to overwrite a different study's results; choose another --out or remove the folder)"
+        )
+
+
+class ResultsFolder:
+    """The temporary folder a study writes into (see :func:`results_folder`)."""
+
+    def __init__(self, tmp: Path, target: Path):
+        self.tmp = tmp
+        self.target = target
+        #: Extra entries for meta.json (a runner's summary, criteria, notes).
+        self.meta: dict[str, Any] = {}
+
+    def path(self, name: str) -> Path:
+        """Path of a file inside the temporary folder (sub-folders are created)."""
+        p = self.tmp / name
+        if p.resolve().parent != self.tmp.resolve() and self.tmp.resolve() not in p.resolve().parents:
+            raise ValueError(f"results file name {name!r} leaves the results folder")
+        p.parent.mkdir(parents=True, exist_ok=True)
+        return p
+
+    def write_csv(self, name: str, df: pd.DataFrame) -> Path:
+        p = self.path(name)
+        df.to_csv(p, index=False, float_format=FLOAT_FORMAT)
+        return p
+
+    def write_json(self, name: str, obj: Any) -> Path:
+        p = self.path(name)
+        p.write_text(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n", encoding="utf-8")
+        return p
+
+    def write_yaml(self, name: str, obj: Any) -> Path:
+        p = self.path(name)
+        p.write_text(yaml.safe_dump(obj, sort_keys=False, allow_unicode=True), encoding="utf-8")
+        return p
+
+    def write_text(self, name: str, text: str) -> Path:
+        p = self.path(name)
+        p.write_text(text, encoding="utf-8")
+        return p
+
+
+def _json_default(o: Any):
+    try:
+        import numpy as np
+
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+    except ImportError:  # pragma: no cover
+        pass
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+def _utc_now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+@contextmanager
+def results_folder(
+    target: str | Path,
+    study_name: str,
+    study_kind: str,
+    resolved: Mapping[str, Any] | None = None,
+) -> Iterator[ResultsFolder]:
+    """Write a results folder atomically.
+
+    Args:
+        target: the results folder (created with its parents).
+        study_name, study_kind: recorded in meta.json; ``study_name`` also decides
+            whether an existing folder may be replaced (:func:`check_target`).
+        resolved: the study as resolved, written to ``study.resolved.yaml``.
+
+    On normal exit ``meta.json`` (versions, git revision, wall and CPU time, CPU count,
+    study name and kind, files, and whatever the caller put in ``rf.meta``) and
+    ``study.resolved.yaml`` are written, then the folder replaces ``target``. On an
+    exception the temporary folder is removed and ``target`` is untouched.
+    """
+    target = Path(target)
+    check_target(target, study_name)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    rf = ResultsFolder(tmp, target)
+    t0, c0 = time.perf_counter(), time.process_time()
+    started = _utc_now()
+    try:
+        yield rf
+        wall = time.perf_counter() - t0
+        if resolved is not None:
+            rf.write_yaml(RESOLVED_FILE, dict(resolved))
+        rev, dirty = git_revision()
+        meta = {
+            "study": {"name": study_name, "kind": study_kind},
+            "versions": versions(),
+            "git_revision": rev,
+            "git_dirty": dirty,
+            "started_utc": started,
+            "finished_utc": _utc_now(),
+            "wall_time_s": wall,
+            "cpu_time_s": time.process_time() - c0,
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "command": sys.argv,
+        }
+        meta.update(rf.meta)
+        meta["files"] = sorted(str(p.relative_to(tmp)) for p in tmp.rglob("*") if p.is_file()) + [META_FILE]
+        rf.write_json(META_FILE, meta)
+        _swap_into_place(tmp, target, study_name)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _swap_into_place(tmp: Path, target: Path, study_name: str) -> None:
+    """Rename ``tmp`` to ``target``; the old ``target`` is moved aside first and deleted
+    last, and put back if the rename fails."""
+    check_target(target, study_name)  # again: another process may have written meanwhile
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o777 & ~mask)  # mkdtemp creates 0700; give the folder the usual mode
+    old = None
+    if target.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+        old.rmdir()
+        os.replace(target, old)
+    try:
+        os.replace(tmp, target)
+    except BaseException:
+        if old is not None:
+            os.replace(old, target)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
