@@ -122,48 +122,107 @@ def _g(P, i, j):
     return P["e"][j] if j == i else P["l"][j]
 
 
-def mass_matrix_expr(theta, P, n):
-    """M(theta) by Eq. 22, with s_uj of Eq. 24 and alpha_i of Eq. 11."""
+def _relative_trig(theta, n):
+    """cos(alpha_j - alpha_k) and sin(alpha_j - alpha_k) for j < k (alpha of Eq. 11).
+
+    Computed from cos/sin of the absolute angles alpha_j by the angle-difference
+    identities: 2n transcendental calls instead of n(n-1), the dominant cost of the
+    right-hand side in compiled code. Identical in exact arithmetic.
+    """
     alpha = [ca.sum1(theta[: i + 1]) for i in range(n)]
-    cos_jk = {(j, k): ca.cos(alpha[j] - alpha[k]) for k in range(n) for j in range(k)}
+    c = [ca.cos(a) for a in alpha]
+    s = [ca.sin(a) for a in alpha]
+    cos_jk = {(j, k): c[j] * c[k] + s[j] * s[k] for k in range(n) for j in range(k)}
+    sin_jk = {(j, k): s[j] * c[k] - c[j] * s[k] for k in range(n) for j in range(k)}
+    return cos_jk, sin_jk
+
+
+def _pair_coefficients(P, n):
+    """C_jk = sum_{i >= k} m_i g_ij g_ik for j < k: the coefficient of cos(alpha_j - alpha_k)
+    in Eq. 22 and of sin(alpha_j - alpha_k) in Eq. 23, with the sum over bodies i done once.
+    By Eq. 12, g_ij = l_j (j < i) and g_kk = e_k, so C_jk = l_j (m_k e_k + l_k sum_{i>k} m_i)."""
+    C = {}
+    for k in range(1, n):
+        outer = 0
+        for i in range(k + 1, n):
+            outer = outer + P["m"][i]
+        ck = P["m"][k] * P["e"][k] + P["l"][k] * outer
+        for j in range(k):
+            C[(j, k)] = P["l"][j] * ck
+    return C
+
+
+def mass_matrix_expr(theta, P, n):
+    """M(theta) by Eq. 22, with s_uj of Eq. 24 and alpha_i of Eq. 11.
+
+    The triple sums of Eq. 22 are regrouped (exactly) so that each body sum is done once:
+    M_uv = D_max(u,v) + sum_{j<k} (s_uk s_vj + s_uj s_vk) C_jk cos(alpha_j - alpha_k),
+    D_w = sum_{i} sum_{j=w}^{i} m_i g_ij^2 + sum_{i>=w} J_i,
+    and the weighted pair sum is evaluated with suffix sums (O(n^2) additions).
+    """
+    cos_jk, _ = _relative_trig(theta, n)
+    C = _pair_coefficients(P, n)
+    Pc = {jk: C[jk] * cos_jk[jk] for jk in C}  # shared nodes
+    # D_w = sum_{j>=w} (sum_{i>=j} m_i g_ij^2 + J_j): the first and third sums of Eq. 22,
+    # which depend on u, v only through w = max(u, v); built as suffix sums.
+    E = []
+    for j in range(n):
+        outer = 0
+        for i in range(j + 1, n):
+            outer = outer + P["m"][i]
+        E.append(P["m"][j] * P["e"][j] ** 2 + P["l"][j] ** 2 * outer + P["J"][j])
+    D = [None] * n
+    acc = 0
+    for w in reversed(range(n)):
+        acc = acc + E[w]
+        D[w] = acc
+    # S(a, b) = sum_{j>=a, k>=b, j<k} C_jk cos(alpha_j - alpha_k) by suffix sums; for u <= v
+    # the weights of Eq. 22 give M_uv = D_v + S(v, v) + S(u, v).
+    row_suffix = {}
+    for j in range(n):
+        acc = 0
+        for k in reversed(range(j + 1, n)):
+            acc = acc + Pc[(j, k)]
+            row_suffix[(j, k)] = acc
+    S = {}
+    for b in range(n):
+        acc = 0
+        for a in reversed(range(n)):
+            c0 = max(b, a + 1)
+            if c0 < n:
+                acc = acc + row_suffix[(a, c0)]
+            S[(a, b)] = acc
     M = ca.SX.zeros(n, n)
     for u in range(n):
         for v in range(u, n):
-            val = 0
-            # first sum: sum_i sum_{j<=i} m_i g_ij^2 s_uj s_vj ; s_uj s_vj = [j >= max(u,v)]
-            for i in range(n):
-                for j in range(max(u, v), i + 1):
-                    val = val + P["m"][i] * _g(P, i, j) ** 2
-            # second sum: sum_{i>=2} m_i sum_{j<k<=i} g_ij g_ik (s_uk s_vj + s_uj s_vk) cos(a_j - a_k)
-            for i in range(1, n):
-                for j in range(i):
-                    for k in range(j + 1, i + 1):
-                        w = float((k >= u) and (j >= v)) + float((j >= u) and (k >= v))
-                        if w:
-                            val = val + w * P["m"][i] * _g(P, i, j) * _g(P, i, k) * cos_jk[(j, k)]
-            # third sum: sum_i J_i s_ui s_vi
-            for i in range(max(u, v), n):
-                val = val + P["J"][i]
+            val = D[v] + S[(v, v)] + S[(u, v)]
             M[u, v] = val
             M[v, u] = val
     return M
 
 
 def bias_expr(theta, dtheta, P, n):
-    """V(theta, dtheta) by Eq. 23 (centrifugal and Coriolis terms)."""
-    alpha = [ca.sum1(theta[: i + 1]) for i in range(n)]
+    """V(theta, dtheta) by Eq. 23 (centrifugal and Coriolis terms), regrouped as in
+    :func:`mass_matrix_expr`. With Q_jk = C_jk sin(alpha_j - alpha_k), the bracket of
+    Eq. 23 is -(da_j^2 - da_k^2) for u <= j, -da_j^2 for j < u <= k, and 0 for u > k
+    (s_uj of Eq. 24), so
+    V_u = -sum_{u<=j<k} Q_jk (da_j^2 - da_k^2) - sum_{j<u<=k} Q_jk da_j^2."""
+    _, sin_jk = _relative_trig(theta, n)
+    C = _pair_coefficients(P, n)
     da = [ca.sum1(dtheta[: i + 1]) for i in range(n)]
-    V = [0] * n
+    da2 = [d * d for d in da]
+    Q = {jk: C[jk] * sin_jk[jk] for jk in C}
+    A = {(j, k): Q[(j, k)] * (da2[j] - da2[k]) for (j, k) in Q}
+    B = {(j, k): Q[(j, k)] * da2[j] for (j, k) in Q}
+    V = []
     for u in range(n):
         val = 0
-        for i in range(1, n):
-            for j in range(i):
-                for k in range(j + 1, i + 1):
-                    suj = float(j >= u)
-                    suk = float(k >= u)
-                    bracket = da[j] * da[k] * (suj - suk) - (suk * da[j] + suj * da[k]) * (da[j] - da[k])
-                    val = val + P["m"][i] * _g(P, i, j) * _g(P, i, k) * bracket * ca.sin(alpha[j] - alpha[k])
-        V[u] = val
+        for (j, k) in Q:
+            if u <= j:
+                val = val - A[(j, k)]
+            elif u <= k:
+                val = val - B[(j, k)]
+        V.append(val)
     return ca.vertcat(*V)
 
 
@@ -230,7 +289,7 @@ def build_model(n: int) -> Model:
     p = ca.SX.sym("p", lay.size)
     P = lay.split(p)
     M = mass_matrix_expr(th, P, n)
-    V = bias_expr(th, dth, P, n)
+    V = bias_expr(th, dth, P, n)  # shares the trig nodes of M (same SX expressions)
     tau_s = spring_torque_expr(th, P)
     dF, tau_c, asyn = ccl_expr(th, dth, P, n)
     # Eq. 26-27 plus the optional dampers: hinge viscous damping and the RHDA at hinge 1

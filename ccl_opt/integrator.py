@@ -1,0 +1,206 @@
+"""The project's own fixed-step integrators, written in CasADi symbolics.
+
+A scheme is a plain step builder: given the model's ``rhs`` Function (x, p) -> xdot it
+returns a Function ``step(x, p, h) -> x_next``. An N-step rollout is composed once into
+one Function with ``mapaccum`` (no Python loop per step), so a whole deployment is a
+single CasADi Function of the initial state and of every model parameter, including the
+design variables (cable stiffness, pretension, pulley radii, damping), and can be
+differentiated by CasADi's AD.
+
+Schemes (``SCHEMES``):
+
+* ``rk4``   classic Runge-Kutta, order 4, explicit.
+* ``rk6``   Butcher's 7-stage Runge-Kutta of order 6, explicit.
+* ``gl4``   2-stage Gauss-Legendre collocation, order 4, implicit and symplectic, solved
+  by a fixed number of Newton iterations started from an explicit predictor (so it stays
+  one differentiable expression graph).
+
+Grid forms:
+
+* :func:`rollout` — the free-final-time form: N steps of T_f/N, T_f an input (for the NLP).
+* :class:`ChunkedStepper` — the simulator form's engine: compiled chunks of K steps at a
+  fixed h, called until the latch (used by :mod:`ccl_opt.simulation`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .compile import compiled
+from .model import build_model
+
+# Butcher's sixth-order, seven-stage method (Butcher 1964; Hairer-Norsett-Wanner, Sec. II.5)
+_RK6_A = [
+    [],
+    [1 / 3],
+    [0, 2 / 3],
+    [1 / 12, 1 / 3, -1 / 12],
+    [-1 / 16, 9 / 8, -3 / 16, -3 / 8],
+    [0, 9 / 8, -3 / 8, -3 / 4, 1 / 2],
+    [9 / 44, -9 / 11, 63 / 44, 18 / 11, 0, -16 / 11],
+]
+_RK6_B = [11 / 120, 0, 27 / 40, 27 / 40, -4 / 15, -4 / 15, 11 / 120]
+
+
+def _explicit_step(f, x, p, h, A, b):
+    ks = []
+    for row in A:
+        xi = x
+        for a, k in zip(row, ks):
+            if a != 0:
+                xi = xi + h * a * k
+        ks.append(f(xi, p))
+    return x + h * sum(bi * k for bi, k in zip(b, ks) if bi != 0)
+
+
+def _rk4(f, x, p, h):
+    k1 = f(x, p)
+    k2 = f(x + h / 2 * k1, p)
+    k3 = f(x + h / 2 * k2, p)
+    k4 = f(x + h * k3, p)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _rk6(f, x, p, h):
+    return _explicit_step(f, x, p, h, _RK6_A, _RK6_B)
+
+
+GL4_NEWTON_ITERS = 3
+
+
+def _gl4(f, x, p, h):
+    """2-stage Gauss-Legendre: K_i = f(x + h sum_j a_ij K_j); x+ = x + h/2 (K1 + K2)."""
+    s3 = math.sqrt(3.0)
+    A = [[0.25, 0.25 - s3 / 6], [0.25 + s3 / 6, 0.25]]
+    nx = x.shape[0]
+    # predictor: the RK4-like explicit stage values
+    K1 = f(x, p)
+    K2 = f(x + h * K1 * (0.5 + s3 / 6), p)
+    K = ca.vertcat(K1, K2)
+    Ks = ca.SX.sym("K", 2 * nx)
+    res = ca.vertcat(
+        Ks[:nx] - f(x + h * (A[0][0] * Ks[:nx] + A[0][1] * Ks[nx:]), p),
+        Ks[nx:] - f(x + h * (A[1][0] * Ks[:nx] + A[1][1] * Ks[nx:]), p),
+    )
+    jac = ca.jacobian(res, Ks)
+    newton = ca.Function("gl4_newton", [Ks, x, p, h], [Ks - ca.solve(jac, res)])
+    for _ in range(GL4_NEWTON_ITERS):
+        K = newton(K, x, p, h)
+    return x + h / 2 * (K[:nx] + K[nx:])
+
+
+SCHEMES = {"rk4": (_rk4, 4), "rk6": (_rk6, 6), "gl4": (_gl4, 4)}
+
+
+def scheme_order(scheme: str) -> int:
+    """Theoretical order of accuracy of a scheme."""
+    return SCHEMES[_check_scheme(scheme)][1]
+
+
+def _check_scheme(scheme: str) -> str:
+    if scheme not in SCHEMES:
+        raise ValueError(f"integrator: field 'scheme' = {scheme!r}; expected one of {sorted(SCHEMES)}")
+    return scheme
+
+
+@lru_cache(maxsize=None)
+def step_function(n: int, scheme: str = "rk4") -> ca.Function:
+    """``step(x, p, h) -> x_next`` for the n-body model with the named scheme."""
+    model = build_model(n)
+    stepper, _ = SCHEMES[_check_scheme(scheme)]
+    x = ca.SX.sym("x", model.nx)
+    p = ca.SX.sym("p", model.layout.size)
+    h = ca.SX.sym("h")
+    rhs = model.rhs
+    xn = stepper(lambda xx, pp: rhs(xx, pp), x, p, h)
+    return ca.Function(f"step_{scheme}_n{n}", [x, p, h], [xn], ["x", "p", "h"], ["x_next"])
+
+
+def rollout(n: int, N: int, scheme: str = "rk4") -> ca.Function:
+    """Free-final-time form: ``(x0, p, T_f) -> X`` with X the nx-by-(N+1) states at
+    t_k = k T_f / N (column 0 is x0). Differentiable in x0, p and T_f."""
+    step = step_function(n, scheme)
+    nx = 2 * n
+    x0 = ca.MX.sym("x0", nx)
+    p = ca.MX.sym("p", step.size1_in(1))
+    Tf = ca.MX.sym("T_f")
+    acc = step.mapaccum("acc", N, [0], [0])
+    X = acc(x0, ca.repmat(p, 1, N), ca.repmat(Tf / N, 1, N))
+    return ca.Function(f"rollout_{scheme}_n{n}_N{N}", [x0, p, Tf], [ca.horzcat(x0, X)], ["x0", "p", "T_f"], ["X"])
+
+
+@dataclass
+class ChunkedStepper:
+    """Compiled chunks of ``K`` fixed steps: ``chunk(x0, p, h) -> X`` (nx-by-K).
+
+    One instance per (n, scheme, K) is kept by :func:`chunked_stepper`; the chunk is
+    compiled to C once (cached on disk) and falls back to CasADi's VM without a compiler.
+    ``batch(B)`` maps the chunk over B designs at once (columns of x0 and p).
+    """
+
+    n: int
+    scheme: str
+    K: int
+    chunk: ca.Function
+    _batches: dict = field(default_factory=dict)
+
+    def batch(self, B: int) -> ca.Function:
+        f = self._batches.get(B)
+        if f is None:
+            f = self._batches[B] = self.chunk.map(B, "serial")
+        return f
+
+
+@lru_cache(maxsize=None)
+def chunked_stepper(n: int, scheme: str = "rk4", K: int = 256, compile_c: bool = True) -> ChunkedStepper:
+    step = step_function(n, scheme)
+    # MX wrapper: the K steps stay a loop over one step Function in the generated C
+    x0 = ca.MX.sym("x0", 2 * n)
+    p = ca.MX.sym("p", step.size1_in(1))
+    h = ca.MX.sym("h")
+    acc = step.mapaccum("acc", K, [0], [0])
+    X = acc(x0, ca.repmat(p, 1, K), ca.repmat(h, 1, K))
+    f = ca.Function(f"chunk_{scheme}_n{n}_K{K}", [x0, p, h], [X], ["x0", "p", "h"], ["X"])
+    if compile_c:
+        f = compiled(f)
+    return ChunkedStepper(n, scheme, K, f)
+
+
+def hermite_crossing(t0, t1, y0, y1, dy0, dy1) -> float:
+    """Time in [t0, t1] where the cubic Hermite interpolant of y (values y0, y1 and
+    slopes dy0, dy1) crosses zero; y0 and y1 must have opposite signs (or y1 == 0)."""
+    h = t1 - t0
+    def H(s):
+        h00 = 2 * s**3 - 3 * s**2 + 1
+        h10 = s**3 - 2 * s**2 + s
+        h01 = -2 * s**3 + 3 * s**2
+        h11 = s**3 - s**2
+        return h00 * y0 + h10 * h * dy0 + h01 * y1 + h11 * h * dy1
+    a, b = 0.0, 1.0
+    fa = H(a)
+    for _ in range(200):  # bisection to machine precision; the cubic is monotone enough here
+        m = 0.5 * (a + b)
+        fm = H(m)
+        if fa * fm <= 0:
+            b = m
+        else:
+            a, fa = m, fm
+        if b - a < 1e-15:
+            break
+    return t0 + 0.5 * (a + b) * h
+
+
+def hermite_state(t0, t1, x0, x1, dx0, dx1, t) -> np.ndarray:
+    """Cubic Hermite interpolation of a state vector inside one step."""
+    h = t1 - t0
+    s = (t - t0) / h
+    h00 = 2 * s**3 - 3 * s**2 + 1
+    h10 = s**3 - 2 * s**2 + s
+    h01 = -2 * s**3 + 3 * s**2
+    h11 = s**3 - s**2
+    return h00 * x0 + h10 * h * dx0 + h01 * x1 + h11 * h * dx1
