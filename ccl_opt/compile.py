@@ -21,6 +21,7 @@ import warnings
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 _LOCK = threading.Lock()
 _MEMO: dict[str, ca.Function] = {}
@@ -86,3 +87,26 @@ def compiled(f: ca.Function) -> ca.Function:
 def is_compiled(f: ca.Function) -> bool:
     """True if ``f`` runs from a compiled shared library (not CasADi's VM)."""
     return f.class_name() == "GenericExternal" or "External" in f.class_name()
+
+
+class FastCall:
+    """Call a Function through CasADi's buffer API: inputs and outputs are numpy arrays
+    (no DM conversion), for hot loops. Outputs are returned as fresh (copied) arrays of
+    shape (cols, rows) -- i.e. the transpose of CasADi's column-major matrices, so
+    ``out[k]`` is column k of the CasADi result."""
+
+    def __init__(self, f: ca.Function):
+        self.f = f
+        self._buf, self._eval = f.buffer()
+        self._ins = [np.zeros(f.size_in(i)[::-1]) for i in range(f.n_in())]
+        self._outs = [np.zeros(f.size_out(i)[::-1]) for i in range(f.n_out())]
+        for i, a in enumerate(self._ins):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self._outs):
+            self._buf.set_res(i, memoryview(a))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for a, v in zip(self._ins, args):
+            a[...] = np.reshape(np.asarray(v, dtype=float).T, a.shape)
+        self._eval()
+        return [o.copy() for o in self._outs]
