@@ -1,0 +1,191 @@
+"""Flexible deployment on the project's own integrator: MuJoCo cross-check, energy,
+measured order of accuracy, compiled versus VM paths, derivatives versus finite differences."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import ccl_opt
+from ccl_opt import mujoco_peer
+from ccl_opt.array import DEG, CCL, RHDA, Array, Body, Hinge
+from ccl_opt.integrator import rollout, scheme_order, chunked_stepper
+from ccl_opt.model import build_model
+from ccl_opt.simulation import simulate, default_step
+
+
+def unequal_array():
+    """Yoke plus three unequal panels (the outer one longer), unequal springs and pulleys."""
+    bodies = (
+        Body(1.8, 0.07, 0.60, 0.35),
+        Body(10.0, 1.2, 1.10, 0.50),
+        Body(12.5, 1.6, 1.30, 0.70),
+        Body(16.0, 3.1, 1.70, 0.90),
+    )
+    th0 = np.array([90, -180, 180, -180]) * DEG
+    hinges = (
+        Hinge(0.20, -0.10, th0[0]),
+        Hinge(0.09, 0.06, th0[1]),
+        Hinge(0.11, -0.05, th0[2]),
+        Hinge(0.07, 0.04, th0[3]),
+    )
+    ccls = (CCL(0.06, 0.03, 6e4, 200.0), CCL(0.03, 0.03, 8e4, 150.0), CCL(0.02, 0.02, 1.2e5, 150.0))
+    return Array(bodies, hinges, ccls)
+
+
+CASES = {
+    "paper-n3": ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e5),
+    "paper-n6": ccl_opt.paper_array(6, cable_stiffness_N_per_m=1e5),
+    "unequal-n4": unequal_array(),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_mujoco_cross_check_time_and_max_tension(name):
+    """Own RK4 at its default step against MuJoCo's RK4 at half that step: deployment time
+    and every CCL's max |dF| agree to 0.1 %."""
+    arr = CASES[name]
+    d = simulate(arr)
+    r = d.row()
+    m = mujoco_peer.simulate_to_latch(arr, d.dt_s / 2)
+    assert d.latched and m["latched"]
+    assert abs(r["t_deploy_s"] - m["t_latch_s"]) / m["t_latch_s"] < 1e-3
+    for i in range(arr.n - 1):
+        ours = r[f"max_abs_dF_ccl{i + 1}_N"]
+        assert abs(ours - m["max_abs_dF_N"][i]) / m["max_abs_dF_N"][i] < 1e-3, (i, ours, m["max_abs_dF_N"][i])
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_energy_error_at_default_step(name):
+    d = simulate(CASES[name])
+    assert d.row()["energy_rel_error"] < 1e-6
+
+
+def test_damped_energy_balance_and_rhda():
+    """With hinge, cable and RHDA damping plus an RHDA torque, E(t) - E(0) equals the work of
+    the non-conservative forces (trapezoidal rule, so the balance closes to O(h^2))."""
+    base = unequal_array()
+    hinges = tuple(Hinge(h.stiffness_Nm_per_rad, h.residual_torque_Nm, h.stowed_angle_rad, 0.05) for h in base.hinges)
+    arr = Array(base.bodies, hinges, base.ccls, RHDA(torque_Nm=-0.05, damping_Nms_per_rad=0.2)).with_ccls(damping_Ns_per_m=50.0)
+    d = simulate(arr)
+    assert d.latched
+    assert d.row()["energy_rel_error"] < 1e-5
+    m = mujoco_peer.simulate_to_latch(arr, d.dt_s / 2)
+    assert abs(d.row()["t_deploy_s"] - m["t_latch_s"]) / m["t_latch_s"] < 1e-3
+
+
+def test_history_and_summary_columns():
+    arr = CASES["paper-n3"]
+    d = simulate(arr)
+    h = d.history
+    for c in ["t_s", "theta1_deg", "theta3_deg", "dtheta2_rad_s", "dF_ccl2_N", "tau_ccl1_Nm", "async_ccl2_deg"]:
+        assert c in h.columns
+    assert h.theta1_deg.iloc[0] == pytest.approx(90.0) and h.theta1_deg.iloc[-1] == 0.0
+    assert h.t_s.iloc[-1] == pytest.approx(d.row()["t_deploy_s"])
+    # async angle in the paper's sense: (theta_{i+1}(0)/theta_i(0)) theta_i - theta_{i+1}
+    np.testing.assert_allclose(h.async_ccl1_deg, -2 * h.theta1_deg - h.theta2_deg, atol=1e-9)
+    np.testing.assert_allclose(h.async_ccl2_deg, -h.theta2_deg - h.theta3_deg, atol=1e-9)
+    # dF = k rb async (Eq. 29) and tau_11 = 2 ra dF
+    np.testing.assert_allclose(h.dF_ccl1_N, 1e5 * 0.025 * h.async_ccl1_deg * DEG, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(h.tau_ccl1_Nm, 2 * 0.05 * h.dF_ccl1_N, rtol=1e-12)
+    s = d.row()
+    for c in ["t_deploy_s", "max_abs_dF_ccl1_N", "t_max_dF_ccl1_s", "theta1_at_max_dF_ccl1_deg",
+              "max_abs_tau_ccl2_Nm", "max_abs_async_ccl2_deg", "dtheta3_latch_rad_s", "T_latch_J",
+              "energy_rel_error", "slack"]:
+        assert c in s
+    # kinetic energy at latch from the latch rates and M(theta_latch) of Eq. 22
+    model = build_model(3)
+    x = np.r_[h[[f"theta{i}_deg" for i in (1, 2, 3)]].iloc[-1].values * DEG, h[[f"dtheta{i}_rad_s" for i in (1, 2, 3)]].iloc[-1].values]
+    M = np.array(model.mass_matrix(x[:3], model.layout.pack(arr)))
+    assert s["T_latch_J"] == pytest.approx(0.5 * x[3:] @ M @ x[3:], rel=1e-12)
+    assert s["T_latch_J"] > 0
+
+
+def test_slack_is_flagged_not_hidden():
+    arr = ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e5, pretension_N=10.0)
+    d = simulate(arr)
+    assert d.row()["slack"]
+    assert not d.row()["slack_ccl1"] and d.row()["slack_ccl2"]  # CCL-1 peaks near 5.8 N
+    assert len(d.slack_intervals) >= 1
+    iv = d.slack_intervals.iloc[0]
+    assert iv.ccl == 2 and iv.t_end_s >= iv.t_start_s and iv.max_excess_N > 0
+    ok = simulate(arr.with_ccls(pretension_N=100.0))
+    assert not ok.row()["slack"] and ok.slack_intervals.empty
+
+
+def _final_state(arr, scheme, N, Tf=3.0):
+    F = rollout(arr.n, N, scheme)
+    p = build_model(arr.n).layout.pack(arr)
+    x0 = np.r_[arr.stowed_angles_rad, np.zeros(arr.n)]
+    return np.array(F(x0, p, Tf))[:, -1]
+
+
+@pytest.mark.parametrize("scheme", ["rk4", "rk6", "gl4"])
+def test_measured_order_matches_theory(scheme):
+    arr = ccl_opt.paper_array(3, cable_stiffness_N_per_m=2e4)
+    ref = _final_state(arr, "rk6", 4800)
+    Ns = [150, 300, 600] if scheme != "rk6" else [100, 200, 400]
+    errs = [np.max(np.abs(_final_state(arr, scheme, N) - ref)) for N in Ns]
+    orders = [math.log2(errs[i] / errs[i + 1]) for i in range(len(errs) - 1)]
+    p = scheme_order(scheme)
+    assert all(abs(o - p) < 0.35 for o in orders), (scheme, errs, orders)
+
+
+def test_compiled_and_vm_paths_agree():
+    from ccl_opt.compile import compiler, is_compiled
+    arr = CASES["paper-n3"]
+    vm = simulate(arr, compile_c=False)
+    c = simulate(arr, compile_c=True)
+    assert not is_compiled(chunked_stepper(3, "rk4", 512, False).chunk)
+    if compiler() is not None:
+        assert is_compiled(chunked_stepper(3, "rk4", 512, True).chunk)
+    np.testing.assert_allclose(c.history.values[:, :-1].astype(float), vm.history.values[:, :-1].astype(float),
+                               rtol=1e-10, atol=1e-10)
+
+
+def test_vm_fallback_without_compiler(monkeypatch, tmp_path):
+    from ccl_opt import compile as cmod
+    monkeypatch.setenv("CCL_OPT_NO_COMPILE", "1")
+    f = build_model(2).rhs
+    assert cmod.compiled(f) is f
+
+
+def test_bad_step_rejected():
+    with pytest.raises(ValueError, match="dt_s"):
+        simulate(CASES["paper-n3"], dt_s=-1.0)
+    with pytest.raises(ValueError, match="scheme"):
+        simulate(CASES["paper-n3"], scheme="euler")
+
+
+def test_not_latched_when_time_runs_out():
+    d = simulate(CASES["paper-n3"], t_max_s=1.0)
+    assert not d.latched and math.isnan(d.row()["t_deploy_s"])
+
+
+def test_derivatives_of_tension_history_match_finite_differences():
+    """d dF(t_k)/d(k, pulley scale, T_f) from CasADi AD through the whole rollout against
+    central differences; the NLP differentiates exactly this graph."""
+    arr = ccl_opt.paper_array(3, cable_stiffness_N_per_m=3e4)
+    n, N = 3, 400
+    model = build_model(n)
+    lay = model.layout
+    F = rollout(n, N, "rk4")
+    p0 = lay.pack(arr)
+    z = ca.MX.sym("z", 3)  # log10 k (all CCLs), pulley scale, T_f
+    p = ca.MX(p0)
+    p[lay.slices["kc"]] = 10 ** z[0]
+    p[lay.slices["ra"]] = z[1] * p0[lay.slices["ra"]]
+    p[lay.slices["rb"]] = z[1] * p0[lay.slices["rb"]]
+    x0 = np.r_[arr.stowed_angles_rad, np.zeros(n)]
+    X = F(x0, p, z[2])
+    dF = ca.vertcat(*[model.ccl(X[:n, k], X[n:, k], p)[0] for k in range(0, N + 1, 20)])
+    g = ca.Function("g", [z], [dF])
+    Jf = ca.Function("J", [z], [ca.jacobian(dF, z)])
+    z0 = np.array([math.log10(3e4), 1.2, 11.0])
+    J = np.array(Jf(z0))
+    for j, h in enumerate([1e-6, 1e-6, 1e-6]):
+        e = np.zeros(3); e[j] = h
+        fd = (np.array(g(z0 + e)) - np.array(g(z0 - e))).ravel() / (2 * h)
+        scale = np.max(np.abs(fd))
+        assert np.max(np.abs(J[:, j] - fd)) / scale < 1e-6, j
