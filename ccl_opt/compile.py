@@ -26,7 +26,7 @@ import numpy as np
 _LOCK = threading.Lock()
 _MEMO: dict[str, ca.Function] = {}
 #: Optimization flags. No -ffast-math: it would change results at the 1e-12 level.
-CFLAGS = ("-O2", "-fPIC", "-shared")
+CFLAGS = ("-O2",)
 
 
 def cache_dir() -> Path:
@@ -45,10 +45,12 @@ def compiler() -> str | None:
     return None
 
 
-def compiled(f: ca.Function) -> ca.Function:
+def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | None = None) -> ca.Function:
     """C-compiled twin of ``f`` (same name, inputs, outputs), or ``f`` itself as fallback.
 
-    The returned Function carries ``is_compiled`` information through :func:`is_compiled`.
+    With ``jacobian=True`` the library also holds ``jac_<name>`` (CasADi's
+    ``f.jacobian()``), which ``casadi.external`` picks up, so the compiled Function can be
+    differentiated once (e.g. inside an NLP with a quasi-Newton Hessian).
     """
     cc = compiler()
     if cc is None:
@@ -57,10 +59,13 @@ def compiled(f: ca.Function) -> ca.Function:
         cname = f"{f.name()}.c"
         cg = ca.CodeGenerator(cname, {"with_header": False})
         cg.add(f)
+        if jacobian:
+            cg.add(f.jacobian())
         src_path = Path(tmp) / cname
         cg.generate(tmp + os.sep)
         src = src_path.read_bytes()
-    key = hashlib.sha256(src + " ".join(CFLAGS).encode() + ca.__version__.encode()).hexdigest()[:20]
+    cflags = tuple(flags) if flags is not None else CFLAGS
+    key = hashlib.sha256(src + " ".join(cflags).encode() + ca.__version__.encode()).hexdigest()[:20]
     with _LOCK:
         if key in _MEMO:
             return _MEMO[key]
@@ -71,7 +76,7 @@ def compiled(f: ca.Function) -> ca.Function:
                 c_file.write_bytes(src)
                 out = Path(tmp) / lib.name
                 try:
-                    subprocess.run([cc, *CFLAGS, str(c_file), "-o", str(out), "-lm"], check=True,
+                    subprocess.run([cc, *cflags, "-fPIC", "-shared", str(c_file), "-o", str(out), "-lm"], check=True,
                                    capture_output=True, timeout=600)
                 except (subprocess.CalledProcessError, subprocess.TimeoutExpired, OSError) as exc:
                     msg = getattr(exc, "stderr", b"") or b""

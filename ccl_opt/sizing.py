@@ -1,0 +1,604 @@
+"""The CCL sizing NLP: minimum pretension under synchronization and slack constraints,
+with the flexible model in the loop, solved by IPOPT through CasADi, verified by
+re-simulation.
+
+Problem (per CCL i = 1..n-1; decision variables may be free, shared or fixed):
+
+    minimize    sum_i T0_i  +  w_k * sum_i log10(k_i / k_ref)              (secondary)
+    over        k_i (cable stiffness), T0_i (pretension), s_i (pulley scale), T_f
+    subject to  x(t) from the flexible model (Eq. 21 with Eqs. 26-29), integrated by
+                the project's own RK4 on N steps of T_f/N from the stowed state at rest
+                theta_1(T_f) = 0                                             (latch)
+                |async_i(t_k)| <= max_async / (1+eps)  at every node t_k    (sync)
+                |dF_i(t_k)|    <= T0_i / (1+eps)       at every node t_k    (no slack)
+                T0_i + |dF_i(t_k)| <= allowable load / (1+eps)   (optional)
+                bounds from the user (catalogue range of k, pulley that fits its hinge)
+
+eps (``discretization_margin``, default 0.5 %) keeps the design feasible under the
+untightened limits when it is re-simulated at a finer step (verified, not assumed).
+
+The pulley scale s_i multiplies both pulleys of CCL i, so their ratio stays fixed by
+the stowed angles (the kinematic synchronization condition of Eq. 29).
+
+Secondary objective. The dynamics do not depend on T0 (the linear cable law holds while
+no strand is slack), so T0_i = max_t |dF_i| at the optimum; stiffness beyond what the
+sync limit needs may leave the objective flat. The small term w_k * sum log10(k_i)
+(default w_k = 1e-3 of the scaled pretension objective) picks the least stiffness, i.e.
+the lightest cable, among otherwise equal designs.
+
+Scaling. IPOPT sees O(1) numbers: log10(k/k_ref), T0/T_ref, s, T_f/T_f,ref; constraints
+divided by the limit (async) or by T_ref (tensions).
+
+Warm start (the paper's method): the ideal maximum synchronous torque (Eq. 45, exact
+extremum; Eq. 49 gives nearly the same) gives T0_i = |tau_ii,max|/(2 r_a,i) and Eq. 50
+gives k_i for the asynchronous-angle limit.
+
+Constraint nodes. All path constraints are imposed at *every* integrator node.
+
+Verification. Every optimum is re-simulated by :func:`ccl_opt.simulation.simulate` (the
+simulator form: latch located inside the step) at a finer step; the margins of every
+constraint there are reported in ``Design.verification``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+import pandas as pd
+
+from .array import DEG, Array
+from .compile import compiled
+from .ideal import eq50_stiffness, max_sync_torque
+from .integrator import rollout
+from .model import build_model
+from .simulation import _fastest_mode_rad_s, simulate
+
+Mode = Literal["free", "shared", "fixed"]
+#: IPOPT return statuses that count as a solved problem.
+SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+NLP_STEPS_PER_FASTEST_PERIOD = 30.0
+
+
+@dataclass
+class SizingOptions:
+    """Options of :func:`size_ccl` (SI units; angles in degrees where the name says so)."""
+
+    max_async_deg: float = 2.5
+    stiffness: Mode = "free"
+    pretension: Mode = "free"
+    pulley: Mode = "free"
+    stiffness_bounds_N_per_m: tuple[float, float] = (1e3, 1e7)
+    pretension_bounds_N: tuple[float, float] = (0.0, 1e5)
+    pulley_scale_bounds: tuple[float, float] = (0.5, 2.0)
+    #: largest pulley radius that fits at each hinge (None: no limit beyond the scale bound)
+    max_radius_m: float | None = None
+    #: cable EA in N; with stiffness="shared", k_i = EA/l_i (strand span = body length)
+    derive_k_from_EA: bool = False
+    allowable_load_N: float | None = None
+    stiffness_weight: float = 1e-3
+    #: the NLP's path constraints are tightened by this fraction (0.5 %) so that the design
+    #: still meets the untightened limits when re-simulated at a finer step; the
+    #: verification reports the real margins against the untightened limits
+    discretization_margin: float = 0.005
+    n_steps: int | None = None
+    warm_start: Literal["paper", "cold"] = "paper"
+    max_refinements: int = 3
+    verify: bool = True
+    ipopt: dict = field(default_factory=dict)
+
+    def check(self, array: Array) -> None:
+        for name in ("stiffness", "pretension", "pulley"):
+            v = getattr(self, name)
+            if v not in ("free", "shared", "fixed"):
+                raise ValueError(f"size_ccl: field '{name}' = {v!r}; expected 'free', 'shared' or 'fixed'")
+        if not (math.isfinite(self.max_async_deg) and 0 < self.max_async_deg < 45):
+            raise ValueError(f"size_ccl: field 'max_async_deg' = {self.max_async_deg!r}; expected 0 < value < 45 deg")
+        for name, (lo, hi) in (("stiffness_bounds_N_per_m", self.stiffness_bounds_N_per_m),
+                               ("pretension_bounds_N", self.pretension_bounds_N),
+                               ("pulley_scale_bounds", self.pulley_scale_bounds)):
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+                raise ValueError(f"size_ccl: field '{name}' = ({lo!r}, {hi!r}); expected finite 0 <= lower < upper")
+        if self.stiffness_bounds_N_per_m[0] <= 0 or self.pulley_scale_bounds[0] <= 0:
+            raise ValueError("size_ccl: fields 'stiffness_bounds_N_per_m' and 'pulley_scale_bounds' need lower > 0")
+        if self.max_radius_m is not None and not (self.max_radius_m > 0):
+            raise ValueError(f"size_ccl: field 'max_radius_m' = {self.max_radius_m!r}; expected > 0")
+        if self.allowable_load_N is not None and not (self.allowable_load_N > 0):
+            raise ValueError(f"size_ccl: field 'allowable_load_N' = {self.allowable_load_N!r}; expected > 0")
+        if not (0 <= self.discretization_margin < 0.5):
+            raise ValueError(f"size_ccl: field 'discretization_margin' = {self.discretization_margin!r}; expected 0 <= value < 0.5")
+        if self.derive_k_from_EA and self.stiffness != "shared":
+            raise ValueError("size_ccl: field 'derive_k_from_EA' = True needs stiffness = 'shared'")
+        if not array.conservative:
+            pass  # damping and RHDA are allowed in the flexible model; the warm start ignores them
+
+
+@dataclass
+class Design:
+    """Result of :func:`size_ccl`. Never raised on a failed solve: read ``status``.
+
+    Attributes:
+        table: per CCL ``ccl``, ``k_N_per_m``, ``T0_N``, ``radius_a_m``, ``radius_b_m``,
+            ``pulley_scale``, ``max_abs_dF_N``, ``max_abs_async_deg``, ``binding``.
+        status: IPOPT's return status (``Solve_Succeeded`` ...); ``success`` is True only
+            for a solved NLP whose re-simulation meets every constraint.
+        verification: per CCL and constraint, the value in the fine re-simulation, its
+            limit and the margin (limit - value); ``ok`` per row.
+        history: the optimal deployment (re-simulation) as a DataFrame.
+        active: the active (or, on failure, the most violated) constraints by name.
+        stats: iterations, wall time, time per iteration, refinements, N.
+        array: the sized array (last iterate on failure).
+    """
+
+    table: pd.DataFrame
+    status: str
+    success: bool
+    verification: pd.DataFrame
+    history: pd.DataFrame | None
+    active: pd.DataFrame
+    stats: dict
+    array: Array
+    warm_start: pd.DataFrame
+    multipliers: dict
+
+
+def _deploy_time_guess(array: Array) -> float:
+    """Ideal deployment time, integral of dtheta_1/|dtheta_1(theta_1)| (Eq. 40)."""
+    from .ideal import ideal_curve_arrays
+
+    th = np.linspace(array.stowed_angles_rad[0], 0.0, 2001)
+    w = np.abs(ideal_curve_arrays(array, th)["dtheta1"][0])
+    # near release w ~ sqrt(theta), integrable; use midpoint rule on the open intervals
+    mid = 0.5 * (th[1:] + th[:-1])
+    wm = np.abs(ideal_curve_arrays(array, mid)["dtheta1"][0])
+    return float(np.sum(np.abs(np.diff(th)) / wm))
+
+
+def paper_design(array: Array, max_async_deg: float = 2.5, method: str = "exact") -> pd.DataFrame:
+    """The paper's sizing: Eq. 49 (or the exact extremum) plus Eq. 50, one cable for all
+    CCLs sized on CCL-1, pretension = the largest ideal tension change of each CCL."""
+    mx = max_sync_torque(array, method=method)
+    c1 = array.ccls[0]
+    k = eq50_stiffness(mx.tau_max_Nm.iloc[0], c1.radius_a_m, c1.radius_b_m, max_async_deg)
+    rows = []
+    for i, c in enumerate(array.ccls):
+        rows.append(dict(ccl=i + 1, k_N_per_m=k, T0_N=abs(mx.tau_max_Nm.iloc[i]) / (2 * c.radius_a_m),
+                         radius_a_m=c.radius_a_m, radius_b_m=c.radius_b_m,
+                         tau_ideal_max_Nm=mx.tau_max_Nm.iloc[i]))
+    return pd.DataFrame(rows)
+
+
+class _Problem:
+    """The NLP for one array, option set and grid size N.
+
+    The whole deployment is one compiled CasADi Function ``traj(z, p0, ref) -> Y`` (with
+    its Jacobian, cached on disk) of the scaled decision vector z, the array's base
+    parameter vector p0 and the reference scales; Y holds theta_1(T_f) and every CCL's
+    asynchronous angle and tension change at every node. The NLP imposes the path
+    constraints at a node subset S (see :meth:`solver_for`), refined until the solution
+    meets them at every node.
+    """
+
+    def __init__(self, array: Array, opt: SizingOptions, N: int, refs: dict):
+        self.array, self.opt, self.N, self.refs = array, opt, N, refs
+        n = array.n
+        m = n - 1
+        self.n, self.m = n, m
+        model = build_model(n)
+        lay = model.layout
+        self.p0 = lay.pack(array)
+        names, lbz, ubz = [], [], []
+        index = {}
+
+        def add(kind, mode, lo, hi, label):
+            if mode == "fixed":
+                index[kind] = [None] * m
+                return
+            if mode == "shared":
+                index[kind] = [len(names)] * m
+                names.append(f"{label} (shared)")
+                lbz.append(float(np.min(lo)))
+                ubz.append(float(np.min(hi)))
+                return
+            index[kind] = []
+            for i in range(m):
+                index[kind].append(len(names))
+                names.append(f"{label}, CCL-{i + 1}")
+                lbz.append(float(np.broadcast_to(lo, (m,))[i]))
+                ubz.append(float(np.broadcast_to(hi, (m,))[i]))
+
+        kref = refs["k"]
+        klo, khi = opt.stiffness_bounds_N_per_m
+        lengths = np.array([b.length_m for b in array.bodies[:m]])
+        refs["EA"] = kref * lengths[0]
+        if opt.derive_k_from_EA:
+            lo = math.log10(klo * lengths.max() / refs["EA"])
+            hi = math.log10(khi * lengths.min() / refs["EA"])
+            add("k", "shared", lo, hi, "log10 EA/EA_ref")
+        else:
+            add("k", opt.stiffness, math.log10(klo / kref), math.log10(khi / kref), "log10 k/k_ref")
+        Tref = refs["T0"]
+        add("T0", opt.pretension, opt.pretension_bounds_N[0] / Tref, opt.pretension_bounds_N[1] / Tref, "T0/T_ref")
+        slo, shi = opt.pulley_scale_bounds
+        ra0 = np.array([c.radius_a_m for c in array.ccls])
+        rb0 = np.array([c.radius_b_m for c in array.ccls])
+        shi_i = np.full(m, shi)
+        if opt.max_radius_m is not None:
+            shi_i = np.minimum(shi_i, opt.max_radius_m / np.maximum(ra0, rb0))
+        if np.any(shi_i <= slo):
+            raise ValueError(
+                f"size_ccl: field 'max_radius_m' = {opt.max_radius_m!r} leaves no room above the "
+                f"pulley scale lower bound {slo!r} for CCL(s) {list(np.nonzero(shi_i <= slo)[0] + 1)}"
+            )
+        add("s", opt.pulley, slo, shi_i, "pulley scale")
+        names.append("T_f/T_ref")
+        index["Tf"] = len(names) - 1
+        lbz.append(0.3)
+        ubz.append(5.0)
+        self.names, self.index = names, index
+        self.lbz, self.ubz = np.array(lbz), np.array(ubz)
+        nz = len(names)
+        self.ref = np.array([kref, Tref, refs["Tf"], refs["EA"]])
+
+        # --- z -> physical parameters (symbolic in z, p0 and ref) ------------------------
+        z = ca.MX.sym("z", nz)
+        P0 = ca.MX.sym("p0", lay.size)
+        R = ca.MX.sym("ref", 4)
+        kc0, T00 = P0[lay.slices["kc"]], P0[lay.slices["T0"]]
+        ra_0, rb_0 = P0[lay.slices["ra"]], P0[lay.slices["rb"]]
+        l0 = P0[lay.slices["l"]]
+        kk, TT, ss = [], [], []
+        for i in range(m):
+            jk, jT, js = index["k"][i], index["T0"][i], index["s"][i]
+            if opt.derive_k_from_EA:
+                kk.append(R[3] * 10 ** z[jk] / l0[i])
+            else:
+                kk.append(kc0[i] if jk is None else R[0] * 10 ** z[jk])
+            TT.append(T00[i] if jT is None else R[1] * z[jT])
+            ss.append(1.0 if js is None else z[js])
+        kk, TT, ss = ca.vertcat(*kk), ca.vertcat(*TT), ca.vertcat(*ss)
+        Tf = R[2] * z[index["Tf"]]
+        self.params_fun = ca.Function("design_params", [z, P0, R], [kk, TT, ss * ra_0, ss * rb_0, Tf],
+                                      ["z", "p0", "ref"], ["k", "T0", "ra", "rb", "T_f"])
+        p = ca.vertcat(*[
+            {"kc": kk, "T0": TT, "ra": ss * ra_0, "rb": ss * rb_0}.get(name, P0[sl])
+            for name, sl in lay.slices.items()
+        ])
+        # --- dynamics: one rollout, nodes 1..N ------------------------------------------
+        F = rollout(n, N, "rk4")
+        th_stow = P0[lay.slices["theta_stow"]]
+        X = F(ca.vertcat(th_stow, ca.MX.zeros(n)), p, Tf)
+        th = X[:n, 1:]
+        rho = -ra_0 / rb_0
+        asyn = ca.repmat(rho, 1, N) * th[: n - 1, :] - th[1:, :]  # Eq. 29, (m, N)
+        dF = ca.repmat(kk * ss * rb_0, 1, N) * asyn
+        Y = ca.vertcat(X[0, N] / th_stow[0], ca.vec(asyn.T), ca.vec(dF.T))  # CCL-major
+        tag = "".join(o[0] for o in (opt.stiffness, opt.pretension, opt.pulley)) + ("E" if opt.derive_k_from_EA else "")
+        traj = ca.Function(f"ccl_traj_n{n}_N{N}_{tag}", [z, P0, R], [Y], ["z", "p0", "ref"], ["Y"])
+        self.traj = compiled(traj, jacobian=True)
+        self.traj_X = ca.Function("traj_X", [z, P0, R], [X])
+
+    # ---------------------------------------------------------------------------------
+    def rows(self, S: np.ndarray) -> dict:
+        """Rows of Y for node subset S (node numbers 1..N)."""
+        N, m = self.N, self.m
+        s0 = np.asarray(S) - 1
+        sync = np.concatenate([1 + i * N + s0 for i in range(m)])
+        dfr = np.concatenate([1 + m * N + i * N + s0 for i in range(m)])
+        return {"sync": sync, "dF": dfr}
+
+    def solver_for(self, S: np.ndarray):
+        """IPOPT on the path constraints at nodes S (all CCLs). The constraint vector is
+        [latch; sync (m*|S|); slack+ ; slack- ; (load+ ; load-)]."""
+        opt, m = self.opt, self.m
+        nS = len(S)
+        z = ca.MX.sym("z", len(self.names))
+        P = ca.MX.sym("P", self.p0.size + 4)
+        P0, R = P[: self.p0.size], P[self.p0.size :]
+        kk, TT, _, _, _ = self.params_fun(z, P0, R)
+        Y = self.traj(z, P0, R)
+        r = self.rows(S)
+        shrink = 1.0 / (1.0 + opt.discretization_margin)
+        lim = opt.max_async_deg * DEG * shrink
+        Tref = R[1]
+        asyn = Y[r["sync"]]
+        dF = Y[r["dF"]]
+        T0r = ca.vec(ca.repmat(TT.T, nS, 1))  # CCL-major, matches rows()
+        g = [Y[0], asyn / lim, (dF - shrink * T0r) / Tref, (-dF - shrink * T0r) / Tref]
+        lbg = [np.zeros(1), -np.ones(m * nS), np.full(m * nS, -np.inf), np.full(m * nS, -np.inf)]
+        ubg = [np.zeros(1), np.ones(m * nS), np.zeros(m * nS), np.zeros(m * nS)]
+        fams = ["sync", "slack+", "slack-"]
+        if opt.allowable_load_N is not None:
+            A = opt.allowable_load_N * shrink
+            g += [(T0r + dF) / A, (T0r - dF) / A]
+            lbg += [np.full(m * nS, -np.inf)] * 2
+            ubg += [np.ones(m * nS)] * 2
+            fams += ["load+", "load-"]
+        f = ca.sum1(TT) / Tref / m
+        if opt.stiffness != "fixed" and opt.stiffness_weight > 0:
+            f = f + opt.stiffness_weight * ca.sum1(ca.log10(kk / R[0])) / m
+        ipopt = {
+            "hessian_approximation": "limited-memory",
+            "tol": 1e-8,
+            "acceptable_tol": 1e-6,
+            "max_iter": 300,
+            "print_level": 0,
+            "sb": "yes",
+            "nlp_scaling_method": "none",
+            # thousands of path constraints: their barrier terms would swamp an O(1)
+            # objective in the first iterations and push T0 away; weight the objective up
+            "obj_scaling_factor": 1000.0,
+        }
+        ipopt.update(opt.ipopt)
+        solver = ca.nlpsol("ccl_sizing", "ipopt", {"x": z, "p": P, "f": f, "g": ca.vertcat(*g)},
+                           {"ipopt": ipopt, "print_time": False})
+        layout = {"S": np.asarray(S), "families": fams, "block": m * nS}
+        return solver, np.concatenate(lbg), np.concatenate(ubg), layout
+
+    def Pvec(self) -> np.ndarray:
+        return np.r_[self.p0, self.ref]
+
+    def evaluate_all(self, z: np.ndarray) -> dict:
+        """Every node's constraint values for z: latch, async (m, N), dF (m, N)."""
+        Y = np.array(self.traj(z, self.p0, self.ref)).ravel()
+        N, m = self.N, self.m
+        return {"latch": Y[0], "async": Y[1 : 1 + m * N].reshape(m, N), "dF": Y[1 + m * N :].reshape(m, N)}
+
+    def full_violations(self, z: np.ndarray) -> np.ndarray:
+        """(m, N) scaled violation of the tightened path constraints at every node."""
+        opt = self.opt
+        shrink = 1.0 / (1.0 + opt.discretization_margin)
+        ev = self.evaluate_all(z)
+        _, TT, _, _, _ = (np.array(v).ravel() for v in self.params_fun(z, self.p0, self.ref))
+        lim = opt.max_async_deg * DEG * shrink
+        v = np.abs(ev["async"]) / lim - 1.0
+        v = np.maximum(v, (np.abs(ev["dF"]) - shrink * TT[:, None]) / self.ref[1])
+        if opt.allowable_load_N is not None:
+            v = np.maximum(v, (TT[:, None] + np.abs(ev["dF"])) / (opt.allowable_load_N * shrink) - 1.0)
+        return v
+
+    def peak_nodes(self, z: np.ndarray) -> np.ndarray:
+        """Nodes (1..N) of the local maxima of every |async_i| (and so of |dF_i|)."""
+        a = np.abs(self.evaluate_all(z)["async"])
+        nodes = [np.array([self.N])]
+        for row in a:
+            left = np.r_[-np.inf, row[:-1]]
+            right = np.r_[row[1:], -np.inf]
+            nodes.append(np.nonzero((row >= left) & (row >= right))[0] + 1)
+        return np.unique(np.concatenate(nodes))
+
+
+def _refs(array: Array, opt: SizingOptions) -> tuple[dict, np.ndarray, pd.DataFrame]:
+    ws = paper_design(array, opt.max_async_deg)
+    k_ws = float(np.clip(ws.k_N_per_m.iloc[0], *opt.stiffness_bounds_N_per_m))
+    T_ws = ws.T0_N.values
+    refs = {"k": k_ws, "T0": float(max(np.max(T_ws), 1e-3)), "Tf": _deploy_time_guess(array)}
+    return refs, T_ws, ws
+
+
+def _warm_start(prob: _Problem, ws: pd.DataFrame, opt: SizingOptions) -> np.ndarray:
+    z = np.zeros(len(prob.names))
+    m = prob.m
+    for i in range(m):
+        jk, jT, js = prob.index["k"][i], prob.index["T0"][i], prob.index["s"][i]
+        if jk is not None:
+            if opt.derive_k_from_EA:
+                z[jk] = math.log10(ws.k_N_per_m.iloc[0] / prob.refs["EA"] / prob.k_of_EA[0])
+            else:
+                z[jk] = math.log10(ws.k_N_per_m.iloc[i] / prob.refs["k"])
+        if jT is not None:
+            z[jT] = max(z[jT], ws.T0_N.iloc[i] / prob.refs["T0"]) if opt.pretension == "shared" else ws.T0_N.iloc[i] / prob.refs["T0"]
+        if js is not None:
+            z[js] = 1.0
+    z[prob.index["Tf"]] = 1.0
+    return np.clip(z, prob.lbz, prob.ubz)
+
+
+def _cold_start(prob: _Problem) -> np.ndarray:
+    """Middle of the box for k (in log) and s; T0 at 1 reference; T_f at its reference."""
+    z = 0.5 * (prob.lbz + prob.ubz)
+    for j in prob.index["T0"]:
+        if j is not None:
+            z[j] = 1.0
+    z[prob.index["Tf"]] = 1.0
+    return z
+
+
+def _sized_array(prob: _Problem, z: np.ndarray) -> Array:
+    kk, TT, ra, rb, _ = (np.array(v).ravel() for v in prob.params_fun(z, prob.p0, prob.ref))
+    return prob.array.with_ccls(stiffness_N_per_m=kk, pretension_N=np.maximum(TT, 0.0),
+                                radius_a_m=ra, radius_b_m=rb)
+
+
+def _required_steps(arr: Array, Tf: float) -> int:
+    w = _fastest_mode_rad_s(arr)
+    return int(math.ceil(Tf * w * NLP_STEPS_PER_FASTEST_PERIOD / (2 * math.pi)))
+
+
+_LABELS = {"sync": "async angle <= limit", "slack+": "slack (|dF| <= T0), dF > 0",
+           "slack-": "slack (|dF| <= T0), dF < 0", "load+": "allowable load, dF > 0",
+           "load-": "allowable load, dF < 0"}
+
+
+def _row_name(prob: _Problem, lay: dict, j: int):
+    """(label, CCL, node) of constraint row j of the subset NLP."""
+    if j == 0:
+        return ("latch theta_1(T_f) = 0", None, None)
+    fam, r = divmod(j - 1, lay["block"])
+    nS = len(lay["S"])
+    ccl, k = divmod(r, nS)
+    return (_LABELS[lay["families"][fam]], ccl + 1, int(lay["S"][k]))
+
+
+def _active_table(prob: _Problem, lay: dict, res, lbg, ubg, dt: float, tol=1e-6) -> pd.DataFrame:
+    """Active constraints by name with their multipliers: per family and CCL, the node of
+    the largest multiplier; then the variable bounds that hold."""
+    g = np.array(res["g"]).ravel()
+    lam = np.array(res["lam_g"]).ravel()
+    rows = []
+    nS = len(lay["S"])
+    for f, fam in enumerate(lay["families"]):
+        for c in range(prob.m):
+            sl = slice(1 + f * lay["block"] + c * nS, 1 + f * lay["block"] + (c + 1) * nS)
+            gg, ll = g[sl], lam[sl]
+            slack = np.minimum(np.where(np.isfinite(ubg[sl]), ubg[sl] - gg, np.inf),
+                               np.where(np.isfinite(lbg[sl]), gg - lbg[sl], np.inf))
+            if np.min(slack) <= tol or np.max(np.abs(ll)) > tol:
+                jl = int(np.argmax(np.abs(ll)))
+                rows.append(dict(constraint=_LABELS[fam], ccl=c + 1, t_s=int(lay["S"][jl]) * dt,
+                                 multiplier=float(ll[jl]), scaled_slack=float(slack[jl]),
+                                 n_active_nodes=int(np.sum(slack <= tol))))
+    lamx = np.array(res["lam_x"]).ravel()
+    zz = np.array(res["x"]).ravel()
+    for j, nm in enumerate(prob.names):
+        at_lo = abs(zz[j] - prob.lbz[j]) <= tol * max(1, abs(prob.lbz[j]))
+        at_hi = abs(zz[j] - prob.ubz[j]) <= tol * max(1, abs(prob.ubz[j]))
+        if at_lo or at_hi:
+            ccl = int(nm.rsplit("CCL-", 1)[1]) if "CCL-" in nm else None
+            rows.append(dict(constraint=f"bound {'lower' if at_lo else 'upper'}: {nm}", ccl=ccl, t_s=None,
+                             multiplier=float(lamx[j]), scaled_slack=0.0, n_active_nodes=None))
+    return pd.DataFrame(rows, columns=["constraint", "ccl", "t_s", "multiplier", "scaled_slack", "n_active_nodes"])
+
+
+def _violations(prob: _Problem, z: np.ndarray, top: int = 10) -> pd.DataFrame:
+    """The most violated constraints over every node, by name (for a failed solve)."""
+    dt = float(prob.params_fun(z, prob.p0, prob.ref)[4]) / prob.N
+    rows = []
+    latch = float(prob.evaluate_all(z)["latch"])
+    if abs(latch) > 1e-6:
+        rows.append(dict(constraint="latch theta_1(T_f) = 0", ccl=None, t_s=None, scaled_violation=abs(latch)))
+    v = prob.full_violations(z)
+    order = np.argsort(-v, axis=None)[:top]
+    for flat in order:
+        c, k = np.unravel_index(flat, v.shape)
+        if v[c, k] <= 0:
+            break
+        rows.append(dict(constraint="async angle or slack or load", ccl=int(c) + 1, t_s=(k + 1) * dt,
+                         scaled_violation=float(v[c, k])))
+    return pd.DataFrame(rows, columns=["constraint", "ccl", "t_s", "scaled_violation"])
+
+
+def _initial_nodes(prob: _Problem, z: np.ndarray, target: int = 200) -> np.ndarray:
+    stride = max(1, prob.N // target)
+    return np.unique(np.r_[np.arange(stride, prob.N + 1, stride), prob.peak_nodes(z)])
+
+
+def _solve_with_refinement(prob: _Problem, z: np.ndarray, stats: dict, tol: float = 1e-7):
+    """Solve on a node subset S, then add every node where the solution violates a path
+    constraint (and the new peaks) until none does.
+
+    Why this is sufficient: the subset NLP is a relaxation of the all-node NLP. If its
+    local solution z* meets the constraints at every node, every all-node-feasible point
+    near z* is subset-feasible, so z* is also a local solution of the all-node NLP (the
+    omitted constraints get zero multipliers).
+    """
+    S = _initial_nodes(prob, z)
+    while True:
+        solver, lbg, ubg, lay = prob.solver_for(S)
+        t0 = time.perf_counter()
+        res = solver(x0=z, p=prob.Pvec(), lbx=prob.lbz, ubx=prob.ubz, lbg=lbg, ubg=ubg)
+        stats["solve_s"] += time.perf_counter() - t0
+        st = solver.stats()
+        stats["iterations"] += int(st.get("iter_count", 0))
+        stats["subset_sizes"].append(int(len(S)))
+        z = np.array(res["x"]).ravel()
+        status = st.get("return_status", "unknown")
+        if status not in SUCCESS:
+            return res, z, status, lay, lbg, ubg
+        v = prob.full_violations(z)
+        bad = np.unique(np.nonzero(v > tol)[1] + 1)
+        if bad.size == 0:
+            return res, z, status, lay, lbg, ubg
+        S = np.unique(np.r_[S, bad, prob.peak_nodes(z)])
+        stats["node_refinements"] += 1
+
+
+def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, dt_s: float | None = None):
+    """Re-simulate ``array`` (simulator form, latch located in the step) and return the
+    margins of every constraint: DataFrame rows (ccl, constraint, value, limit, margin, ok)."""
+    d = simulate(array, dt_s=dt_s)
+    r = d.row()
+    rows = []
+    for i, c in enumerate(array.ccls):
+        a = r[f"max_abs_async_ccl{i + 1}_deg"]
+        rows.append(dict(ccl=i + 1, constraint="max |async| (deg)", value=a, limit=max_async_deg, margin=max_async_deg - a))
+        f = r[f"max_abs_dF_ccl{i + 1}_N"]
+        rows.append(dict(ccl=i + 1, constraint="max |dF| <= T0 (N)", value=f, limit=c.pretension_N, margin=c.pretension_N - f))
+        if allowable_load_N is not None:
+            rows.append(dict(ccl=i + 1, constraint="T0 + max |dF| <= allowable (N)", value=c.pretension_N + f,
+                             limit=allowable_load_N, margin=allowable_load_N - c.pretension_N - f))
+    v = pd.DataFrame(rows)
+    v["ok"] = v["margin"] >= -1e-9 * np.maximum(1.0, v["limit"].abs())
+    return v, d
+
+
+def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
+    """Size the CCLs of ``array``: minimum total pretension such that every asynchronous
+    angle stays within ``max_async_deg`` and no strand goes slack, over the whole flexible
+    deployment. See the module docstring for the problem; ``options`` are the fields of
+    :class:`SizingOptions`.
+
+    Never raises on a failed solve: the Design carries IPOPT's status, the last iterate
+    (``Design.array``) and the most violated constraints (``Design.active``).
+    """
+    opt = SizingOptions(max_async_deg=max_async_deg, **options)
+    opt.check(array)
+    t_start = time.perf_counter()
+    refs, _, ws = _refs(array, opt)
+    ws_arr = array.with_ccls(stiffness_N_per_m=ws.k_N_per_m.values)
+    N = opt.n_steps or _required_steps(ws_arr, refs["Tf"])
+    stats = {"grid_refinements": 0, "node_refinements": 0, "iterations": 0, "solve_s": 0.0,
+             "build_s": 0.0, "N_history": [], "subset_sizes": []}
+    z = None
+    for _ in range(opt.max_refinements + 1):
+        tb = time.perf_counter()
+        prob = _Problem(array, opt, N, dict(refs))
+        stats["build_s"] += time.perf_counter() - tb
+        if z is None:
+            z = _warm_start(prob, ws, opt) if opt.warm_start == "paper" else _cold_start(prob)
+        res, z, status, lay, lbg, ubg = _solve_with_refinement(prob, z, stats)
+        stats["N_history"].append(N)
+        if status not in SUCCESS or opt.n_steps is not None:
+            break
+        # is the grid fine enough for the optimum's stiffness? (verified, not assumed)
+        need = _required_steps(_sized_array(prob, z), float(prob.params_fun(z, prob.p0, prob.ref)[4]))
+        if need <= N:
+            break
+        N = int(math.ceil(need * 1.1))
+        stats["grid_refinements"] += 1
+    dt = float(prob.params_fun(z, prob.p0, prob.ref)[4]) / prob.N
+    stats.update(N=prob.N, status=status, wall_s=time.perf_counter() - t_start,
+                 s_per_iteration=stats["solve_s"] / max(stats["iterations"], 1),
+                 dt_nlp_s=dt, objective=float(res["f"]))
+    sized = _sized_array(prob, z)
+    solved = status in SUCCESS
+    active = _active_table(prob, lay, res, lbg, ubg, dt) if solved else _violations(prob, z)
+    ev = prob.evaluate_all(z)
+    table_rows = []
+    for i, c in enumerate(sized.ccls):
+        binds = active[active.ccl == i + 1]["constraint"].tolist() if solved and len(active) else []
+        table_rows.append(dict(
+            ccl=i + 1, k_N_per_m=c.stiffness_N_per_m, T0_N=c.pretension_N, radius_a_m=c.radius_a_m,
+            radius_b_m=c.radius_b_m, pulley_scale=c.radius_a_m / array.ccls[i].radius_a_m,
+            max_abs_dF_N=float(np.max(np.abs(ev["dF"][i]))),
+            max_abs_async_deg=float(np.max(np.abs(ev["async"][i])) / DEG),
+            binding="; ".join(sorted(set(binds))) if binds else ("none" if solved else "unsolved"),
+        ))
+    table = pd.DataFrame(table_rows)
+    verification = pd.DataFrame(columns=["ccl", "constraint", "value", "limit", "margin", "ok"])
+    history = None
+    ok = False
+    if opt.verify:
+        try:
+            verification, dep = verify(sized, opt.max_async_deg, opt.allowable_load_N, dt_s=dt / 2)
+            history = dep.history
+            ok = bool(verification["ok"].all()) and dep.latched
+        except (FloatingPointError, ValueError) as exc:  # a wild last iterate: report, don't raise
+            stats["verification_error"] = str(exc)
+    success = solved and (ok or not opt.verify)
+    mult = {"lam_g": np.array(res["lam_g"]).ravel(), "lam_x": np.array(res["lam_x"]).ravel(), "names_x": prob.names}
+    return Design(table, status, success, verification, history, active, stats, sized, ws, mult)
