@@ -45,12 +45,35 @@ def compiler() -> str | None:
     return None
 
 
-def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | None = None) -> ca.Function:
+def _partial_jacobian(f: ca.Function, wrt: tuple[int, ...]) -> ca.Function:
+    """``jac_<name>`` with CasADi's Jacobian signature whose blocks are computed only for
+    the inputs in ``wrt``; the other blocks are structurally zero. For Functions whose
+    remaining inputs are fixed parameters (never differentiated), this saves one AD
+    direction per parameter entry."""
+    ins = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+    outs = f.call(ins)
+    nom = [ca.MX.sym("out_" + f.name_out(i), ca.Sparsity(*f.size_out(i))) for i in range(f.n_out())]
+    blocks, names = [], []
+    for o in range(f.n_out()):
+        for i in range(f.n_in()):
+            names.append(f"jac_{f.name_out(o)}_{f.name_in(i)}")
+            if i in wrt:
+                blocks.append(ca.jacobian(outs[o], ins[i]))
+            else:
+                blocks.append(ca.MX(ca.Sparsity(f.numel_out(o), f.numel_in(i))))
+    return ca.Function("jac_" + f.name(), ins + nom, blocks,
+                       [f.name_in(i) for i in range(f.n_in())] + ["out_" + f.name_out(i) for i in range(f.n_out())], names)
+
+
+def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | None = None,
+             jacobian_wrt: tuple[int, ...] | None = None) -> ca.Function:
     """C-compiled twin of ``f`` (same name, inputs, outputs), or ``f`` itself as fallback.
 
     With ``jacobian=True`` the library also holds ``jac_<name>`` (CasADi's
     ``f.jacobian()``), which ``casadi.external`` picks up, so the compiled Function can be
     differentiated once (e.g. inside an NLP with a quasi-Newton Hessian).
+    ``jacobian_wrt`` restricts that Jacobian to the listed inputs (see
+    :func:`_partial_jacobian`): derivatives with respect to the others then read as zero.
     """
     cc = compiler()
     if cc is None:
@@ -60,7 +83,7 @@ def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | No
         cg = ca.CodeGenerator(cname, {"with_header": False})
         cg.add(f)
         if jacobian:
-            cg.add(f.jacobian())
+            cg.add(f.jacobian() if jacobian_wrt is None else _partial_jacobian(f, tuple(jacobian_wrt)))
         src_path = Path(tmp) / cname
         cg.generate(tmp + os.sep)
         src = src_path.read_bytes()

@@ -279,7 +279,8 @@ class _Problem:
         Y = ca.vertcat(X[0, N] / th_stow[0], ca.vec(asyn.T), ca.vec(dF.T))  # CCL-major
         tag = "".join(o[0] for o in (opt.stiffness, opt.pretension, opt.pulley)) + ("E" if opt.derive_k_from_EA else "")
         traj = ca.Function(f"ccl_traj_n{n}_N{N}_{tag}", [z, P0, R], [Y], ["z", "p0", "ref"], ["Y"])
-        self.traj = compiled(traj, jacobian=True)
+        # derivatives w.r.t. z only: p0 and ref are NLP parameters, never differentiated
+        self.traj = compiled(traj, jacobian=True, jacobian_wrt=(0,))
         self.traj_X = ca.Function("traj_X", [z, P0, R], [X])
 
     # ---------------------------------------------------------------------------------
@@ -291,7 +292,7 @@ class _Problem:
         dfr = np.concatenate([1 + m * N + i * N + s0 for i in range(m)])
         return {"sync": sync, "dF": dfr}
 
-    def solver_for(self, S: np.ndarray):
+    def solver_for(self, S: np.ndarray, warm: bool = False):
         """IPOPT on the path constraints at nodes S (all CCLs). The constraint vector is
         [latch; sync (m*|S|); slack+ ; slack- ; (load+ ; load-)]."""
         opt, m = self.opt, self.m
@@ -332,7 +333,12 @@ class _Problem:
             # thousands of path constraints: their barrier terms would swamp an O(1)
             # objective in the first iterations and push T0 away; weight the objective up
             "obj_scaling_factor": 1000.0,
+            # few variables: a longer quasi-Newton memory cut iterations 3x for n = 6
+            "limited_memory_max_history": 30,
         }
+        if warm:
+            ipopt.update(warm_start_init_point="yes", mu_init=1e-6, warm_start_bound_push=1e-9,
+                         warm_start_mult_bound_push=1e-9, warm_start_slack_bound_push=1e-9)
         ipopt.update(opt.ipopt)
         solver = ca.nlpsol("ccl_sizing", "ipopt", {"x": z, "p": P, "f": f, "g": ca.vertcat(*g)},
                            {"ipopt": ipopt, "print_time": False})
@@ -497,10 +503,14 @@ def _solve_with_refinement(prob: _Problem, z: np.ndarray, stats: dict, tol: floa
     omitted constraints get zero multipliers).
     """
     S = _initial_nodes(prob, z)
+    prev = None
     while True:
-        solver, lbg, ubg, lay = prob.solver_for(S)
+        solver, lbg, ubg, lay = prob.solver_for(S, warm=prev is not None)
         t0 = time.perf_counter()
-        res = solver(x0=z, p=prob.Pvec(), lbx=prob.lbz, ubx=prob.ubz, lbg=lbg, ubg=ubg)
+        kw = {}
+        if prev is not None:  # warm restart: carry the multipliers over to the larger subset
+            kw = dict(lam_x0=prev[0]["lam_x"], lam_g0=_map_multipliers(prev[0], prev[1], lay))
+        res = solver(x0=z, p=prob.Pvec(), lbx=prob.lbz, ubx=prob.ubz, lbg=lbg, ubg=ubg, **kw)
         stats["solve_s"] += time.perf_counter() - t0
         st = solver.stats()
         stats["iterations"] += int(st.get("iter_count", 0))
@@ -514,7 +524,23 @@ def _solve_with_refinement(prob: _Problem, z: np.ndarray, stats: dict, tol: floa
         if bad.size == 0:
             return res, z, status, lay, lbg, ubg
         S = np.unique(np.r_[S, bad, prob.peak_nodes(z)])
+        prev = (res, lay)
         stats["node_refinements"] += 1
+
+
+def _map_multipliers(res_old, lay_old: dict, lay_new: dict) -> np.ndarray:
+    """Constraint multipliers of the old subset placed at the same rows of the new one."""
+    lam_old = np.array(res_old["lam_g"]).ravel()
+    S_old, S_new = lay_old["S"], lay_new["S"]
+    pos = np.searchsorted(S_new, S_old)
+    nO, nN = len(S_old), len(S_new)
+    m = lay_new["block"] // nN
+    lam = np.zeros(1 + len(lay_new["families"]) * lay_new["block"])
+    lam[0] = lam_old[0]
+    for f in range(len(lay_new["families"])):
+        for c in range(m):
+            lam[1 + f * lay_new["block"] + c * nN + pos] = lam_old[1 + f * lay_old["block"] + c * nO : 1 + f * lay_old["block"] + (c + 1) * nO]
+    return lam
 
 
 def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, dt_s: float | None = None):
