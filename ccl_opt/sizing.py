@@ -61,7 +61,10 @@ from .simulation import _fastest_mode_rad_s, simulate
 Mode = Literal["free", "shared", "fixed"]
 #: IPOPT return statuses that count as a solved problem.
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-NLP_STEPS_PER_FASTEST_PERIOD = 30.0
+#: NLP grid: steps per period of the fastest linearized mode. Sampling a peak of that
+#: mode at nodes h apart can miss it by at most 1 - cos(w h / 2) ~ (w h)^2 / 8 = 0.31 %,
+#: inside the default discretization_margin of 0.5 %.
+NLP_STEPS_PER_FASTEST_PERIOD = 40.0
 
 
 @dataclass
@@ -87,6 +90,8 @@ class SizingOptions:
     discretization_margin: float = 0.005
     n_steps: int | None = None
     warm_start: Literal["paper", "cold"] = "paper"
+    #: points of the start scan over a common log-stiffness (0: off); see _scan_start
+    start_scan: int = 48
     max_refinements: int = 3
     verify: bool = True
     ipopt: dict = field(default_factory=dict)
@@ -340,9 +345,11 @@ class _Problem:
             ipopt.update(warm_start_init_point="yes", mu_init=1e-6, warm_start_bound_push=1e-9,
                          warm_start_mult_bound_push=1e-9, warm_start_slack_bound_push=1e-9)
         ipopt.update(opt.ipopt)
-        solver = ca.nlpsol("ccl_sizing", "ipopt", {"x": z, "p": P, "f": f, "g": ca.vertcat(*g)},
+        gv = ca.vertcat(*g)
+        solver = ca.nlpsol("ccl_sizing", "ipopt", {"x": z, "p": P, "f": f, "g": gv},
                            {"ipopt": ipopt, "print_time": False})
-        layout = {"S": np.asarray(S), "families": fams, "block": m * nS}
+        layout = {"S": np.asarray(S), "families": fams, "block": m * nS,
+                  "g_fun": ca.Function("g", [z, P], [gv]), "f_fun": ca.Function("f", [z, P], [f])}
         return solver, np.concatenate(lbg), np.concatenate(ubg), layout
 
     def Pvec(self) -> np.ndarray:
@@ -393,7 +400,8 @@ def _warm_start(prob: _Problem, ws: pd.DataFrame, opt: SizingOptions) -> np.ndar
         jk, jT, js = prob.index["k"][i], prob.index["T0"][i], prob.index["s"][i]
         if jk is not None:
             if opt.derive_k_from_EA:
-                z[jk] = math.log10(ws.k_N_per_m.iloc[0] / prob.refs["EA"] / prob.k_of_EA[0])
+                # k_1 = EA / l_1 equal to the paper's k
+                z[jk] = math.log10(ws.k_N_per_m.iloc[0] * prob.array.bodies[0].length_m / prob.refs["EA"])
             else:
                 z[jk] = math.log10(ws.k_N_per_m.iloc[i] / prob.refs["k"])
         if jT is not None:
@@ -412,6 +420,85 @@ def _cold_start(prob: _Problem) -> np.ndarray:
             z[j] = 1.0
     z[prob.index["Tf"]] = 1.0
     return z
+
+
+def _latch_time(prob: _Problem, z: np.ndarray, iters: int = 30) -> np.ndarray:
+    """z with its T_f entry set so that theta_1(T_f) = 0 on the NLP grid (secant steps)."""
+    z = z.copy()
+    j = prob.index["Tf"]
+    f0 = prob.evaluate_all(z)["latch"]
+    z1 = z.copy()
+    z1[j] *= 1.01
+    f1 = prob.evaluate_all(z1)["latch"]
+    for _ in range(iters):
+        if not (np.isfinite(f0) and np.isfinite(f1)) or f1 == f0:
+            break
+        nxt = z1[j] - f1 * (z1[j] - z[j]) / (f1 - f0)
+        z, f0 = z1, f1
+        z1 = z.copy()
+        z1[j] = float(np.clip(nxt, prob.lbz[j], prob.ubz[j]))
+        f1 = prob.evaluate_all(z1)["latch"]
+        if abs(f1) < 1e-12:
+            break
+    return z1
+
+
+def _scan_start(prob: _Problem, z0: np.ndarray, npts: int):
+    """Start scan: the peak tension is not monotone in the cable stiffness (the release
+    transient and the end-of-deployment pulse excite the cable at k-dependent phases), so
+    the NLP has local optima. Before IPOPT, every free log-stiffness is set to one common
+    value on ``npts`` points across its bounds (the other variables as in ``z0``); for
+    each, T_f is found from the latch condition and T0 from the peak tensions; the best
+    feasible point (or ``z0``, if better or if none is feasible) starts the NLP. Free
+    pulley scales are tried as given and at their upper bounds.
+    Returns (z, objective of the start)."""
+    opt = prob.opt
+    shrink = 1.0 / (1.0 + opt.discretization_margin)
+    lim = opt.max_async_deg * DEG * shrink
+    kidx = sorted({j for j in prob.index["k"] if j is not None})
+    Tidx = prob.index["T0"]
+
+    def score(z):
+        z = _latch_time(prob, z)
+        ev = prob.evaluate_all(z)
+        if not (np.all(np.isfinite(ev["async"])) and abs(ev["latch"]) < 1e-9):
+            return None, np.inf
+        if np.max(np.abs(ev["async"])) > lim:
+            return None, np.inf
+        T0 = np.max(np.abs(ev["dF"]), axis=1) / shrink
+        if opt.allowable_load_N is not None and np.any(2 * T0 > opt.allowable_load_N):
+            return None, np.inf
+        for i, j in enumerate(Tidx):
+            if j is not None:
+                z[j] = max(T0[i] / prob.ref[1], z[j]) if opt.pretension == "shared" and i else T0[i] / prob.ref[1]
+        z = np.clip(z, prob.lbz, prob.ubz)
+        return z, float(prob_objective(prob, z))
+
+    best_z, best_f = score(z0.copy())
+    sidx = sorted({j for j in prob.index["s"] if j is not None})
+    # pulley scales: as given, and at their upper bounds (bigger pulleys, smaller tensions)
+    s_options = [z0[sidx]] + ([prob.ubz[sidx]] if sidx else [])
+    if kidx:
+        for sv in s_options:
+            for v in np.linspace(prob.lbz[kidx[0]], prob.ubz[kidx[0]], npts):
+                z = z0.copy()
+                z[kidx] = v
+                z[sidx] = sv
+                zz, f = score(z)
+                if f < best_f:
+                    best_z, best_f = zz, f
+    if best_z is None:
+        return z0, None
+    return best_z, best_f
+
+
+def prob_objective(prob: _Problem, z: np.ndarray) -> float:
+    """The NLP objective at z (same expression IPOPT minimizes)."""
+    kk, TT, _, _, _ = (np.array(v).ravel() for v in prob.params_fun(z, prob.p0, prob.ref))
+    f = np.sum(TT) / prob.ref[1] / prob.m
+    if prob.opt.stiffness != "fixed" and prob.opt.stiffness_weight > 0:
+        f += prob.opt.stiffness_weight * np.sum(np.log10(kk / prob.ref[0])) / prob.m
+    return f
 
 
 def _sized_array(prob: _Problem, z: np.ndarray) -> Array:
@@ -586,6 +673,8 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
         stats["build_s"] += time.perf_counter() - tb
         if z is None:
             z = _warm_start(prob, ws, opt) if opt.warm_start == "paper" else _cold_start(prob)
+        if opt.start_scan > 0:  # on every grid: the local optima move with the grid
+            z, stats["start_objective"] = _scan_start(prob, z, opt.start_scan)
         res, z, status, lay, lbg, ubg = _solve_with_refinement(prob, z, stats)
         stats["N_history"].append(N)
         if status not in SUCCESS or opt.n_steps is not None:
