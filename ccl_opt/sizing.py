@@ -118,8 +118,6 @@ class SizingOptions:
             raise ValueError(f"size_ccl: field 'discretization_margin' = {self.discretization_margin!r}; expected 0 <= value < 0.5")
         if self.derive_k_from_EA and self.stiffness != "shared":
             raise ValueError("size_ccl: field 'derive_k_from_EA' = True needs stiffness = 'shared'")
-        if not array.conservative:
-            pass  # damping and RHDA are allowed in the flexible model; the warm start ignores them
 
 
 @dataclass
@@ -156,8 +154,7 @@ def _deploy_time_guess(array: Array) -> float:
     from .ideal import ideal_curve_arrays
 
     th = np.linspace(array.stowed_angles_rad[0], 0.0, 2001)
-    w = np.abs(ideal_curve_arrays(array, th)["dtheta1"][0])
-    # near release w ~ sqrt(theta), integrable; use midpoint rule on the open intervals
+    # near release |dtheta_1| ~ sqrt(theta_1(0) - theta_1), integrable: midpoint rule
     mid = 0.5 * (th[1:] + th[:-1])
     wm = np.abs(ideal_curve_arrays(array, mid)["dtheta1"][0])
     return float(np.sum(np.abs(np.diff(th)) / wm))
@@ -277,10 +274,13 @@ class _Problem:
         F = rollout(n, N, "rk4")
         th_stow = P0[lay.slices["theta_stow"]]
         X = F(ca.vertcat(th_stow, ca.MX.zeros(n)), p, Tf)
-        th = X[:n, 1:]
+        th, dth = X[:n, 1:], X[n:, 1:]
         rho = -ra_0 / rb_0
         asyn = ca.repmat(rho, 1, N) * th[: n - 1, :] - th[1:, :]  # Eq. 29, (m, N)
-        dF = ca.repmat(kk * ss * rb_0, 1, N) * asyn
+        dasyn = ca.repmat(rho, 1, N) * dth[: n - 1, :] - dth[1:, :]
+        cc = P0[lay.slices["cc"]]
+        # the same law as model.ccl_expr: elastic plus (optional) cable damping force
+        dF = ca.repmat(kk * ss * rb_0, 1, N) * asyn + ca.repmat(cc * ss * rb_0, 1, N) * dasyn
         Y = ca.vertcat(X[0, N] / th_stow[0], ca.vec(asyn.T), ca.vec(dF.T))  # CCL-major
         tag = "".join(o[0] for o in (opt.stiffness, opt.pretension, opt.pulley)) + ("E" if opt.derive_k_from_EA else "")
         traj = ca.Function(f"ccl_traj_n{n}_N{N}_{tag}", [z, P0, R], [Y], ["z", "p0", "ref"], ["Y"])
@@ -385,11 +385,23 @@ class _Problem:
         return np.unique(np.concatenate(nodes))
 
 
+def _undamped(array: Array) -> Array:
+    """The conservative twin of an array (no dampers, constant RHDA torque kept): the ideal
+    analysis behind the warm start (Eqs. 39-41) needs it; the NLP itself keeps the dampers."""
+    from dataclasses import replace
+
+    from .array import RHDA
+
+    hinges = tuple(replace(h, damping_Nms_per_rad=0.0) for h in array.hinges)
+    return replace(array, hinges=hinges, rhda=RHDA(array.rhda.torque_Nm, 0.0)).with_ccls(damping_Ns_per_m=0.0)
+
+
 def _refs(array: Array, opt: SizingOptions) -> tuple[dict, np.ndarray, pd.DataFrame]:
-    ws = paper_design(array, opt.max_async_deg)
+    ideal_array = array if array.conservative else _undamped(array)
+    ws = paper_design(ideal_array, opt.max_async_deg)
     k_ws = float(np.clip(ws.k_N_per_m.iloc[0], *opt.stiffness_bounds_N_per_m))
     T_ws = ws.T0_N.values
-    refs = {"k": k_ws, "T0": float(max(np.max(T_ws), 1e-3)), "Tf": _deploy_time_guess(array)}
+    refs = {"k": k_ws, "T0": float(max(np.max(T_ws), 1e-3)), "Tf": _deploy_time_guess(ideal_array)}
     return refs, T_ws, ws
 
 

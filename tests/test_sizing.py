@@ -191,3 +191,13 @@ def test_paper_design_is_eq49_plus_eq50():
     k = ccl_opt.eq50_stiffness(mx.tau_max_Nm[0], 0.05, 0.025, 2.5)
     np.testing.assert_allclose(pd_.k_N_per_m, k)
     np.testing.assert_allclose(pd_.T0_N, np.abs(mx.tau_max_Nm) / (2 * np.array([0.05, 0.025])))
+
+
+def test_damped_array_uses_the_full_cable_force():
+    """With cable damping the NLP's tension change includes the damping force, as the
+    simulator does: its peak agrees with the fine re-simulation to the sampling margin."""
+    arr = ccl_opt.paper_array(2).with_ccls(damping_Ns_per_m=200.0)
+    d = size_ccl(arr, 2.5)
+    assert d.success
+    resim = d.verification.set_index("constraint").loc["max |dF| <= T0 (N)", "value"]
+    assert d.table.max_abs_dF_N[0] == pytest.approx(resim, rel=5e-3)
