@@ -133,8 +133,11 @@ class FastCall:
         for i, a in enumerate(self._outs):
             self._buf.set_res(i, memoryview(a))
 
+        self._lock = threading.Lock()  # the buffers are shared: one call at a time
+
     def __call__(self, *args) -> list[np.ndarray]:
-        for a, v in zip(self._ins, args):
-            a[...] = np.reshape(np.asarray(v, dtype=float).T, a.shape)
-        self._eval()
-        return [o.copy() for o in self._outs]
+        with self._lock:
+            for a, v in zip(self._ins, args):
+                a[...] = np.reshape(np.asarray(v, dtype=float).T, a.shape)
+            self._eval()
+            return [o.copy() for o in self._outs]

@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from .array import DEG, Array
-from .compile import compiled
+from .compile import FastCall, compiled
 from .model import ParamLayout, build_model, mass_matrix_expr, bias_expr, spring_torque_expr
 
 
@@ -46,14 +46,15 @@ class IdealFunctions:
     curve_map_cache: dict
     dtau: ca.Function
 
-    def curve_map(self, npts: int) -> ca.Function:
-        """``curve`` (compiled to C where a compiler exists) mapped over ``npts`` angles."""
+    def curve_map(self, npts: int) -> FastCall:
+        """``curve`` (compiled to C where a compiler exists) mapped over ``npts`` angles
+        with p shared, called through CasADi's buffer API (no matrix conversions)."""
         f = self.curve_map_cache.get(npts)
         if f is None:
             base = self.curve_map_cache.get("compiled")
             if base is None:
                 base = self.curve_map_cache["compiled"] = compiled(self.curve)
-            f = self.curve_map_cache[npts] = base.map(npts, "serial")
+            f = self.curve_map_cache[npts] = FastCall(base.map(f"ideal_map{npts}", "serial", npts, [1], []))
         return f
 
 
@@ -130,8 +131,7 @@ def ideal_curve_arrays(array: Array, theta1_rad: np.ndarray) -> dict[str, np.nda
     theta1_rad = np.atleast_1d(np.asarray(theta1_rad, dtype=float))
     f = build_ideal(array.n).curve_map(theta1_rad.size)
     out = f(theta1_rad[None, :], _params(array))
-    names = f.name_out()
-    return {k: np.array(v) for k, v in zip(names, out)}
+    return {k: v.T for k, v in zip(f.f.name_out(), out)}
 
 
 def ideal_sync_torques(array: Array, theta1_deg=None) -> pd.DataFrame:

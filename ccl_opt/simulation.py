@@ -141,7 +141,7 @@ def simulate(
     dt_s: float | None = None,
     scheme: str = "rk4",
     t_max_s: float = 600.0,
-    chunk_steps: int = 512,
+    chunk_steps: int = 128,
     compile_c: bool = True,
 ) -> Deployment:
     """Deploy ``array`` from its stowed angles at rest to the latch (theta_1 = 0).
