@@ -110,6 +110,22 @@ def _output_functions(n: int, compile_c: bool):
     return f
 
 
+def _refined_peak(t: np.ndarray, y: np.ndarray, k: int) -> tuple[float, float]:
+    """Peak of a sampled non-negative signal y (|dF| or |async|) at its largest node k,
+    refined between the nodes by the parabola through nodes k-1, k, k+1 (the largest
+    node alone can miss a peak by up to (w h)^2/8 of it). An end node is returned as is
+    (the latch ends the run there)."""
+    if k <= 0 or k >= len(y) - 1:
+        return float(y[k]), float(t[k])
+    y0, y1, y2 = y[k - 1], y[k], y[k + 1]
+    den = y0 - 2 * y1 + y2
+    if den >= 0:  # not a strict local maximum: keep the node
+        return float(y1), float(t[k])
+    s = 0.5 * (y0 - y2) / den  # vertex offset in steps, |s| <= 1/2 for a node maximum
+    h = 0.5 * (t[k + 1] - t[k - 1])
+    return float(y1 - 0.25 * (y0 - y2) * s), float(t[k] + s * h)
+
+
 @lru_cache(maxsize=None)
 def _mapped(f: ca.Function, width: int) -> ca.Function:
     """``f(x, p)`` mapped over ``width`` columns of x, with p shared (not repeated)."""
@@ -152,6 +168,9 @@ def simulate(
         t_max_s: give up (``latched=False``) if theta_1 has not reached 0 by then.
         chunk_steps: steps per compiled call.
         compile_c: compile to C (cached); False runs on CasADi's VM.
+
+    Peaks are refined between the nodes by a parabola through the three nodes around
+    the largest one (:func:`_refined_peak`); slack intervals are flagged at the nodes.
 
     Summary columns: ``latched``, ``t_deploy_s``, per CCL ``max_abs_dF_ccl{i}_N``,
     ``t_max_dF_ccl{i}_s``, ``theta1_at_max_dF_ccl{i}_deg``, ``max_abs_tau_ccl{i}_Nm``,
@@ -237,11 +256,13 @@ def simulate(
     for i, c in enumerate(array.ccls):
         a = np.abs(dF[i])
         k = int(np.argmax(a))
-        summ[f"max_abs_dF_ccl{i + 1}_N"] = float(a[k])
-        summ[f"t_max_dF_ccl{i + 1}_s"] = float(t[k])
+        peak_dF, t_peak = _refined_peak(t, a, k)
+        summ[f"max_abs_dF_ccl{i + 1}_N"] = peak_dF
+        summ[f"t_max_dF_ccl{i + 1}_s"] = t_peak
         summ[f"theta1_at_max_dF_ccl{i + 1}_deg"] = float(Xall[0, k] / DEG)
-        summ[f"max_abs_tau_ccl{i + 1}_Nm"] = float(np.max(np.abs(tau_ii[i])))
-        summ[f"max_abs_async_ccl{i + 1}_deg"] = float(np.max(np.abs(asyn[i])) / DEG)
+        summ[f"max_abs_tau_ccl{i + 1}_Nm"] = 2 * c.radius_a_m * peak_dF
+        aa = np.abs(asyn[i])
+        summ[f"max_abs_async_ccl{i + 1}_deg"] = _refined_peak(t, aa, int(np.argmax(aa)))[0] / DEG
         over = a > c.pretension_N
         summ[f"slack_ccl{i + 1}"] = bool(over.any())
         if over.any():

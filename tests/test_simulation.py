@@ -189,3 +189,21 @@ def test_derivatives_of_tension_history_match_finite_differences():
         fd = (np.array(g(z0 + e)) - np.array(g(z0 - e))).ravel() / (2 * h)
         scale = np.max(np.abs(fd))
         assert np.max(np.abs(J[:, j] - fd)) / scale < 1e-6, j
+
+
+def test_refined_peak_beats_node_sampling():
+    """The parabolic refinement of a sampled peak: error falls like h^4, the node max's like h^2."""
+    from ccl_opt.simulation import _refined_peak
+    errs_node, errs_ref = [], []
+    for h in (0.2, 0.1, 0.05):
+        t = np.arange(0.0, 3.0, h) + 0.37 * h  # the true peak at t = 1.5 lies between nodes
+        y = np.abs(np.cos(t - 1.5))
+        k = int(np.argmax(y))
+        peak, tp = _refined_peak(t, y, k)
+        errs_node.append(1 - y[k])
+        errs_ref.append(abs(1 - peak))
+        assert abs(tp - 1.5) < h
+    assert all(r < e for r, e in zip(errs_ref, errs_node))
+    order = math.log2(errs_ref[1] / errs_ref[2])
+    assert order > 3.5, errs_ref
+    assert _refined_peak(np.arange(3.0), np.array([0.0, 1.0, 2.0]), 2) == (2.0, 2.0)  # end node kept
