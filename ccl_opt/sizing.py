@@ -67,6 +67,64 @@ SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 NLP_STEPS_PER_FASTEST_PERIOD = 40.0
 
 
+@dataclass(frozen=True)
+class Motorization:
+    """Motorization margin at every hinge, after ECSS-E-ST-33-01C (2009) Sec. 4.7.5.3
+    (factors as transcribed in ``../shared/DOMAIN.md``), with pretension-dependent
+    pulley friction:
+
+        spring_factor * tau_spring,min,i  >=  margin_factor * (friction_factor * tau_f,i
+                                               + other_factor * other_resistive_Nm)
+                                              + 1.25 * T_D_Nm + T_L_Nm
+
+    tau_spring,min,i is the smallest spring torque at hinge i over the deployment (Eq. 28
+    is linear, so at one end: at release or at theta_i = 0). tau_f,i is the bearing
+    friction of the CCL pulleys at hinge i: each pulley carries the radial load of its
+    two strands, (T0 + dF) + (T0 - dF) = 2 T0, so tau_f,i = mu * r_bearing * sum 2 T0_j
+    over the CCLs j with a pulley at hinge i. The model (a bearing friction torque
+    proportional to the radial load) is an assumption to be replaced by measured data.
+    """
+
+    friction_coefficient: float = 0.1
+    bearing_radius_m: float = 0.004
+    friction_factor: float = 3.0  # ECSS: friction, theoretical 3 (measured 1.5)
+    other_resistive_Nm: float = 0.0  # harness, hinge friction ... before factors
+    other_factor: float = 3.0
+    spring_factor: float = 0.8  # a spring's actuation counts at most 0.8x
+    margin_factor: float = 2.0  # ECSS: 2 x the sum of factored resistive torques
+    T_D_Nm: float = 0.0  # torque for a required acceleration (factor 1.25)
+    T_L_Nm: float = 0.0  # customer output torque
+
+    def check(self) -> None:
+        for name in ("friction_coefficient", "bearing_radius_m", "friction_factor", "other_resistive_Nm",
+                     "other_factor", "spring_factor", "margin_factor", "T_D_Nm", "T_L_Nm"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"size_ccl: field 'motorization.{name}' = {v!r}; expected a finite value >= 0")
+
+    def rows(self, array: Array):
+        """(A, b, tau_min): hinge i's constraint is A[i] @ T0 + b[i] <= spring_factor*tau_min[i]."""
+        n, m = array.n, array.n - 1
+        A = np.zeros((n, m))
+        for j in range(m):  # CCL j has pulleys at hinges j and j+1
+            for i in (j, j + 1):
+                A[i, j] += self.margin_factor * self.friction_factor * self.friction_coefficient * self.bearing_radius_m * 2.0
+        b = np.full(n, self.margin_factor * self.other_factor * self.other_resistive_Nm + 1.25 * self.T_D_Nm + self.T_L_Nm)
+        tau_min = np.array([min(abs(h.stiffness_Nm_per_rad * (h.neutral_angle_rad - h.stowed_angle_rad)),
+                                abs(h.stiffness_Nm_per_rad * h.neutral_angle_rad))
+                            if np.sign(h.neutral_angle_rad - h.stowed_angle_rad) == np.sign(h.neutral_angle_rad) else 0.0
+                            for h in array.hinges])
+        return A, b, tau_min
+
+    def margins(self, array: Array) -> np.ndarray:
+        """Margin of safety per hinge, MoS = spring_factor tau_min / resistive - 1."""
+        A, b, tau_min = self.rows(array)
+        T0 = np.array([c.pretension_N for c in array.ccls])
+        resist = A @ T0 + b
+        with np.errstate(divide="ignore"):
+            return np.where(resist > 0, self.spring_factor * tau_min / resist - 1.0, np.inf)
+
+
 @dataclass
 class SizingOptions:
     """Options of :func:`size_ccl` (SI units; angles in degrees where the name says so)."""
@@ -83,6 +141,8 @@ class SizingOptions:
     #: cable EA in N; with stiffness="shared", k_i = EA/l_i (strand span = body length)
     derive_k_from_EA: bool = False
     allowable_load_N: float | None = None
+    #: optional motorization-margin constraint at every hinge (ECSS factors)
+    motorization: Motorization | None = None
     stiffness_weight: float = 1e-3
     #: the NLP's path constraints are tightened by this fraction (0.5 %) so that the design
     #: still meets the untightened limits when re-simulated at a finer step; the
@@ -118,6 +178,10 @@ class SizingOptions:
             raise ValueError(f"size_ccl: field 'discretization_margin' = {self.discretization_margin!r}; expected 0 <= value < 0.5")
         if self.derive_k_from_EA and self.stiffness != "shared":
             raise ValueError("size_ccl: field 'derive_k_from_EA' = True needs stiffness = 'shared'")
+        if self.motorization is not None:
+            if not isinstance(self.motorization, Motorization):
+                raise ValueError(f"size_ccl: field 'motorization' = {self.motorization!r}; expected a Motorization")
+            self.motorization.check()
 
 
 @dataclass
@@ -297,7 +361,7 @@ class _Problem:
         dfr = np.concatenate([1 + m * N + i * N + s0 for i in range(m)])
         return {"sync": sync, "dF": dfr}
 
-    def solver_for(self, S: np.ndarray, warm: bool = False):
+    def solver_for(self, S: np.ndarray):
         """IPOPT on the path constraints at nodes S (all CCLs). The constraint vector is
         [latch; sync (m*|S|); slack+ ; slack- ; (load+ ; load-)]."""
         opt, m = self.opt, self.m
@@ -324,6 +388,14 @@ class _Problem:
             lbg += [np.full(m * nS, -np.inf)] * 2
             ubg += [np.ones(m * nS)] * 2
             fams += ["load+", "load-"]
+        motor = None
+        if opt.motorization is not None:
+            A_, b_, tau_min = opt.motorization.rows(self.array)
+            scale = np.maximum(opt.motorization.spring_factor * tau_min, 1e-12)
+            g.append((ca.mtimes(ca.DM(A_), TT) + b_ - opt.motorization.spring_factor * tau_min) / scale)
+            lbg.append(np.full(self.n, -np.inf))
+            ubg.append(np.zeros(self.n))
+            motor = (1 + len(fams) * m * nS, self.n)
         f = ca.sum1(TT) / Tref / m
         if opt.stiffness != "fixed" and opt.stiffness_weight > 0:
             f = f + opt.stiffness_weight * ca.sum1(ca.log10(kk / R[0])) / m
@@ -341,14 +413,11 @@ class _Problem:
             # few variables: a longer quasi-Newton memory cut iterations 3x for n = 6
             "limited_memory_max_history": 30,
         }
-        if warm:
-            ipopt.update(warm_start_init_point="yes", mu_init=1e-6, warm_start_bound_push=1e-9,
-                         warm_start_mult_bound_push=1e-9, warm_start_slack_bound_push=1e-9)
         ipopt.update(opt.ipopt)
         gv = ca.vertcat(*g)
         solver = ca.nlpsol("ccl_sizing", "ipopt", {"x": z, "p": P, "f": f, "g": gv},
                            {"ipopt": ipopt, "print_time": False})
-        layout = {"S": np.asarray(S), "families": fams, "block": m * nS,
+        layout = {"S": np.asarray(S), "families": fams, "block": m * nS, "motor": motor,
                   "g_fun": ca.Function("g", [z, P], [gv]), "f_fun": ca.Function("f", [z, P], [f])}
         return solver, np.concatenate(lbg), np.concatenate(ubg), layout
 
@@ -361,18 +430,23 @@ class _Problem:
         N, m = self.N, self.m
         return {"latch": Y[0], "async": Y[1 : 1 + m * N].reshape(m, N), "dF": Y[1 + m * N :].reshape(m, N)}
 
-    def full_violations(self, z: np.ndarray) -> np.ndarray:
-        """(m, N) scaled violation of the tightened path constraints at every node."""
+    def violations_by_family(self, z: np.ndarray) -> dict[str, np.ndarray]:
+        """(m, N) scaled violation of each tightened path constraint at every node:
+        ``sync`` (|async| vs limit), ``slack`` (|dF| vs T0), ``load`` (T0 + |dF| vs allowable)."""
         opt = self.opt
         shrink = 1.0 / (1.0 + opt.discretization_margin)
         ev = self.evaluate_all(z)
         _, TT, _, _, _ = (np.array(v).ravel() for v in self.params_fun(z, self.p0, self.ref))
         lim = opt.max_async_deg * DEG * shrink
-        v = np.abs(ev["async"]) / lim - 1.0
-        v = np.maximum(v, (np.abs(ev["dF"]) - shrink * TT[:, None]) / self.ref[1])
+        out = {"sync": np.abs(ev["async"]) / lim - 1.0,
+               "slack": (np.abs(ev["dF"]) - shrink * TT[:, None]) / self.ref[1]}
         if opt.allowable_load_N is not None:
-            v = np.maximum(v, (TT[:, None] + np.abs(ev["dF"])) / (opt.allowable_load_N * shrink) - 1.0)
-        return v
+            out["load"] = (TT[:, None] + np.abs(ev["dF"])) / (opt.allowable_load_N * shrink) - 1.0
+        return out
+
+    def full_violations(self, z: np.ndarray) -> np.ndarray:
+        """(m, N) largest scaled violation of the tightened path constraints at every node."""
+        return np.maximum.reduce(list(self.violations_by_family(z).values()))
 
     def peak_nodes(self, z: np.ndarray) -> np.ndarray:
         """Nodes (1..N) of the local maxima of every |async_i| (and so of |dF_i|)."""
@@ -529,16 +603,6 @@ _LABELS = {"sync": "async angle <= limit", "slack+": "slack (|dF| <= T0), dF > 0
            "load-": "allowable load, dF < 0"}
 
 
-def _row_name(prob: _Problem, lay: dict, j: int):
-    """(label, CCL, node) of constraint row j of the subset NLP."""
-    if j == 0:
-        return ("latch theta_1(T_f) = 0", None, None)
-    fam, r = divmod(j - 1, lay["block"])
-    nS = len(lay["S"])
-    ccl, k = divmod(r, nS)
-    return (_LABELS[lay["families"][fam]], ccl + 1, int(lay["S"][k]))
-
-
 def _active_table(prob: _Problem, lay: dict, res, lbg, ubg, dt: float, tol=1e-6) -> pd.DataFrame:
     """Active constraints by name with their multipliers: per family and CCL, the node of
     the largest multiplier; then the variable bounds that hold."""
@@ -557,6 +621,13 @@ def _active_table(prob: _Problem, lay: dict, res, lbg, ubg, dt: float, tol=1e-6)
                 rows.append(dict(constraint=_LABELS[fam], ccl=c + 1, t_s=int(lay["S"][jl]) * dt,
                                  multiplier=float(ll[jl]), scaled_slack=float(slack[jl]),
                                  n_active_nodes=int(np.sum(slack <= tol))))
+    if lay.get("motor") is not None:
+        start, nh = lay["motor"]
+        for i in range(nh):
+            gg, ll = g[start + i], lam[start + i]
+            if -gg <= tol or abs(ll) > tol:
+                rows.append(dict(constraint=f"motorization margin, hinge {i + 1}", ccl=None, t_s=None,
+                                 multiplier=float(ll), scaled_slack=float(-gg), n_active_nodes=None))
     lamx = np.array(res["lam_x"]).ravel()
     zz = np.array(res["x"]).ravel()
     for j, nm in enumerate(prob.names):
@@ -576,15 +647,20 @@ def _violations(prob: _Problem, z: np.ndarray, top: int = 10) -> pd.DataFrame:
     latch = float(prob.evaluate_all(z)["latch"])
     if abs(latch) > 1e-6:
         rows.append(dict(constraint="latch theta_1(T_f) = 0", ccl=None, t_s=None, scaled_violation=abs(latch)))
-    v = prob.full_violations(z)
-    order = np.argsort(-v, axis=None)[:top]
-    for flat in order:
-        c, k = np.unravel_index(flat, v.shape)
-        if v[c, k] <= 0:
-            break
-        rows.append(dict(constraint="async angle or slack or load", ccl=int(c) + 1, t_s=(k + 1) * dt,
-                         scaled_violation=float(v[c, k])))
-    return pd.DataFrame(rows, columns=["constraint", "ccl", "t_s", "scaled_violation"])
+    label = {"sync": _LABELS["sync"], "slack": "slack (|dF| <= T0)", "load": "allowable load"}
+    for fam, v in prob.violations_by_family(z).items():
+        for c in range(v.shape[0]):  # per family and CCL: the worst node
+            k = int(np.argmax(v[c]))
+            if v[c, k] > 0:
+                rows.append(dict(constraint=label[fam], ccl=c + 1, t_s=(k + 1) * dt, scaled_violation=float(v[c, k])))
+    if prob.opt.motorization is not None:
+        arr = _sized_array(prob, z)
+        for i, mos in enumerate(prob.opt.motorization.margins(arr)):
+            if mos < 0:
+                rows.append(dict(constraint=f"motorization margin, hinge {i + 1}", ccl=None, t_s=None,
+                                 scaled_violation=float(-mos)))
+    df = pd.DataFrame(rows, columns=["constraint", "ccl", "t_s", "scaled_violation"])
+    return df.sort_values("scaled_violation", ascending=False, ignore_index=True).head(top)
 
 
 def _initial_nodes(prob: _Problem, z: np.ndarray, target: int = 200) -> np.ndarray:
@@ -602,14 +678,12 @@ def _solve_with_refinement(prob: _Problem, z: np.ndarray, stats: dict, tol: floa
     omitted constraints get zero multipliers).
     """
     S = _initial_nodes(prob, z)
-    prev = None
     while True:
-        solver, lbg, ubg, lay = prob.solver_for(S, warm=prev is not None)
+        # each subset restarts IPOPT from the last z (a multiplier warm restart with a small
+        # barrier was measured: n = 4 took 448 iterations instead of 43)
+        solver, lbg, ubg, lay = prob.solver_for(S)
         t0 = time.perf_counter()
-        kw = {}
-        if prev is not None:  # warm restart: carry the multipliers over to the larger subset
-            kw = dict(lam_x0=prev[0]["lam_x"], lam_g0=_map_multipliers(prev[0], prev[1], lay))
-        res = solver(x0=z, p=prob.Pvec(), lbx=prob.lbz, ubx=prob.ubz, lbg=lbg, ubg=ubg, **kw)
+        res = solver(x0=z, p=prob.Pvec(), lbx=prob.lbz, ubx=prob.ubz, lbg=lbg, ubg=ubg)
         stats["solve_s"] += time.perf_counter() - t0
         st = solver.stats()
         stats["iterations"] += int(st.get("iter_count", 0))
@@ -623,28 +697,14 @@ def _solve_with_refinement(prob: _Problem, z: np.ndarray, stats: dict, tol: floa
         if bad.size == 0:
             return res, z, status, lay, lbg, ubg
         S = np.unique(np.r_[S, bad, prob.peak_nodes(z)])
-        prev = (res, lay)
         stats["node_refinements"] += 1
 
 
-def _map_multipliers(res_old, lay_old: dict, lay_new: dict) -> np.ndarray:
-    """Constraint multipliers of the old subset placed at the same rows of the new one."""
-    lam_old = np.array(res_old["lam_g"]).ravel()
-    S_old, S_new = lay_old["S"], lay_new["S"]
-    pos = np.searchsorted(S_new, S_old)
-    nO, nN = len(S_old), len(S_new)
-    m = lay_new["block"] // nN
-    lam = np.zeros(1 + len(lay_new["families"]) * lay_new["block"])
-    lam[0] = lam_old[0]
-    for f in range(len(lay_new["families"])):
-        for c in range(m):
-            lam[1 + f * lay_new["block"] + c * nN + pos] = lam_old[1 + f * lay_old["block"] + c * nO : 1 + f * lay_old["block"] + (c + 1) * nO]
-    return lam
-
-
-def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, dt_s: float | None = None):
+def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, dt_s: float | None = None,
+           motorization: Motorization | None = None):
     """Re-simulate ``array`` (simulator form, latch located in the step) and return the
-    margins of every constraint: DataFrame rows (ccl, constraint, value, limit, margin, ok)."""
+    margins of every constraint: DataFrame rows (ccl, constraint, value, limit, margin, ok);
+    with ``motorization``, one row per hinge with its margin of safety (limit 0)."""
     d = simulate(array, dt_s=dt_s)
     r = d.row()
     rows = []
@@ -656,6 +716,9 @@ def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, d
         if allowable_load_N is not None:
             rows.append(dict(ccl=i + 1, constraint="T0 + max |dF| <= allowable (N)", value=c.pretension_N + f,
                              limit=allowable_load_N, margin=allowable_load_N - c.pretension_N - f))
+    if motorization is not None:
+        for i, mos in enumerate(motorization.margins(array)):
+            rows.append(dict(ccl=None, constraint=f"motorization MoS, hinge {i + 1}", value=mos, limit=0.0, margin=mos))
     v = pd.DataFrame(rows)
     v["ok"] = v["margin"] >= -1e-9 * np.maximum(1.0, v["limit"].abs())
     return v, d
@@ -721,7 +784,8 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
     ok = False
     if opt.verify:
         try:
-            verification, dep = verify(sized, opt.max_async_deg, opt.allowable_load_N, dt_s=dt / 2)
+            verification, dep = verify(sized, opt.max_async_deg, opt.allowable_load_N, dt_s=dt / 2,
+                                       motorization=opt.motorization)
             history = dep.history
             ok = bool(verification["ok"].all()) and dep.latched
         except (FloatingPointError, ValueError) as exc:  # a wild last iterate: report, don't raise

@@ -201,3 +201,26 @@ def test_damped_array_uses_the_full_cable_force():
     assert d.success
     resim = d.verification.set_index("constraint").loc["max |dF| <= T0 (N)", "value"]
     assert d.table.max_abs_dF_N[0] == pytest.approx(resim, rel=5e-3)
+
+
+def test_motorization_margin_constraint():
+    """ECSS motorization margin with pretension-dependent pulley friction: met by the
+    optimum (verified per hinge), and reported, not raised, when it cannot be met."""
+    from ccl_opt.sizing import Motorization
+
+    arr = ccl_opt.paper_array(3)
+    mot = Motorization(friction_coefficient=0.1, bearing_radius_m=0.004)
+    d = size_ccl(arr, 2.5, motorization=mot)
+    assert d.success
+    rows = d.verification[d.verification.constraint.str.startswith("motorization")]
+    assert len(rows) == 3 and (rows.margin >= 0).all()
+    # the margin by hand at hinge 2 (CCL-1 and CCL-2 pulleys): 0.8*0.081 / (2*3*0.1*0.004*2*(T0_1+T0_2)) - 1
+    T0 = d.table.T0_N.values
+    expect = 0.8 * 0.081 / (2 * 3 * 0.1 * 0.004 * 2 * (T0[0] + T0[1])) - 1
+    assert rows.margin.iloc[1] == pytest.approx(expect, rel=1e-9)
+    # a friction so high that no pretension meets both the slack and the motorization limits
+    bad = size_ccl(arr, 2.5, motorization=Motorization(friction_coefficient=0.5, bearing_radius_m=0.02))
+    assert not bad.success
+    assert bad.active.constraint.str.startswith("motorization").any() or bad.status != "Solve_Succeeded"
+    with pytest.raises(ValueError, match=r"motorization.friction_coefficient"):
+        size_ccl(arr, 2.5, motorization=Motorization(friction_coefficient=-0.1))
