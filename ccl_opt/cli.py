@@ -2,19 +2,24 @@
 
 Commands::
 
-    ccl-opt run STUDY.yaml [--out DIR] [--debug]   run a study into its results folder
+    ccl-opt run STUDY.yaml [--out DIR] [--scheduler tcp://HOST:PORT] [--workers N] [--quiet] [--debug]
     ccl-opt validate STUDY.yaml [--debug]          check a study file without running it
-    ccl-opt schema                                 print the study files' JSON schema
+    ccl-opt schema [--kind KIND]                   print the study files' JSON schema
+    ccl-opt plot RESULT_DIR [--debug]              remake a results folder's PNGs from its CSVs
 
 Exit codes:
 
 * 0 — success;
-* 1 — the study ran (its results are written) but failed its criteria;
+* 1 — the study ran (its results are written) but failed its criteria, e.g. a sizing
+  that IPOPT could not solve or whose design fails its re-simulation;
 * 2 — bad input: a study file that does not validate, a missing file, a results folder
-  that belongs to another study, bad command-line usage. One line on stderr naming the
-  field; the traceback only with ``--debug``;
+  that belongs to another study, a scheduler that cannot be reached, bad command-line
+  usage. One line on stderr naming the field; the traceback only with ``--debug``;
 * 3 — an internal error (a bug): one line, the traceback with ``--debug``;
 * 130 — interrupted (Ctrl-C); the previous results are left intact.
+
+Progress bars (tqdm, on stderr) show the cases of sweeps, Monte Carlo studies and the
+paper_sizing designs; they switch themselves off when stderr is not a terminal.
 """
 
 from __future__ import annotations
@@ -28,30 +33,92 @@ import traceback
 EXIT_OK, EXIT_CRITERIA, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 
 
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of workers >= 1, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of workers >= 1, got {v}")
+    return v
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (and exit code 2, as argparse itself)."""
+
+    def error(self, message: str):  # pragma: no cover - exercised through main()
+        self.exit(EXIT_INPUT, f"ccl-opt: error: {message} (see '{self.prog} --help')\n")
+
+
 def _parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--debug", action="store_true", help="show full tracebacks on errors")
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="ccl-opt",
         description="Design studies for the closed cable loops (CCLs) of a solar array's deployment.",
         epilog="Exit codes: 0 success, 1 study ran but failed its criteria, 2 bad input, 3 internal error.",
     )
-    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
     run = sub.add_parser("run", parents=[common], help="run a study", description="Run a study file; "
-                         "results are written atomically to its 'out' folder (default results/<name>).")
+                         "results are written atomically to its 'out' folder (default results/<name>).",
+                         epilog="Exit codes: 0 passed, 1 ran but failed its criteria, 2 bad input, 3 internal error.")
     run.add_argument("study", metavar="STUDY.yaml", help="study file")
     run.add_argument("--out", metavar="DIR", default=None, help="results folder (overrides the study's 'out')")
+    run.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
+                     help="run the cases on this Dask distributed scheduler (overrides execution.scheduler)")
+    run.add_argument("--workers", metavar="N", type=_positive_int, default=None,
+                     help="processes of the local pool (default: every core; overrides execution.workers)")
+    run.add_argument("--quiet", action="store_true", help="no progress bars even on a terminal")
     val = sub.add_parser("validate", parents=[common], help="check a study file without running it",
-                         description="Load and validate a study file; print what it would run.")
+                         description="Load and validate a study file (a sweep: every point); print what it would run.")
     val.add_argument("study", metavar="STUDY.yaml", help="study file")
-    sub.add_parser("schema", help="print the JSON schema of study files",
-                   description="Print the JSON schema of study files.")
+    sch = sub.add_parser("schema", parents=[common], help="print the JSON schema of study files",
+                         description="Print the JSON schema of study files (every kind, or one).")
+    sch.add_argument("--kind", default=None, help="only this kind's schema")
+    plot = sub.add_parser("plot", parents=[common], help="remake the PNGs of a results folder from its CSVs",
+                          description="Redraw the plots of a results folder (written by 'ccl-opt run') from its CSV "
+                          "files and study.resolved.yaml; each PNG is replaced atomically.")
+    plot.add_argument("result_dir", metavar="RESULT_DIR", help="a results folder")
     return ap
 
 
 def _fail(code: int, msg: str) -> int:
     print(f"ccl-opt: error: {msg}", file=sys.stderr)
     return code
+
+
+def _describe(study) -> str:
+    extra = ""
+    if study.kind == "sweep":
+        from .config import sweep_cases
+
+        pts = sweep_cases(study)
+        extra = f", {len(pts)} points of {study.study.kind}"
+    elif study.kind == "montecarlo":
+        extra = f", {study.samples} samples, seed {study.seed}"
+    elif study.kind == "paper_sizing":
+        extra = f", n = {study.n_values}"
+    arr = getattr(study, "array", None)
+    if arr is not None:
+        extra += f", n = {arr.n_bodies} bodies"
+    return f"study '{study.name}' (kind {study.kind}{extra}) writes to {study.out_dir}"
+
+
+def _plot(folder: str) -> int:
+    from pathlib import Path
+
+    from .config import StudyError, load_study
+    from .plots import make_plots
+    from .reports import RESOLVED_FILE, read_meta
+
+    p = Path(folder)
+    meta = read_meta(p)
+    if meta is None:
+        raise StudyError(f"RESULT_DIR = '{folder}': no readable meta.json; expected a results folder of 'ccl-opt run'")
+    study = load_study(p / RESOLVED_FILE)
+    made = make_plots(p, study)
+    print(f"{folder}: " + (f"remade {', '.join(made)}" if made else f"no plots to remake for kind {study.kind}"))
+    return EXIT_OK
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,26 +131,37 @@ def main(argv: list[str] | None = None) -> int:
     debug = getattr(args, "debug", False)
 
     from .config import StudyError, load_study, study_json_schema
+    from .parallel import ExecutionError
     from .reports import ResultsConflictError
 
     try:
         if args.command == "schema":
-            print(json.dumps(study_json_schema(), indent=2))
+            schema = study_json_schema()
+            if args.kind is not None:
+                from .config import _MODELS
+
+                if args.kind not in _MODELS:
+                    return _fail(EXIT_INPUT, f"--kind = {args.kind!r}: expected one of {', '.join(_MODELS)}")
+                schema = _MODELS[args.kind].model_json_schema()
+            print(json.dumps(schema, indent=2))
             return EXIT_OK
+        if args.command == "plot":
+            return _plot(args.result_dir)
         study = load_study(args.study)
         if args.command == "validate":
-            print(f"{args.study}: OK: study '{study.name}' (kind {study.kind}) writes to {study.out_dir}")
+            print(f"{args.study}: OK: {_describe(study)}")
             return EXIT_OK
         from .studies import execute
 
-        outcome = execute(study, args.out)
+        outcome = execute(study, args.out, scheduler=args.scheduler, workers=args.workers,
+                          progress=False if args.quiet else None)
         print(f"{study.name}: results in {outcome.path}")
         if not outcome.passed:
             for f in outcome.failures:
                 print(f"ccl-opt: criterion failed: {f}", file=sys.stderr)
             return EXIT_CRITERIA
         return EXIT_OK
-    except (StudyError, ResultsConflictError) as exc:
+    except (StudyError, ResultsConflictError, ExecutionError) as exc:
         if debug:
             traceback.print_exc()
         return _fail(EXIT_INPUT, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)

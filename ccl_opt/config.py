@@ -6,18 +6,23 @@ duplicate keys (PyYAML would silently keep the last one), validates it, and rais
 :class:`StudyError` with a one-line message that names the YAML path
 (``n_values[2]``), the value, what was expected, and the line number.
 
-Kinds so far:
+Kinds:
 
 * ``paper_table3`` (:class:`PaperTable3Study`) — the paper's Table 3 and Figure 3
   reproduced by the ideal-synchronization analysis (Eqs. 30-49).
 * ``paper_table45`` (:class:`PaperTable45Study`) — the paper's Tables 4-5: the cable
   stiffness of Eq. 50 put into the flexible model (Eq. 21), plus a stiffness-convergence
   table of the flexible maximum torques against the ideal ones.
+* ``ideal``, ``simulate``, ``size``, ``montecarlo``, ``sweep``, ``paper_sizing`` — the
+  design studies of :mod:`ccl_opt.kinds`, on an ``array`` written with units
+  (:mod:`ccl_opt.arrayspec`, :mod:`ccl_opt.units`).
 
-Adding a kind (issue 5: ``ideal``, ``simulate``, ``size``, ``sweep``, ``montecarlo``):
-subclass :class:`StudyBase` with ``kind: Literal["..."]``, add it to :data:`Study`, and
-register a runner in :mod:`ccl_opt.studies`. Quantities with units (pint) belong in
-field types shared by the kinds; :class:`StudyBase` holds what every study has.
+Adding a kind: subclass :class:`StudyBase` with ``kind: Literal["..."]``, add it to
+:data:`Study`, and register a runner in :mod:`ccl_opt.studies`.
+
+A sweep's points are expanded and validated here too (:func:`ccl_opt.kinds.expand_sweep`),
+so a value that makes no valid study is reported by ``ccl-opt validate`` with the line
+of that value.
 """
 
 from __future__ import annotations
@@ -42,53 +47,7 @@ from pydantic import (
 
 from .paper_data import ASYNC_DEG_ROWS, TABLE3_N, TABLE4_N
 
-#: Study names become folder names: letters, digits, ``_``, ``-``, ``.``.
-NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]*$"
-
-
-class StudyError(ValueError):
-    """Bad study input. The message is one line naming the field, value and expectation.
-
-    Attributes:
-        path: the YAML path of the offending item (``"n_values[2]"``), or ``""`` for the
-            file as a whole.
-        line: 1-based line number in the file, or None.
-        errors: every error found, as one-line strings (the message shows the first).
-    """
-
-    def __init__(self, message: str, path: str = "", line: int | None = None, errors: list[str] | None = None):
-        super().__init__(message)
-        self.path = path
-        self.line = line
-        self.errors = errors or [message]
-
-
-class _Strict(BaseModel):
-    """Base of every schema model: unknown keys are errors."""
-
-    model_config = ConfigDict(extra="forbid")
-
-
-class StudyBase(_Strict):
-    """Fields every study has."""
-
-    name: str = Field(
-        pattern=NAME_PATTERN,
-        max_length=100,
-        description="Study name; also the default results folder results/<name>. "
-        "Letters, digits, '_', '-', '.'.",
-    )
-    description: str = Field("", description="Free text, copied into the results.")
-    out: str | None = Field(
-        None,
-        description="Results folder. Default results/<name>. A relative path is taken "
-        "from the current working directory.",
-    )
-
-    @property
-    def out_dir(self) -> Path:
-        """The results folder: ``out`` or ``results/<name>``."""
-        return Path(self.out) if self.out else Path("results") / self.name
+from .schema_base import NAME_PATTERN, Real, StudyBase, StudyError, _not_bool, _path_str, _Strict  # noqa: F401
 
 
 #: n of Table 3 (2..6): the study compares against the paper row by row.
@@ -120,18 +79,7 @@ class PaperTable3Study(StudyBase):
         return v
 
 
-# -- paper_table45 ----------------------------------------------------------------------------
-def _not_bool(v: Any) -> Any:
-    """YAML ``true``/``false`` would otherwise pass as 1.0/0.0."""
-    if isinstance(v, bool):
-        raise ValueError(f"a number, not the boolean {v!r}")
-    return v
-
-
-#: A finite real number; a bool is refused. PyYAML reads ``1e5`` (no dot) as a string;
-#: a numeric string is accepted so that ``1e5`` works as written.
-Real = Annotated[float, BeforeValidator(_not_bool), Field(allow_inf_nan=False)]
-
+# -- paper_table45 --------------------------------------------------------------------------------
 #: n of Table 4 (3..6): the columns of Tables 4-5.
 Table4N = Annotated[StrictInt, Field(ge=min(TABLE4_N), le=max(TABLE4_N))]
 #: n of the convergence table: any n of Table 3 (2..6), whose ideal maxima are known.
@@ -274,10 +222,29 @@ class PaperTable45Study(StudyBase):
         return v
 
 
+from .kinds import (  # noqa: E402  (the design-study kinds build on the bases above)
+    DESIGN_STUDIES,
+    IdealStudy,
+    MonteCarloStudy,
+    PaperSizingStudy,
+    SimulateStudy,
+    SizeStudy,
+    SweepCaseError,
+    SweepStudy,
+    expand_sweep,
+)
+
 #: Every study kind; ``kind`` selects the member.
-Study = Annotated[Union[PaperTable3Study, PaperTable45Study], Field(discriminator="kind")]
+Study = Annotated[
+    Union[PaperTable3Study, PaperTable45Study, IdealStudy, SimulateStudy, SizeStudy, MonteCarloStudy, SweepStudy,
+          PaperSizingStudy],
+    Field(discriminator="kind"),
+]
 _ADAPTER: TypeAdapter = TypeAdapter(Study)
-STUDY_KINDS: tuple[str, ...] = ("paper_table3", "paper_table45")
+_MODELS: dict[str, type[BaseModel]] = {
+    m.model_fields["kind"].annotation.__args__[0]: m for m in (PaperTable3Study, PaperTable45Study, *DESIGN_STUDIES)
+}
+STUDY_KINDS: tuple[str, ...] = tuple(_MODELS)
 
 
 def study_json_schema() -> dict:
@@ -286,16 +253,6 @@ def study_json_schema() -> dict:
 
 
 # -- YAML with line numbers and duplicate-key detection ------------------------------------
-def _path_str(parts: tuple) -> str:
-    s = ""
-    for p in parts:
-        if isinstance(p, int):
-            s += f"[{p}]"
-        else:
-            s += ("." if s else "") + str(p)
-    return s
-
-
 def _where(source: str, line: int | None) -> str:
     return f"{source}:{line}" if line else source
 
@@ -351,20 +308,58 @@ def _compose(text: str, source: str) -> tuple[Any, dict[tuple, int]]:
     return data, lines
 
 
+def clean_loc(loc: tuple, data: Any) -> tuple:
+    """A pydantic error location as a YAML path: union tags ('<paper>', a kind name used
+    as a tag) removed, walking the data so that a real key is never taken for a tag."""
+    out: list = []
+    cur = data
+    for el in loc:
+        if isinstance(el, str) and el.startswith("<"):
+            continue
+        if isinstance(el, str) and isinstance(cur, dict) and el not in cur and cur.get("kind") == el:
+            continue
+        out.append(el)
+        if isinstance(cur, dict):
+            cur = cur.get(el)
+        elif isinstance(cur, list) and isinstance(el, int) and 0 <= el < len(cur):
+            cur = cur[el]
+        else:
+            cur = None
+    return tuple(out)
+
+
+def _lookup(data: Any, loc: tuple) -> Any:
+    cur = data
+    for el in loc:
+        if isinstance(cur, dict) and el in cur:
+            cur = cur[el]
+        elif isinstance(cur, list) and isinstance(el, int) and 0 <= el < len(cur):
+            cur = cur[el]
+        else:
+            return None
+    return cur
+
+
 def _describe(err: dict, data: Any) -> tuple[tuple, str]:
-    """(path, 'what was expected') of one pydantic error, the kind tag removed from loc."""
-    loc = tuple(err["loc"])
-    if loc and isinstance(data, dict) and loc[0] == data.get("kind") and loc[0] in STUDY_KINDS:
-        loc = loc[1:]
+    """(path, 'what was expected') of one pydantic error, the union tags removed from loc."""
+    loc = clean_loc(tuple(err["loc"]), data)
     typ = err["type"]
+    ctx = err.get("ctx") or {}
     if typ == "extra_forbidden":
         return loc, "unknown key"
     if typ == "missing":
         return loc, "required field is missing"
     if typ == "union_tag_invalid":
-        return ("kind",), f"expected one of {', '.join(repr(k) for k in STUDY_KINDS)}"
+        return loc + ("kind",), f"expected one of {ctx.get('expected_tags', '')}"
     if typ == "union_tag_not_found":
-        return ("kind",), f"required field is missing; expected one of {', '.join(repr(k) for k in STUDY_KINDS)}"
+        parent = _lookup(data, loc)
+        if not isinstance(parent, dict):
+            return loc, "expected a mapping with a 'kind'"
+        return loc + ("kind",), "required field is missing; expected one of " + (
+            ", ".join(repr(k) for k in STUDY_KINDS) if not loc else "the kinds a sweep runs: 'ideal', 'simulate', "
+            "'size', 'montecarlo'")
+    if typ == "array_form":
+        return loc, "expected " + err["msg"]
     msg = err["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
@@ -384,16 +379,14 @@ def _error_line(err: dict, data: Any, lines: dict[tuple, int], source: str) -> t
             if loc[:k] in lines:
                 line = lines[loc[:k]]
                 break
-    if err["type"] == "extra_forbidden" and isinstance(data, dict) and data.get("kind") in STUDY_KINDS:
-        model = {"paper_table3": PaperTable3Study, "paper_table45": PaperTable45Study}[data["kind"]]
-        if len(loc) == 1:
-            expect += f"; expected one of: {_known_keys(model)}"
-    if err["type"] in ("missing", "union_tag_not_found"):
+    if err["type"] == "extra_forbidden" and isinstance(data, dict) and data.get("kind") in _MODELS and len(loc) == 1:
+        expect += f"; expected one of: {_known_keys(_MODELS[data['kind']])}"
+    value = err.get("input")
+    if err["type"] == "union_tag_invalid" and isinstance(value, dict):
+        value = value.get("kind")
+    if err["type"] in ("missing", "union_tag_not_found") or isinstance(value, (dict, list)):
         text = f"{path or 'top level'}: {expect}"
     else:
-        value = err.get("input")
-        if err["type"] == "union_tag_invalid" and isinstance(value, dict):
-            value = value.get("kind")
         text = f"{path or 'top level'} = {_short(value)}: {expect}"
     return f"{_where(source, line)}: {text}", path, line
 
@@ -413,12 +406,33 @@ def validate_study(data: Any, source: str = "<study>", lines: dict[tuple, int] |
         )
     _reject_nonfinite(data, (), source, lines)
     try:
-        return _ADAPTER.validate_python(data)
+        study = _ADAPTER.validate_python(data)
     except ValidationError as exc:
         msgs = [_error_line(e, data, lines, source) for e in exc.errors()]
         first, path, line = msgs[0]
         more = f" (and {len(msgs) - 1} more error{'s' if len(msgs) > 2 else ''})" if len(msgs) > 1 else ""
         raise StudyError(first + more, path, line, [m[0] for m in msgs]) from None
+    if study.kind == "sweep":
+        sweep_cases(study, source, lines)
+    return study
+
+
+def sweep_cases(study, source: str = "<study>", lines: dict[tuple, int] | None = None) -> list[dict]:
+    """The expanded, validated points of a sweep study (see
+    :func:`ccl_opt.kinds.expand_sweep`); a bad point raises StudyError naming the value."""
+    lines = lines or {}
+    try:
+        return expand_sweep(study)
+    except SweepCaseError as exc:
+        loc = exc.loc
+        path = _path_str(loc)
+        line = lines.get(loc)
+        for k in range(len(loc) - 1, -1, -1):
+            if line is not None:
+                break
+            line = lines.get(loc[:k])
+        shown = f" = {_short(exc.value)}" if exc.value is not None and not isinstance(exc.value, (dict, list)) else ""
+        raise StudyError(f"{_where(source, line)}: {path}{shown}: {exc}", path, line) from None
 
 
 def _reject_nonfinite(data: Any, path: tuple, source: str, lines: dict[tuple, int]) -> None:
@@ -454,7 +468,9 @@ def load_study(path: str | Path):
 
 
 def resolved_dict(study) -> dict:
-    """The study with every default filled in and ``out`` resolved, for study.resolved.yaml."""
+    """The study with every default filled in and ``out`` resolved, for study.resolved.yaml:
+    every quantity written with its unit (it loads back as the same study)."""
     d = study.model_dump(mode="json")
     d["out"] = str(study.out_dir)
-    return d
+    first = [k for k in ("name", "kind", "description", "out") if k in d]
+    return {**{k: d[k] for k in first}, **{k: v for k, v in d.items() if k not in first}}

@@ -24,15 +24,18 @@ CSV files carry units in their column names (STYLE.md) and are written with
 from __future__ import annotations
 
 import datetime as _dt
+import importlib.metadata
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
 from contextlib import contextmanager
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -79,8 +82,44 @@ def git_revision(where: Path | None = None) -> tuple[str | None, bool | None]:
         return None, None
 
 
-def versions() -> dict[str, str | None]:
-    """Versions of the software a result depends on."""
+_IPOPT_PROBE = r"""
+import casadi as ca
+x = ca.SX.sym("x")
+s = ca.nlpsol("s", "ipopt", {"x": x, "f": (x - 1) ** 2}, {"ipopt": {"print_level": 5, "max_iter": 1}, "print_time": False})
+s(x0=0)
+"""
+
+
+@lru_cache(maxsize=1)
+def ipopt_version() -> dict[str, str | None]:
+    """IPOPT's version and how it was obtained.
+
+    CasADi has no call that returns the version of the IPOPT it bundles. The bundled
+    IPOPT prints it in its banner ("This is Ipopt version 3.14.19, running with linear
+    solver MUMPS 5.x"), which casadi lets through unless the option ``sb`` is set: a
+    one-variable NLP is solved in a subprocess and the banner read from its stdout.
+    Where that fails, the version is read from the file name of the IPOPT library in
+    casadi's folder (``libipopt.so.3.14.19``).
+    """
+    import casadi
+
+    try:
+        out = subprocess.run([sys.executable, "-c", _IPOPT_PROBE], capture_output=True, text=True, timeout=60).stdout
+        m = re.search(r"Ipopt version ([0-9][0-9.]*[0-9])(?:, running with linear solver (\S+ [0-9.]*[0-9]))?", out)
+        if m:
+            return {"version": m.group(1), "linear_solver": m.group(2),
+                    "source": "banner of casadi's bundled IPOPT (a one-variable NLP solved in a subprocess)"}
+    except (OSError, subprocess.SubprocessError):
+        pass
+    folder = Path(casadi.__file__).resolve().parent
+    vs = sorted(re.findall(r"libipopt\.(?:so|dylib)\.(\d+\.\d+\.\d+)", " ".join(p.name for p in folder.iterdir())))
+    if vs:
+        return {"version": vs[-1], "linear_solver": None, "source": f"file name of the IPOPT library in {folder}"}
+    return {"version": None, "linear_solver": None, "source": "not found (no banner, no versioned library file)"}
+
+
+def versions() -> dict[str, Any]:
+    """Versions of the software a result depends on (IPOPT: see :func:`ipopt_version`)."""
     import casadi
     import numpy
 
@@ -88,13 +127,22 @@ def versions() -> dict[str, str | None]:
         from . import __version__ as ccl_version
     except ImportError:  # pragma: no cover - partial package
         ccl_version = None
-    return {
+    out: dict[str, Any] = {
         "ccl_opt": ccl_version,
         "casadi": getattr(casadi, "__version__", None),
+        "ipopt": ipopt_version()["version"],
         "numpy": numpy.__version__,
         "pandas": pd.__version__,
         "python": platform.python_version(),
     }
+    for mod in ("scipy", "pydantic", "pint", "matplotlib", "dask", "distributed"):
+        try:
+            out[mod] = importlib.metadata.version(mod)
+        except importlib.metadata.PackageNotFoundError:
+            out[mod] = None
+    out["ipopt_version_source"] = ipopt_version()["source"]
+    out["ipopt_linear_solver"] = ipopt_version()["linear_solver"]
+    return out
 
 
 def read_meta(folder: Path) -> dict | None:
@@ -137,6 +185,8 @@ class ResultsFolder:
         self.target = target
         #: Extra entries for meta.json (a runner's summary, criteria, notes).
         self.meta: dict[str, Any] = {}
+        #: Run options from the caller (scheduler, workers, progress), not part of the study.
+        self.options: dict[str, Any] = {}
 
     def path(self, name: str) -> Path:
         """Path of a file inside the temporary folder (sub-folders are created)."""

@@ -10,6 +10,8 @@ Kinds:
 * ``paper_table3`` (:func:`run_paper_table3`) — the paper's Table 3 and Figure 3.
 * ``paper_table45`` (:func:`run_paper_table45`) — the paper's Tables 4-5 (Eq. 50's
   stiffness in the flexible model) and the stiffness-convergence table.
+* ``ideal``, ``simulate``, ``size``, ``montecarlo``, ``sweep``, ``paper_sizing`` — in
+  :mod:`ccl_opt.runners` (imported at the end of this module, which registers them).
 
 A new kind registers its runner with ``@register("kind")``.
 """
@@ -78,9 +80,13 @@ def _as_study(study):
     return study
 
 
-def execute(study, out: str | Path | None = None) -> RunOutcome:
+def execute(study, out: str | Path | None = None, *, scheduler: Any = None, workers: int | None = None,
+            progress: bool | None = None) -> RunOutcome:
     """Run a study (a model from :func:`ccl_opt.config.load_study`, or a path to a study
-    file) into ``out`` (default: the study's ``out``, i.e. ``results/<name>``)."""
+    file) into ``out`` (default: the study's ``out``, i.e. ``results/<name>``).
+
+    ``scheduler`` (a Dask scheduler address or Client) and ``workers`` (local pool size)
+    override the study's ``execution``; ``progress`` shows bars (None: on a terminal)."""
     study = _as_study(study)
     runner = RUNNERS.get(study.kind)
     if runner is None:
@@ -89,8 +95,12 @@ def execute(study, out: str | Path | None = None) -> RunOutcome:
     resolved = resolved_dict(study)
     resolved["out"] = str(target)
     with results_folder(target, study.name, study.kind, resolved) as rf:
+        rf.options = {"scheduler": scheduler, "workers": workers, "progress": progress}
         failures = list(runner(study, rf))
         rf.meta["criteria"] = {"passed": not failures, "failures": failures}
+        if scheduler is not None or workers is not None:
+            rf.meta["command_line_execution"] = {"scheduler": str(scheduler) if scheduler is not None else None,
+                                                 "workers": workers}
     return RunOutcome(target, not failures, tuple(failures), dict(rf.meta.get("summary", {})))
 
 
@@ -1166,3 +1176,6 @@ def run_paper_table45(study, rf: ResultsFolder) -> list[str]:
     rf.meta["damping_formula"] = DAMPING_FORMULA
     rf.meta["error_definition"] = "rel_error_pct = 100*(flexible max|tau_ii| - |ideal max tau_ii|)/|ideal max tau_ii| (exact ideal)"
     return failures
+
+
+from . import runners as _runners  # noqa: E402,F401  (registers the design-study kinds)

@@ -1,0 +1,483 @@
+"""The design-study kinds of a study file (issue 5): ``ideal``, ``simulate``, ``size``,
+``montecarlo``, ``sweep`` and ``paper_sizing``.
+
+Each kind has a *case* model (what one computation needs: ``kind``, the ``array`` and
+the kind's settings) and a *study* model (the case plus ``name``, ``description``,
+``out`` and, where there are many cases, ``execution``). A sweep's inner ``study`` is a
+case model: any of ``ideal``, ``simulate``, ``size`` or ``montecarlo``.
+
+Units: every dimensional field takes a string with its unit (``"2.5 deg"``, ``"2 ms"``,
+``"500 N"``; see :mod:`ccl_opt.units`); dimensionless fields (fractions, counts, scale
+factors, seeds) take plain numbers; fractions also take percent (``"3 %"``).
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+from typing import Annotated, Any, Literal, Optional, Union
+
+from pydantic import Field, PrivateAttr, StrictBool, StrictInt, StrictStr, model_validator
+
+from .arrayspec import ArraySpec
+from .schema_base import PositiveInt, Real, StudyBase, _Strict
+from .units import fraction, quantity
+
+Time = quantity("time", "positive")
+AngleLimit = quantity("angle", "positive")
+Load = quantity("force", "positive")
+ForceNN = quantity("force", "nonnegative")
+StiffnessQ = quantity("stiffness", "positive")
+LengthQ = quantity("length", "positive")
+
+#: Most cases a sweep may expand to, and most samples of a Monte Carlo study.
+MAX_SWEEP_CASES = 10_000
+MAX_SAMPLES = 100_000
+
+
+class Execution(_Strict):
+    """Where the cases of a study run. Results do not depend on it: same cases, same
+    seeds, same rows in the same order."""
+
+    scheduler: Optional[StrictStr] = Field(
+        None, pattern=r"^[a-z][a-z0-9+]*://\S+$",
+        description="Address of a Dask distributed scheduler, e.g. 'tcp://10.0.0.5:8786'; the cases run on its "
+        "workers. Default (null): a local process pool. The command line's --scheduler overrides it.")
+    workers: Optional[Annotated[StrictInt, Field(ge=1, le=1024)]] = Field(
+        None, description="Processes of the local pool (1..1024). Default (null): every core of this machine. "
+        "1 runs the cases in the ccl-opt process itself. The command line's --workers overrides it.")
+    chunk_size: Optional[Annotated[StrictInt, Field(ge=1, le=100_000)]] = Field(
+        None, description="Cases per task sent to a worker. Default (null): about 8 tasks per worker.")
+
+
+class _Sim(_Strict):
+    """Settings of the flexible simulation (ccl_opt.simulate)."""
+
+    dt: Optional[Annotated[Time, Field(ge=1e-5, le=0.01)]] = Field(
+        None, description="Fixed step (e.g. '1 ms'), 10 us..10 ms. Default (null): 1/60 of the period of the fastest "
+        "linearized mode, at most 2 ms.")
+    scheme: Literal["rk4", "rk6", "gl4"] = Field("rk4", description="Integration scheme.")
+    t_max: Annotated[Time, Field(le=3600.0)] = Field(600.0, validate_default=False, description=(
+        "Give up after this time of deployment without latching (e.g. '600 s'), at most 1 h. Default 600 s."))
+
+
+class _Limits(_Strict):
+    max_async: AngleLimit = Field(2.5 * math.pi / 180, validate_default=False, description=(
+        "Limit of every CCL's asynchronous angle (e.g. '2.5 deg'). Default 2.5 deg."))
+    allowable_load: Optional[Load] = Field(None, description=(
+        "Allowable cable load, breaking load over the safety factor (e.g. '500 N'): T0 + max |dF| must stay below it. "
+        "Default (null): not checked."))
+
+
+HistoryRows = Optional[Annotated[StrictInt, Field(ge=0, le=10_000_000)]]
+
+
+class IdealCase(_Strict):
+    """The ideal-synchronization analysis (Eqs. 30-50): every CCL's synchronous torque over
+    the deployment, its maximum (exact and cubic), and Eq. 50's stiffness for ``max_async``."""
+
+    kind: Literal["ideal"]
+    array: ArraySpec = Field(description="The array (see 'array').")
+    theta1_points: Annotated[StrictInt, Field(ge=11, le=100_001)] = Field(
+        901, description="Points of the curves, theta_1(0) to 0 (11..100001).")
+    max_async: AngleLimit = Field(2.5 * math.pi / 180, validate_default=False, description=(
+        "Design asynchronous angle of the Eq. 50 stiffness column (e.g. '2.5 deg'). Default 2.5 deg."))
+
+    @model_validator(mode="after")
+    def _conservative(self):
+        m = self.array.n_bodies - 1
+        arr = self.array._array([1.0] * m, [0.0] * m)
+        if any(h.damping_Nms_per_rad for h in arr.hinges) or arr.rhda.damping_Nms_per_rad:
+            raise ValueError("the ideal analysis is conservative (Eq. 39): expected no hinge or RHDA damping in 'array'")
+        return self
+
+
+class SimulateCase(_Sim, _Limits):
+    """One flexible deployment from release to latch (Eq. 21 with Eqs. 26-29)."""
+
+    kind: Literal["simulate"]
+    array: ArraySpec = Field(description="The array (see 'array').")
+    criteria: list[Literal["latch", "async", "slack", "load"]] = Field(
+        default_factory=lambda: ["latch"], description=(
+            "What makes the study fail (exit code 1): 'latch' (theta_1 does not reach 0 within t_max), 'async' "
+            "(a |async_i| above max_async), 'slack' (a |dF_i| above T0_i), 'load' (T0 + |dF| above allowable_load). "
+            "Every margin is reported either way. Default [latch]."))
+    history_rows: HistoryRows = Field(2000, description=(
+        "At most this many rows per history CSV (every k-th node and the latch); 0: no history files; null: every node."))
+
+    @model_validator(mode="after")
+    def _load_limit(self):
+        if "load" in self.criteria and self.allowable_load is None:
+            raise ValueError("criteria has 'load' but allowable_load is not given")
+        return self
+
+
+Mode = Literal["free", "shared", "fixed"]
+
+
+class _Sizing(_Limits):
+    """Options of ccl_opt.size_ccl (the sizing NLP)."""
+
+    stiffness: Mode = Field("free", description="Cable stiffness k_i: 'free' per CCL, 'shared' (one cable for all "
+                            "CCLs, as the paper), 'fixed' (the array's).")
+    pretension: Mode = Field("free", description="Pretension T0_i: free, shared or fixed.")
+    pulley: Mode = Field("free", description="Pulley scale s_i (both pulleys of a CCL, ratio kept): free, shared or fixed.")
+    stiffness_bounds: tuple[StiffnessQ, StiffnessQ] = Field(
+        (1e3, 1e7), description="Catalogue range of k, [lower, upper] (e.g. ['1e3 N/m', '1e7 N/m']).")
+    pretension_bounds: tuple[ForceNN, ForceNN] = Field((0.0, 1e5), description="Range of T0, [lower, upper] (e.g. ['0 N', '1e5 N']).")
+    pulley_scale_bounds: tuple[Annotated[Real, Field(gt=0, le=100)], Annotated[Real, Field(gt=0, le=100)]] = Field(
+        (0.5, 2.0), description="Range of the pulley scale, [lower, upper], plain numbers.")
+    max_radius: Optional[LengthQ] = Field(None, description="Largest pulley radius that fits a hinge (e.g. '60 mm'). "
+                                          "Default (null): no limit beyond pulley_scale_bounds.")
+    derive_k_from_EA: StrictBool = Field(False, description="With stiffness 'shared': k_i = EA/l_i, one cable EA, "
+                                         "each CCL's span its body length.")
+    stiffness_weight: Annotated[Real, Field(ge=0, le=1)] = Field(1e-3, description="Weight of the secondary objective "
+                                                                 "(least stiffness), 0..1.")
+    discretization_margin: fraction(0.5) = Field(0.005, description="Tightening of the NLP's path constraints "
+                                                 "(fraction, e.g. 0.005 or '0.5 %').")
+    n_steps: Optional[Annotated[StrictInt, Field(ge=10, le=1_000_000)]] = Field(
+        None, description="NLP grid steps. Default (null): from the fastest mode, refined as needed.")
+    warm_start: Literal["paper", "cold"] = Field("paper", description="Start IPOPT from the paper's design or cold.")
+    max_refinements: Annotated[StrictInt, Field(ge=0, le=10)] = Field(3, description="Grid refinements, 0..10.")
+    verify: StrictBool = Field(True, description="Re-simulate the optimum at a finer step and report its margins.")
+    ipopt: dict[StrictStr, Union[StrictInt, float, StrictStr]] = Field(
+        default_factory=dict, description="Extra IPOPT options, passed as they are (e.g. {max_iter: 500}).")
+
+    @model_validator(mode="after")
+    def _bounds(self):
+        for name in ("stiffness_bounds", "pretension_bounds", "pulley_scale_bounds"):
+            lo, hi = getattr(self, name)
+            if not lo < hi:
+                raise ValueError(f"{name}: expected lower < upper, got {lo!r} >= {hi!r} (SI)")
+        if self.derive_k_from_EA and self.stiffness != "shared":
+            raise ValueError("derive_k_from_EA: true needs stiffness: shared")
+        return self
+
+    def sizing_options(self) -> dict:
+        """Keyword arguments of ccl_opt.size_ccl (SI)."""
+        return dict(
+            stiffness=self.stiffness, pretension=self.pretension, pulley=self.pulley,
+            stiffness_bounds_N_per_m=tuple(self.stiffness_bounds), pretension_bounds_N=tuple(self.pretension_bounds),
+            pulley_scale_bounds=tuple(self.pulley_scale_bounds), max_radius_m=self.max_radius,
+            derive_k_from_EA=self.derive_k_from_EA, allowable_load_N=self.allowable_load,
+            stiffness_weight=self.stiffness_weight, discretization_margin=self.discretization_margin,
+            n_steps=self.n_steps, warm_start=self.warm_start, max_refinements=self.max_refinements,
+            verify=self.verify, ipopt=dict(self.ipopt),
+        )
+
+
+class SizeCase(_Sizing):
+    """The sizing NLP (ccl_opt.size_ccl): minimum total pretension under the
+    asynchronous-angle and slack constraints over the flexible deployment, verified by
+    re-simulation. Fails (exit 1) when IPOPT fails or the verification does not pass."""
+
+    kind: Literal["size"]
+    array: ArraySpec = Field(description="The array (see 'array'); its cable values are the 'fixed' ones and the "
+                             "reference of the warm start.")
+    history_rows: HistoryRows = Field(2000, description="Rows of the verification history CSV (see simulate).")
+
+
+class Tolerances(_Strict):
+    """Relative tolerances, one independent factor per item (body, hinge, CCL). With
+    ``distribution: normal`` a tolerance is one standard deviation; with ``uniform`` the
+    half-width. Plain fractions (0.03) or percent ('3 %'); 0 (the default) holds the item
+    at its nominal value."""
+
+    mass: fraction(0.5) = Field(0.0, description="Mass of each body.")
+    inertia: fraction(0.5) = Field(0.0, description="Moment of inertia of each body.")
+    spring: fraction(0.5) = Field(0.0, description="Each hinge spring: its rate and its residual torque scale together.")
+    cable_stiffness: fraction(0.5) = Field(0.0, description="Cable stiffness of each CCL.")
+    pretension: fraction(0.5) = Field(0.0, description="Pretension of each CCL.")
+
+
+class MonteCarloCase(_Sim, _Limits):
+    """Monte Carlo over manufacturing tolerances: the nominal design (``array``, its cable
+    resolved once) with every body, hinge and CCL perturbed independently, deployed by
+    the flexible simulation. Gives the distributions of the max tension, the max
+    asynchronous angle and the deployment time, and the probabilities that a strand goes
+    slack, the async limit is broken, the load limit is broken, or the array does not latch."""
+
+    kind: Literal["montecarlo"]
+    array: ArraySpec = Field(description="The nominal array (see 'array').")
+    samples: Annotated[StrictInt, Field(ge=1, le=MAX_SAMPLES)] = Field(1000, description=f"Number of samples (1..{MAX_SAMPLES}).")
+    seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(0, description="Seed of numpy's default_rng; sample i "
+                                                                  "is the same for any 'samples' > i.")
+    distribution: Literal["normal", "uniform"] = Field("normal", description="Distribution of every factor.")
+    truncate_sigma: Annotated[Real, Field(gt=0, le=10)] = Field(3.0, description="Normal factors are truncated at this "
+                                                                "many standard deviations (plain number, default 3).")
+    tolerances: Tolerances = Field(default_factory=Tolerances, description="Relative tolerances.")
+    max_failure_probability: Optional[fraction(1.0)] = Field(
+        None, description="The study fails (exit 1) when the estimated probability of any failure (slack, async, "
+        "load, no latch) exceeds this (e.g. '1 %'). Default (null): reported only.")
+    history_rows: HistoryRows = Field(2000, description="Rows of the nominal and worst-case history CSVs.")
+
+    @model_validator(mode="after")
+    def _positive_factors(self):
+        reach = self.truncate_sigma if self.distribution == "normal" else 1.0
+        for name in Tolerances.model_fields:
+            tol = getattr(self.tolerances, name)
+            if tol * reach >= 1.0:
+                raise ValueError(f"tolerances.{name} = {tol!r} with {self.distribution} factors reaching "
+                                 f"{reach:g} x tolerance would allow a factor <= 0; expected tolerance * reach < 1")
+        return self
+
+
+#: What a sweep may run at each point.
+CaseStudy = Annotated[Union[IdealCase, SimulateCase, SizeCase, MonteCarloCase], Field(discriminator="kind")]
+CASE_KINDS = ("ideal", "simulate", "size", "montecarlo")
+
+
+class RangeSpec(_Strict):
+    """Evenly spaced sweep values from ``start`` to ``stop`` (both included)."""
+
+    start: Union[Real, StrictStr] = Field(description="First value: a plain number or a quantity with its unit.")
+    stop: Union[Real, StrictStr] = Field(description="Last value, same kind and unit system as start.")
+    num: Annotated[StrictInt, Field(ge=2, le=MAX_SWEEP_CASES)] = Field(description="Number of values (>= 2).")
+    spacing: Literal["linear", "log"] = Field("linear", description="'linear' or 'log' (geometric).")
+
+    def values(self) -> list:
+        from .units import registry
+
+        if isinstance(self.start, str) != isinstance(self.stop, str):
+            raise ValueError("start and stop must both be plain numbers or both quantities with units")
+        if isinstance(self.start, str):
+            u = registry()
+            try:
+                a, b = u.Quantity(self.start), u.Quantity(self.stop)
+                b = b.to(a.units)
+            except Exception:
+                raise ValueError(f"start = {self.start!r} and stop = {self.stop!r}: expected two quantities of one kind") from None
+            unit, a, b = a.units, float(a.magnitude), float(b.magnitude)
+        else:
+            unit, a, b = None, float(self.start), float(self.stop)
+        if self.spacing == "log":
+            if not (a > 0 and b > 0):
+                raise ValueError("log spacing needs start and stop > 0")
+            vals = [a * (b / a) ** (j / (self.num - 1)) for j in range(self.num)]
+        else:
+            vals = [a + (b - a) * j / (self.num - 1) for j in range(self.num)]
+        vals = [float(f"{v:.12g}") for v in vals]
+        return [f"{v!r} {unit:~}" for v in vals] if unit is not None else vals
+
+
+class Axis(_Strict):
+    """One sweep axis: a parameter path into the inner study and its values."""
+
+    path: StrictStr = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*(\.[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*)*$",
+                            description="Dotted path into 'study', list items by index: e.g. 'array.cable.stiffness', "
+                            "'array.pulley_scale', 'array.overrides[0].length', 'tolerances.mass'.")
+    values: Union[Annotated[list[Any], Field(min_length=1, max_length=MAX_SWEEP_CASES)], RangeSpec] = Field(
+        description="The values, written as the field takes them (e.g. ['1e4 N/m', '3e4 N/m']), or a range "
+        "{start, stop, num, spacing}.")
+    label: Optional[StrictStr] = Field(None, max_length=60, description="Axis label of the plots (default: the path).")
+
+    def value_list(self) -> list:
+        return self.values.values() if isinstance(self.values, RangeSpec) else list(self.values)
+
+
+class SweepCase(_Strict):
+    kind: Literal["sweep"]
+    study: CaseStudy = Field(description="The study run at every point: kind ideal, simulate, size or montecarlo, "
+                             "with its fields (no name or out).")
+    axes: list[Axis] = Field(min_length=1, max_length=6, description="The axes (1..6).")
+    mode: Literal["grid", "zip"] = Field("grid", description="'grid': every combination (the first axis varies "
+                                         "slowest); 'zip': the i-th values of every axis together (equal lengths).")
+    metrics: Optional[list[StrictStr]] = Field(None, max_length=12, description="summary.csv columns drawn in the sweep "
+                                               "maps. Default: the kind's main results.")
+
+    _raw_study: Any = PrivateAttr(None)
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _keep_raw(cls, data, handler):
+        m = handler(data)
+        if isinstance(data, dict) and isinstance(data.get("study"), dict):
+            m._raw_study = copy.deepcopy(data["study"])
+        return m
+
+    @model_validator(mode="after")
+    def _shape(self):
+        seen = set()
+        for i, a in enumerate(self.axes):
+            if a.path in seen:
+                raise ValueError(f"axes[{i}].path = {a.path!r} is swept twice; expected each path once")
+            seen.add(a.path)
+            if a.path in ("kind",) or a.path.split(".")[0].split("[")[0] not in type(self.study).model_fields:
+                raise ValueError(f"axes[{i}].path = {a.path!r}: expected a path into the {self.study.kind!r} study, "
+                                 f"starting with one of: {', '.join(k for k in type(self.study).model_fields if k != 'kind')}")
+        sizes = [len(a.value_list()) for a in self.axes]
+        if self.mode == "zip" and len(set(sizes)) > 1:
+            raise ValueError(f"mode 'zip' needs axes of equal length; they have {sizes} values")
+        total = math.prod(sizes) if self.mode == "grid" else sizes[0]
+        if total > MAX_SWEEP_CASES:
+            raise ValueError(f"{total} cases; expected at most {MAX_SWEEP_CASES}")
+        return self
+
+    def points(self) -> list[tuple]:
+        """Index tuples (one per axis) of every case, in run order."""
+        sizes = [len(a.value_list()) for a in self.axes]
+        if self.mode == "zip":
+            return [tuple([j] * len(sizes)) for j in range(sizes[0])]
+        return list(itertools.product(*[range(s) for s in sizes]))
+
+    def base_study_dict(self) -> dict:
+        """The inner study as written (or dumped, when built in Python)."""
+        if self._raw_study is not None:
+            return copy.deepcopy(self._raw_study)
+        return self.study.model_dump(mode="json")
+
+
+class PaperSizingCase(_Sizing):
+    """The paper's sizing method against the NLP (issue 4 section 3), for the paper's array:
+    per n, the paper's design (Eq. 50 k sized on CCL-1 for all CCLs, T0_i = the ideal max
+    |dF_i|) re-simulated, next to ccl_opt.size_ccl's design with its verification."""
+
+    kind: Literal["paper_sizing"]
+    n_values: list[Annotated[StrictInt, Field(ge=2, le=8)]] = Field(
+        default_factory=lambda: [3, 4, 5, 6], min_length=1, description="Numbers of bodies n (2..8), each once.")
+    history_rows: HistoryRows = Field(2000, description="Rows of each verification history CSV.")
+
+    @model_validator(mode="after")
+    def _unique(self):
+        if len(set(self.n_values)) != len(self.n_values):
+            raise ValueError(f"n_values = {self.n_values}: each n at most once")
+        return self
+
+
+def _execution():
+    return Field(default_factory=Execution, description="Where the cases run (local pool or Dask).")
+
+
+class IdealStudy(StudyBase, IdealCase):
+    """A study of kind 'ideal'."""
+
+
+class SimulateStudy(StudyBase, SimulateCase):
+    """A study of kind 'simulate'."""
+
+
+class SizeStudy(StudyBase, SizeCase):
+    """A study of kind 'size'."""
+
+
+class MonteCarloStudy(StudyBase, MonteCarloCase):
+    """A study of kind 'montecarlo'."""
+
+    execution: Execution = _execution()
+
+
+class SweepStudy(StudyBase, SweepCase):
+    """A study of kind 'sweep'."""
+
+    execution: Execution = _execution()
+
+
+class PaperSizingStudy(StudyBase, PaperSizingCase):
+    """A study of kind 'paper_sizing'."""
+
+    execution: Execution = _execution()
+
+
+DESIGN_STUDIES = (IdealStudy, SimulateStudy, SizeStudy, MonteCarloStudy, SweepStudy, PaperSizingStudy)
+
+
+# -- sweep expansion ---------------------------------------------------------------------------
+class SweepCaseError(ValueError):
+    """A sweep point that does not make a valid study.
+
+    Attributes:
+        loc: YAML path of the offending item, relative to the sweep study
+            (``("axes", 0, "values", 2)`` or ``("study", "array", ...)``).
+        value: the offending value.
+    """
+
+    def __init__(self, message: str, loc: tuple, value: Any = None):
+        super().__init__(message)
+        self.loc = loc
+        self.value = value
+
+
+def _tokens(path: str) -> list:
+    out: list = []
+    for part in path.split("."):
+        name, *idx = part.replace("]", "").split("[")
+        out.append(name)
+        out.extend(int(i) for i in idx)
+    return out
+
+
+def set_path(data: dict, path: str, value: Any) -> None:
+    """Set ``value`` at the dotted ``path`` of ``data`` (nested dicts/lists), creating
+    missing (or null) mappings on the way. Raises KeyError/IndexError with a message."""
+    toks = _tokens(path)
+    cur: Any = data
+    for j, t in enumerate(toks):
+        last = j == len(toks) - 1
+        if isinstance(t, int):
+            if not isinstance(cur, list):
+                raise KeyError(f"{path!r}: item [{t}] of something that is not a list")
+            if not -len(cur) <= t < len(cur):
+                raise IndexError(f"{path!r}: item [{t}] of a list of {len(cur)}")
+            if last:
+                cur[t] = value
+            else:
+                if cur[t] is None:
+                    cur[t] = {}
+                cur = cur[t]
+        else:
+            if not isinstance(cur, dict):
+                raise KeyError(f"{path!r}: key {t!r} of something that is not a mapping")
+            if last:
+                cur[t] = value
+            else:
+                if cur.get(t) is None:
+                    cur[t] = [] if isinstance(toks[j + 1], int) else {}
+                cur = cur[t]
+
+
+def get_path(obj: Any, path: str) -> Any:
+    """The value at ``path`` of a validated model (attributes and list items)."""
+    cur = obj
+    for t in _tokens(path):
+        cur = cur[t] if isinstance(t, int) else getattr(cur, t)
+    return cur
+
+
+def expand_sweep(sweep: SweepCase) -> list[dict]:
+    """The sweep's cases in run order: dicts with ``index`` (one value index per axis),
+    ``values`` (as written) and ``study`` (the validated case model). Raises
+    :class:`SweepCaseError` naming the axis value (or the inner study field) that fails."""
+    from pydantic import TypeAdapter, ValidationError
+
+    adapter = TypeAdapter(CaseStudy)
+    base = sweep.base_study_dict()
+    values = [a.value_list() for a in sweep.axes]
+    cases = []
+    for idx in sweep.points():
+        d = copy.deepcopy(base)
+        vals = [values[k][j] for k, j in enumerate(idx)]
+        for k, (a, v) in enumerate(zip(sweep.axes, vals)):
+            try:
+                set_path(d, a.path, copy.deepcopy(v))
+            except (KeyError, IndexError) as exc:
+                raise SweepCaseError(f"expected a path into the inner study: {exc.args[0]}", ("axes", k, "path"), a.path) from None
+        try:
+            case = adapter.validate_python(d)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            loc = tuple(x for x in err["loc"] if not (isinstance(x, str) and (x.startswith("<") or x in CASE_KINDS)))
+            msg = err["msg"]
+            msg = msg[len("Value error, "):] if msg.startswith("Value error, ") else msg
+            for k, a in enumerate(sweep.axes):
+                at = tuple(_tokens(a.path))
+                if loc[: len(at)] == at or (loc == at[: len(loc)] and loc):
+                    where = loc[len(at):]
+                    extra = f" (at {'.'.join(map(str, where))})" if where else ""
+                    raise SweepCaseError(f"expected: {msg[0].lower() + msg[1:]}{extra}",
+                                         ("axes", k, "values", idx[k]), vals[k]) from None
+            raise SweepCaseError(
+                f"with {', '.join(f'{a.path} = {v!r}' for a, v in zip(sweep.axes, vals))}: expected: "
+                f"{msg[0].lower() + msg[1:]}", ("study",) + loc, err.get("input")) from None
+        cases.append({"index": idx, "values": vals, "study": case})
+    return cases

@@ -1,0 +1,398 @@
+"""PNG plots of the design studies, drawn from the CSV files of a results folder.
+
+Each study kind has a ``plot_<kind>(folder, study)`` that reads the folder's CSVs and
+writes its PNGs; the runner calls it on the temporary folder before the atomic rename,
+and ``ccl-opt plot RESULT_DIR`` calls it again on a finished folder (the figures are a
+function of the CSVs, so they can be remade, restyled, without rerunning). PNGs are
+written atomically (a temporary file renamed over the old one).
+
+Figures: the ideal synchronous torque per CCL (as the paper's Figure 3); dF_i and
+async_i histories with the pretension and the limit; Monte Carlo histograms; sweep
+maps (a heat map per metric for two axes, lines for one); the paper's sizing against
+the NLP's.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+DPI = 110
+
+
+def _figure(**kw):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(layout="constrained", **kw)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save(fig, path: Path) -> Path:
+    """Write ``fig`` to ``path`` as PNG, atomically."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=DPI, format="png")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _n_ccl(df: pd.DataFrame, stem: str) -> int:
+    m = 0
+    while f"{stem}{m + 1}" in " ".join(df.columns):
+        m += 1
+    return m
+
+
+def _cols(df: pd.DataFrame, fmt: str) -> list[str]:
+    out = []
+    i = 1
+    while fmt.format(i=i) in df.columns:
+        out.append(fmt.format(i=i))
+        i += 1
+    return out
+
+
+# -- figures ----------------------------------------------------------------------------------
+def torque_curves(curves: pd.DataFrame, maxima: pd.DataFrame, title: str):
+    """tau_ii(theta_1) per CCL (Eq. 45), exact and cubic maxima marked; top row the whole
+    deployment, bottom row 15 deg around the exact maximum (like the paper's Figure 3)."""
+    cols = _cols(curves, "tau_ccl{i}_Nm")
+    m = len(cols)
+    fig = _figure(figsize=(3.6 * m + 0.8, 6.4))
+    axes = fig.subplots(2, m, squeeze=False)
+    th = curves["theta1_deg"].to_numpy()
+    lo_all, hi_all = float(min(th.min(), 0.0)), float(max(th.max(), 0.0))
+    for i, c in enumerate(cols):
+        tau = curves[c].to_numpy()
+        r = maxima.iloc[i] if i < len(maxima) else None
+        centre = float(r.theta1_exact_deg) if r is not None else 0.0
+        win = (max(lo_all, centre - 7.5), min(hi_all, centre + 7.5)) if r is not None else (lo_all, hi_all)
+        for row, (ax, xlim) in enumerate(((axes[0, i], (lo_all, hi_all)), (axes[1, i], win))):
+            sel = (th >= xlim[0]) & (th <= xlim[1])
+            ax.plot(th[sel], tau[sel], color="C0", lw=1.4, label="ideal τ_ii (Eq. 45)")
+            if r is not None:
+                ax.plot(r.theta1_exact_deg, r.tau_exact_Nm, "o", color="C0", ms=6,
+                        label=f"exact max {r.tau_exact_Nm:.4g} N·m at {r.theta1_exact_deg:.2f}°")
+                ax.plot(r.theta1_cubic_deg, r.tau_cubic_Nm, "+", color="C2", ms=9, mew=1.5,
+                        label=f"cubic (Eqs. 46-49) {r.tau_cubic_Nm:.4g} N·m")
+            ax.axhline(0.0, color="0.6", lw=0.6)
+            ax.set_xlim(*xlim)
+            ax.grid(True, lw=0.4, alpha=0.6)
+            ax.set_xlabel("yoke angle θ1 (deg); deployment runs toward 0")
+            if row == 0:
+                ax.set_title(f"CCL-{i + 1}")
+                ax.legend(fontsize=7, loc="best")
+            if i == 0:
+                ax.set_ylabel("synchronous torque τ_ii (N·m)" + ("\n(around the maximum)" if row else ""))
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def history_figure(h: pd.DataFrame, T0: list[float] | None, max_async_deg: float | None, title: str):
+    """theta_i(t), dF_i(t) with +-T0_i, async_i(t) with +-the limit."""
+    fig = _figure(figsize=(11, 9))
+    ax = fig.subplots(3, 1, sharex=True, squeeze=False)[:, 0]
+    t = h["t_s"].to_numpy()
+    for i, c in enumerate(_cols(h, "theta{i}_deg")):
+        ax[0].plot(t, h[c], lw=1.0, color=f"C{i}", label=f"θ{i + 1}")
+    for i, c in enumerate(_cols(h, "dF_ccl{i}_N")):
+        ax[1].plot(t, h[c], lw=0.9, color=f"C{i}", label=f"CCL-{i + 1}")
+        if T0 is not None and i < len(T0):
+            for s in (1, -1):
+                ax[1].axhline(s * T0[i], color=f"C{i}", lw=0.8, ls="--")
+    for i, c in enumerate(_cols(h, "async_ccl{i}_deg")):
+        ax[2].plot(t, h[c], lw=0.9, color=f"C{i}", label=f"CCL-{i + 1}")
+    if max_async_deg is not None:
+        for s in (1, -1):
+            ax[2].axhline(s * max_async_deg, color="k", lw=0.9, ls="-.")
+        ax[2].text(t[0], max_async_deg, f" limit ±{max_async_deg:g}°", va="bottom", fontsize=8)
+    ax[0].set_ylabel("hinge angle θ_i (deg)")
+    ax[1].set_ylabel("tension change ΔF_i (N)" + ("\n(dashed: ±T0_i, slack beyond)" if T0 is not None else ""))
+    ax[2].set_ylabel("asynchronous angle (deg)")
+    ax[2].set_xlabel("time t (s)")
+    for a in ax:
+        a.grid(True, lw=0.4, alpha=0.6)
+        a.legend(fontsize=7, loc="best", ncol=2)
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def mc_histograms(samples: pd.DataFrame, nominal: dict | None, limit_deg: float, title: str, bins: int = 40):
+    """Histograms of max tension, max |async| (limit marked), deployment time and the
+    worst |dF_i|/T0_i (slack beyond 1), the nominal design marked."""
+    fig = _figure(figsize=(11, 7.5))
+    axes = fig.subplots(2, 2, squeeze=False).ravel()
+    m = len(_cols(samples, "max_abs_dF_ccl{i}_N"))
+    ratio = np.max(np.stack([samples[f"max_abs_dF_ccl{i + 1}_N"] / samples[f"T0_ccl{i + 1}_N"] for i in range(m)]), axis=0) \
+        if m and all(f"T0_ccl{i + 1}_N" in samples for i in range(m)) else None
+    panels = [("max_tension_N", "max strand tension T0 + |ΔF| (N)", None),
+              ("max_abs_async_deg", "max |asynchronous angle| (deg)", limit_deg),
+              ("t_deploy_s", "deployment time (s)", None),
+              (None, "worst max|ΔF_i| / T0_i  (> 1: a strand goes slack)", 1.0)]
+    for ax, (col, label, line) in zip(axes, panels):
+        x = (samples[col].to_numpy(dtype=float) if col else ratio)
+        if x is None:
+            ax.set_visible(False)
+            continue
+        x = x[np.isfinite(x)]
+        if x.size:
+            ax.hist(x, bins=bins, color="C0", alpha=0.8)
+        if line is not None:
+            ax.axvline(line, color="C3", lw=1.2, ls="-.", label=f"limit {line:g}")
+            over = float(np.mean(x > line)) if x.size else math.nan
+            ax.text(0.98, 0.95, f"beyond: {100 * over:.2f} %", transform=ax.transAxes, ha="right", va="top", fontsize=8)
+        if nominal is not None:
+            nv = nominal.get(col) if col else (max(nominal[f"max_abs_dF_ccl{i + 1}_N"] / nominal[f"T0_ccl{i + 1}_N"]
+                                                   for i in range(m)) if m else None)
+            if nv is not None and np.isfinite(nv):
+                ax.axvline(nv, color="k", lw=1.0, label=f"nominal {nv:.4g}")
+        if x.size:
+            ax.text(0.98, 0.85, f"p5 {np.percentile(x, 5):.4g}\np50 {np.percentile(x, 50):.4g}\np95 {np.percentile(x, 95):.4g}",
+                    transform=ax.transAxes, ha="right", va="top", fontsize=8)
+        ax.set_xlabel(label)
+        ax.set_ylabel("samples")
+        ax.grid(True, lw=0.4, alpha=0.6)
+        ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def _is_log(v: np.ndarray) -> bool:
+    v = np.asarray(v, dtype=float)
+    if v.size < 3 or np.any(v <= 0):
+        return False
+    r = v[1:] / v[:-1]
+    return bool(np.allclose(r, r[0], rtol=1e-6) and abs(r[0] - 1) > 1e-9 and not np.allclose(np.diff(v), np.diff(v)[0], rtol=1e-6))
+
+
+def sweep_maps(summary: pd.DataFrame, axes: list[dict], metrics: list[str], title: str):
+    """One panel per metric: a heat map over the first two axes (values written in the
+    cells), or lines over one axis; further axes are fixed at their first value."""
+    metrics = [c for c in metrics if c in summary.columns]
+    k = max(len(metrics), 1)
+    ncol = min(k, 3)
+    nrow = math.ceil(k / ncol)
+    fig = _figure(figsize=(5.2 * ncol, 4.3 * nrow))
+    grid = fig.subplots(nrow, ncol, squeeze=False).ravel()
+    df = summary.copy()
+    for extra in axes[2:]:
+        first = df[extra["column"]].iloc[0]
+        df = df[df[extra["column"]] == first]
+    for ax, col in zip(grid, metrics):
+        if len(axes) >= 2:
+            xa, ya = axes[1], axes[0]
+            xs = sorted(df[xa["column"]].unique())
+            ys = sorted(df[ya["column"]].unique())
+            Z = np.full((len(ys), len(xs)), np.nan)
+            for _, r in df.iterrows():
+                v = r[col]
+                Z[ys.index(r[ya["column"]]), xs.index(r[xa["column"]])] = float(v) if v == v else np.nan
+            im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(len(xs)), [f"{x:.3g}" for x in xs], rotation=45, fontsize=7)
+            ax.set_yticks(range(len(ys)), [f"{y:.3g}" for y in ys], fontsize=7)
+            for (yi, xi), v in np.ndenumerate(Z):
+                if np.isfinite(v):
+                    ax.text(xi, yi, f"{v:.3g}", ha="center", va="center", fontsize=6,
+                            color="w" if v < np.nanmean(Z) else "k")
+            fig.colorbar(im, ax=ax, shrink=0.85)
+            ax.set_xlabel(xa["label"])
+            ax.set_ylabel(ya["label"])
+        else:
+            xa = axes[0]
+            d = df.sort_values(xa["column"])
+            ax.plot(d[xa["column"]], d[col].astype(float), "o-", ms=4)
+            if _is_log(d[xa["column"]].to_numpy()):
+                ax.set_xscale("log")
+            ax.set_xlabel(xa["label"])
+            ax.grid(True, lw=0.4, alpha=0.6)
+        ax.set_title(col, fontsize=9)
+    for ax in grid[len(metrics):]:
+        ax.set_visible(False)
+    note = "" if len(axes) <= 2 else " (" + ", ".join(f"{a['label']} = {summary[a['column']].iloc[0]:.4g}" for a in axes[2:]) + ")"
+    fig.suptitle(title + note, fontsize=10)
+    return fig
+
+
+def paper_sizing_figure(comp: pd.DataFrame, title: str):
+    """Per n: T0_i and k_i of the paper's design and the NLP's, and their verified async
+    and slack margins."""
+    ns = sorted(comp.n.unique())
+    fig = _figure(figsize=(4.0 * len(ns) + 0.8, 9.5))
+    ax = fig.subplots(3, len(ns), squeeze=False)
+    for j, n in enumerate(ns):
+        g = comp[comp.n == n].sort_values("ccl")
+        x = np.arange(len(g))
+        w = 0.38
+        ax[0, j].bar(x - w / 2, g.paper_T0_N, w, label="paper (T0 = ideal max |ΔF|)")
+        ax[0, j].bar(x + w / 2, g.nlp_T0_N, w, label="NLP")
+        ax[1, j].bar(x - w / 2, g.paper_k_N_per_m, w)
+        ax[1, j].bar(x + w / 2, g.nlp_k_N_per_m, w)
+        ax[1, j].set_yscale("log")
+        ax[2, j].bar(x - w / 2, g.paper_async_margin_deg, w)
+        ax[2, j].bar(x + w / 2, g.nlp_async_margin_deg, w)
+        ax[2, j].axhline(0, color="k", lw=0.8)
+        for a in ax[:, j]:
+            a.set_xticks(x, [f"CCL-{c}" for c in g.ccl])
+            a.grid(True, axis="y", lw=0.4, alpha=0.6)
+        ax[0, j].set_title(f"n = {n}")
+    ax[0, 0].set_ylabel("pretension T0 (N)")
+    ax[1, 0].set_ylabel("cable stiffness k (N/m)")
+    ax[2, 0].set_ylabel("verified async margin (deg)\n(limit - max |async|)")
+    ax[0, 0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+# -- per kind: CSVs -> PNGs ------------------------------------------------------------------
+def _limit_deg(study) -> float | None:
+    v = getattr(study, "max_async", None)
+    return v * 180 / math.pi if v is not None else None
+
+
+def _T0(summary_row: dict) -> list[float]:
+    out = []
+    i = 1
+    while f"T0_ccl{i}_N" in summary_row:
+        out.append(float(summary_row[f"T0_ccl{i}_N"]))
+        i += 1
+    return out
+
+
+def plot_ideal(folder: Path, study) -> list[str]:
+    folder = Path(folder)
+    curves = pd.read_csv(folder / "curves.csv")
+    maxima = pd.read_csv(folder / "maxima.csv")
+    n = len(maxima) + 1
+    save(torque_curves(curves, maxima, f"{study.name}: ideal synchronous torque of each CCL, n = {n}"),
+         folder / "torque_curves.png")
+    return ["torque_curves.png"]
+
+
+def plot_simulate(folder: Path, study) -> list[str]:
+    folder = Path(folder)
+    if not (folder / "history.csv").exists():
+        return []
+    row = pd.read_csv(folder / "summary.csv").iloc[0].to_dict()
+    h = pd.read_csv(folder / "history.csv")
+    save(history_figure(h, _T0(row), _limit_deg(study),
+                        f"{study.name}: flexible deployment, t_deploy = {row['t_deploy_s']:.3f} s, "
+                        f"max |ΔF| = {row['max_abs_dF_N']:.4g} N, max |async| = {row['max_abs_async_deg']:.3g}°"),
+         folder / "history.png")
+    return ["history.png"]
+
+
+def plot_size(folder: Path, study) -> list[str]:
+    folder = Path(folder)
+    if not (folder / "history.csv").exists():
+        return []
+    row = pd.read_csv(folder / "summary.csv").iloc[0].to_dict()
+    h = pd.read_csv(folder / "history.csv")
+    save(history_figure(h, _T0(row), _limit_deg(study),
+                        f"{study.name}: the NLP's design re-simulated (status {row['status']}, "
+                        f"sum T0 = {row['sum_T0_N']:.4g} N)"), folder / "history.png")
+    return ["history.png"]
+
+
+def plot_montecarlo(folder: Path, study) -> list[str]:
+    folder = Path(folder)
+    samples = pd.read_csv(folder / "summary.csv")
+    nominal = pd.read_csv(folder / "nominal.csv").iloc[0].to_dict() if (folder / "nominal.csv").exists() else None
+    save(mc_histograms(samples, nominal, _limit_deg(study),
+                       f"{study.name}: {len(samples)} samples ({study.distribution}, seed {study.seed})"),
+         folder / "histograms.png")
+    made = ["histograms.png"]
+    for stem, what in (("nominal", "nominal design"), ("worst", "worst sample")):
+        f = folder / f"{stem}_history.csv"
+        if f.exists() and nominal is not None:
+            row = nominal if stem == "nominal" else pd.read_csv(folder / "worst.csv").iloc[0].to_dict()
+            save(history_figure(pd.read_csv(f), _T0(row), _limit_deg(study), f"{study.name}: {what}"),
+                 folder / f"{stem}_history.png")
+            made.append(f"{stem}_history.png")
+    return made
+
+
+DEFAULT_METRICS = {
+    "simulate": ["max_tension_N", "max_abs_dF_N", "max_abs_async_deg", "min_slack_margin_N", "t_deploy_s"],
+    "montecarlo": ["p_slack", "p_async_broken", "p_any_failure", "max_tension_N_p95", "max_abs_async_deg_p95"],
+    "size": ["sum_T0_N", "min_async_margin_deg", "min_slack_margin_N", "iterations"],
+    "ideal": ["tau_max_ccl1_Nm", "k_eq50_N_per_m"],
+}
+
+
+def plot_sweep(folder: Path, study) -> list[str]:
+    folder = Path(folder)
+    summary = pd.read_csv(folder / "summary.csv")
+    meta = json.loads((folder / "sweep.json").read_text())
+    axes = [a for a in meta["axes"] if a["column"] in summary.columns and pd.api.types.is_numeric_dtype(summary[a["column"]])]
+    if not axes:
+        return []
+    metrics = study.metrics or DEFAULT_METRICS.get(study.study.kind, [])
+    save(sweep_maps(summary, axes, metrics, f"{study.name}: {study.study.kind} over "
+                    + " × ".join(a["label"] for a in axes[:2])), folder / "sweep_map.png")
+    return ["sweep_map.png"]
+
+
+def plot_paper_sizing(folder: Path, study) -> list[str]:
+    folder = Path(folder)
+    comp = pd.read_csv(folder / "comparison.csv")
+    save(paper_sizing_figure(comp, f"{study.name}: the paper's sizing (Eq. 50 + ideal max |ΔF|) against the NLP, "
+                             f"limit {_limit_deg(study):g}°"), folder / "comparison.png")
+    made = ["comparison.png"]
+    for f in sorted(folder.glob("history_*_n*.csv")):
+        stem = f.stem
+        method, n = stem.split("_")[1], int(stem.rsplit("_n", 1)[1])
+        d = pd.read_csv(folder / f"design_{method}_n{n}.csv")
+        save(history_figure(pd.read_csv(f), list(d.T0_N), _limit_deg(study),
+                            f"{study.name}: n = {n}, {'the paper' if method == 'paper' else 'the NLP'}'s design re-simulated"),
+             folder / f"{stem}.png")
+        made.append(f"{stem}.png")
+    return made
+
+
+def plot_paper_table3(folder: Path, study) -> list[str]:
+    from .studies import figure3
+
+    folder = Path(folder)
+    n = study.figure3_n
+    f = folder / f"curves_n{n}.csv"
+    if not f.exists():
+        return []
+    save(figure3(pd.read_csv(f), pd.read_csv(folder / "table3.csv"), n), folder / "figure3.png")
+    return ["figure3.png"]
+
+
+def plot_paper_table45(folder: Path, study) -> list[str]:
+    from .studies import convergence_figure
+
+    folder = Path(folder)
+    if not (folder / "convergence.csv").exists():
+        return []
+    save(convergence_figure(pd.read_csv(folder / "convergence.csv"), pd.read_csv(folder / "table45.csv"),
+                            study.cable_damping_ratio), folder / "convergence.png")
+    return ["convergence.png"]  # the history plot needs the runs themselves: `ccl-opt run` remakes it
+
+
+PLOTTERS = {
+    "ideal": plot_ideal, "simulate": plot_simulate, "size": plot_size, "montecarlo": plot_montecarlo,
+    "sweep": plot_sweep, "paper_sizing": plot_paper_sizing, "paper_table3": plot_paper_table3,
+    "paper_table45": plot_paper_table45,
+}
+
+
+def make_plots(folder: Path, study) -> list[str]:
+    """Draw the PNGs of ``study``'s kind from the CSVs in ``folder``; names of the files."""
+    fn = PLOTTERS.get(study.kind)
+    return fn(Path(folder), study) if fn else []

@@ -1,0 +1,543 @@
+"""Runners of the design-study kinds (``ideal``, ``simulate``, ``size``, ``montecarlo``,
+``sweep``, ``paper_sizing``), registered in :data:`ccl_opt.studies.RUNNERS`.
+
+Every runner writes ``summary.csv`` (one row per case), the per-case CSVs, the PNGs
+(:mod:`ccl_opt.plots`, drawn from those CSVs) and ``array.resolved.yaml`` (the array as
+built, SI, with how its cable values were obtained); :func:`ccl_opt.studies.execute`
+adds ``study.resolved.yaml`` and ``meta.json`` and renames the folder into place. A
+runner returns the criteria its study failed (exit code 1), never raises for a case
+that failed (it is reported as such).
+
+Many-case kinds (``montecarlo``, ``sweep``, ``paper_sizing``) hand their cases to
+:func:`ccl_opt.parallel.run_tasks`: a local process pool by default, a Dask cluster
+with ``--scheduler`` or the study's ``execution.scheduler``.
+
+Monte Carlo (:func:`mc_plan`): the nominal array is built once (``eq50``/``ideal``
+cable values resolved on it: the design is fixed, the hardware varies), then every
+sample multiplies each body's mass and inertia, each hinge spring (rate and residual
+torque together), each CCL's stiffness and pretension by its own factor 1 + tol*z.
+z is standard normal truncated at +-truncate_sigma (inverse CDF of a uniform) or
+uniform in [-1, 1]. The uniforms come from ``numpy.random.default_rng(seed)`` as one
+(samples x factors) array, row by row, factors in the order of :func:`factor_names`
+(every factor is drawn even when its tolerance is 0), so sample i is the same for any
+number of samples > i and any tolerances.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from . import cases as C
+from .array import DEG, Array
+from .arrayspec import array_dict
+from .parallel import Task, TaskFailure, run_tasks
+from .plots import DEFAULT_METRICS, make_plots
+from .reports import ResultsFolder
+from .studies import register
+
+#: Probabilities' confidence intervals: two-sided Clopper-Pearson at this level.
+CONFIDENCE = 0.95
+PERCENTILES = (1, 5, 50, 95, 99)
+MC_METRICS = ("max_tension_N", "max_abs_dF_N", "max_abs_async_deg", "t_deploy_s", "min_slack_margin_N")
+
+
+# -- helpers -------------------------------------------------------------------------------
+def _execution(study, rf: ResultsFolder) -> dict:
+    """scheduler / workers / chunk_size: the command line's over the study's."""
+    ex = getattr(study, "execution", None)
+    opt = getattr(rf, "options", {}) or {}
+    return {
+        "scheduler": opt.get("scheduler") or (ex.scheduler if ex else None),
+        "workers": opt.get("workers") or (ex.workers if ex else None),
+        "chunk_size": ex.chunk_size if ex else None,
+        "progress": opt.get("progress"),
+    }
+
+
+def _sim_arg(case, array: Any, history_rows) -> dict:
+    return dict(array=array, dt_s=case.dt, scheme=case.scheme, t_max_s=case.t_max, max_async_rad=case.max_async,
+                allowable_load_N=case.allowable_load, history_rows=history_rows)
+
+
+def _write_frames(rf: ResultsFolder, prefix: str, frames: dict) -> list[str]:
+    out = []
+    for name, df in frames.items():
+        if df is None:
+            continue
+        rf.write_csv(f"{prefix}{name}.csv", df)
+        out.append(f"{prefix}{name}.csv")
+    return out
+
+
+def _write_array(rf: ResultsFolder, array: Array, notes: dict, name: str = "array.resolved.yaml") -> None:
+    rf.write_yaml(name, {"units": "SI; keys carry the unit (stowed angles in deg)", "array": array_dict(array),
+                         "cable_values": notes or "as given"})
+
+
+def _failure_row(f: TaskFailure) -> dict:
+    return {"error": f.line()}
+
+
+def _deployment_failures(row: dict, criteria, case) -> list[str]:
+    out = []
+    if "latch" in criteria and not row["latched"]:
+        out.append(f"latch: theta_1 did not reach 0 within t_max = {case.t_max:g} s; expected a latched deployment")
+    if "async" in criteria and row["async_broken"]:
+        out.append(f"async: max |async| = {row['max_abs_async_deg']:.4g} deg at CCL-{row['worst_async_ccl']}; "
+                   f"expected <= {case.max_async / DEG:g} deg")
+    if "slack" in criteria and row["slack"]:
+        bad = [i for i in range(1, row["n"]) if row[f"slack_ccl{i}"]]
+        out.append("slack: " + ", ".join(f"CCL-{i} max |dF| = {row[f'max_abs_dF_ccl{i}_N']:.4g} N > T0 = "
+                                          f"{row[f'T0_ccl{i}_N']:.4g} N" for i in bad) + "; expected |dF_i| <= T0_i")
+    if "load" in criteria and row.get("load_broken"):
+        out.append(f"load: max tension {row['max_tension_N']:.4g} N; expected <= allowable load "
+                   f"{case.allowable_load:.4g} N")
+    return out
+
+
+# -- ideal ---------------------------------------------------------------------------------
+def _ideal_arg(case, array) -> dict:
+    return dict(array=array, theta1_points=case.theta1_points, max_async_rad=case.max_async)
+
+
+@register("ideal")
+def run_ideal(study, rf: ResultsFolder) -> list[str]:
+    """summary.csv (one row), maxima.csv (per CCL: exact and cubic maxima), curves.csv,
+    torque_curves.png, array.resolved.yaml. No criteria."""
+    res = C.ideal_case(_ideal_arg(study, study.array))
+    rf.write_csv("summary.csv", pd.DataFrame([res["row"]]))
+    _write_frames(rf, "", res["frames"])
+    _write_array(rf, res["array"], res["notes"])
+    make_plots(rf.tmp, study)
+    rf.meta["summary"] = {k: v for k, v in res["row"].items() if k.startswith(("tau_max", "k_eq50"))}
+    rf.meta["timing"] = {"case_s": res["wall_s"]}
+    return []
+
+
+# -- simulate ------------------------------------------------------------------------------
+@register("simulate")
+def run_simulate(study, rf: ResultsFolder) -> list[str]:
+    """summary.csv (one row, see :mod:`ccl_opt.cases`), history.csv, slack_intervals.csv,
+    history.png, array.resolved.yaml. Criteria: ``criteria`` of the study."""
+    res = C.simulate_case(_sim_arg(study, study.array, study.history_rows))
+    row = res["row"]
+    rf.write_csv("summary.csv", pd.DataFrame([row]))
+    _write_frames(rf, "", res["frames"])
+    _write_array(rf, res["array"], res["notes"])
+    make_plots(rf.tmp, study)
+    rf.meta["summary"] = {k: row[k] for k in ("latched", "t_deploy_s", "max_tension_N", "max_abs_dF_N",
+                                             "max_abs_async_deg", "slack", "async_broken")}
+    rf.meta["timing"] = {"case_s": res["wall_s"]}
+    return _deployment_failures(row, study.criteria, study)
+
+
+# -- size ----------------------------------------------------------------------------------
+def _size_arg(case, array) -> dict:
+    return dict(array=array, max_async_deg=case.max_async / DEG, options=case.sizing_options(),
+                history_rows=case.history_rows)
+
+
+def _size_failures(row: dict, label: str = "") -> list[str]:
+    pre = f"{label}: " if label else ""
+    if row["status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        return [f"{pre}IPOPT returned {row['status']} after {row['iterations']} iterations; expected a solved NLP "
+                "(see active.csv for the most violated constraints)"]
+    if not row["success"]:
+        why = row.get("verification_error") or (
+            f"min async margin {row.get('min_async_margin_deg', math.nan):.3g} deg, min slack margin "
+            f"{row.get('min_slack_margin_N', math.nan):.3g} N")
+        return [f"{pre}the design does not pass the re-simulation ({why}); expected every margin >= 0"]
+    return []
+
+
+@register("size")
+def run_size(study, rf: ResultsFolder) -> list[str]:
+    """summary.csv (one row: status, iterations, design, margins), design.csv,
+    verification.csv, active.csv, warm_start.csv, history.csv, history.png,
+    array.resolved.yaml (the sized array). Criterion: IPOPT solved and the re-simulation
+    meets every constraint."""
+    res = C.size_case(_size_arg(study, study.array))
+    row = res["row"]
+    rf.write_csv("summary.csv", pd.DataFrame([row]))
+    _write_frames(rf, "", res["frames"])
+    _write_array(rf, res["array"], res["notes"])
+    make_plots(rf.tmp, study)
+    rf.meta["summary"] = {k: row[k] for k in ("status", "success", "iterations", "sum_T0_N", "ipopt_wall_s", "size_wall_s")}
+    rf.meta["timing"] = {"case_s": res["wall_s"]}
+    return _size_failures(row)
+
+
+# -- montecarlo ----------------------------------------------------------------------------
+def factor_names(n: int) -> list[str]:
+    """Monte Carlo factors in draw order."""
+    m = n - 1
+    return ([f"f_mass_body{i + 1}" for i in range(n)] + [f"f_inertia_body{i + 1}" for i in range(n)]
+            + [f"f_spring_hinge{i + 1}" for i in range(n)] + [f"f_k_ccl{i + 1}" for i in range(m)]
+            + [f"f_T0_ccl{i + 1}" for i in range(m)])
+
+
+def mc_factors(case, n: int) -> pd.DataFrame:
+    """(samples x factors) multiplicative factors, see the module docstring."""
+    from scipy.special import ndtr, ndtri
+
+    names = factor_names(n)
+    m = n - 1
+    u = np.random.default_rng(case.seed).random((case.samples, len(names)))
+    if case.distribution == "normal":
+        c = case.truncate_sigma
+        lo, hi = ndtr(-c), ndtr(c)
+        z = ndtri(lo + u * (hi - lo))
+    else:
+        z = 2.0 * u - 1.0
+    t = case.tolerances
+    tol = np.array([t.mass] * n + [t.inertia] * n + [t.spring] * n + [t.cable_stiffness] * m + [t.pretension] * m)
+    return pd.DataFrame(1.0 + tol * z, columns=names)
+
+
+def perturb(nominal: Array, f: dict) -> Array:
+    """The nominal array with one sample's factors applied."""
+    n = nominal.n
+    bodies = tuple(replace(b, mass_kg=b.mass_kg * f[f"f_mass_body{i + 1}"], inertia_kgm2=b.inertia_kgm2 * f[f"f_inertia_body{i + 1}"])
+                   for i, b in enumerate(nominal.bodies))
+    hinges = tuple(replace(h, stiffness_Nm_per_rad=h.stiffness_Nm_per_rad * f[f"f_spring_hinge{i + 1}"],
+                           residual_torque_Nm=h.residual_torque_Nm * f[f"f_spring_hinge{i + 1}"])
+                   for i, h in enumerate(nominal.hinges))
+    ccls = tuple(replace(c, stiffness_N_per_m=c.stiffness_N_per_m * f[f"f_k_ccl{i + 1}"],
+                         pretension_N=c.pretension_N * f[f"f_T0_ccl{i + 1}"]) for i, c in enumerate(nominal.ccls))
+    assert len(bodies) == n
+    return Array(bodies, hinges, ccls, nominal.rhda)
+
+
+def mc_plan(case) -> dict:
+    """Nominal array, factors and the tasks (nominal first, then the samples)."""
+    nominal, notes = case.array.build()
+    factors = mc_factors(case, nominal.n)
+    tasks = [Task(C.simulate_case, _sim_arg(case, nominal, 0))]
+    for f in factors.to_dict("records"):
+        tasks.append(Task(C.simulate_case, _sim_arg(case, perturb(nominal, f), 0)))
+    return {"nominal": nominal, "notes": notes, "factors": factors, "tasks": tasks}
+
+
+def clopper_pearson(k: int, n: int, level: float = CONFIDENCE) -> tuple[float, float]:
+    """Exact two-sided confidence interval of a binomial proportion k/n."""
+    from scipy.stats import beta
+
+    a = 1.0 - level
+    lo = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    return lo, hi
+
+
+def mc_samples_frame(factors: pd.DataFrame, results: list) -> pd.DataFrame:
+    rows = []
+    for j, res in enumerate(results):
+        base = {"sample": j + 1}
+        if isinstance(res, TaskFailure):
+            base.update(_failure_row(res))
+        else:
+            base.update(res["row"])
+            base["error"] = ""
+        rows.append(base)
+    df = pd.DataFrame(rows)
+    return pd.concat([df[["sample"]], factors.reset_index(drop=True), df.drop(columns=["sample"])], axis=1)
+
+
+def mc_statistics(samples: pd.DataFrame, has_load: bool) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
+    """(statistics per metric, probabilities with Clopper-Pearson intervals, flat dict)."""
+    N = len(samples)
+    ok = samples["error"].fillna("") == "" if "error" in samples else pd.Series(True, index=samples.index)
+    good = samples[ok]
+    stats, flat = [], {"samples": N, "errors": int((~ok).sum())}
+    per_ccl = sorted(c for c in samples.columns if c.startswith(("max_abs_dF_ccl", "max_abs_async_ccl", "max_tension_ccl")))
+    for col in list(MC_METRICS) + per_ccl:
+        if col not in good:
+            continue
+        x = good[col].astype(float).to_numpy()
+        x = x[np.isfinite(x)]
+        if not x.size:
+            continue
+        d = {"metric": col, "count": int(x.size), "mean": float(x.mean()), "std": float(x.std(ddof=1)) if x.size > 1 else 0.0,
+             "min": float(x.min())}
+        for p in PERCENTILES:
+            d[f"p{p}"] = float(np.percentile(x, p))
+        d["max"] = float(x.max())
+        stats.append(d)
+        if col in MC_METRICS:
+            for key in ("mean", "std", "p5", "p50", "p95", "max"):
+                flat[f"{col}_{key}"] = d[key]
+
+    def flag(col):
+        return samples[col].fillna(False).astype(bool) & ok if col in samples else pd.Series(False, index=samples.index)
+
+    events = {"slack": flag("slack"), "async_broken": flag("async_broken"), "not_latched": ~flag("latched") & ok,
+              "error": ~ok}
+    if has_load:
+        events["load_broken"] = flag("load_broken")
+    anyf = np.logical_or.reduce([v.to_numpy() for v in events.values()])
+    events["any_failure"] = pd.Series(anyf, index=samples.index)
+    probs = []
+    for name, ev in events.items():
+        k = int(ev.sum())
+        lo, hi = clopper_pearson(k, N) if N else (math.nan, math.nan)
+        probs.append({"event": name, "count": k, "samples": N, "probability": k / N if N else math.nan,
+                      f"ci{int(CONFIDENCE * 100)}_low": lo, f"ci{int(CONFIDENCE * 100)}_high": hi})
+        flat[f"p_{name}"] = k / N if N else math.nan
+        flat[f"p_{name}_ci_high"] = hi
+    return pd.DataFrame(stats), pd.DataFrame(probs), flat
+
+
+def _worst(samples: pd.DataFrame, limit_deg: float) -> int | None:
+    """Index of the sample closest to (or furthest beyond) a limit: the largest of
+    max|async|/limit and max_i max|dF_i|/T0_i."""
+    ok = samples["error"].fillna("") == ""
+    if not ok.any():
+        return None
+    m = len([c for c in samples.columns if c.startswith("max_abs_dF_ccl")])
+    ratio = np.max(np.stack([samples[f"max_abs_dF_ccl{i + 1}_N"] / samples[f"T0_ccl{i + 1}_N"] for i in range(m)]), axis=0)
+    score = np.maximum(samples["max_abs_async_deg"].to_numpy(dtype=float) / limit_deg, ratio)
+    score = np.where(ok.to_numpy(), score, -np.inf)
+    return int(np.argmax(score))
+
+
+def _mc_failures(case, probs: pd.DataFrame, flat: dict) -> list[str]:
+    out = []
+    if flat["errors"]:
+        out.append(f"{flat['errors']} of {flat['samples']} samples could not be simulated (see the 'error' column); "
+                   "expected every sample to run")
+    lim = case.max_failure_probability
+    if lim is not None and flat["p_any_failure"] > lim:
+        p = probs.set_index("event")
+        parts = ", ".join(f"{e} {p.loc[e, 'probability']:.4g}" for e in p.index if e != "any_failure" and p.loc[e, "count"])
+        out.append(f"probability of a failure {flat['p_any_failure']:.4g} ({parts}); expected <= {lim:g}")
+    return out
+
+
+@register("montecarlo")
+def run_montecarlo(study, rf: ResultsFolder) -> list[str]:
+    """summary.csv (one row per sample: its factors and results), nominal.csv,
+    statistics.csv, probabilities.csv, nominal_history.csv, worst.csv and
+    worst_history.csv (the sample nearest a limit, rerun with its history),
+    histograms.png, *_history.png, array.resolved.yaml (the nominal array).
+    Criteria: every sample ran; ``max_failure_probability`` if given."""
+    import time
+
+    ex = _execution(study, rf)
+    plan = mc_plan(study)
+    t0 = time.perf_counter()
+    results, info = run_tasks(plan["tasks"], scheduler=ex["scheduler"], workers=ex["workers"],
+                              chunk_size=ex["chunk_size"], desc=f"{study.name}: samples", progress=ex["progress"])
+    wall = time.perf_counter() - t0
+    nominal_res, sample_res = results[0], results[1:]
+    samples = mc_samples_frame(plan["factors"], sample_res)
+    rf.write_csv("summary.csv", samples)
+    if isinstance(nominal_res, TaskFailure):
+        raise RuntimeError(f"the nominal design could not be simulated: {nominal_res.line()}")
+    rf.write_csv("nominal.csv", pd.DataFrame([nominal_res["row"]]))
+    stats, probs, flat = mc_statistics(samples, study.allowable_load is not None)
+    rf.write_csv("statistics.csv", stats)
+    rf.write_csv("probabilities.csv", probs)
+    if study.history_rows != 0:
+        nom = C.simulate_case(_sim_arg(study, plan["nominal"], study.history_rows))
+        rf.write_csv("nominal_history.csv", nom["frames"]["history"])
+        w = _worst(samples, study.max_async / DEG)
+        if w is not None:
+            arr_w = perturb(plan["nominal"], plan["factors"].iloc[w].to_dict())
+            worst = C.simulate_case(_sim_arg(study, arr_w, study.history_rows))
+            rf.write_csv("worst.csv", pd.DataFrame([{"sample": w + 1, **worst["row"]}]))
+            rf.write_csv("worst_history.csv", worst["frames"]["history"])
+    _write_array(rf, plan["nominal"], plan["notes"])
+    make_plots(rf.tmp, study)
+    rf.meta["summary"] = flat
+    rf.meta["execution"] = info
+    rf.meta["timing"] = {"samples_s": wall, "cases_per_s": len(plan["tasks"]) / wall if wall > 0 else None}
+    rf.meta["sampling"] = {"seed": study.seed, "distribution": study.distribution, "truncate_sigma": study.truncate_sigma,
+                           "factor_order": list(plan["factors"].columns),
+                           "rule": "factor = 1 + tolerance * z; z from numpy default_rng(seed).random((samples, factors)) "
+                                   "by inverse CDF (normal, truncated) or 2u - 1 (uniform)"}
+    return _mc_failures(study, probs, flat)
+
+
+# -- sweep ---------------------------------------------------------------------------------
+def _axis_columns(sweep, cases: list[dict]) -> tuple[list[dict], list[dict]]:
+    """Per case: {column: value} of every axis (as written, and in SI/the column's unit
+    where the value is a quantity or a number); and the axes' descriptions."""
+    from .kinds import get_path
+    from .units import KINDS, kind_of
+
+    rows = [dict() for _ in cases]
+    axes = []
+    for k, a in enumerate(sweep.axes):
+        kinds = {kind_of(c["values"][k]) for c in cases}
+        kind = kinds.pop() if len(kinds) == 1 else None
+        numeric = all(isinstance(c["values"][k], (int, float)) and not isinstance(c["values"][k], bool) for c in cases)
+        if kind is not None:
+            kd = KINDS[kind]
+            col = f"{a.path}_{kd.suffix}"
+            for r, c in zip(rows, cases):
+                r[a.path] = c["values"][k]
+                v = get_path(c["study"], a.path)
+                r[col] = float(v) * kd.suffix_scale if isinstance(v, (int, float)) else math.nan
+            axes.append({"path": a.path, "column": col, "label": a.label or f"{a.path} ({kd.suffix.replace('_per_', '/')})"})
+        elif numeric:
+            for r, c in zip(rows, cases):
+                r[a.path] = float(c["values"][k])
+            axes.append({"path": a.path, "column": a.path, "label": a.label or a.path})
+        else:
+            for r, c in zip(rows, cases):
+                r[a.path] = str(c["values"][k])
+            axes.append({"path": a.path, "column": a.path, "label": a.label or a.path})
+    return rows, axes
+
+
+def _case_tasks(case) -> tuple[list[Task], Any]:
+    """Tasks of one sweep point and what the aggregation needs."""
+    if case.kind == "simulate":
+        return [Task(C.simulate_case, _sim_arg(case, case.array, case.history_rows))], None
+    if case.kind == "ideal":
+        return [Task(C.ideal_case, _ideal_arg(case, case.array))], None
+    if case.kind == "size":
+        return [Task(C.size_case, _size_arg(case, case.array))], None
+    plan = mc_plan(case)
+    return plan["tasks"], plan
+
+
+@register("sweep")
+def run_sweep(study, rf: ResultsFolder) -> list[str]:
+    """summary.csv (one row per point: case, the axis values, the point's results; for a
+    Monte Carlo point its statistics and probabilities), cases/case_NNNN/*.csv (per-point
+    histories and tables), sweep_map.png, sweep.json (the axes). Criteria: those of the
+    inner kind, per point."""
+    import time
+
+    from .config import sweep_cases
+
+    ex = _execution(study, rf)
+    points = sweep_cases(study)
+    tasks, spans, plans = [], [], []
+    for p in points:
+        ts, plan = _case_tasks(p["study"])
+        spans.append((len(tasks), len(tasks) + len(ts)))
+        tasks.extend(ts)
+        plans.append(plan)
+    t0 = time.perf_counter()
+    results, info = run_tasks(tasks, scheduler=ex["scheduler"], workers=ex["workers"], chunk_size=ex["chunk_size"],
+                              desc=f"{study.name}: cases", progress=ex["progress"])
+    wall = time.perf_counter() - t0
+    axis_rows, axes = _axis_columns(study, points)
+    rows, failures = [], []
+    kind = study.study.kind
+    for j, (p, (a, b), plan, arow) in enumerate(zip(points, spans, plans, axis_rows)):
+        cid = f"case_{j + 1:04d}"
+        row = {"case": j + 1, "case_id": cid, **arow}
+        res = results[a:b]
+        label = f"{cid} (" + ", ".join(f"{ax.path} = {v}" for ax, v in zip(study.axes, p["values"])) + ")"
+        if kind == "montecarlo":
+            nominal, samples_res = res[0], res[1:]
+            samples = mc_samples_frame(plan["factors"], samples_res)
+            stats, probs, flat = mc_statistics(samples, p["study"].allowable_load is not None)
+            rf.write_csv(f"cases/{cid}/samples.csv", samples)
+            rf.write_csv(f"cases/{cid}/statistics.csv", stats)
+            rf.write_csv(f"cases/{cid}/probabilities.csv", probs)
+            row.update(flat)
+            if not isinstance(nominal, TaskFailure):
+                row.update({f"nominal_{k}": v for k, v in nominal["row"].items() if k in MC_METRICS})
+            failures += [f"{label}: {f}" for f in _mc_failures(p["study"], probs, flat)]
+        else:
+            r0 = res[0]
+            if isinstance(r0, TaskFailure):
+                row.update(_failure_row(r0))
+                failures.append(f"{label}: {r0.line()}")
+            else:
+                row.update(r0["row"])
+                row["error"] = ""
+                _write_frames(rf, f"cases/{cid}/", r0["frames"])
+                if kind == "simulate":
+                    failures += [f"{label}: {f}" for f in _deployment_failures(r0["row"], p["study"].criteria, p["study"])]
+                elif kind == "size":
+                    failures += _size_failures(r0["row"], label)
+        rows.append(row)
+    summary = pd.DataFrame(rows)
+    rf.write_csv("summary.csv", summary)
+    rf.write_json("sweep.json", {"kind": kind, "mode": study.mode, "axes": axes, "cases": len(points),
+                                 "metrics": study.metrics or DEFAULT_METRICS.get(kind, [])})
+    make_plots(rf.tmp, study)
+    rf.meta["summary"] = {"cases": len(points), "tasks": len(tasks), "failed_criteria": len(failures)}
+    rf.meta["execution"] = info
+    rf.meta["timing"] = {"cases_s": wall, "tasks_per_s": len(tasks) / wall if wall > 0 else None}
+    return failures
+
+
+# -- paper_sizing --------------------------------------------------------------------------
+@register("paper_sizing")
+def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
+    """For every n: design_{paper,nlp}_n{n}.csv (the design tables), verification_*_n{n}.csv
+    (the re-simulation margins), active_nlp_n{n}.csv, history_*_n{n}.csv/.png; then
+    comparison.csv (one row per n and CCL, both designs side by side), summary.csv (one
+    row per n and method), comparison.png and findings.md. Criterion: every NLP design
+    solved and verified; the paper's design failing its verification is a finding."""
+    import time
+
+    from .array import paper_array
+    from .paper_sizing import comparison_rows, findings_text
+
+    ex = _execution(study, rf)
+    lim_deg = study.max_async / DEG
+    tasks = []
+    for n in study.n_values:
+        tasks.append(Task(C.paper_design_case, dict(n=n, max_async_deg=lim_deg, allowable_load_N=study.allowable_load,
+                                                    history_rows=study.history_rows)))
+        tasks.append(Task(C.size_case, dict(array=paper_array(n), max_async_deg=lim_deg, options=study.sizing_options(),
+                                            history_rows=study.history_rows)))
+    t0 = time.perf_counter()
+    results, info = run_tasks(tasks, scheduler=ex["scheduler"], workers=ex["workers"], chunk_size=1,
+                              desc=f"{study.name}: designs", progress=ex["progress"])
+    wall = time.perf_counter() - t0
+    failures, summary, per_n = [], [], {}
+    for j, n in enumerate(study.n_values):
+        pres, nres = results[2 * j], results[2 * j + 1]
+        for method, res in (("paper", pres), ("nlp", nres)):
+            if isinstance(res, TaskFailure):
+                summary.append({"n": n, "method": method, "error": res.line()})
+                failures.append(f"n = {n}, {method}: {res.line()}")
+                continue
+            fr = res["frames"]
+            rf.write_csv(f"design_{method}_n{n}.csv", fr["design"])
+            rf.write_csv(f"verification_{method}_n{n}.csv", fr["verification"])
+            if method == "nlp":
+                rf.write_csv(f"active_nlp_n{n}.csv", fr["active"])
+                rf.write_csv(f"warm_start_nlp_n{n}.csv", fr["warm_start"])
+            if "history" in fr:
+                rf.write_csv(f"history_{method}_n{n}.csv", fr["history"])
+            summary.append({"n": n, "method": method, **_paper_sizing_summary(method, res), "error": ""})
+        if not isinstance(nres, TaskFailure):
+            failures += _size_failures(nres["row"], f"n = {n}, NLP")
+        if not isinstance(pres, TaskFailure) and not isinstance(nres, TaskFailure):
+            per_n[n] = (pres, nres)
+    comp = pd.DataFrame([r for n, (p, q) in per_n.items() for r in comparison_rows(n, p, q)])
+    summ = pd.DataFrame(summary)
+    rf.write_csv("comparison.csv", comp)
+    rf.write_csv("summary.csv", summ)
+    rf.write_text("findings.md", findings_text(study, comp, summ, info))
+    make_plots(rf.tmp, study)
+    rf.meta["summary"] = {"rows": len(summ), "nlp_all_verified": bool((summ[summ.method == "nlp"].get("verified", pd.Series([False]))).all())}
+    rf.meta["execution"] = info
+    rf.meta["timing"] = {"designs_s": wall}
+    return failures
+
+
+def _paper_sizing_summary(method: str, res: dict) -> dict:
+    r = res["row"]
+    keys = ["sum_T0_N", "verified", "min_async_margin_deg", "min_slack_margin_N"]
+    out = {k: r.get(k) for k in keys}
+    if method == "nlp":
+        out.update({k: r.get(k) for k in ("status", "iterations", "N", "node_refinements", "grid_refinements",
+                                          "ipopt_wall_s", "size_wall_s")})
+    else:
+        out.update({"status": "n/a (closed form)", "t_deploy_s": r.get("t_deploy_s"), "max_abs_async_deg": r.get("max_abs_async_deg")})
+    out["case_wall_s"] = res["wall_s"]
+    return out
