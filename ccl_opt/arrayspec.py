@@ -31,7 +31,7 @@ import math
 from dataclasses import replace
 from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, StrictInt, Tag, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, StrictInt, Tag, model_validator
 
 from . import array as _arr
 from .units import fmt, quantity
@@ -59,8 +59,14 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+def _no_bool(v: Any) -> Any:
+    if isinstance(v, bool):
+        raise ValueError(f"a number, not the boolean {v!r}")
+    return v
+
+
 #: A positive plain number (dimensionless), finite.
-PositiveFactor = Annotated[float, Field(gt=0.0, le=100.0, allow_inf_nan=False)]
+PositiveFactor = Annotated[float, BeforeValidator(_no_bool), Field(gt=0.0, le=100.0, allow_inf_nan=False)]
 BodyCount = Annotated[StrictInt, Field(ge=2, le=MAX_BODIES)]
 
 
@@ -75,8 +81,8 @@ class BodySpec(_Strict):
     @model_validator(mode="after")
     def _com_inside(self):
         if not self.com <= self.length:
-            raise ValueError(f"com = {fmt(self.com, 'length')} lies beyond length = {fmt(self.length, 'length')}; "
-                             "expected 0 <= com <= length")
+            raise ValueError(f"com = {fmt(self.com, 'length')}: expected 0 <= com <= length = "
+                             f"{fmt(self.length, 'length')} (the mass centre lies on the body)")
         return self
 
     def body(self) -> _arr.Body:
@@ -266,8 +272,8 @@ class _ArrayCommon(_Strict):
         arr = self._array([1.0] * (n - 1), [0.0] * (n - 1))
         if self._needs_ideal() and not arr.conservative and (
                 any(h.damping_Nms_per_rad for h in arr.hinges) or arr.rhda.damping_Nms_per_rad):
-            raise ValueError("cable: 'eq50' and 'ideal' need the ideal analysis, which is conservative: "
-                             "expected no hinge or RHDA damping (give the stiffness and pretension as values)")
+            raise ValueError("cable: expected values for stiffness and pretension on a damped array ('eq50' and "
+                             "'ideal' need the ideal analysis, which is conservative: no hinge or RHDA damping)")
 
     def build(self) -> tuple[_arr.Array, dict]:
         """The Array in SI, and notes on how its cable values were obtained."""
@@ -322,13 +328,13 @@ def _apply_overrides(bodies: list[_arr.Body], overrides: list[BodyOverride]) -> 
         if o.body > n:
             raise ValueError(f"overrides[{j}].body = {o.body}: expected a body number 1..n = {n}")
         if o.body in seen:
-            raise ValueError(f"overrides[{j}].body = {o.body}: body {o.body} is already overridden in "
-                             f"overrides[{seen[o.body]}]; expected each body once")
+            raise ValueError(f"overrides[{j}].body = {o.body}: expected each body once (already in "
+                             f"overrides[{seen[o.body]}])")
         seen[o.body] = j
         b = o.apply(bodies[o.body - 1])
         if not 0 <= b.com_m <= b.length_m:
-            raise ValueError(f"overrides[{j}] (body {o.body}): com = {b.com_m!r} m lies beyond length = "
-                             f"{b.length_m!r} m; expected 0 <= com <= length")
+            raise ValueError(f"overrides[{j}]: expected 0 <= com <= length for body {o.body}, got com = "
+                             f"{b.com_m!r} m, length = {b.length_m!r} m")
         bodies[o.body - 1] = b
     return bodies
 
@@ -392,14 +398,14 @@ class ListArraySpec(_ArrayCommon):
     def _counts_ok(self) -> None:
         n = len(self.bodies)
         if len(self.hinges) != n:
-            raise ValueError(f"hinges has {len(self.hinges)} entries; expected one per body, n = {n}")
+            raise ValueError(f"hinges: expected one per body (n = {n}), got {len(self.hinges)}")
         if len(self.ccls) != n - 1:
-            raise ValueError(f"ccls has {len(self.ccls)} entries; expected n - 1 = {n - 1}")
+            raise ValueError(f"ccls: expected n - 1 = {n - 1} CCLs, got {len(self.ccls)}")
         if self.cable is None:
             for i, c in enumerate(self.ccls):
                 for f in ("stiffness", "pretension"):
                     if getattr(c, f) is None:
-                        raise ValueError(f"ccls[{i}].{f} is not given and there is no 'cable' block to take it from")
+                        raise ValueError(f"ccls[{i}]: expected a {f} (there is no 'cable' block to take it from)")
 
     def _geometry(self):
         bodies = [b.body() for b in self.bodies]

@@ -28,6 +28,7 @@ of that value.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -262,8 +263,9 @@ def _compose(text: str, source: str) -> tuple[Any, dict[tuple, int]]:
 
     Raises StudyError on a YAML syntax error or a duplicate key.
     """
-    loader = yaml.SafeLoader(text)
+    loader = None
     try:
+        loader = yaml.SafeLoader(text)
         node = loader.get_single_node()
         lines: dict[tuple, int] = {}
 
@@ -304,7 +306,8 @@ def _compose(text: str, source: str) -> tuple[Any, dict[tuple, int]]:
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise StudyError(f"{_where(source, line)}: not valid YAML: {problem}", "", line) from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
     return data, lines
 
 
@@ -358,12 +361,35 @@ def _describe(err: dict, data: Any) -> tuple[tuple, str]:
         return loc + ("kind",), "required field is missing; expected one of " + (
             ", ".join(repr(k) for k in STUDY_KINDS) if not loc else "the kinds a sweep runs: 'ideal', 'simulate', "
             "'size', 'montecarlo'")
-    if typ == "array_form":
+    if typ in ("array_form", "values_form"):
         return loc, "expected " + err["msg"]
     msg = err["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
-    return loc, "expected: " + msg[0].lower() + msg[1:]
+        m = _SUBPATH.match(msg)
+        if m and _lookup(data, loc + _tokens(m["path"])[:1]) is not None:
+            # a model-level check about one of its fields: "field = value: expected ..."
+            sub = loc + _tokens(m["path"])
+            err["_value_text"] = m["value"]
+            return sub, m["rest"] if m["rest"].startswith("expected") else "expected: " + m["rest"]
+    return loc, "expected: " + _lower_first(msg)
+
+
+def _lower_first(msg: str) -> str:
+    return msg if msg[:2].isupper() or not msg else msg[0].lower() + msg[1:]
+
+
+#: "path = value: rest" or "path: rest" at the start of a model validator's message.
+_SUBPATH = re.compile(r"^(?P<path>[A-Za-z_]\w*(?:\[\d+\])*(?:\.[A-Za-z_]\w*(?:\[\d+\])*)*)(?: = (?P<value>.+?))?: (?P<rest>.+)$")
+
+
+def _tokens(path: str) -> tuple:
+    out: list = []
+    for part in path.split("."):
+        name, *idx = part.replace("]", "").split("[")
+        out.append(name)
+        out.extend(int(i) for i in idx)
+    return tuple(out)
 
 
 def _known_keys(model: type[BaseModel]) -> str:
@@ -384,7 +410,9 @@ def _error_line(err: dict, data: Any, lines: dict[tuple, int], source: str) -> t
     value = err.get("input")
     if err["type"] == "union_tag_invalid" and isinstance(value, dict):
         value = value.get("kind")
-    if err["type"] in ("missing", "union_tag_not_found") or isinstance(value, (dict, list)):
+    if "_value_text" in err:
+        text = f"{path or 'top level'}" + (f" = {err['_value_text']}" if err["_value_text"] else "") + f": {expect}"
+    elif err["type"] in ("missing", "union_tag_not_found") or isinstance(value, (dict, list)):
         text = f"{path or 'top level'}: {expect}"
     else:
         text = f"{path or 'top level'} = {_short(value)}: {expect}"
@@ -408,7 +436,9 @@ def validate_study(data: Any, source: str = "<study>", lines: dict[tuple, int] |
     try:
         study = _ADAPTER.validate_python(data)
     except ValidationError as exc:
-        msgs = [_error_line(e, data, lines, source) for e in exc.errors()]
+        # an unknown key first: it is usually the cause of a 'missing' one beside it
+        errs = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")
+        msgs = [_error_line(e, data, lines, source) for e in errs]
         first, path, line = msgs[0]
         more = f" (and {len(msgs) - 1} more error{'s' if len(msgs) > 2 else ''})" if len(msgs) > 1 else ""
         raise StudyError(first + more, path, line, [m[0] for m in msgs]) from None

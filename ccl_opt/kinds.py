@@ -18,7 +18,7 @@ import itertools
 import math
 from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import Field, PrivateAttr, StrictBool, StrictInt, StrictStr, model_validator
+from pydantic import Discriminator, Field, PrivateAttr, StrictBool, StrictInt, StrictStr, Tag, model_validator
 
 from .arrayspec import ArraySpec
 from .schema_base import PositiveInt, Real, StudyBase, _Strict
@@ -89,7 +89,7 @@ class IdealCase(_Strict):
         m = self.array.n_bodies - 1
         arr = self.array._array([1.0] * m, [0.0] * m)
         if any(h.damping_Nms_per_rad for h in arr.hinges) or arr.rhda.damping_Nms_per_rad:
-            raise ValueError("the ideal analysis is conservative (Eq. 39): expected no hinge or RHDA damping in 'array'")
+            raise ValueError("array: expected no hinge or RHDA damping (the ideal analysis is conservative, Eq. 39)")
         return self
 
 
@@ -109,7 +109,7 @@ class SimulateCase(_Sim, _Limits):
     @model_validator(mode="after")
     def _load_limit(self):
         if "load" in self.criteria and self.allowable_load is None:
-            raise ValueError("criteria has 'load' but allowable_load is not given")
+            raise ValueError("allowable_load: expected a value (criteria has 'load')")
         return self
 
 
@@ -149,9 +149,9 @@ class _Sizing(_Limits):
         for name in ("stiffness_bounds", "pretension_bounds", "pulley_scale_bounds"):
             lo, hi = getattr(self, name)
             if not lo < hi:
-                raise ValueError(f"{name}: expected lower < upper, got {lo!r} >= {hi!r} (SI)")
+                raise ValueError(f"{name}: expected [lower, upper] with lower < upper, got {lo!r} >= {hi!r} (SI)")
         if self.derive_k_from_EA and self.stiffness != "shared":
-            raise ValueError("derive_k_from_EA: true needs stiffness: shared")
+            raise ValueError("derive_k_from_EA = True: expected stiffness: shared with it")
         return self
 
     def sizing_options(self) -> dict:
@@ -218,8 +218,8 @@ class MonteCarloCase(_Sim, _Limits):
         for name in Tolerances.model_fields:
             tol = getattr(self.tolerances, name)
             if tol * reach >= 1.0:
-                raise ValueError(f"tolerances.{name} = {tol!r} with {self.distribution} factors reaching "
-                                 f"{reach:g} x tolerance would allow a factor <= 0; expected tolerance * reach < 1")
+                raise ValueError(f"tolerances.{name} = {tol!r}: expected tolerance * {reach:g} < 1 ({self.distribution} "
+                                 f"factors reach 1 -+ {reach:g} x tolerance, and a factor must stay > 0)")
         return self
 
 
@@ -240,25 +240,31 @@ class RangeSpec(_Strict):
         from .units import registry
 
         if isinstance(self.start, str) != isinstance(self.stop, str):
-            raise ValueError("start and stop must both be plain numbers or both quantities with units")
+            raise ValueError("start and stop both plain numbers or both quantities with units")
         if isinstance(self.start, str):
             u = registry()
             try:
                 a, b = u.Quantity(self.start), u.Quantity(self.stop)
                 b = b.to(a.units)
             except Exception:
-                raise ValueError(f"start = {self.start!r} and stop = {self.stop!r}: expected two quantities of one kind") from None
+                raise ValueError(f"start and stop as two quantities of one kind, got {self.start!r} and {self.stop!r}") from None
             unit, a, b = a.units, float(a.magnitude), float(b.magnitude)
         else:
             unit, a, b = None, float(self.start), float(self.stop)
         if self.spacing == "log":
             if not (a > 0 and b > 0):
-                raise ValueError("log spacing needs start and stop > 0")
+                raise ValueError("start and stop > 0 with log spacing")
             vals = [a * (b / a) ** (j / (self.num - 1)) for j in range(self.num)]
         else:
             vals = [a + (b - a) * j / (self.num - 1) for j in range(self.num)]
         vals = [float(f"{v:.12g}") for v in vals]
-        return [f"{v!r} {unit:~}" for v in vals] if unit is not None else vals
+        return [f"{v!r} {unit:~C}" for v in vals] if unit is not None else vals
+
+
+def _values_tag(v: Any) -> str | None:
+    if isinstance(v, (dict, RangeSpec)):
+        return "<range>"
+    return "<list>" if isinstance(v, list) else None
 
 
 class Axis(_Strict):
@@ -267,7 +273,12 @@ class Axis(_Strict):
     path: StrictStr = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*(\.[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*)*$",
                             description="Dotted path into 'study', list items by index: e.g. 'array.cable.stiffness', "
                             "'array.pulley_scale', 'array.overrides[0].length', 'tolerances.mass'.")
-    values: Union[Annotated[list[Any], Field(min_length=1, max_length=MAX_SWEEP_CASES)], RangeSpec] = Field(
+    values: Annotated[
+        Union[Annotated[list[Any], Field(min_length=1, max_length=MAX_SWEEP_CASES), Tag("<list>")],
+              Annotated[RangeSpec, Tag("<range>")]],
+        Discriminator(_values_tag, custom_error_type="values_form",
+                      custom_error_message="a list of values or a range {start, stop, num, spacing}"),
+    ] = Field(
         description="The values, written as the field takes them (e.g. ['1e4 N/m', '3e4 N/m']), or a range "
         "{start, stop, num, spacing}.")
     label: Optional[StrictStr] = Field(None, max_length=60, description="Axis label of the plots (default: the path).")
@@ -301,17 +312,22 @@ class SweepCase(_Strict):
         seen = set()
         for i, a in enumerate(self.axes):
             if a.path in seen:
-                raise ValueError(f"axes[{i}].path = {a.path!r} is swept twice; expected each path once")
+                raise ValueError(f"axes[{i}].path = {a.path!r}: expected each path once")
             seen.add(a.path)
             if a.path in ("kind",) or a.path.split(".")[0].split("[")[0] not in type(self.study).model_fields:
                 raise ValueError(f"axes[{i}].path = {a.path!r}: expected a path into the {self.study.kind!r} study, "
                                  f"starting with one of: {', '.join(k for k in type(self.study).model_fields if k != 'kind')}")
-        sizes = [len(a.value_list()) for a in self.axes]
+        sizes = []
+        for i, a in enumerate(self.axes):
+            try:
+                sizes.append(len(a.value_list()))
+            except ValueError as exc:
+                raise ValueError(f"axes[{i}].values: expected {exc}") from None
         if self.mode == "zip" and len(set(sizes)) > 1:
-            raise ValueError(f"mode 'zip' needs axes of equal length; they have {sizes} values")
+            raise ValueError(f"axes: expected axes of equal length with mode 'zip', they have {sizes} values")
         total = math.prod(sizes) if self.mode == "grid" else sizes[0]
         if total > MAX_SWEEP_CASES:
-            raise ValueError(f"{total} cases; expected at most {MAX_SWEEP_CASES}")
+            raise ValueError(f"axes: expected at most {MAX_SWEEP_CASES} cases, the grid has {total}")
         return self
 
     def points(self) -> list[tuple]:
@@ -322,10 +338,13 @@ class SweepCase(_Strict):
         return list(itertools.product(*[range(s) for s in sizes]))
 
     def base_study_dict(self) -> dict:
-        """The inner study as written (or dumped, when built in Python)."""
-        if self._raw_study is not None:
-            return copy.deepcopy(self._raw_study)
-        return self.study.model_dump(mode="json")
+        """The inner study as written, over its defaults: the validated study dumped with
+        units (every default present, so a path may go into a mapping the file left to
+        its default), then every value the file gives put back as written."""
+        dumped = self.study.model_dump(mode="json")
+        if self._raw_study is None:
+            return dumped
+        return _overlay(dumped, copy.deepcopy(self._raw_study))
 
 
 class PaperSizingCase(_Sizing):
@@ -336,12 +355,14 @@ class PaperSizingCase(_Sizing):
     kind: Literal["paper_sizing"]
     n_values: list[Annotated[StrictInt, Field(ge=2, le=8)]] = Field(
         default_factory=lambda: [3, 4, 5, 6], min_length=1, description="Numbers of bodies n (2..8), each once.")
+    compare_paper_pulleys: StrictBool = Field(True, description="Also solve the NLP with the pulleys fixed at the "
+                                              "paper's (method nlp_paper_pulleys): the like-for-like comparison.")
     history_rows: HistoryRows = Field(2000, description="Rows of each verification history CSV.")
 
     @model_validator(mode="after")
     def _unique(self):
         if len(set(self.n_values)) != len(self.n_values):
-            raise ValueError(f"n_values = {self.n_values}: each n at most once")
+            raise ValueError(f"n_values = {self.n_values}: expected each n at most once")
         return self
 
 
@@ -396,6 +417,16 @@ class SweepCaseError(ValueError):
         super().__init__(message)
         self.loc = loc
         self.value = value
+
+
+def _overlay(base: Any, raw: Any) -> Any:
+    """``raw`` over ``base``: mappings merged key by key, anything else taken from raw."""
+    if isinstance(base, dict) and isinstance(raw, dict):
+        out = dict(base)
+        for k, v in raw.items():
+            out[k] = _overlay(base.get(k), v) if k in base else v
+        return out
+    return raw
 
 
 def _tokens(path: str) -> list:
@@ -471,6 +502,9 @@ def expand_sweep(sweep: SweepCase) -> list[dict]:
             msg = msg[len("Value error, "):] if msg.startswith("Value error, ") else msg
             for k, a in enumerate(sweep.axes):
                 at = tuple(_tokens(a.path))
+                if err["type"] == "extra_forbidden" and loc == at:
+                    raise SweepCaseError(f"expected a path into the {base.get('kind')!r} study: {at[-1]!r} is not a "
+                                         f"field there", ("axes", k, "path"), a.path) from None
                 if loc[: len(at)] == at or (loc == at[: len(loc)] and loc):
                     where = loc[len(at):]
                     extra = f" (at {'.'.join(map(str, where))})" if where else ""

@@ -1,12 +1,18 @@
 """Tables and findings of the ``paper_sizing`` study (issue 4 section 3): the paper's
 sizing method against the NLP, both re-simulated.
 
-The paper's design: one cable stiffness for every CCL from Eq. 50 sized on CCL-1 with
-the exact ideal maximum, k = |tau_11,max|/(2 R_a R_b dtheta), and each CCL's pretension
-equal to its largest ideal tension change, T0_i = |tau_ii,max|/(2 R_a,i), on the paper's
-pulleys (100/50 mm diameter). The NLP's: :func:`ccl_opt.sizing.size_ccl`. Both are
-re-simulated by the flexible model (:func:`ccl_opt.sizing.verify`) and their margins
-against the asynchronous-angle limit and the no-slack condition reported.
+Methods (the ``method`` column of summary.csv, the column prefixes of comparison.csv):
+
+* ``paper`` — one cable stiffness for every CCL from Eq. 50 sized on CCL-1 with the
+  exact ideal maximum, k = |tau_11,max|/(2 R_a R_b dtheta), each CCL's pretension its
+  largest ideal tension change, T0_i = |tau_ii,max|/(2 R_a,i), on the paper's pulleys;
+* ``nlp`` — :func:`ccl_opt.sizing.size_ccl` with the study's options (by default k, T0
+  and the pulley scale free per CCL);
+* ``nlp_paper_pulleys`` — the same NLP with the pulleys fixed at the paper's (only k and
+  T0 free): the like-for-like comparison with the paper's rule.
+
+Every design is re-simulated by the flexible model (:func:`ccl_opt.sizing.verify`) and its
+margins against the asynchronous-angle limit and the no-slack condition reported.
 """
 
 from __future__ import annotations
@@ -17,103 +23,159 @@ import pandas as pd
 
 _ASYNC = "max |async| (deg)"
 _SLACK = "max |dF| <= T0 (N)"
+METHOD_TEXT = {
+    "paper": "the paper's rule (Eq. 50 on CCL-1 for every CCL, T0_i = ideal max |dF_i|, the paper's pulleys)",
+    "nlp": "the NLP",
+    "nlp_paper_pulleys": "the NLP on the paper's pulleys (k and T0 free, pulleys fixed)",
+}
 
 
 def _margins(v: pd.DataFrame, ccl: int) -> dict:
     g = v[v.ccl == ccl].set_index("constraint")
-    out = {"max_abs_async_deg": float(g.loc[_ASYNC, "value"]), "async_margin_deg": float(g.loc[_ASYNC, "margin"]),
-           "max_abs_dF_N": float(g.loc[_SLACK, "value"]), "slack_margin_N": float(g.loc[_SLACK, "margin"]),
-           "ok": bool(g["ok"].all())}
-    return out
+    return {"max_abs_async_deg": float(g.loc[_ASYNC, "value"]), "async_margin_deg": float(g.loc[_ASYNC, "margin"]),
+            "max_abs_dF_N": float(g.loc[_SLACK, "value"]), "slack_margin_N": float(g.loc[_SLACK, "margin"]),
+            "ok": bool(g["ok"].all())}
 
 
-def comparison_rows(n: int, paper: dict, nlp: dict) -> list[dict]:
-    """One row per CCL: the paper's and the NLP's design and verified margins."""
-    pd_, pv = paper["frames"]["design"], paper["frames"]["verification"]
-    nd, nv = nlp["frames"]["design"], nlp["frames"]["verification"]
+def comparison_rows(n: int, results: dict[str, dict]) -> list[dict]:
+    """One row per CCL: every method's design and verified margins, side by side
+    (columns ``<method>_k_N_per_m``, ``<method>_T0_N``, ``<method>_radius_a_m`` ...)."""
     rows = []
     for i in range(n - 1):
         c = i + 1
-        p = pd_[pd_.ccl == c].iloc[0]
-        q = nd[nd.ccl == c].iloc[0]
-        r = {"n": n, "ccl": c,
-             "paper_k_N_per_m": float(p.k_N_per_m), "paper_T0_N": float(p.T0_N),
-             "paper_radius_a_m": float(p.radius_a_m), "paper_radius_b_m": float(p.radius_b_m),
-             "paper_tau_ideal_max_Nm": float(p.tau_ideal_max_Nm)}
-        r.update({f"paper_{k}": v for k, v in _margins(pv, c).items()})
-        r.update({"nlp_k_N_per_m": float(q.k_N_per_m), "nlp_T0_N": float(q.T0_N),
-                  "nlp_radius_a_m": float(q.radius_a_m), "nlp_radius_b_m": float(q.radius_b_m),
-                  "nlp_pulley_scale": float(q.pulley_scale), "nlp_binding": str(q.binding)})
-        if len(nv):
-            r.update({f"nlp_{k}": v for k, v in _margins(nv, c).items()})
-        r["T0_nlp_over_paper"] = r["nlp_T0_N"] / r["paper_T0_N"] if r["paper_T0_N"] else math.nan
-        r["k_nlp_over_paper"] = r["nlp_k_N_per_m"] / r["paper_k_N_per_m"]
+        r: dict = {"n": n, "ccl": c}
+        for method, res in results.items():
+            d, v = res["frames"]["design"], res["frames"]["verification"]
+            q = d[d.ccl == c].iloc[0]
+            r.update({f"{method}_k_N_per_m": float(q.k_N_per_m), f"{method}_T0_N": float(q.T0_N),
+                      f"{method}_radius_a_m": float(q.radius_a_m), f"{method}_radius_b_m": float(q.radius_b_m)})
+            if method == "paper":
+                r["paper_tau_ideal_max_Nm"] = float(q.tau_ideal_max_Nm)
+            else:
+                r[f"{method}_pulley_scale"] = float(q.pulley_scale)
+                r[f"{method}_binding"] = str(q.binding)
+            if len(v):
+                r.update({f"{method}_{k}": val for k, val in _margins(v, c).items()})
+        for method in results:
+            if method != "paper" and "paper" in results:
+                r[f"T0_{method}_over_paper"] = r[f"{method}_T0_N"] / r["paper_T0_N"] if r["paper_T0_N"] else math.nan
+        if "paper" in results:
+            r["flex_over_ideal_dF_paper"] = r["paper_max_abs_dF_N"] / r["paper_T0_N"] if r["paper_T0_N"] else math.nan
         rows.append(r)
     return rows
 
 
-def _fmt(x, f=".3g") -> str:
+def _f(x, f=".3g") -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return ""
     try:
-        return "" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, f)
+        return format(x, f)
     except (TypeError, ValueError):
         return str(x)
 
 
+def _rng(x, f=".3g") -> str:
+    x = pd.Series(x).dropna()
+    if x.empty:
+        return "n/a"
+    lo, hi = _f(float(x.min()), f), _f(float(x.max()), f)
+    return lo if lo == hi else f"{lo} to {hi}"
+
+
+def _binding_kinds(s: pd.Series) -> pd.Series:
+    """Binding constraints with the CCL number taken out of the bound names."""
+    parts = s.dropna().str.split("; ").explode()
+    return parts.str.replace(r", CCL-\d+$", "", regex=True).value_counts()
+
+
 def findings_text(study, comp: pd.DataFrame, summ: pd.DataFrame, info: dict) -> str:
-    """findings.md, every number from this run."""
+    """findings.md; every statement is worded from this run's numbers."""
+    lim = study.max_async * 180 / math.pi
+    methods = [m for m in ("paper", "nlp", "nlp_paper_pulleys") if (summ.method == m).any()]
     L = ["# Findings: the paper's sizing method against the NLP\n",
          f"Generated by the `paper_sizing` study `{study.name}` from `comparison.csv` and `summary.csv` of this run. "
-         f"Limit: |async_i| <= {study.max_async * 180 / math.pi:g} deg, no slack (|dF_i| <= T0_i); both designs "
-         "re-simulated by the flexible model (simulator form, latch located in the step).\n",
-         "- **paper**: Eq. 50 on CCL-1 with the exact ideal maximum, one k for every CCL; T0_i = the CCL's largest "
-         "ideal tension change |tau_ii,max|/(2 R_a,i); the paper's pulleys (100/50 mm diameter).",
-         f"- **NLP**: `size_ccl` (stiffness {study.stiffness}, pretension {study.pretension}, pulley {study.pulley}; "
-         f"k in {study.stiffness_bounds[0]:g}..{study.stiffness_bounds[1]:g} N/m, pulley scale in "
-         f"{study.pulley_scale_bounds[0]:g}..{study.pulley_scale_bounds[1]:g}), minimum sum of T0 over the flexible "
-         "deployment, verified at half the NLP step.\n"]
+         f"Constraints: |async_i| <= {lim:g} deg and no slack (|dF_i| <= T0_i) over the whole deployment; every design "
+         "re-simulated by the flexible model (simulator form, latch located inside the step).\n"]
+    for m in methods:
+        L.append(f"- **{m}**: {METHOD_TEXT[m]}.")
+    L.append(f"\nNLP options: stiffness {study.stiffness}, pretension {study.pretension}, pulley {study.pulley}; k in "
+             f"{study.stiffness_bounds[0]:g}..{study.stiffness_bounds[1]:g} N/m, pulley scale in "
+             f"{study.pulley_scale_bounds[0]:g}..{study.pulley_scale_bounds[1]:g}; objective min sum T0 (secondary: "
+             "least stiffness); verified at half the NLP's step.\n")
     if summ.empty or comp.empty:
-        L.append("No design was computed (see summary.csv's error column).\n")
+        L.append("No design was computed (see the error column of summary.csv).\n")
         return "\n".join(L)
     s = summ.set_index(["n", "method"])
-    L.append("| n | sum T0 paper (N) | sum T0 NLP (N) | NLP / paper | paper verified | NLP verified | paper min async "
-             "margin (deg) | NLP min async margin (deg) | paper min slack margin (N) | NLP min slack margin (N) | IPOPT "
-             "status | iterations | NLP wall (s) |")
-    L.append("|" + "---|" * 13)
+    head = ["n"] + [f"sum T0 {m} (N)" for m in methods] + [f"{m} verified" for m in methods] \
+        + [f"{m} min async margin (deg)" for m in methods] + [f"{m} min slack margin (N)" for m in methods]
+    L.append("| " + " | ".join(head) + " |")
+    L.append("|" + "---|" * len(head))
     for n in sorted(comp.n.unique()):
-        p, q = s.loc[(n, "paper")], s.loc[(n, "nlp")]
-        L.append(f"| {n} | {_fmt(p.sum_T0_N, '.2f')} | {_fmt(q.sum_T0_N, '.2f')} | "
-                 f"{_fmt(q.sum_T0_N / p.sum_T0_N, '.3f')} | {p.verified} | {q.verified} | "
-                 f"{_fmt(p.min_async_margin_deg)} | {_fmt(q.min_async_margin_deg)} | {_fmt(p.min_slack_margin_N)} | "
-                 f"{_fmt(q.min_slack_margin_N)} | {q.status} | {_fmt(q.iterations, 'd') if q.iterations == q.iterations else ''} | "
-                 f"{_fmt(q.size_wall_s, '.1f')} |")
+        cells = [str(n)]
+        for key, f in (("sum_T0_N", ".2f"), ("verified", ""), ("min_async_margin_deg", ".3g"), ("min_slack_margin_N", ".3g")):
+            for m in methods:
+                v = s.loc[(n, m), key] if (n, m) in s.index else None
+                cells.append(str(v) if f == "" else _f(v, f))
+        L.append("| " + " | ".join(cells) + " |")
     L.append("")
-    pv = comp.groupby("n").paper_ok.all()
+    nl = [m for m in methods if m != "paper"]
+    if nl:
+        L.append("IPOPT, per NLP design:\n")
+        L.append("| n | method | status | iterations | N (steps) | IPOPT time (s) | size_ccl wall time (s) |")
+        L.append("|---|---|---|---|---|---|---|")
+        for n in sorted(comp.n.unique()):
+            for m in nl:
+                if (n, m) in s.index:
+                    r = s.loc[(n, m)]
+                    L.append(f"| {n} | {m} | {r.status} | {_f(r.iterations, '.0f')} | {_f(r.N, '.0f')} | "
+                             f"{_f(r.ipopt_wall_s, '.1f')} | {_f(r.size_wall_s, '.1f')} |")
+        L.append("")
+
     L.append("## What this shows\n")
-    fails = [int(n) for n, ok in pv.items() if not ok]
-    L.append(("**The paper's design passes its re-simulation for every n**" if not fails else
-              f"**The paper's design fails its re-simulation for n = {', '.join(map(str, fails))}**")
-             + f": its verified max |async| is {_fmt(comp.paper_max_abs_async_deg.min())} to "
-             f"{_fmt(comp.paper_max_abs_async_deg.max())} deg (limit {study.max_async * 180 / math.pi:g}), and its "
-             f"largest |dF_i| uses {_fmt(100 * (comp.paper_max_abs_dF_N / comp.paper_T0_N).min(), '.0f')} to "
-             f"{_fmt(100 * (comp.paper_max_abs_dF_N / comp.paper_T0_N).max(), '.0f')} % of the pretension: the ideal max "
-             "|dF| over-estimates the flexible one, so the paper's pretension is conservative here.\n")
-    ratio = comp.groupby("n").apply(lambda g: g.nlp_T0_N.sum() / g.paper_T0_N.sum(), include_groups=False)
-    L.append(f"**The NLP needs {_fmt(100 * (1 - ratio.max()), '.0f')} to {_fmt(100 * (1 - ratio.min()), '.0f')} % less "
-             "total pretension** than the paper's rule. It gets there by (a) setting T0_i at the flexible, not the "
-             "ideal, max |dF_i|, and (b) using the freedoms the paper does not: per-CCL stiffness and larger pulleys "
-             f"(pulley scale {_fmt(comp.nlp_pulley_scale.min())} to {_fmt(comp.nlp_pulley_scale.max())}; a larger pulley "
-             "lowers dF = tau/(2R) for the same torque).\n")
-    at_bound = comp[comp.nlp_binding.str.contains("bound upper: pulley scale", regex=False)]
-    if len(at_bound):
-        L.append(f"The pulley-scale upper bound binds in {len(at_bound)} of {len(comp)} CCLs: the optimum would enlarge the "
-                 "pulleys further, so the pulley envelope (max_radius / pulley_scale_bounds) is the design driver an "
-                 "engineer should set from the hinge geometry.\n")
-    binds = comp.nlp_binding.str.split("; ").explode()
-    counts = binds.value_counts()
-    L.append("Binding constraints of the NLP designs (count over all n and CCLs): "
-             + ", ".join(f"{k} ({v})" for k, v in counts.items()) + ".\n")
-    L.append("Per CCL (k, T0, radii, margins of both designs): `comparison.csv`; per design: `design_*_n*.csv`, "
-             "`verification_*_n*.csv`, `active_nlp_n*.csv` (active constraints and multipliers).\n")
-    L.append(f"Run: {info.get('backend')} with {info.get('workers')} worker(s); the NLP wall times above are measured "
-             "inside size_ccl (compilation included when the disk cache was cold).")
+    if "paper" in methods:
+        bad = comp[~comp.paper_ok.astype(bool)]
+        ratio = comp.flex_over_ideal_dF_paper
+        if bad.empty:
+            para = "**The paper's design passes its re-simulation for every n.**"
+        else:
+            what = []
+            for r in bad.itertuples():
+                why = []
+                if r.paper_slack_margin_N < 0:
+                    why.append(f"slack: max |dF| {r.paper_max_abs_dF_N:.1f} N > T0 {r.paper_T0_N:.1f} N")
+                if r.paper_async_margin_deg < 0:
+                    why.append(f"async {r.paper_max_abs_async_deg:.2f} deg > {lim:g}")
+                what.append(f"n = {r.n} CCL-{r.ccl} ({', '.join(why)})")
+            para = (f"**The paper's design fails its re-simulation for n = "
+                    f"{', '.join(map(str, sorted(bad.n.unique())))}**: " + "; ".join(what) + ".")
+        L.append(para + f" The flexible max |dF_i| over the paper's pretension (its ideal max |dF_i|) is {_rng(ratio, '.2f')}: "
+                 + ("it stays below 1 for every CCL, so the ideal maximum bounds the flexible one here."
+                    if (ratio < 1).all() else
+                    f"above 1 in {int((ratio > 1).sum())} of {len(ratio)} CCLs, so the ideal maximum is not an upper "
+                    "bound of the flexible tension change: the pretension rule does not guarantee a taut cable.")
+                 + f" Its max |async| is {_rng(comp.paper_max_abs_async_deg)} deg: Eq. 50's k, sized on CCL-1, "
+                 + ("keeps every CCL within the limit." if (comp.paper_async_margin_deg >= 0).all()
+                    else "does not keep every CCL within the limit.") + "\n")
+    for m in nl:
+        if f"T0_{m}_over_paper" not in comp:
+            continue
+        tot = comp.groupby("n").apply(lambda g: g[f"{m}_T0_N"].sum() / g.paper_T0_N.sum(), include_groups=False)
+        ok = s.xs(m, level="method").verified.astype(bool)
+        scale = comp[f"{m}_pulley_scale"]
+        txt = (f"**{METHOD_TEXT[m][0].upper() + METHOD_TEXT[m][1:]}** needs {_rng(100 * tot, '.0f')} % of the paper's "
+               f"total pretension (n = {', '.join(map(str, tot.index))}) and its designs "
+               + ("pass" if ok.all() else "do not all pass") + " their re-simulation. ")
+        if (scale.round(6) != 1.0).any():
+            at_hi = (scale >= study.pulley_scale_bounds[1] * (1 - 1e-6)).sum()
+            txt += (f"Its pulley scale is {_rng(scale)} (upper bound {study.pulley_scale_bounds[1]:g} reached in "
+                    f"{int(at_hi)} of {len(scale)} CCLs): a larger pulley lowers dF = tau/(2R) for the same torque, so "
+                    "the pulley envelope (max_radius, pulley_scale_bounds) is what an engineer should set from the hinge "
+                    "geometry; part of the saving is this freedom, which the paper's rule does not use. ")
+        kinds = _binding_kinds(comp[f"{m}_binding"])
+        txt += "Binding constraints (count over n and CCLs): " + ", ".join(f"{k} ({v})" for k, v in kinds.items()) + "."
+        L.append(txt + "\n")
+    L.append("Per CCL (k, T0, radii, margins of every design): `comparison.csv`; per design: `design_*_n*.csv`, "
+             "`verification_*_n*.csv`, `active_nlp*_n*.csv` (active constraints with their multipliers and times).\n")
+    L.append(f"Run: {info.get('backend')} with {info.get('workers')} worker(s). NLP times are measured inside "
+             "size_ccl and include the C compilation when the disk cache (~/.cache/ccl_opt) was cold.")
     return "\n".join(L) + "\n"

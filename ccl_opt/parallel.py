@@ -282,7 +282,7 @@ def _run_dask(tasks, scheduler, chunk_size, desc, progress):
         reports = []
         try:
             with _progress(len(tasks), desc, progress) as bar:
-                for f in as_completed(futs):
+                for f in as_completed(futs, loop=client.loop):
                     rep = f.result()
                     reports.append(rep)
                     bar.update(len(rep["results"]))

@@ -227,23 +227,27 @@ def sweep_maps(summary: pd.DataFrame, axes: list[dict], metrics: list[str], titl
 
 
 def paper_sizing_figure(comp: pd.DataFrame, title: str):
-    """Per n: T0_i and k_i of the paper's design and the NLP's, and their verified async
-    and slack margins."""
+    """Per n: T0_i and k_i of every method's design, and their verified async and slack
+    margins (bars side by side: paper, NLP, NLP on the paper's pulleys)."""
     ns = sorted(comp.n.unique())
-    fig = _figure(figsize=(4.0 * len(ns) + 0.8, 9.5))
-    ax = fig.subplots(3, len(ns), squeeze=False)
+    methods = [m for m in ("paper", "nlp", "nlp_paper_pulleys") if f"{m}_T0_N" in comp]
+    labels = {"paper": "paper (Eq. 50, T0 = ideal max |ΔF|)", "nlp": "NLP", "nlp_paper_pulleys": "NLP, paper's pulleys"}
+    fig = _figure(figsize=(4.2 * len(ns) + 0.8, 11.5))
+    ax = fig.subplots(4, len(ns), squeeze=False)
+    w = 0.8 / max(len(methods), 1)
     for j, n in enumerate(ns):
         g = comp[comp.n == n].sort_values("ccl")
         x = np.arange(len(g))
-        w = 0.38
-        ax[0, j].bar(x - w / 2, g.paper_T0_N, w, label="paper (T0 = ideal max |ΔF|)")
-        ax[0, j].bar(x + w / 2, g.nlp_T0_N, w, label="NLP")
-        ax[1, j].bar(x - w / 2, g.paper_k_N_per_m, w)
-        ax[1, j].bar(x + w / 2, g.nlp_k_N_per_m, w)
+        for k, m in enumerate(methods):
+            off = (k - (len(methods) - 1) / 2) * w
+            ax[0, j].bar(x + off, g[f"{m}_T0_N"], w, label=labels[m], color=f"C{k}")
+            ax[1, j].bar(x + off, g[f"{m}_k_N_per_m"], w, color=f"C{k}")
+            if f"{m}_async_margin_deg" in g:
+                ax[2, j].bar(x + off, g[f"{m}_async_margin_deg"], w, color=f"C{k}")
+                ax[3, j].bar(x + off, g[f"{m}_slack_margin_N"] / g[f"{m}_T0_N"], w, color=f"C{k}")
         ax[1, j].set_yscale("log")
-        ax[2, j].bar(x - w / 2, g.paper_async_margin_deg, w)
-        ax[2, j].bar(x + w / 2, g.nlp_async_margin_deg, w)
-        ax[2, j].axhline(0, color="k", lw=0.8)
+        for a in ax[2:, j]:
+            a.axhline(0, color="k", lw=0.8)
         for a in ax[:, j]:
             a.set_xticks(x, [f"CCL-{c}" for c in g.ccl])
             a.grid(True, axis="y", lw=0.4, alpha=0.6)
@@ -251,6 +255,7 @@ def paper_sizing_figure(comp: pd.DataFrame, title: str):
     ax[0, 0].set_ylabel("pretension T0 (N)")
     ax[1, 0].set_ylabel("cable stiffness k (N/m)")
     ax[2, 0].set_ylabel("verified async margin (deg)\n(limit - max |async|)")
+    ax[3, 0].set_ylabel("verified slack margin / T0\n(< 0: a strand goes slack)")
     ax[0, 0].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
     return fig
@@ -353,11 +358,10 @@ def plot_paper_sizing(folder: Path, study) -> list[str]:
     made = ["comparison.png"]
     for f in sorted(folder.glob("history_*_n*.csv")):
         stem = f.stem
-        method, n = stem.split("_")[1], int(stem.rsplit("_n", 1)[1])
+        method, n = stem[len("history_"):].rsplit("_n", 1)
         d = pd.read_csv(folder / f"design_{method}_n{n}.csv")
         save(history_figure(pd.read_csv(f), list(d.T0_N), _limit_deg(study),
-                            f"{study.name}: n = {n}, {'the paper' if method == 'paper' else 'the NLP'}'s design re-simulated"),
-             folder / f"{stem}.png")
+                            f"{study.name}: n = {n}, design '{method}' re-simulated"), folder / f"{stem}.png")
         made.append(f"{stem}.png")
     return made
 

@@ -475,11 +475,13 @@ def run_sweep(study, rf: ResultsFolder) -> list[str]:
 # -- paper_sizing --------------------------------------------------------------------------
 @register("paper_sizing")
 def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
-    """For every n: design_{paper,nlp}_n{n}.csv (the design tables), verification_*_n{n}.csv
-    (the re-simulation margins), active_nlp_n{n}.csv, history_*_n{n}.csv/.png; then
-    comparison.csv (one row per n and CCL, both designs side by side), summary.csv (one
-    row per n and method), comparison.png and findings.md. Criterion: every NLP design
-    solved and verified; the paper's design failing its verification is a finding."""
+    """For every n and method (paper, nlp, nlp_paper_pulleys; see
+    :mod:`ccl_opt.paper_sizing`): design_<method>_n{n}.csv (the design table),
+    verification_<method>_n{n}.csv (the re-simulation margins), active_/warm_start_<nlp
+    method>_n{n}.csv, history_<method>_n{n}.csv/.png; then comparison.csv (one row per n
+    and CCL, the methods side by side), summary.csv (one row per n and method),
+    comparison.png and findings.md. Criterion: every NLP design solved and verified; the
+    paper's design failing its verification is a finding, not a failure."""
     import time
 
     from .array import paper_array
@@ -487,44 +489,52 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
 
     ex = _execution(study, rf)
     lim_deg = study.max_async / DEG
-    tasks = []
+    methods = ["paper", "nlp"] + (["nlp_paper_pulleys"] if study.compare_paper_pulleys and study.pulley != "fixed" else [])
+    tasks, keys = [], []
     for n in study.n_values:
-        tasks.append(Task(C.paper_design_case, dict(n=n, max_async_deg=lim_deg, allowable_load_N=study.allowable_load,
+        for m in methods:
+            if m == "paper":
+                tasks.append(Task(C.paper_design_case, dict(n=n, max_async_deg=lim_deg, allowable_load_N=study.allowable_load,
+                                                            history_rows=study.history_rows)))
+            else:
+                opts = study.sizing_options()
+                if m == "nlp_paper_pulleys":
+                    opts["pulley"] = "fixed"
+                tasks.append(Task(C.size_case, dict(array=paper_array(n), max_async_deg=lim_deg, options=opts,
                                                     history_rows=study.history_rows)))
-        tasks.append(Task(C.size_case, dict(array=paper_array(n), max_async_deg=lim_deg, options=study.sizing_options(),
-                                            history_rows=study.history_rows)))
+            keys.append((n, m))
     t0 = time.perf_counter()
     results, info = run_tasks(tasks, scheduler=ex["scheduler"], workers=ex["workers"], chunk_size=1,
                               desc=f"{study.name}: designs", progress=ex["progress"])
     wall = time.perf_counter() - t0
     failures, summary, per_n = [], [], {}
-    for j, n in enumerate(study.n_values):
-        pres, nres = results[2 * j], results[2 * j + 1]
-        for method, res in (("paper", pres), ("nlp", nres)):
-            if isinstance(res, TaskFailure):
-                summary.append({"n": n, "method": method, "error": res.line()})
-                failures.append(f"n = {n}, {method}: {res.line()}")
-                continue
-            fr = res["frames"]
-            rf.write_csv(f"design_{method}_n{n}.csv", fr["design"])
-            rf.write_csv(f"verification_{method}_n{n}.csv", fr["verification"])
-            if method == "nlp":
-                rf.write_csv(f"active_nlp_n{n}.csv", fr["active"])
-                rf.write_csv(f"warm_start_nlp_n{n}.csv", fr["warm_start"])
-            if "history" in fr:
-                rf.write_csv(f"history_{method}_n{n}.csv", fr["history"])
-            summary.append({"n": n, "method": method, **_paper_sizing_summary(method, res), "error": ""})
-        if not isinstance(nres, TaskFailure):
-            failures += _size_failures(nres["row"], f"n = {n}, NLP")
-        if not isinstance(pres, TaskFailure) and not isinstance(nres, TaskFailure):
-            per_n[n] = (pres, nres)
-    comp = pd.DataFrame([r for n, (p, q) in per_n.items() for r in comparison_rows(n, p, q)])
+    for (n, method), res in zip(keys, results):
+        if isinstance(res, TaskFailure):
+            summary.append({"n": n, "method": method, "error": res.line()})
+            failures.append(f"n = {n}, {method}: {res.line()}")
+            continue
+        fr = res["frames"]
+        rf.write_csv(f"design_{method}_n{n}.csv", fr["design"])
+        rf.write_csv(f"verification_{method}_n{n}.csv", fr["verification"])
+        if method != "paper":
+            rf.write_csv(f"active_{method}_n{n}.csv", fr["active"])
+            rf.write_csv(f"warm_start_{method}_n{n}.csv", fr["warm_start"])
+            failures += _size_failures(res["row"], f"n = {n}, {method}")
+        if "history" in fr:
+            rf.write_csv(f"history_{method}_n{n}.csv", fr["history"])
+        summary.append({"n": n, "method": method, **_paper_sizing_summary(method, res), "error": ""})
+        per_n.setdefault(n, {})[method] = res
+    comp = pd.DataFrame([r for n, res in per_n.items() if set(res) == set(methods) for r in comparison_rows(n, res)])
     summ = pd.DataFrame(summary)
     rf.write_csv("comparison.csv", comp)
     rf.write_csv("summary.csv", summ)
     rf.write_text("findings.md", findings_text(study, comp, summ, info))
     make_plots(rf.tmp, study)
-    rf.meta["summary"] = {"rows": len(summ), "nlp_all_verified": bool((summ[summ.method == "nlp"].get("verified", pd.Series([False]))).all())}
+    nlp = summ[summ.method != "paper"]
+    rf.meta["summary"] = {"rows": len(summ), "methods": methods,
+                          "nlp_all_verified": bool(len(nlp)) and bool(nlp.get("verified", pd.Series([False])).fillna(False).all()),
+                          "paper_verified": {int(r.n): bool(r.verified) for r in summ[summ.method == "paper"].itertuples()
+                                             if r.verified == r.verified}}
     rf.meta["execution"] = info
     rf.meta["timing"] = {"designs_s": wall}
     return failures
@@ -534,7 +544,7 @@ def _paper_sizing_summary(method: str, res: dict) -> dict:
     r = res["row"]
     keys = ["sum_T0_N", "verified", "min_async_margin_deg", "min_slack_margin_N"]
     out = {k: r.get(k) for k in keys}
-    if method == "nlp":
+    if method != "paper":
         out.update({k: r.get(k) for k in ("status", "iterations", "N", "node_refinements", "grid_refinements",
                                           "ipopt_wall_s", "size_wall_s")})
     else:
