@@ -121,6 +121,12 @@ def step_function(n: int, scheme: str = "rk4") -> ca.Function:
     return ca.Function(f"step_{scheme}_n{n}", [x, p, h], [xn], ["x", "p", "h"], ["x_next"])
 
 
+#: Forward-mode directions per derivative call of a rollout. One direction at a time keeps
+#: the generated C small: for n = 6, N = 3700 and 16 directions, gcc -O2 took 61 s with
+#: CasADi's default (64), 28 s with 4 and 8 s with 1, for an 18 % slower Jacobian.
+ROLLOUT_MAX_NUM_DIR = 1
+
+
 def rollout(n: int, N: int, scheme: str = "rk4") -> ca.Function:
     """Free-final-time form: ``(x0, p, T_f) -> X`` with X the nx-by-(N+1) states at
     t_k = k T_f / N (column 0 is x0). Differentiable in x0, p and T_f."""
@@ -129,9 +135,10 @@ def rollout(n: int, N: int, scheme: str = "rk4") -> ca.Function:
     x0 = ca.MX.sym("x0", nx)
     p = ca.MX.sym("p", step.size1_in(1))
     Tf = ca.MX.sym("T_f")
-    acc = step.mapaccum("acc", N, [0], [0])
+    opts = {"max_num_dir": ROLLOUT_MAX_NUM_DIR}
+    acc = step.mapaccum("acc", N, [0], [0], opts)
     X = acc(x0, ca.repmat(p, 1, N), ca.repmat(Tf / N, 1, N))
-    return ca.Function(f"rollout_{scheme}_n{n}_N{N}", [x0, p, Tf], [ca.horzcat(x0, X)], ["x0", "p", "T_f"], ["X"])
+    return ca.Function(f"rollout_{scheme}_n{n}_N{N}", [x0, p, Tf], [ca.horzcat(x0, X)], ["x0", "p", "T_f"], ["X"], opts)
 
 
 @dataclass
