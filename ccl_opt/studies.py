@@ -462,9 +462,11 @@ def flexible_metrics(dep, ideal: _Ideal, late_window_deg: float) -> list[dict]:
         k = int(np.argmax(a))
         th_pk = float(ideal.exact.theta1_deg.iloc[i])
         dev = np.abs(tau - ideal.tau_at(i, th))
+        summ = dep.row()
         out.append(
             {
-                "max_abs_tau_Nm": float(a[k]),
+                # the simulator's peak, refined between the nodes (simulation._refined_peak)
+                "max_abs_tau_Nm": float(summ[f"max_abs_tau_ccl{i + 1}_Nm"]),
                 "theta1_at_max_deg": float(th[k]),
                 "t_at_max_s": float(t[k]),
                 "early_max_abs_tau_Nm": wmax(a, early),
@@ -472,7 +474,7 @@ def flexible_metrics(dep, ideal: _Ideal, late_window_deg: float) -> list[dict]:
                 "tau_at_ideal_peak_Nm": _crossing_value(th, tau, th_pk),
                 "mid_max_abs_dev_Nm": wmax(dev, mid),
                 "late_max_abs_dev_Nm": wmax(dev, late),
-                "max_abs_async_deg": float(np.max(np.abs(h[f"async_ccl{i + 1}_deg"].to_numpy()))),
+                "max_abs_async_deg": float(summ[f"max_abs_async_ccl{i + 1}_deg"]),
             }
         )
     return out
