@@ -33,7 +33,20 @@ Warm start (the paper's method): the ideal maximum synchronous torque (Eq. 45, e
 extremum; Eq. 49 gives nearly the same) gives T0_i = |tau_ii,max|/(2 r_a,i) and Eq. 50
 gives k_i for the asynchronous-angle limit.
 
-Constraint nodes. All path constraints are imposed at *every* integrator node.
+Constraint nodes. The solution meets every path constraint at *every* integrator node.
+IPOPT sees them at a node subset S (every ~N/200-th node plus the local peaks of every
+|async_i|); after each solve the constraints are checked at all N nodes and every
+violating node (and the new peaks) joins S, until none is violated. A local solution
+of the subset NLP that is feasible at all nodes is a local solution of the all-node NLP
+(the omitted constraints are inactive, with zero multipliers).
+
+Local optima. The peak tension is not monotone in the stiffness (the release transient
+and the end-of-deployment pulse excite the cables at k-dependent phases), so the NLP
+has many local optima. A start scan over a common log-stiffness (``start_scan`` points,
+with the pulleys as given and at their upper bounds) picks the start for IPOPT.
+
+Optional: an allowable cable load, and an ECSS motorization margin at every hinge with
+pretension-dependent pulley bearing friction (:class:`Motorization`).
 
 Verification. Every optimum is re-simulated by :func:`ccl_opt.simulation.simulate` (the
 simulator form: latch located inside the step) at a finer step; the margins of every
