@@ -364,32 +364,42 @@ def run_montecarlo(study, rf: ResultsFolder) -> list[str]:
 
 # -- sweep ---------------------------------------------------------------------------------
 def _axis_columns(sweep, cases: list[dict]) -> tuple[list[dict], list[dict]]:
-    """Per case: {column: value} of every axis (as written, and in SI/the column's unit
-    where the value is a quantity or a number); and the axes' descriptions."""
+    """Per case, {column: value} of every axis; and the axes' descriptions for the plots.
+
+    A quantity axis gives the value as written (column ``<path>``) and its value in the
+    column's unit (``<path>_<unit>``, e.g. ``array.cable.stiffness_N_per_m``); a
+    dimensionless axis gives the validated number (``<path>``, plus ``<path>_as_written``
+    where some were written in percent); anything else the value as written."""
     from .kinds import get_path
     from .units import KINDS, kind_of
 
     rows = [dict() for _ in cases]
     axes = []
+
+    def is_num(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
     for k, a in enumerate(sweep.axes):
-        kinds = {kind_of(c["values"][k]) for c in cases}
-        kind = kinds.pop() if len(kinds) == 1 else None
-        numeric = all(isinstance(c["values"][k], (int, float)) and not isinstance(c["values"][k], bool) for c in cases)
-        if kind is not None:
+        written = [c["values"][k] for c in cases]
+        model = [get_path(c["study"], a.path) for c in cases]
+        kinds = {kind_of(v) for v in written if isinstance(v, str)}
+        kind = kinds.pop() if len(kinds) == 1 and all(isinstance(v, str) for v in written) else None
+        if kind is not None and all(is_num(v) for v in model):
             kd = KINDS[kind]
             col = f"{a.path}_{kd.suffix}"
-            for r, c in zip(rows, cases):
-                r[a.path] = c["values"][k]
-                v = get_path(c["study"], a.path)
-                r[col] = float(v) * kd.suffix_scale if isinstance(v, (int, float)) else math.nan
+            for r, w, v in zip(rows, written, model):
+                r[a.path] = w
+                r[col] = float(v) * kd.suffix_scale
             axes.append({"path": a.path, "column": col, "label": a.label or f"{a.path} ({kd.suffix.replace('_per_', '/')})"})
-        elif numeric:
-            for r, c in zip(rows, cases):
-                r[a.path] = float(c["values"][k])
+        elif all(is_num(v) for v in model):
+            for r, w, v in zip(rows, written, model):
+                r[a.path] = float(v)
+                if not all(is_num(x) for x in written):
+                    r[f"{a.path}_as_written"] = str(w)
             axes.append({"path": a.path, "column": a.path, "label": a.label or a.path})
         else:
-            for r, c in zip(rows, cases):
-                r[a.path] = str(c["values"][k])
+            for r, w in zip(rows, written):
+                r[a.path] = w if is_num(w) else str(w)
             axes.append({"path": a.path, "column": a.path, "label": a.label or a.path})
     return rows, axes
 

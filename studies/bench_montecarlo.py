@@ -1,0 +1,172 @@
+"""Benchmark: a 1,000-case Monte Carlo of the paper's n = 4 array, flexible simulation
+(issue 5, Performance).
+
+Cases: the 1,000 samples of ``studies/montecarlo_paper_n4.yaml`` (the paper's design, Eq.
+50 k at 2.5 deg and T0 = ideal max |dF|, with its tolerances and seed), each one
+``ccl_opt.simulate`` run from release to latch (RK4, default step), summary row only.
+The same task list is run by :func:`ccl_opt.parallel.run_tasks` on:
+
+* ``serial``: this process alone, compiled Functions already built (the per-case cost);
+* ``local_pool_1`` / ``local_pool_2``: the local process pool with 1 and 2 worker
+  processes (a fresh pool per run: process start, imports and the once-per-process
+  Function build are inside the wall time, as in a study);
+* ``dask_1`` / ``dask_2``: a ``distributed.LocalCluster`` on loopback with 1 and 2
+  worker processes (1 thread each). The cluster's start is reported apart; the timed
+  run is the first one on the fresh workers (``cold``: imports and builds inside), then a
+  second one (``warm``).
+
+Reported: wall time, cases per second, and the 1 -> 2 worker speedup and efficiency
+(speedup / 2; the issue's target: >= 0.8, i.e. within 80 % of linear). Every mode's rows
+are checked to be identical to the serial run's. The machine's load average is recorded
+before and after: other work on the machine slows the 2-worker runs most.
+
+Output: ``results/benchmarks/montecarlo.json`` (``--out`` to change the folder; written
+atomically) and a printed table. ``--quick``: 24 cases, no file unless ``--out``.
+
+Run from the repository root::
+
+    python studies/bench_montecarlo.py [--quick] [--out DIR] [--samples N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDY = ROOT / "studies" / "montecarlo_paper_n4.yaml"
+DEFAULT_OUT = ROOT / "results" / "benchmarks"
+TARGET_EFFICIENCY = 0.8
+
+
+def _plan(samples: int):
+    from ccl_opt.config import load_study
+    from ccl_opt.runners import mc_plan
+
+    study = load_study(STUDY).model_copy(update={"samples": samples})
+    plan = mc_plan(study)
+    return plan["tasks"][1:]  # the samples (the nominal is not a Monte Carlo case)
+
+
+def _rows(results) -> pd.DataFrame:
+    from ccl_opt.parallel import TaskFailure
+
+    bad = [r for r in results if isinstance(r, TaskFailure)]
+    if bad:
+        raise RuntimeError(f"{len(bad)} cases failed, first: {bad[0].line()}")
+    return pd.DataFrame([r["row"] for r in results])
+
+
+def _timed(tasks, **kw) -> tuple[dict, pd.DataFrame]:
+    from ccl_opt.parallel import run_tasks
+
+    t0 = time.perf_counter()
+    res, info = run_tasks(tasks, progress=False, **kw)
+    wall = time.perf_counter() - t0
+    return {"wall_s": wall, "cases_per_s": len(tasks) / wall, "backend": info["backend"], "chunks": info["chunks"],
+            "chunk_size": info.get("chunk_size"),
+            "processes": [{k: p[k] for k in ("pid", "cases", "builds", "busy_s")} for p in info["processes"]]}, _rows(res)
+
+
+def run(samples: int) -> dict:
+    import casadi
+    import distributed
+
+    import ccl_opt
+    from ccl_opt.cases import simulate_case
+
+    tasks = _plan(samples)
+    r: dict = {"benchmark": "montecarlo", "cases": len(tasks), "study": str(STUDY.relative_to(ROOT)),
+               "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
+                           "loadavg_before": list(os.getloadavg())},
+               "versions": {"ccl_opt": ccl_opt.__version__, "casadi": casadi.__version__,
+                            "distributed": distributed.__version__},
+               "modes": {}}
+    simulate_case(tasks[0].arg)  # build the compiled Functions in this process first
+    t0 = time.perf_counter()
+    ref = _rows([t.fn(t.arg) for t in tasks])
+    wall = time.perf_counter() - t0
+    r["modes"]["serial"] = {"wall_s": wall, "cases_per_s": len(tasks) / wall, "backend": "this process, warm",
+                            "ms_per_case": 1e3 * wall / len(tasks)}
+    identical = {}
+    for w in (1, 2):
+        m, rows = _timed(tasks, workers=w, force_pool=True)
+        r["modes"][f"local_pool_{w}"] = m
+        identical[f"local_pool_{w}"] = rows.equals(ref)
+    for w in (1, 2):
+        t0 = time.perf_counter()
+        with distributed.LocalCluster(n_workers=w, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                      dashboard_address=None, silence_logs=40) as cl:
+            start = time.perf_counter() - t0
+            cold, rows = _timed(tasks, scheduler=cl.scheduler_address)
+            identical[f"dask_{w}"] = rows.equals(ref)
+            warm, rows2 = _timed(tasks, scheduler=cl.scheduler_address)
+            identical[f"dask_{w}_warm"] = rows2.equals(ref)
+        r["modes"][f"dask_{w}"] = dict(cold, cluster_start_s=start, warm=warm)
+    r["identical_rows"] = identical
+    sc = {}
+    for name, a, b in (("local_pool", r["modes"]["local_pool_1"], r["modes"]["local_pool_2"]),
+                       ("dask_cold", r["modes"]["dask_1"], r["modes"]["dask_2"]),
+                       ("dask_warm", r["modes"]["dask_1"]["warm"], r["modes"]["dask_2"]["warm"])):
+        sp = a["wall_s"] / b["wall_s"]
+        sc[name] = {"speedup_1_to_2": sp, "efficiency": sp / 2, "meets_target": sp / 2 >= TARGET_EFFICIENCY}
+    r["scaling"] = sc
+    r["target"] = f"efficiency (speedup 1 -> 2 workers / 2) >= {TARGET_EFFICIENCY}"
+    r["machine"]["loadavg_after"] = list(os.getloadavg())
+    return r
+
+
+def report(r: dict) -> str:
+    L = [f"Monte Carlo benchmark: {r['cases']} cases of {r['study']} (paper n = 4, flexible simulation), "
+         f"{r['machine']['cpu_count']} CPUs, load average before {r['machine']['loadavg_before'][0]:.2f}, "
+         f"after {r['machine']['loadavg_after'][0]:.2f}",
+         f"{'mode':<26}{'wall (s)':>10}{'cases/s':>10}",
+         "-" * 46]
+    for name, m in r["modes"].items():
+        L.append(f"{name:<26}{m['wall_s']:>10.2f}{m['cases_per_s']:>10.1f}")
+        if "warm" in m:
+            L.append(f"{name + ' (warm)':<26}{m['warm']['wall_s']:>10.2f}{m['warm']['cases_per_s']:>10.1f}")
+            L.append(f"{'  cluster start':<26}{m['cluster_start_s']:>10.2f}")
+    L.append(f"serial cost per case: {r['modes']['serial']['ms_per_case']:.2f} ms")
+    for name, s in r["scaling"].items():
+        L.append(f"scaling {name:<11}: speedup 1 -> 2 workers {s['speedup_1_to_2']:.2f}, efficiency "
+                 f"{100 * s['efficiency']:.0f} % (target >= {100 * TARGET_EFFICIENCY:.0f} %: "
+                 f"{'met' if s['meets_target'] else 'MISSED'})")
+    L.append("rows identical to the serial run: " + ", ".join(f"{k} {v}" for k, v in r["identical_rows"].items()))
+    return "\n".join(L)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="24 cases; no output file unless --out")
+    ap.add_argument("--samples", type=int, default=None, help="number of cases (default 1000, quick 24)")
+    ap.add_argument("--out", type=Path, default=None, help=f"results folder (default {DEFAULT_OUT})")
+    args = ap.parse_args(argv)
+    r = run(args.samples or (24 if args.quick else 1000))
+    r["mode"] = "quick" if args.quick else "full"
+    print(report(r))
+    out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
+    if out is not None:
+        path = Path(out) / "montecarlo.json"
+        _atomic_write(path, json.dumps(r, indent=2) + "\n")
+        print(f"wrote {path}")
+    return 0 if all(r["identical_rows"].values()) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

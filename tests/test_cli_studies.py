@@ -1,0 +1,136 @@
+"""Every example study of studies/ run through the command line, headless, into tmp_path:
+the unequal-panel array, the Monte Carlo of the paper's n = 4 array, the tension sweep,
+the sizing studies (reduced where marked: fewer samples, a smaller grid, fewer n; the
+full size_unequal_panels run is marked slow). The paper_table3 and paper_table45
+studies are run by their own tests (tests/test_studies_table*.py)."""
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from ccl_opt.array import DEG
+from ccl_opt.cli import main
+from ccl_opt.config import load_study
+from ccl_opt.ideal import eq50_stiffness, max_sync_torque
+
+STUDIES = Path(__file__).resolve().parents[1] / "studies"
+
+
+def run(tmp_path: Path, name: str, expect: int = 0, **changes) -> Path:
+    """Run studies/<name>.yaml with top-level keys changed, into tmp_path/<name>."""
+    d = yaml.safe_load((STUDIES / f"{name}.yaml").read_text())
+    d.update(changes)
+    d["out"] = str(tmp_path / name)
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(d, sort_keys=False), encoding="utf-8")
+    assert main(["run", str(p)]) == expect
+    return tmp_path / name
+
+
+def test_unequal_panels(tmp_path):
+    out = run(tmp_path, "unequal_panels")
+    row = pd.read_csv(out / "summary.csv").iloc[0]
+    arr, _ = load_study(STUDIES / "unequal_panels.yaml").array.build()
+    assert arr.bodies[3].length_m == pytest.approx(1.89) and arr.bodies[2].length_m == pytest.approx(1.26)
+    # the paper's rule applied to this array: Eq. 50 on its own CCL-1 maximum
+    ex = max_sync_torque(arr, "exact")
+    k = eq50_stiffness(float(ex.tau_max_Nm.iloc[0]), 0.05, 0.025, 2.5)
+    assert row.k_ccl1_N_per_m == pytest.approx(k, rel=1e-9) and row.k_ccl3_N_per_m == pytest.approx(k, rel=1e-9)
+    assert row.T0_ccl3_N == pytest.approx(abs(float(ex.tau_max_Nm.iloc[2])) / 0.05, rel=1e-9)
+    assert row.latched and not row.slack and row.max_abs_async_deg < 2.5
+    assert (out / "history.png").is_file()
+
+
+def test_montecarlo_paper_n4_reduced(tmp_path):
+    out = run(tmp_path, "montecarlo_paper_n4", samples=60)
+    s = pd.read_csv(out / "summary.csv")
+    assert len(s) == 60
+    # the same seed: the committed 1000-sample run starts with these 60 samples
+    committed = STUDIES.parent / "results" / "montecarlo_paper_n4" / "summary.csv"
+    if committed.exists():
+        full = pd.read_csv(committed).iloc[:60]
+        pd.testing.assert_frame_equal(s[[c for c in s.columns if c.startswith("f_")]],
+                                      full[[c for c in s.columns if c.startswith("f_")]], check_exact=True)
+    probs = pd.read_csv(out / "probabilities.csv").set_index("event")
+    assert probs.loc["slack", "count"] == int(s.slack.sum())
+    assert probs.loc["not_latched", "count"] == 0
+    nominal = pd.read_csv(out / "nominal.csv").iloc[0]
+    assert nominal.k_ccl1_N_per_m == pytest.approx(34273.78, rel=1e-5)  # Eq. 50 at 2.5 deg, n = 4
+    assert (out / "histograms.png").is_file()
+
+
+def test_sweep_tension_reduced(tmp_path):
+    d = yaml.safe_load((STUDIES / "sweep_tension.yaml").read_text())
+    axes = d["axes"]
+    axes[0]["values"] = [0.5, 2.0]
+    axes[1]["values"]["num"] = 2
+    out = run(tmp_path, "sweep_tension", axes=axes)
+    s = pd.read_csv(out / "summary.csv")
+    assert len(s) == 4
+    assert list(s["array.pulley_scale"]) == [0.5, 0.5, 2.0, 2.0]
+    assert list(s["array.cable.stiffness_N_per_m"]) == [1e4, 1e6, 1e4, 1e6]
+    # pretension 'ideal' falls as 1/scale; larger pulleys: smaller async angle at the same k
+    assert s.T0_ccl1_N.iloc[0] == pytest.approx(4 * s.T0_ccl1_N.iloc[2], rel=1e-9)
+    assert s.max_abs_async_deg.iloc[2] < s.max_abs_async_deg.iloc[0]
+    assert (s.max_tension_N >= s.max_abs_dF_N).all()
+    assert (out / "sweep_map.png").is_file()
+
+
+def test_paper_sizing_reduced(tmp_path):
+    out = run(tmp_path, "paper_sizing", n_values=[3])
+    summ = pd.read_csv(out / "summary.csv")
+    assert list(summ.method) == ["paper", "nlp", "nlp_paper_pulleys"]
+    assert summ.verified.all() and (summ[summ.method != "paper"].status == "Solve_Succeeded").all()
+    comp = pd.read_csv(out / "comparison.csv")
+    assert len(comp) == 2 and {"paper_k_N_per_m", "nlp_T0_N", "nlp_binding", "nlp_paper_pulleys_T0_N"} <= set(comp.columns)
+    # the paper's design is what paper_design gives: one k for all CCLs from Eq. 50
+    assert comp.paper_k_N_per_m.nunique() == 1
+    assert (comp.nlp_paper_pulleys_radius_a_m == comp.paper_radius_a_m).all()
+    for f in ("design_paper_n3.csv", "design_nlp_n3.csv", "verification_nlp_n3.csv", "active_nlp_n3.csv",
+              "findings.md", "comparison.png", "history_paper_n3.png"):
+        assert (out / f).is_file(), f
+    text = (out / "findings.md").read_text()
+    assert "| 3 |" in text and "Solve_Succeeded" in text
+
+
+@pytest.mark.slow
+def test_size_unequal_panels_full(tmp_path):
+    out = run(tmp_path, "size_unequal_panels")
+    row = pd.read_csv(out / "summary.csv").iloc[0]
+    assert row.success and row.verified
+    assert max(row[f"radius_a_ccl{i}_m"] for i in (1, 2, 3)) <= 0.06 + 1e-9  # max_radius
+    v = pd.read_csv(out / "verification.csv")
+    assert (v.margin >= -1e-9).all()
+
+
+def test_size_reduced(tmp_path):
+    """The size kind on the paper's n = 3 array (a few seconds)."""
+    d = {"name": "sz", "kind": "size", "array": {"paper": {"n": 3}}, "max_async": "2.5 deg", "out": str(tmp_path / "sz")}
+    p = tmp_path / "sz.yaml"
+    p.write_text(yaml.safe_dump(d), encoding="utf-8")
+    assert main(["run", str(p)]) == 0
+    row = pd.read_csv(tmp_path / "sz" / "summary.csv").iloc[0]
+    assert row.status == "Solve_Succeeded" and row.success and row.min_async_margin_deg >= 0
+    meta = json.loads((tmp_path / "sz" / "meta.json").read_text())
+    assert meta["summary"]["iterations"] == row.iterations
+    for f in ("design.csv", "verification.csv", "active.csv", "warm_start.csv", "history.csv", "history.png"):
+        assert (tmp_path / "sz" / f).is_file(), f
+
+
+def test_size_failure_is_exit_1(tmp_path, capsys):
+    """An infeasible sizing (a limit no cable within the bounds can meet) exits 1 and
+    still writes its results, marked as failed."""
+    d = {"name": "inf", "kind": "size", "array": {"paper": {"n": 3}}, "max_async": "0.001 deg",
+         "stiffness_bounds": ["1e3 N/m", "2e3 N/m"], "pulley": "fixed", "max_refinements": 0,
+         "ipopt": {"max_iter": 30}, "out": str(tmp_path / "inf")}
+    p = tmp_path / "inf.yaml"
+    p.write_text(yaml.safe_dump(d), encoding="utf-8")
+    assert main(["run", str(p)]) == 1
+    assert "criterion failed" in capsys.readouterr().err
+    meta = json.loads((tmp_path / "inf" / "meta.json").read_text())
+    assert meta["criteria"]["passed"] is False
+    row = pd.read_csv(tmp_path / "inf" / "summary.csv").iloc[0]
+    assert not row.success
