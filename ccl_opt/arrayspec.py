@@ -161,7 +161,7 @@ def _with_hint(kind: str, sign: str, hint: str):
     """A quantity type whose error message also names the alternative spelling."""
     from pydantic import BeforeValidator, PlainSerializer, WithJsonSchema
 
-    from .units import KINDS, parse
+    from .units import KINDS, QuantityInfo, parse
 
     def check(v):
         try:
@@ -170,7 +170,7 @@ def _with_hint(kind: str, sign: str, hint: str):
             raise ValueError(f"{exc}; or {hint}") from None
 
     k = KINDS[kind]
-    return Annotated[float, BeforeValidator(check), PlainSerializer(lambda v: fmt(v, kind), return_type=str, when_used="json"),
+    return Annotated[float, QuantityInfo(kind, sign), BeforeValidator(check), PlainSerializer(lambda v: fmt(v, kind), return_type=str, when_used="json"),
                      WithJsonSchema({"type": "string", "description": f"{k.name} with its unit (SI: {k.si}), e.g. "
                                      f"'{k.example}', or {hint}"})]
 
@@ -222,6 +222,8 @@ class RHDASpec(_Strict):
 
 
 class PaperRef(_Strict):
+    """Which of the paper's arrays: n bodies (the yoke and n-1 equal panels)."""
+
     n: BodyCount = Field(description=f"Bodies n, yoke included (2..{MAX_BODIES}).")
 
 
@@ -340,7 +342,9 @@ def _apply_overrides(bodies: list[_arr.Body], overrides: list[BodyOverride]) -> 
 
 
 class PaperArraySpec(_ArrayCommon):
-    """The paper's array (Tables 1-2) with n bodies; see the module docstring."""
+    """Form 'paper': ``paper: {n: N}`` is ccl_opt.paper_array(N) (Tables 1-2: yoke, equal
+    panels, springs 2.7/1.35 N*mm/deg with 0.081 N*m left at deployment, pulleys of 100/50 mm
+    diameter), with optional body overrides, cable block and pulley scale."""
 
     paper: PaperRef = Field(description="The paper's array: {n: N}, N bodies including the yoke.")
     overrides: list[BodyOverride] = Field(default_factory=list, description="Bodies that differ from the paper's.")
@@ -356,7 +360,9 @@ class PaperArraySpec(_ArrayCommon):
 
 
 class RepeatArraySpec(_ArrayCommon):
-    """A yoke and n-1 panels of one type, with overrides; see the module docstring."""
+    """Form 'repeat': a yoke and n-1 panels of one type, with overrides for the exceptions
+    (a longer outer panel); one root and one panel hinge type, a root and a panel pulley, one
+    cable for every CCL."""
 
     n: BodyCount = Field(description=f"Bodies n, yoke included (2..{MAX_BODIES}).")
     yoke: BodySpec = Field(description="Body 1.")
@@ -386,7 +392,8 @@ class RepeatArraySpec(_ArrayCommon):
 
 
 class ListArraySpec(_ArrayCommon):
-    """Every body, hinge and CCL given one by one; see the module docstring."""
+    """Form 'list': every body, hinge and CCL given one by one (numbered as in the paper:
+    body 1 the yoke, hinge i joins body i-1 to body i, CCL i runs along body i)."""
 
     bodies: list[BodySpec] = Field(min_length=2, max_length=MAX_BODIES,
                                    description=f"Bodies 1..n (1 the yoke), 2 <= n <= {MAX_BODIES}.")

@@ -4,7 +4,7 @@ Commands::
 
     ccl-opt run STUDY.yaml [--out DIR] [--scheduler tcp://HOST:PORT] [--workers N] [--quiet] [--debug]
     ccl-opt validate STUDY.yaml [--debug]          check a study file without running it
-    ccl-opt schema [--kind KIND]                   print the study files' JSON schema
+    ccl-opt schema [--kind KIND] [--markdown]      print the study files' JSON schema (or a field reference)
     ccl-opt plot RESULT_DIR [--debug]              remake a results folder's PNGs from its CSVs
 
 Exit codes:
@@ -75,6 +75,8 @@ def _parser() -> argparse.ArgumentParser:
     sch = sub.add_parser("schema", parents=[common], help="print the JSON schema of study files",
                          description="Print the JSON schema of study files (every kind, or one).")
     sch.add_argument("--kind", default=None, help="only this kind's schema")
+    sch.add_argument("--markdown", action="store_true", help="a Markdown reference of every field with its unit "
+                     "(the README's) instead of the JSON schema")
     plot = sub.add_parser("plot", parents=[common], help="remake the PNGs of a results folder from its CSVs",
                           description="Redraw the plots of a results folder (written by 'ccl-opt run') from its CSV "
                           "files and study.resolved.yaml; each PNG is replaced atomically.")
@@ -135,6 +137,11 @@ def main(argv: list[str] | None = None) -> int:
     from .reports import ResultsConflictError
 
     try:
+        if args.command == "schema" and args.markdown:
+            from .schema_doc import schema_markdown
+
+            print(schema_markdown())
+            return EXIT_OK
         if args.command == "schema":
             schema = study_json_schema()
             if args.kind is not None:

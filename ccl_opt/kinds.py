@@ -288,6 +288,9 @@ class Axis(_Strict):
 
 
 class SweepCase(_Strict):
+    """A grid over any parameters of an inner study (ideal, simulate, size or montecarlo):
+    one case per point, every point validated like a study of its own."""
+
     kind: Literal["sweep"]
     study: CaseStudy = Field(description="The study run at every point: kind ideal, simulate, size or montecarlo, "
                              "with its fields (no name or out).")

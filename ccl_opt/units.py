@@ -166,12 +166,28 @@ def fmt(v: float, kind: str) -> str:
     return f"{float(f'{d:.15g}')!r} {k.display}"
 
 
+@dataclass(frozen=True)
+class QuantityInfo:
+    """Marker in a quantity field's type (for the schema documentation)."""
+
+    kind: str
+    sign: str = "any"
+
+
+@dataclass(frozen=True)
+class FractionInfo:
+    """Marker in a fraction field's type (for the schema documentation)."""
+
+    upper: float = 1.0
+
+
 def quantity(kind: str, sign: str = "any"):
     """Pydantic type of a quantity field: accepts a string with a unit, holds the SI
     float, writes back ``"<value> <unit>"`` in JSON mode (study.resolved.yaml)."""
     k = KINDS[kind]
     return Annotated[
         float,
+        QuantityInfo(kind, sign),
         BeforeValidator(lambda v: parse(v, kind, sign)),
         PlainSerializer(lambda v: fmt(v, kind), return_type=str, when_used="json"),
         WithJsonSchema({"type": "string", "description": f"{k.name} with its unit (SI: {k.si}), e.g. '{k.example}'"
@@ -206,6 +222,7 @@ def fraction(upper: float = 1.0):
     """Pydantic type of a fraction field (plain number or percent), 0 <= x <= upper."""
     return Annotated[
         float,
+        FractionInfo(upper),
         BeforeValidator(lambda v: fraction_value(v, upper)),
         WithJsonSchema({"anyOf": [{"type": "number", "minimum": 0, "maximum": upper},
                                   {"type": "string", "description": "percent, e.g. '3 %'"}],

@@ -149,3 +149,17 @@ def test_python_m_and_no_progress_bar_off_a_terminal(tmp_path):
     r = subprocess.run([sys.executable, "-m", "ccl_opt", "validate", str(tmp_path / "nope.yaml")], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "not found" in r.stderr
+
+
+def test_schema_markdown_documents_every_field_with_its_unit(capsys):
+    from ccl_opt.config import _MODELS
+
+    assert main(["schema", "--markdown"]) == 0
+    text = capsys.readouterr().out
+    for kind, model in _MODELS.items():
+        assert f"### kind: `{kind}`" in text
+        for field in model.model_fields:
+            assert f"| `{field}` |" in text, (kind, field)
+    assert "mass with unit (SI kg; e.g. `11.95 kg`) > 0" in text
+    assert "torsion-spring rate with unit (SI N*m/rad; e.g. `2.7 N*mm/deg`)" in text
+    assert "| `max_async` | angle with unit" in text and "`2.5 deg`" in text
