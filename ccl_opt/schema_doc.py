@@ -55,7 +55,7 @@ def _type_text(found: dict) -> str:
     for m in found.get("markers", []):
         if isinstance(m, QuantityInfo):
             k = KINDS[m.kind]
-            parts.append(f"{k.name} with unit (SI {k.si.replace('**', '^')}; e.g. `{k.example}`) {_SIGN[m.sign]}".strip())
+            parts.append(f"{k.name} [{k.si.replace('**', '^')}] {_SIGN[m.sign]}".strip())
         else:
             parts.append(f"fraction 0..{m.upper:g} (plain number or `%`)")
     if found.get("literals"):
@@ -93,8 +93,15 @@ def _default(field, found: dict) -> str:
     return f"`{d!r}`" if d is not None else "null"
 
 
-def model_table(model: type[BaseModel], seen: set, out: list[str], title: str | None = None) -> None:
-    if model in seen:
+#: Fields documented once, in the "every study" table.
+COMMON = ("name", "description", "out", "execution")
+#: A sweep's inner study is one of these case models: the kind's fields without COMMON.
+CASE_OF = {"IdealCase": "ideal", "SimulateCase": "simulate", "SizeCase": "size", "MonteCarloCase": "montecarlo"}
+
+
+def model_table(model: type[BaseModel], seen: set, out: list[str], title: str | None = None,
+                skip: tuple = ()) -> None:
+    if model in seen or model.__name__ in CASE_OF:
         return
     seen.add(model)
     doc = ""
@@ -109,8 +116,8 @@ def model_table(model: type[BaseModel], seen: set, out: list[str], title: str | 
     out.append("| field | type and unit | default | description |")
     out.append("|---|---|---|---|")
     nested = []
-    first = [k for k in ("name", "kind", "description", "out") if k in model.model_fields]
-    order = first + [k for k in model.model_fields if k not in first]
+    first = [k for k in ("name", "kind", "description", "out") if k in model.model_fields and k not in skip]
+    order = first + [k for k in model.model_fields if k not in first and k not in skip]
     for name in order:
         f = model.model_fields[name]
         found: dict = {}
@@ -119,6 +126,10 @@ def model_table(model: type[BaseModel], seen: set, out: list[str], title: str | 
             if isinstance(md, (QuantityInfo, FractionInfo)):
                 found.setdefault("markers", []).append(md)
         desc = (f.description or "").replace("|", "\\|")
+        if any(m.__name__ in CASE_OF for m in found.get("models", [])):
+            found["models"] = []
+            desc += (" The inner study: the fields of kind ideal, simulate, size or montecarlo (below), without "
+                     "name, description, out and execution.")
         if name == "kind" and not desc:
             desc = "Selects the kind of study."
         out.append(f"| `{name}` | {_type_text(found).replace('|', '/')} | {_default(f, found)} | {desc} |")
@@ -138,8 +149,22 @@ def schema_markdown() -> str:
            "guess. Plain numbers are taken only where the unit is not in doubt: dimensionless fields (fractions, "
            "ratios, scale factors, counts, seeds) and fields whose key names the unit (`pretension_N`, `async_deg`, "
            "`k_values_N_per_m` of the paper_* kinds). Fractions also take percent (`3 %`). Angles must carry `deg` or "
-           "`rad`. Unknown keys are errors.\n"]
+           "`rad`. Unknown keys are errors. Types below give the SI unit in brackets; any unit pint converts to it "
+           "is accepted (`mm`, `g`, `N*mm/deg`, `lbf` ...).\n"]
+    from .kinds import Execution, SweepStudy
+
     seen: set = set()
+    out.append("### Every study\n")
+    out.append("| field | type and unit | default | description |")
+    out.append("|---|---|---|---|")
+    for name in COMMON:
+        f = SweepStudy.model_fields[name]
+        found: dict = {}
+        _walk(f.annotation, found)
+        extra = " (kinds montecarlo, sweep, paper_sizing)" if name == "execution" else ""
+        out.append(f"| `{name}` | {_type_text(found)} | {_default(f, found)} | {(f.description or '')}{extra} |")
+    out.append("")
+    model_table(Execution, seen, out)
     for kind, model in _MODELS.items():
-        model_table(model, seen, out, f"kind: `{kind}` ({model.__name__})")
+        model_table(model, seen, out, f"kind: `{kind}`", skip=COMMON)
     return "\n".join(out)

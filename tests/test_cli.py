@@ -153,6 +153,7 @@ def test_python_m_and_no_progress_bar_off_a_terminal(tmp_path):
 
 def test_schema_markdown_documents_every_field_with_its_unit(capsys):
     from ccl_opt.config import _MODELS
+    from ccl_opt.schema_doc import COMMON
 
     assert main(["schema", "--markdown"]) == 0
     text = capsys.readouterr().out
@@ -160,6 +161,8 @@ def test_schema_markdown_documents_every_field_with_its_unit(capsys):
         assert f"### kind: `{kind}`" in text
         for field in model.model_fields:
             assert f"| `{field}` |" in text, (kind, field)
-    assert "mass with unit (SI kg; e.g. `11.95 kg`) > 0" in text
-    assert "torsion-spring rate with unit (SI N*m/rad; e.g. `2.7 N*mm/deg`)" in text
-    assert "| `max_async` | angle with unit" in text and "`2.5 deg`" in text
+    for field in COMMON:
+        assert f"| `{field}` |" in text
+    assert "| `mass` | mass [kg] > 0 |" in text
+    assert "torsion-spring rate [N*m/rad] > 0" in text
+    assert "| `max_async` | angle [rad] > 0 | `2.5 deg` |" in text
