@@ -700,6 +700,9 @@ def _solve_with_refinement(prob: _Problem, z: np.ndarray, stats: dict, tol: floa
         stats["solve_s"] += time.perf_counter() - t0
         st = solver.stats()
         stats["iterations"] += int(st.get("iter_count", 0))
+        for key, val in st.items():  # IPOPT's evaluation counts (n_call_nlp_f, n_call_nlp_jac_g, ...)
+            if key.startswith("n_call_"):
+                stats["evaluations"][key] = stats["evaluations"].get(key, 0) + int(val)
         stats["subset_sizes"].append(int(len(S)))
         z = np.array(res["x"]).ravel()
         status = st.get("return_status", "unknown")
@@ -753,7 +756,7 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
     ws_arr = array.with_ccls(stiffness_N_per_m=ws.k_N_per_m.values)
     N = opt.n_steps or _required_steps(ws_arr, refs["Tf"])
     stats = {"grid_refinements": 0, "node_refinements": 0, "iterations": 0, "solve_s": 0.0,
-             "build_s": 0.0, "N_history": [], "subset_sizes": []}
+             "build_s": 0.0, "N_history": [], "subset_sizes": [], "evaluations": {}}
     z = None
     for _ in range(opt.max_refinements + 1):
         tb = time.perf_counter()
