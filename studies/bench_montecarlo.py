@@ -11,9 +11,14 @@ The same task list is run by :func:`ccl_opt.parallel.run_tasks` on:
   processes (a fresh pool per run: process start, imports and the once-per-process
   Function build are inside the wall time, as in a study);
 * ``dask_1`` / ``dask_2``: a ``distributed.LocalCluster`` on loopback with 1 and 2
-  worker processes (1 thread each). The cluster's start is reported apart; the timed
-  run is the first one on the fresh workers (``cold``: imports and builds inside), then a
-  second one (``warm``).
+  worker processes (1 thread each), Dask's default settings. The cluster's start is
+  reported apart; the timed run is the first one on the fresh workers (``cold``: imports
+  and builds inside), then a second one (``warm``);
+* ``dask_1_noprofile`` / ``dask_2_noprofile``: the same with the workers' statistical
+  profiler off (``distributed.worker.profile.enabled: False``). The profiler samples
+  the task thread's stack every 10 ms; whether that costs this Python-heavy per-case
+  loop anything measurable is what the pair of runs shows (it varied from run to run
+  on the 2-core machine).
 
 Reported: wall time, cases per second, and the 1 -> 2 worker speedup and efficiency
 (speedup / 2; the issue's target: >= 0.8, i.e. within 80 % of linear). Every mode's rows
@@ -77,6 +82,7 @@ def _timed(tasks, **kw) -> tuple[dict, pd.DataFrame]:
 
 def run(samples: int) -> dict:
     import casadi
+    import dask
     import distributed
 
     import ccl_opt
@@ -100,21 +106,28 @@ def run(samples: int) -> dict:
         m, rows = _timed(tasks, workers=w, force_pool=True)
         r["modes"][f"local_pool_{w}"] = m
         identical[f"local_pool_{w}"] = rows.equals(ref)
-    for w in (1, 2):
-        t0 = time.perf_counter()
-        with distributed.LocalCluster(n_workers=w, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                      dashboard_address=None, silence_logs=40) as cl:
-            start = time.perf_counter() - t0
-            cold, rows = _timed(tasks, scheduler=cl.scheduler_address)
-            identical[f"dask_{w}"] = rows.equals(ref)
-            warm, rows2 = _timed(tasks, scheduler=cl.scheduler_address)
-            identical[f"dask_{w}_warm"] = rows2.equals(ref)
-        r["modes"][f"dask_{w}"] = dict(cold, cluster_start_s=start, warm=warm)
+    for suffix, cfg in (("", {}), ("_noprofile", {"distributed.worker.profile.enabled": False})):
+        for w in (1, 2):
+            t0 = time.perf_counter()
+            with dask.config.set(cfg), distributed.LocalCluster(
+                    n_workers=w, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                    silence_logs=40) as cl:
+                start = time.perf_counter() - t0
+                cold, rows = _timed(tasks, scheduler=cl.scheduler_address)
+                identical[f"dask_{w}{suffix}"] = rows.equals(ref)
+                warm, rows2 = _timed(tasks, scheduler=cl.scheduler_address)
+                identical[f"dask_{w}{suffix}_warm"] = rows2.equals(ref)
+            r["modes"][f"dask_{w}{suffix}"] = dict(cold, cluster_start_s=start, warm=warm, dask_config=cfg)
     r["identical_rows"] = identical
+    r["notes"] = ("dask_*: a LocalCluster with Dask's default worker settings; dask_*_noprofile: the same with the "
+                  "worker's statistical profiler off (distributed.worker.profile.enabled: False). busy_s per process "
+                  "is the time inside ccl_opt's chunks, so wall_s - busy_s is the backend's overhead.")
     sc = {}
     for name, a, b in (("local_pool", r["modes"]["local_pool_1"], r["modes"]["local_pool_2"]),
                        ("dask_cold", r["modes"]["dask_1"], r["modes"]["dask_2"]),
-                       ("dask_warm", r["modes"]["dask_1"]["warm"], r["modes"]["dask_2"]["warm"])):
+                       ("dask_warm", r["modes"]["dask_1"]["warm"], r["modes"]["dask_2"]["warm"]),
+                       ("dask_noprofile_cold", r["modes"]["dask_1_noprofile"], r["modes"]["dask_2_noprofile"]),
+                       ("dask_noprofile_warm", r["modes"]["dask_1_noprofile"]["warm"], r["modes"]["dask_2_noprofile"]["warm"])):
         sp = a["wall_s"] / b["wall_s"]
         sc[name] = {"speedup_1_to_2": sp, "efficiency": sp / 2, "meets_target": sp / 2 >= TARGET_EFFICIENCY}
     r["scaling"] = sc
@@ -136,9 +149,10 @@ def report(r: dict) -> str:
             L.append(f"{'  cluster start':<26}{m['cluster_start_s']:>10.2f}")
     L.append(f"serial cost per case: {r['modes']['serial']['ms_per_case']:.2f} ms")
     for name, s in r["scaling"].items():
-        L.append(f"scaling {name:<11}: speedup 1 -> 2 workers {s['speedup_1_to_2']:.2f}, efficiency "
+        L.append(f"scaling {name:<20}: speedup 1 -> 2 workers {s['speedup_1_to_2']:.2f}, efficiency "
                  f"{100 * s['efficiency']:.0f} % (target >= {100 * TARGET_EFFICIENCY:.0f} %: "
                  f"{'met' if s['meets_target'] else 'MISSED'})")
+    L.append(r["notes"])
     L.append("rows identical to the serial run: " + ", ".join(f"{k} {v}" for k, v in r["identical_rows"].items()))
     return "\n".join(L)
 

@@ -24,9 +24,10 @@ def test_bench_montecarlo_quick(tmp_path, capsys):
         sys.modules.pop(spec.name, None)
     r = json.loads((tmp_path / "montecarlo.json").read_text())
     assert r["mode"] == "quick" and r["cases"] == 24
-    assert set(r["modes"]) == {"serial", "local_pool_1", "local_pool_2", "dask_1", "dask_2"}
+    assert set(r["modes"]) == {"serial", "local_pool_1", "local_pool_2", "dask_1", "dask_2", "dask_1_noprofile",
+                               "dask_2_noprofile"}
     assert all(r["identical_rows"].values())
-    for name in ("local_pool", "dask_cold", "dask_warm"):
+    for name in ("local_pool", "dask_cold", "dask_warm", "dask_noprofile_cold", "dask_noprofile_warm"):
         assert r["scaling"][name]["speedup_1_to_2"] > 0
     out = capsys.readouterr().out
     assert "cases/s" in out and "efficiency" in out
