@@ -20,5 +20,6 @@ pulley: free
 stiffness_bounds: [1e3 N/m, 1e7 N/m]
 pretension_bounds: [0 N, 1e5 N]
 pulley_scale_bounds: [0.5, 2.0]
+history_rows: 800   # rows of each verification history CSV (every k-th node and the latch)
 execution:
   workers: 1       # one design at a time, so that each NLP's wall time is its own

@@ -1,0 +1,41 @@
+name: paper_sizing
+kind: paper_sizing
+description: 'The paper''s sizing (Eq. 50 + pretension = largest ideal tension change)
+  and the NLP''s, for the paper''s array, n = 3..6, 2.5 deg: pretension, stiffness,
+  pulley radii, binding constraints, verified margins, IPOPT status, iterations and
+  wall time.'
+out: results/paper_sizing
+max_async: 2.5 deg
+allowable_load: null
+stiffness: free
+pretension: free
+pulley: free
+stiffness_bounds:
+- 1000.0 N/m
+- 10000000.0 N/m
+pretension_bounds:
+- 0.0 N
+- 100000.0 N
+pulley_scale_bounds:
+- 0.5
+- 2.0
+max_radius: null
+derive_k_from_EA: false
+stiffness_weight: 0.001
+discretization_margin: 0.005
+n_steps: null
+warm_start: paper
+max_refinements: 3
+verify: true
+ipopt: {}
+n_values:
+- 3
+- 4
+- 5
+- 6
+compare_paper_pulleys: true
+history_rows: 800
+execution:
+  scheduler: null
+  workers: 1
+  chunk_size: null
