@@ -292,8 +292,7 @@ class SweepCase(_Strict):
     one case per point, every point validated like a study of its own."""
 
     kind: Literal["sweep"]
-    study: CaseStudy = Field(description="The study run at every point: kind ideal, simulate, size or montecarlo, "
-                             "with its fields (no name or out).")
+    study: CaseStudy = Field(description="The study run at every point.")
     axes: list[Axis] = Field(min_length=1, max_length=6, description="The axes (1..6).")
     mode: Literal["grid", "zip"] = Field("grid", description="'grid': every combination (the first axis varies "
                                          "slowest); 'zip': the i-th values of every axis together (equal lengths).")

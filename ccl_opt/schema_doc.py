@@ -62,6 +62,8 @@ def _type_text(found: dict) -> str:
         parts.append(" / ".join(f"`{v}`" for v in found["literals"]))
     for mdl in found.get("models", []):
         parts.append(f"[{mdl.__name__}](#{mdl.__name__.lower()})")
+    if "Any" in found.get("types", []) and found.get("containers"):
+        parts.insert(0, "values")
     if not found.get("markers"):
         base = [t for t in found.get("types", []) if t not in ("Any",)]
         names = {"float": "number", "int": "integer", "str": "text", "bool": "true/false"}
@@ -83,6 +85,10 @@ def _default(field, found: dict) -> str:
     q = [m for m in found.get("markers", []) if isinstance(m, QuantityInfo)]
     if q and isinstance(d, float):
         return f"`{fmt(d, q[0].kind)}`"
+    if q and isinstance(d, tuple):
+        return "`[" + ", ".join(fmt(v, q[0].kind) for v in d) + "]`"
+    if isinstance(d, tuple):
+        return f"`{list(d)!r}`"
     if d is PydanticUndefined and field.default_factory is not None:
         try:
             d = field.default_factory()
@@ -128,6 +134,7 @@ def model_table(model: type[BaseModel], seen: set, out: list[str], title: str | 
         desc = (f.description or "").replace("|", "\\|")
         if any(m.__name__ in CASE_OF for m in found.get("models", [])):
             found["models"] = []
+            found["types"] = ["mapping"]
             desc += (" The inner study: the fields of kind ideal, simulate, size or montecarlo (below), without "
                      "name, description, out and execution.")
         if name == "kind" and not desc:
