@@ -36,7 +36,7 @@ Initial state: the stowed angles at rest.
 from __future__ import annotations
 
 import math
-from typing import Optional
+
 
 import numpy as np
 

@@ -217,6 +217,23 @@ class ResultsFolder:
         return p
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write one text file atomically: a temporary file in the same folder, renamed into
+    place, so a reader never sees half a file (used by the benchmark scripts)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+            f.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
 def _json_default(o: Any):
     try:
         import numpy as np

@@ -519,7 +519,6 @@ def table45_rows(study, ideals: dict[int, _Ideal], runs: dict | None = None) -> 
 
     ``runs``, when given, receives the history case's (Deployment, k), keyed (n, angle, damped).
     """
-    m_all = max(study.n_values) - 1
     rows = []
     for n in study.n_values:
         ide = ideals[n]

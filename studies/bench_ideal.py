@@ -39,12 +39,12 @@ import json
 import math
 import os
 import platform
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ccl_opt.reports import write_text_atomic as _atomic_write
 import ccl_opt
 from ccl_opt.array import DEG, Array
 from ccl_opt.compile import FastCall, compiled, is_compiled
@@ -173,18 +173,6 @@ def _stats(ts: list[float]) -> dict:
             "repeats": int(a.size)}
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _environment() -> dict:

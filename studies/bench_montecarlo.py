@@ -39,9 +39,10 @@ import argparse
 import json
 import os
 import platform
-import tempfile
 import time
 from pathlib import Path
+
+from ccl_opt.reports import write_text_atomic as _atomic_write
 
 import pandas as pd
 
@@ -157,12 +158,6 @@ def report(r: dict) -> str:
     return "\n".join(L)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def main(argv=None) -> int:

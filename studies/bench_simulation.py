@@ -85,6 +85,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ccl_opt.reports import write_text_atomic as _atomic_write
+
 import numpy as np
 
 import ccl_opt
@@ -1025,18 +1027,6 @@ CSV_COLUMNS = ["contender", "dt_s", "K", "steps", "steps_computed", "wall_ms", "
                "max_dF_err_pct", "t_deploy_err_pct", "meets_0p1pct", "x_vs_own_best", "nfev", "us_per_rhs_call", "setup_s"]
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _json_default(o):

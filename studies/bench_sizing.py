@@ -77,6 +77,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ccl_opt.reports import write_text_atomic as _atomic_write
+
 import numpy as np
 
 import ccl_opt
@@ -585,7 +587,6 @@ def report(r: dict) -> str:
          "",
          f"{'n':>2} {'method':<16}{'wall s':>9}{'warm s':>8}{'iter':>6}{'s/iter':>8}{'evals':>7}  {'status':<26}"
          f"{'sum T0 N':>10}{'objective':>11}{'verifies':>9}{'target':>8}  result"]
-    rows = []
     for c in r["cases"]:
         cc, sl = c["ccl_opt"], c["slsqp"]
         tgt = c["target_s"]
@@ -696,18 +697,6 @@ def csv_rows(r: dict) -> list[dict]:
     return rows
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _json_default(o):
