@@ -519,6 +519,7 @@ def table45_rows(study, ideals: dict[int, _Ideal], runs: dict | None = None) -> 
 
     ``runs``, when given, receives the history case's (Deployment, k), keyed (n, angle, damped).
     """
+    m_all = max(study.n_values) - 1
     rows = []
     for n in study.n_values:
         ide = ideals[n]
@@ -999,7 +1000,6 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
                 if (t45.async_reached_over_design > 1).any() else "")
              + ".\n")
 
-    m_all = max(study.n_values) - 1
     ex = []
     for r in t45.itertuples():
         for i in range(int(r.n) - 1):
