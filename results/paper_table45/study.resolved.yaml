@@ -1,11 +1,11 @@
 name: paper_table45
+kind: paper_table45
 description: 'Paper Tables 4-5: the Eq. 50 stiffness (exact ideal maximum of CCL-1;
   the cubic''s k reported beside it) in the flexible model for n = 3..6 and design
   asynchronous angles 0.5..3.0 deg, against the ideal maximum and the published values;
   convergence of the flexible maximum CCL torques to the ideal ones for k = 1e4..1e10
   N/m (half decades), undamped and with 2 % cable damping.'
 out: results/paper_table45
-kind: paper_table45
 n_values:
 - 3
 - 4
