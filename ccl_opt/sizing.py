@@ -55,9 +55,11 @@ constraint there are reported in ``Design.verification``.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Literal
 
 import casadi as ca
@@ -251,6 +253,56 @@ def paper_design(array: Array, max_async_deg: float = 2.5, method: str = "exact"
     return pd.DataFrame(rows)
 
 
+@lru_cache(maxsize=32)
+def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA: bool):
+    """The NLP's symbolic core, built and compiled once per structure (n, N, which design
+    variables are free/shared/fixed) and reused for every array, bound and reference of
+    that structure (p0 and ref are inputs): ``params_fun(z, p0, ref) -> k, T0, ra, rb,
+    T_f`` and the compiled ``traj(z, p0, ref) -> Y`` with its z-only Jacobian."""
+    lay = build_model(n).layout
+    m = n - 1
+    idx_k, idx_T, idx_s, idx_Tf = key
+    z = ca.MX.sym("z", nz)
+    P0 = ca.MX.sym("p0", lay.size)
+    R = ca.MX.sym("ref", 4)
+    kc0, T00 = P0[lay.slices["kc"]], P0[lay.slices["T0"]]
+    ra_0, rb_0 = P0[lay.slices["ra"]], P0[lay.slices["rb"]]
+    l0 = P0[lay.slices["l"]]
+    kk, TT, ss = [], [], []
+    for i in range(m):
+        jk, jT, js = idx_k[i], idx_T[i], idx_s[i]
+        if derive_k_from_EA:
+            kk.append(R[3] * 10 ** z[jk] / l0[i])
+        else:
+            kk.append(kc0[i] if jk is None else R[0] * 10 ** z[jk])
+        TT.append(T00[i] if jT is None else R[1] * z[jT])
+        ss.append(1.0 if js is None else z[js])
+    kk, TT, ss = ca.vertcat(*kk), ca.vertcat(*TT), ca.vertcat(*ss)
+    Tf = R[2] * z[idx_Tf]
+    params_fun = ca.Function("design_params", [z, P0, R], [kk, TT, ss * ra_0, ss * rb_0, Tf],
+                             ["z", "p0", "ref"], ["k", "T0", "ra", "rb", "T_f"])
+    p = ca.vertcat(*[
+        {"kc": kk, "T0": TT, "ra": ss * ra_0, "rb": ss * rb_0}.get(name, P0[sl])
+        for name, sl in lay.slices.items()
+    ])
+    # dynamics: one rollout, nodes 1..N
+    F = rollout(n, N, "rk4")
+    th_stow = P0[lay.slices["theta_stow"]]
+    X = F(ca.vertcat(th_stow, ca.MX.zeros(n)), p, Tf)
+    th, dth = X[:n, 1:], X[n:, 1:]
+    rho = -ra_0 / rb_0
+    asyn = ca.repmat(rho, 1, N) * th[: n - 1, :] - th[1:, :]  # Eq. 29, (m, N)
+    dasyn = ca.repmat(rho, 1, N) * dth[: n - 1, :] - dth[1:, :]
+    cc = P0[lay.slices["cc"]]
+    # the same law as model.ccl_expr: elastic plus (optional) cable damping force
+    dF = ca.repmat(kk * ss * rb_0, 1, N) * asyn + ca.repmat(cc * ss * rb_0, 1, N) * dasyn
+    Y = ca.vertcat(X[0, N] / th_stow[0], ca.vec(asyn.T), ca.vec(dF.T))  # CCL-major
+    tag = hashlib.sha1(repr((key, derive_k_from_EA)).encode()).hexdigest()[:8]
+    traj = ca.Function(f"ccl_traj_n{n}_N{N}_{tag}", [z, P0, R], [Y], ["z", "p0", "ref"], ["Y"])
+    # derivatives w.r.t. z only: p0 and ref are NLP parameters, never differentiated
+    return params_fun, compiled(traj, jacobian=True, jacobian_wrt=(0,))
+
+
 class _Problem:
     """The NLP for one array, option set and grid size N.
 
@@ -323,47 +375,8 @@ class _Problem:
         nz = len(names)
         self.ref = np.array([kref, Tref, refs["Tf"], refs["EA"]])
 
-        # --- z -> physical parameters (symbolic in z, p0 and ref) ------------------------
-        z = ca.MX.sym("z", nz)
-        P0 = ca.MX.sym("p0", lay.size)
-        R = ca.MX.sym("ref", 4)
-        kc0, T00 = P0[lay.slices["kc"]], P0[lay.slices["T0"]]
-        ra_0, rb_0 = P0[lay.slices["ra"]], P0[lay.slices["rb"]]
-        l0 = P0[lay.slices["l"]]
-        kk, TT, ss = [], [], []
-        for i in range(m):
-            jk, jT, js = index["k"][i], index["T0"][i], index["s"][i]
-            if opt.derive_k_from_EA:
-                kk.append(R[3] * 10 ** z[jk] / l0[i])
-            else:
-                kk.append(kc0[i] if jk is None else R[0] * 10 ** z[jk])
-            TT.append(T00[i] if jT is None else R[1] * z[jT])
-            ss.append(1.0 if js is None else z[js])
-        kk, TT, ss = ca.vertcat(*kk), ca.vertcat(*TT), ca.vertcat(*ss)
-        Tf = R[2] * z[index["Tf"]]
-        self.params_fun = ca.Function("design_params", [z, P0, R], [kk, TT, ss * ra_0, ss * rb_0, Tf],
-                                      ["z", "p0", "ref"], ["k", "T0", "ra", "rb", "T_f"])
-        p = ca.vertcat(*[
-            {"kc": kk, "T0": TT, "ra": ss * ra_0, "rb": ss * rb_0}.get(name, P0[sl])
-            for name, sl in lay.slices.items()
-        ])
-        # --- dynamics: one rollout, nodes 1..N ------------------------------------------
-        F = rollout(n, N, "rk4")
-        th_stow = P0[lay.slices["theta_stow"]]
-        X = F(ca.vertcat(th_stow, ca.MX.zeros(n)), p, Tf)
-        th, dth = X[:n, 1:], X[n:, 1:]
-        rho = -ra_0 / rb_0
-        asyn = ca.repmat(rho, 1, N) * th[: n - 1, :] - th[1:, :]  # Eq. 29, (m, N)
-        dasyn = ca.repmat(rho, 1, N) * dth[: n - 1, :] - dth[1:, :]
-        cc = P0[lay.slices["cc"]]
-        # the same law as model.ccl_expr: elastic plus (optional) cable damping force
-        dF = ca.repmat(kk * ss * rb_0, 1, N) * asyn + ca.repmat(cc * ss * rb_0, 1, N) * dasyn
-        Y = ca.vertcat(X[0, N] / th_stow[0], ca.vec(asyn.T), ca.vec(dF.T))  # CCL-major
-        tag = "".join(o[0] for o in (opt.stiffness, opt.pretension, opt.pulley)) + ("E" if opt.derive_k_from_EA else "")
-        traj = ca.Function(f"ccl_traj_n{n}_N{N}_{tag}", [z, P0, R], [Y], ["z", "p0", "ref"], ["Y"])
-        # derivatives w.r.t. z only: p0 and ref are NLP parameters, never differentiated
-        self.traj = compiled(traj, jacobian=True, jacobian_wrt=(0,))
-        self.traj_X = ca.Function("traj_X", [z, P0, R], [X])
+        key = tuple(tuple(index[k]) for k in ("k", "T0", "s")) + (index["Tf"],)
+        self.params_fun, self.traj = _trajectory_functions(n, N, nz, key, bool(opt.derive_k_from_EA))
 
     # ---------------------------------------------------------------------------------
     def rows(self, S: np.ndarray) -> dict:
