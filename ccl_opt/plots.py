@@ -286,29 +286,27 @@ def plot_ideal(folder: Path, study) -> list[str]:
     return ["torque_curves.png"]
 
 
-def plot_simulate(folder: Path, study) -> list[str]:
+def _plot_history(folder: Path, study, title) -> list[str]:
+    """history.png of a one-case study; ``title(summary_row)`` gives the caption."""
     folder = Path(folder)
     if not (folder / "history.csv").exists():
         return []
     row = pd.read_csv(folder / "summary.csv").iloc[0].to_dict()
     h = pd.read_csv(folder / "history.csv")
-    save(history_figure(h, _T0(row), _limit_deg(study),
-                        f"{study.name}: flexible deployment, t_deploy = {row['t_deploy_s']:.3f} s, "
-                        f"max |ΔF| = {row['max_abs_dF_N']:.4g} N, max |async| = {row['max_abs_async_deg']:.3g}°"),
-         folder / "history.png")
+    save(history_figure(h, _T0(row), _limit_deg(study), title(row)), folder / "history.png")
     return ["history.png"]
+
+
+def plot_simulate(folder: Path, study) -> list[str]:
+    return _plot_history(folder, study, lambda row: (
+        f"{study.name}: flexible deployment, t_deploy = {row['t_deploy_s']:.3f} s, "
+        f"max |ΔF| = {row['max_abs_dF_N']:.4g} N, max |async| = {row['max_abs_async_deg']:.3g}°"))
 
 
 def plot_size(folder: Path, study) -> list[str]:
-    folder = Path(folder)
-    if not (folder / "history.csv").exists():
-        return []
-    row = pd.read_csv(folder / "summary.csv").iloc[0].to_dict()
-    h = pd.read_csv(folder / "history.csv")
-    save(history_figure(h, _T0(row), _limit_deg(study),
-                        f"{study.name}: the NLP's design re-simulated (status {row['status']}, "
-                        f"sum T0 = {row['sum_T0_N']:.4g} N)"), folder / "history.png")
-    return ["history.png"]
+    return _plot_history(folder, study, lambda row: (
+        f"{study.name}: the NLP's design re-simulated (status {row['status']}, "
+        f"sum T0 = {row['sum_T0_N']:.4g} N)"))
 
 
 def plot_montecarlo(folder: Path, study) -> list[str]:
