@@ -1,24 +1,38 @@
 """ccl_opt: design of the closed cable loops (CCLs) that synchronize a solar array's deployment.
 
-Data flow: array (description, SI) -> model (CasADi symbolic Functions, Eqs. 1-29)
--> integrator (own fixed-step schemes) -> ideal (ideal-synchronization analysis,
-Eqs. 30-50) / simulation (flexible deployment to latch) -> sizing (the NLP, IPOPT,
-verified by re-simulation) -> studies and reports. The seed paper is in
+Layers (each imports only the layers above it in this list; ``tests/test_layout.py``
+checks it):
+
+* core, in this folder: ``array`` (the description, SI) -> ``model`` (CasADi symbolic
+  Functions, Eqs. 1-29) -> ``integrator`` (the project's own fixed-step schemes) and
+  ``compile`` -> ``ideal`` (ideal synchronization, Eqs. 30-50) and ``simulation`` (the
+  flexible deployment to latch);
+* :mod:`ccl_opt.sizing`: the sizing NLP (IPOPT through CasADi) and its verification;
+* :mod:`ccl_opt.study`: study files (schema), their execution (runners, local pool and
+  Dask) and their output (results folders, plots);
+* :mod:`ccl_opt.paper` (the paper's data and its Table 3, Tables 4-5 and sizing
+  studies) and :mod:`ccl_opt.peers` (MuJoCo, for validation only), on top.
+
+This module is the public facade: the names below, plus :func:`load_study`,
+:func:`execute` and :func:`run_study` for study files. The seed paper is in
 ``../shared/paper/``; equation numbers in docstrings refer to it.
 """
 
-from .array import CCL, RHDA, Array, Body, Hinge, paper_array
-from .ideal import eq50_stiffness, ideal_sync_torques, max_sync_torque
-from .model import ParamLayout, build_model
-from .simulation import Deployment, simulate
-from .sizing import Design, paper_design, size_ccl
-
-__version__ = "0.1.0"
+from ccl_opt._version import __version__
+from ccl_opt.array import CCL, RHDA, Array, Body, Hinge, paper_array
+from ccl_opt.ideal import eq50_stiffness, ideal_sync_torques, max_sync_torque
+from ccl_opt.model import ParamLayout, build_model
+from ccl_opt.simulation import Deployment, simulate
+from ccl_opt.sizing import Design, paper_design, size_ccl
+from ccl_opt.study import RunOutcome, StudyError, execute, load_study, run_study
+from ccl_opt import paper as _paper  # noqa: F401,E402  (registers the paper's study kinds)
 
 __all__ = [
+    "__version__",
     "Array", "Body", "Hinge", "CCL", "RHDA", "paper_array",
     "build_model", "ParamLayout",
     "ideal_sync_torques", "max_sync_torque", "eq50_stiffness",
     "simulate", "Deployment",
     "size_ccl", "paper_design", "Design",
+    "load_study", "execute", "run_study", "RunOutcome", "StudyError",
 ]

@@ -92,7 +92,7 @@ def _fail(code: int, msg: str) -> int:
 def _describe(study) -> str:
     extra = ""
     if study.kind == "sweep":
-        from .config import sweep_cases
+        from ccl_opt.study.schema.loader import sweep_cases
 
         pts = sweep_cases(study)
         extra = f", {len(pts)} points of {study.study.kind}"
@@ -109,9 +109,9 @@ def _describe(study) -> str:
 def _plot(folder: str) -> int:
     from pathlib import Path
 
-    from .config import StudyError, load_study
-    from .plots import make_plots
-    from .reports import RESOLVED_FILE, read_meta
+    from ccl_opt.study.schema.loader import StudyError, load_study
+    from ccl_opt.study.output.plots import make_plots
+    from ccl_opt.study.output.folders import RESOLVED_FILE, read_meta
 
     p = Path(folder)
     meta = read_meta(p)
@@ -132,24 +132,25 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_INPUT
     debug = getattr(args, "debug", False)
 
-    from .config import StudyError, load_study, study_json_schema
-    from .parallel import ExecutionError
-    from .reports import ResultsConflictError
+    from ccl_opt.study.schema.loader import StudyError, load_study, study_json_schema
+    from ccl_opt.study.execution.parallel import ExecutionError
+    from ccl_opt.study.output.folders import ResultsConflictError
 
     try:
         if args.command == "schema" and args.markdown:
-            from .schema_doc import schema_markdown
+            from ccl_opt.study.schema.reference import schema_markdown
 
             print(schema_markdown())
             return EXIT_OK
         if args.command == "schema":
             schema = study_json_schema()
             if args.kind is not None:
-                from .config import _MODELS
+                from ccl_opt.study.schema.loader import study_models
 
-                if args.kind not in _MODELS:
-                    return _fail(EXIT_INPUT, f"--kind = {args.kind!r}: expected one of {', '.join(_MODELS)}")
-                schema = _MODELS[args.kind].model_json_schema()
+                models = study_models()
+                if args.kind not in models:
+                    return _fail(EXIT_INPUT, f"--kind = {args.kind!r}: expected one of {', '.join(models)}")
+                schema = models[args.kind].model_json_schema()
             print(json.dumps(schema, indent=2))
             return EXIT_OK
         if args.command == "plot":
@@ -158,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "validate":
             print(f"{args.study}: OK: {_describe(study)}")
             return EXIT_OK
-        from .studies import execute
+        from ccl_opt.study.execution.run import execute
 
         outcome = execute(study, args.out, scheduler=args.scheduler, workers=args.workers,
                           progress=False if args.quiet else None)

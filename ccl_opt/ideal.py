@@ -25,9 +25,9 @@ import casadi as ca
 import numpy as np
 import pandas as pd
 
-from .array import DEG, Array
-from .compile import FastCall, compiled
-from .model import ParamLayout, build_model, mass_matrix_expr, bias_expr, spring_torque_expr
+from ccl_opt.array import DEG, Array
+from ccl_opt.compile import FastCall, compiled
+from ccl_opt.model import ParamLayout, build_model, mass_matrix_expr, bias_expr, spring_torque_expr
 
 
 @dataclass(frozen=True)
@@ -251,6 +251,15 @@ def cubic_fit_extremum(array, i, centre_rad, p, fi, lo, hi):
         a, b = hi - 2 * half, hi
     pts = np.linspace(a, b, CUBIC_POINTS)
     tau = ideal_curve_arrays(array, pts)["tau_cc"][i]
+    return cubic_extremum(pts, tau)
+
+
+def cubic_extremum(pts: np.ndarray, tau: np.ndarray) -> dict:
+    """Eqs. 46-49 (errata corrected, see :func:`cubic_fit_extremum`) on samples ``tau`` at
+    ``pts`` (rad): the least-squares cubic of Eq. 46, its stationary points (Eq. 47), the
+    one where |tau| has a maximum inside the sample window (Eq. 48) and the cubic's value
+    there (Eq. 49). Without an interior extremum, the sample of largest |tau|."""
+    a, b = float(pts[0]), float(pts[-1])
     a1, a2, a3, a4 = np.polyfit(pts, tau, 3)  # Eq. 46
     disc = (2 * a2) ** 2 - 12 * a1 * a3
     cands = []

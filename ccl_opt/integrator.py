@@ -31,8 +31,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .compile import compiled
-from .model import build_model
+from ccl_opt.compile import compiled
+from ccl_opt.model import build_model
 
 # Butcher's sixth-order, seven-stage method (Butcher 1964; Hairer-Norsett-Wanner, Sec. II.5)
 _RK6_A = [

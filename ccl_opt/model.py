@@ -24,7 +24,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .array import Array
+from ccl_opt.array import Array
 
 
 class ParamLayout:
@@ -115,11 +115,6 @@ def ldl_solve(M, b):
             s = s - L[k][i] * x[k]
         x[i] = s
     return ca.vertcat(*x)
-
-
-def _g(P, i, j):
-    """g_ij of Eq. 12 (0-based i, j; j <= i): l_j for j != i, e_j for j == i."""
-    return P["e"][j] if j == i else P["l"][j]
 
 
 def _relative_trig(theta, n):
@@ -253,12 +248,6 @@ def ccl_expr(theta, dtheta, P, n):
     dF = P["kc"] * P["rb"] * asyn + P["cc"] * P["rb"] * dasyn
     tau = ca.vertcat(2 * P["ra"] * dF, 0) + ca.vertcat(0, 2 * P["rb"] * dF)
     return dF, tau, asyn
-
-
-def kinetic_energy_expr(theta, dtheta, P, n):
-    """T = 1/2 dtheta^T M dtheta (Eq. 17 in matrix form)."""
-    M = mass_matrix_expr(theta, P, n)
-    return 0.5 * ca.dot(dtheta, ca.mtimes(M, dtheta))
 
 
 @dataclass(frozen=True)

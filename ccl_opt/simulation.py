@@ -22,10 +22,10 @@ import casadi as ca
 import numpy as np
 import pandas as pd
 
-from .array import DEG, Array
-from .compile import FastCall, compiled
-from .integrator import _check_scheme, chunked_stepper, hermite_crossing, hermite_state
-from .model import build_model
+from ccl_opt.array import DEG, Array
+from ccl_opt.compile import FastCall, compiled
+from ccl_opt.integrator import _check_scheme, chunked_stepper, hermite_crossing, hermite_state
+from ccl_opt.model import build_model
 
 #: Default step as a fraction of the period of the fastest linearized mode (see
 #: :func:`default_step`): 1/60 of the period keeps RK4's energy error below 1e-6.

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import ccl_opt
-from ccl_opt.array import DEG, CCL, RHDA, Array, Body, Hinge
+from ccl_opt.array import DEG, RHDA, Array, Body
 
 
 def test_paper_array_tables_1_2():

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from ccl_opt import studies
+from tests.helpers import patch_runner
 from ccl_opt.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,7 +94,7 @@ def test_failed_run_leaves_previous_results(tmp_path, monkeypatch, capsys):
         rf.write_text("partial.txt", "x")
         raise RuntimeError("simulated bug")
 
-    monkeypatch.setitem(studies.RUNNERS, "simulate", boom)
+    patch_runner(monkeypatch, "simulate", boom)
     assert main(["run", str(p)]) == 3
     err = capsys.readouterr().err
     assert "internal error: RuntimeError: simulated bug" in err and "Traceback" not in err
@@ -152,12 +152,12 @@ def test_python_m_and_no_progress_bar_off_a_terminal(tmp_path):
 
 
 def test_schema_markdown_documents_every_field_with_its_unit(capsys):
-    from ccl_opt.config import _MODELS
-    from ccl_opt.schema_doc import COMMON
+    from ccl_opt.study.schema.loader import study_models
+    from ccl_opt.study.schema.reference import COMMON
 
     assert main(["schema", "--markdown"]) == 0
     text = capsys.readouterr().out
-    for kind, model in _MODELS.items():
+    for kind, model in study_models().items():
         assert f"### kind: `{kind}`" in text
         for field in model.model_fields:
             assert f"| `{field}` |" in text, (kind, field)

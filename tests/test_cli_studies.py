@@ -11,9 +11,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from ccl_opt.array import DEG
 from ccl_opt.cli import main
-from ccl_opt.config import load_study
+from ccl_opt.study.schema.loader import load_study
 from ccl_opt.ideal import eq50_stiffness, max_sync_torque
 
 STUDIES = Path(__file__).resolve().parents[1] / "studies"
@@ -48,12 +47,15 @@ def test_montecarlo_paper_n4_reduced(tmp_path):
     out = run(tmp_path, "montecarlo_paper_n4", samples=60)
     s = pd.read_csv(out / "summary.csv")
     assert len(s) == 60
-    # the same seed: the committed 1000-sample run starts with these 60 samples
+    # the same seed: the committed 1000-sample run starts with these 60 samples, factors
+    # and outcomes (the committed results are regenerated whenever the model changes)
     committed = STUDIES.parent / "results" / "montecarlo_paper_n4" / "summary.csv"
-    if committed.exists():
-        full = pd.read_csv(committed).iloc[:60]
-        pd.testing.assert_frame_equal(s[[c for c in s.columns if c.startswith("f_")]],
-                                      full[[c for c in s.columns if c.startswith("f_")]], check_exact=True)
+    full = pd.read_csv(committed).iloc[:60]
+    assert list(s.columns) == list(full.columns)
+    factors = [c for c in s.columns if c.startswith("f_")]
+    pd.testing.assert_frame_equal(s[factors], full[factors], check_exact=True)
+    outcomes = [c for c in s.columns if c not in factors]
+    pd.testing.assert_frame_equal(s[outcomes], full[outcomes], check_exact=False, rtol=1e-9, atol=1e-12)
     probs = pd.read_csv(out / "probabilities.csv").set_index("event")
     assert probs.loc["slack", "count"] == int(s.slack.sum())
     assert probs.loc["not_latched", "count"] == 0

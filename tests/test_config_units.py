@@ -11,10 +11,10 @@ import yaml
 from pydantic import TypeAdapter, ValidationError
 
 from ccl_opt.array import DEG, paper_array
-from ccl_opt.arrayspec import ArraySpec, array_dict
-from ccl_opt.config import load_study, resolved_dict, study_json_schema, validate_study
+from ccl_opt.study.schema.arrayspec import ArraySpec, array_dict
+from ccl_opt.study.schema.loader import load_study, resolved_dict, study_json_schema, validate_study
 from ccl_opt.ideal import eq50_stiffness, max_sync_torque
-from ccl_opt.units import KINDS, fmt, fraction_value, kind_of, parse
+from ccl_opt.study.schema.units import KINDS, fmt, fraction_value, kind_of, parse
 
 ARRAY = TypeAdapter(ArraySpec)
 

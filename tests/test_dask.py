@@ -12,10 +12,11 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 import ccl_opt  # noqa: E402
-from ccl_opt import parallel, studies  # noqa: E402
+from ccl_opt import study as studies  # noqa: E402
+from ccl_opt.study.execution import parallel  # noqa: E402
 from ccl_opt.cli import main  # noqa: E402
-from ccl_opt.config import validate_study  # noqa: E402
-from ccl_opt.parallel import ExecutionError, Task, run_tasks  # noqa: E402
+from ccl_opt.study.schema.loader import validate_study  # noqa: E402
+from ccl_opt.study.execution.parallel import ExecutionError, Task, run_tasks  # noqa: E402
 
 
 @pytest.fixture(scope="module")

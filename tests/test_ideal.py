@@ -149,14 +149,39 @@ def test_cubic_deviation_from_exact_is_reported():
     assert (np.sign(cu["tau_max_Nm"]) == np.sign(ex["tau_max_Nm"])).all()
 
 
-def test_cubic_recovers_an_exact_cubic():
-    """Eqs. 46-49 (corrected) are exact when tau is itself cubic: checked on the fit core."""
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_cubic_recovers_an_exact_cubic(sign):
+    """Eqs. 46-49 (corrected) are exact when tau is itself a cubic: samples of a cubic with
+    its |tau| maximum at a known interior angle give back that angle and value, also for a
+    negative torque (the sign rule of Eq. 48), and never the other stationary point."""
+    from ccl_opt.ideal import cubic_extremum
+
+    t_max, t_min = 0.16, 0.40  # rad: tau' = c (t - t_max)(t - t_min)
+    c = 7.0 * sign  # |tau| has its maximum at t_max (and a minimum at t_min) for either sign
+    tau = lambda t: sign * 2.0 + c * (t**3 / 3 - (t_max + t_min) / 2 * t**2 + t_max * t_min * t)
+    pts = np.linspace(0.12, 0.20, 5)  # five samples, 1.15 deg apart, around t_max
+    fit = cubic_extremum(pts, tau(pts))
+    assert fit["theta"] == pytest.approx(t_max, abs=1e-10)
+    assert fit["tau"] == pytest.approx(tau(t_max), rel=1e-12)
+    a1, a2, a3, a4 = fit["coeffs"]
+    assert a1 == pytest.approx(c / 3, rel=1e-8) and a4 == pytest.approx(sign * 2.0, rel=1e-8)
+    # a window holding only the other stationary point (a minimum of |tau|): no
+    # interior maximum of |tau|, so the largest sample is returned, not t_min
+    pts2 = np.linspace(0.36, 0.44, 5)
+    fit2 = cubic_extremum(pts2, tau(pts2))
+    assert fit2["theta"] in pts2 and fit2["theta"] != pytest.approx(t_min, abs=1e-6)
+
+
+def test_cubic_fit_on_the_model_is_stationary():
+    """On the model's torque curve the fitted cubic's extremum is stationary (a check of
+    the wiring of the sampling to :func:`cubic_extremum`)."""
     arr = ccl_opt.paper_array(2)
     p = build_model(2).layout.pack(arr)
     fit = cubic_fit_extremum(arr, 0, 9.4 * DEG, p, build_ideal(2), 0.0, math.pi / 2)
     a1, a2, a3, a4 = fit["coeffs"]
     t = fit["theta"]
     assert abs(3 * a1 * t**2 + 2 * a2 * t + a3) < 1e-9 * max(abs(a3), 1)
+    assert fit["samples_rad"][0] < t < fit["samples_rad"][-1]
 
 
 def test_eq50_stiffness():

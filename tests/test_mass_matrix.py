@@ -1,7 +1,7 @@
 """M(theta) of Eq. 22 and V of Eq. 23 against independent constructions.
 
 References, none of which calls ccl_opt.model:
-  (a) MuJoCo's mj_fullM on the MJCF of the same chain (ccl_opt.mujoco_peer);
+  (a) MuJoCo's mj_fullM on the MJCF of the same chain (ccl_opt.peers.mujoco);
   (b) the Hessian w.r.t. dtheta of a freshly written kinetic energy
       T = sum 1/2 m_i |v_c^i|^2 + 1/2 J_i alpha_dot_i^2, with r_c^i from body positions
       (Eq. 9 built as R^i + A^i E^i) and v_c^i = (d r_c^i / d theta) dtheta by CasADi AD;
@@ -141,7 +141,7 @@ def test_mass_matrix_against_mujoco(n):
     pytest.importorskip("mujoco")
     import mujoco
 
-    from ccl_opt import mujoco_peer
+    from ccl_opt.peers import mujoco as mujoco_peer
 
     rng = np.random.default_rng(2000 + n)
     model = build_model(n)

@@ -9,10 +9,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ccl_opt import studies
+from ccl_opt import study as studies
 from ccl_opt.array import paper_array
-from ccl_opt.config import validate_study
-from ccl_opt.runners import clopper_pearson, factor_names, mc_factors, mc_plan, mc_statistics, perturb
+from ccl_opt.study.schema.loader import validate_study
+from ccl_opt.study.execution.runners import clopper_pearson, factor_names, mc_factors, mc_plan, mc_statistics, perturb
 
 TOL = {"mass": "3 %", "inertia": "5 %", "spring": "10 %", "cable_stiffness": "10 %", "pretension": "10 %"}
 

@@ -1,4 +1,4 @@
-"""The MuJoCo peer (ccl_opt.mujoco_peer) against the CasADi model (ccl_opt.model).
+"""The MuJoCo peer (ccl_opt.peers.mujoco) against the CasADi model (ccl_opt.model).
 
 MuJoCo builds the chain with its own multibody code (joint springs, fixed tendons, a
 motor for the RHDA), so agreement of the accelerations at arbitrary states checks
@@ -15,7 +15,7 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 
 from ccl_opt import paper_array  # noqa: E402
-from ccl_opt import mujoco_peer as mp  # noqa: E402
+from ccl_opt.peers import mujoco as mp  # noqa: E402
 from ccl_opt.array import CCL, RHDA, Array, Body, Hinge  # noqa: E402
 from ccl_opt.model import build_model  # noqa: E402
 

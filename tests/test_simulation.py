@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 import ccl_opt
-from ccl_opt import mujoco_peer
+from ccl_opt.peers import mujoco as mujoco_peer
 from ccl_opt.array import DEG, CCL, RHDA, Array, Body, Hinge
 from ccl_opt.integrator import rollout, scheme_order, chunked_stepper
 from ccl_opt.model import build_model
-from ccl_opt.simulation import simulate, default_step
+from ccl_opt.simulation import simulate
 
 
 def unequal_array():

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import ccl_opt
-from ccl_opt import mujoco_peer
+from ccl_opt.peers import mujoco as mujoco_peer
 from ccl_opt.array import DEG
-from ccl_opt.sizing import SizingOptions, _Problem, _refs, _warm_start, paper_design, size_ccl
+from ccl_opt.sizing.nlp import SizingOptions, _Problem, _refs, _warm_start, paper_design, size_ccl
 
 
 @pytest.fixture(scope="module")
@@ -206,7 +206,7 @@ def test_damped_array_uses_the_full_cable_force():
 def test_motorization_margin_constraint():
     """ECSS motorization margin with pretension-dependent pulley friction: met by the
     optimum (verified per hinge), and reported, not raised, when it cannot be met."""
-    from ccl_opt.sizing import Motorization
+    from ccl_opt.sizing.nlp import Motorization
 
     arr = ccl_opt.paper_array(3)
     mot = Motorization(friction_coefficient=0.1, bearing_radius_m=0.004)
@@ -220,7 +220,7 @@ def test_motorization_margin_constraint():
     assert rows.margin.iloc[1] == pytest.approx(expect, rel=1e-9)
     # a friction so high that no pretension meets both the slack and the motorization limits
     bad = size_ccl(arr, 2.5, motorization=Motorization(friction_coefficient=0.5, bearing_radius_m=0.02))
-    assert not bad.success
-    assert bad.active.constraint.str.startswith("motorization").any() or bad.status != "Solve_Succeeded"
+    assert not bad.success and bad.status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert bad.active.constraint.str.startswith("motorization").any(), bad.active
     with pytest.raises(ValueError, match=r"motorization.friction_coefficient"):
         size_ccl(arr, 2.5, motorization=Motorization(friction_coefficient=-0.1))

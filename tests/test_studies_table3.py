@@ -9,11 +9,13 @@ import pandas as pd
 import pytest
 import yaml
 
-from ccl_opt import studies
+from ccl_opt import study as studies
+from ccl_opt.paper.table3 import PaperTable3Study
+from tests.helpers import patch_runner
 from ccl_opt.cli import main
-from ccl_opt.config import PaperTable3Study, StudyError, load_study, study_json_schema
-from ccl_opt.paper_data import table3, table4, table5
-from ccl_opt.reports import ResultsConflictError, results_folder
+from ccl_opt.study.schema.loader import StudyError, load_study, study_json_schema
+from ccl_opt.paper.data import table3, table4, table5
+from ccl_opt.study.output.folders import ResultsConflictError, results_folder
 
 TABLE3_COLUMNS = [
     "n", "ccl",
@@ -111,7 +113,7 @@ def test_failing_runner_leaves_previous_results_intact(tmp_path, monkeypatch, sm
         rf.write_csv("table3.csv", pd.DataFrame({"x": [1]}))
         raise RuntimeError("runner failed mid-way")
 
-    monkeypatch.setitem(studies.RUNNERS, "paper_table3", broken)
+    patch_runner(monkeypatch, "paper_table3", broken)
     with pytest.raises(RuntimeError, match="mid-way"):
         studies.run_study(study)
     after = {p.name: p.read_bytes() for p in out.iterdir()}
@@ -233,7 +235,7 @@ def test_cli_failed_criteria_exit_1(tmp_path, monkeypatch):
         rf.write_text("x.txt", "x")
         return ["a criterion that failed"]
 
-    monkeypatch.setitem(studies.RUNNERS, "paper_table3", failing)
+    patch_runner(monkeypatch, "paper_table3", failing)
     p = small_study(tmp_path, "crit")
     assert main(["run", str(p)]) == 1
     meta = json.loads((tmp_path / "results" / "crit" / "meta.json").read_text())

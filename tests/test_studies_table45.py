@@ -2,7 +2,6 @@
 stiffness-convergence table, run on a reduced case; the loader's checks of its fields."""
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -10,19 +9,14 @@ import pandas as pd
 import pytest
 import yaml
 
-from ccl_opt import studies
+from ccl_opt import study
+from ccl_opt.paper import table45 as studies
 from ccl_opt.array import paper_array
 from ccl_opt.cli import main
-from ccl_opt.config import (
-    DEFAULT_K_VALUES_N_PER_M,
-    TABLE45_ASYNC_DEG,
-    PaperTable45Study,
-    StudyError,
-    load_study,
-    study_json_schema,
-)
+from ccl_opt.paper.table45 import DEFAULT_K_VALUES_N_PER_M, TABLE45_ASYNC_DEG, PaperTable45Study
+from ccl_opt.study.schema.loader import StudyError, load_study, study_json_schema
 from ccl_opt.ideal import eq50_stiffness, max_sync_torque
-from ccl_opt.paper_data import table4, table5
+from ccl_opt.paper.data import table4, table5
 from ccl_opt.simulation import simulate
 
 TABLE45_COLUMNS = [
@@ -66,7 +60,7 @@ def small_study(tmp_path: Path, name: str = "t45small") -> Path:
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("t45")
-    return studies.execute(load_study(small_study(tmp)))
+    return study.execute(load_study(small_study(tmp)))
 
 
 # -- the study ----------------------------------------------------------------------------------

@@ -10,11 +10,11 @@ import pandas as pd
 import pytest
 import yaml
 
-from ccl_opt import studies
+from ccl_opt import study as studies
 from ccl_opt.array import DEG, paper_array
-from ccl_opt.cases import simulate_case
-from ccl_opt.config import StudyError, sweep_cases, validate_study
-from ccl_opt.kinds import RangeSpec, get_path, set_path
+from ccl_opt.study.execution.cases import simulate_case
+from ccl_opt.study.schema.loader import StudyError, sweep_cases, validate_study
+from ccl_opt.study.schema.kinds import RangeSpec, get_path, set_path
 
 
 def sweep(axes, study=None, **kw):

@@ -1,8 +1,8 @@
-"""Smoke test of studies/bench_sizing.py (not a timing assertion): its ``--quick`` mode
+"""Smoke test of benchmarks/bench_sizing.py (not a timing assertion): its ``--quick`` mode
 (n = 2, a 5 s SLSQP budget) runs end to end, prints its table and writes JSON and CSV with
 the expected keys.
 
-The script lives under ``studies/`` (not a package); it is loaded from its file path with
+The script lives under ``benchmarks/`` (not a package); it is loaded from its file path with
 importlib, without touching sys.path.
 """
 
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "studies" / "bench_sizing.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_sizing.py"
 
 
 def _load():

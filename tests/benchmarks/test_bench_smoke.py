@@ -1,7 +1,7 @@
 """Smoke test of the benchmark scripts (not a timing assertion): each script's ``main``
 runs in its ``--quick`` mode and writes its outputs, so the scripts do not rot.
 
-The scripts live under ``studies/`` (not a package); they are loaded from their file
+The scripts live under ``benchmarks/`` (not a package); they are loaded from their file
 paths with importlib, without touching sys.path.
 """
 
@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-STUDIES = Path(__file__).resolve().parents[2] / "studies"
+BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
 
 
 def _load(name: str):
-    path = STUDIES / f"{name}.py"
+    path = BENCHMARKS / f"{name}.py"
     spec = importlib.util.spec_from_file_location(f"_bench_{name}", path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod  # the documented importlib recipe: dataclasses look their module up

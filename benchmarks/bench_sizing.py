@@ -41,7 +41,7 @@ Case: the paper's array ``paper_array(n)``, n = 3 and n = 6, asynchronous-angle 
      (``fd_probe``), so the choice can be judged;
    * a wall-time budget (20 min for n = 3, 15 min for n = 6): the evaluator stops the run
      when it is spent and the last completed iterate is reported, flagged.
-   Its design is verified by ``ccl_opt.sizing.verify`` (re-simulation margins).
+   Its design is verified by ``ccl_opt.sizing.nlp.verify`` (re-simulation margins).
 
 3. **Ratios and comparison**: SLSQP time / ccl_opt time (cold and warm), objectives,
    per-CCL designs side by side, and the straight segment between the two designs
@@ -58,7 +58,7 @@ unless ``--out`` is given.
 
 Run from the repository root with ccl_opt importable, e.g.::
 
-    PYTHONPATH=. python studies/bench_sizing.py [--quick] [--out DIR] [--n 3 6]
+    PYTHONPATH=. python benchmarks/bench_sizing.py [--quick] [--out DIR] [--n 3 6]
 """
 
 from __future__ import annotations
@@ -69,7 +69,6 @@ import io
 import json
 import math
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -77,7 +76,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ccl_opt.reports import write_text_atomic as _atomic_write
+from ccl_opt.study.output.folders import write_text_atomic as _atomic_write
+from ccl_opt.study.output.provenance import environment, json_default, loadavg
 
 import numpy as np
 
@@ -85,7 +85,7 @@ import ccl_opt
 from ccl_opt.array import DEG, Array, paper_array
 from ccl_opt.model import build_model
 from ccl_opt.simulation import default_step, simulate
-from ccl_opt.sizing import SizingOptions, paper_design, verify
+from ccl_opt.sizing.nlp import SizingOptions, paper_design, verify
 
 MAX_ASYNC_DEG = 2.5
 TARGET_S = {3: 10.0, 6: 60.0}
@@ -116,7 +116,7 @@ QUICK = Config("quick", (2,), {"other": 5.0}, False, 5, 4)
 def child_main(n: int, max_async_deg: float) -> int:
     """Run size_ccl once and print its figures as JSON (the body of the child process)."""
     t0 = time.perf_counter()
-    from ccl_opt.sizing import size_ccl  # noqa: F401  (import timed)
+    from ccl_opt.sizing.nlp import size_ccl  # noqa: F401  (import timed)
 
     t1 = time.perf_counter()
     d = size_ccl(paper_array(n), max_async_deg)
@@ -132,7 +132,7 @@ def child_main(n: int, max_async_deg: float) -> int:
         "active": d.active.to_dict(orient="records"),
         "cache_dir": os.environ.get("CCL_OPT_CACHE"),
     }
-    print(CHILD_MARK + json.dumps(out, default=_json_default))
+    print(CHILD_MARK + json.dumps(out, default=json_default))
     return 0
 
 
@@ -178,7 +178,7 @@ class ScipyProblem:
         self.opt = opt = SizingOptions(max_async_deg=max_async_deg)
         ws = paper_design(array, max_async_deg)
         self.ws = ws
-        # the references of ccl_opt.sizing._refs
+        # the references of ccl_opt.sizing.nlp._refs
         self.k_ref = float(np.clip(ws.k_N_per_m.iloc[0], *opt.stiffness_bounds_N_per_m))
         self.T_ref = float(max(np.max(ws.T0_N.values), 1e-3))
         self.shrink = 1.0 / (1.0 + opt.discretization_margin)
@@ -417,19 +417,12 @@ def segment(prob: ScipyProblem, xa: np.ndarray, xb: np.ndarray, points: int) -> 
     return rows
 
 
-def _loadavg():
-    try:
-        return os.getloadavg()
-    except OSError:  # pragma: no cover
-        return None
-
-
 # -- one case -----------------------------------------------------------------------------------------------
 def run_case(n: int, cfg: Config, log=print) -> dict:
     base = paper_array(n)
     target = TARGET_S.get(n)
     case = {"n": n, "array": f"paper_array({n})", "max_async_deg": MAX_ASYNC_DEG, "target_s": target,
-            "loadavg_start": _loadavg()}
+            "loadavg_start": loadavg()}
     # 1. ccl_opt, cold then warm, each in a fresh process
     log(f"n = {n}: ccl_opt size_ccl, cold (empty cache) ...")
     with tempfile.TemporaryDirectory(prefix="ccl_opt_cache_") as cache:
@@ -538,27 +531,13 @@ def run_case(n: int, cfg: Config, log=print) -> dict:
     if cfg.fd_probe and n == min(cfg.ns):
         log(f"n = {n}: FD probe at the warm start ...")
         case["fd_probe"] = fd_probe(prob, prob.x0)
-    case["loadavg_end"] = _loadavg()
+    case["loadavg_end"] = loadavg()
     return case
-
-
-def _environment() -> dict:
-    import casadi
-    import scipy
-
-    try:
-        from ccl_opt.reports import git_revision
-        rev, dirty = git_revision()
-    except Exception:  # pragma: no cover - metadata only
-        rev, dirty = None, None
-    return {"git_revision": rev, "git_dirty": dirty, "cpu_count": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-            "casadi": casadi.__version__, "ccl_opt": ccl_opt.__version__, "loadavg_start": _loadavg()}
 
 
 def run(cfg: Config, log=print) -> dict:
     t0 = time.perf_counter()
-    out = {"benchmark": "sizing", "mode": cfg.mode, "environment": _environment(),
+    out = {"benchmark": "sizing", "mode": cfg.mode, "environment": environment(),
            "config": {"ns": list(cfg.ns), "slsqp_budget_s": {str(k): v for k, v in cfg.slsqp_budget_s.items()},
                       "targets_s": {str(k): v for k, v in TARGET_S.items()}, "slsqp": cfg.slsqp,
                       "rtol": cfg.rtol, "atol": cfg.atol},
@@ -566,7 +545,7 @@ def run(cfg: Config, log=print) -> dict:
     for n in cfg.ns:
         out["cases"].append(run_case(n, cfg, log))
     out["total_wall_s"] = time.perf_counter() - t0
-    out["environment"]["loadavg_end"] = _loadavg()
+    out["environment"]["loadavg_end"] = loadavg()
     return out
 
 
@@ -607,7 +586,7 @@ def report(r: dict) -> str:
     L += ["  (ccl_opt: wall = size_ccl call in a fresh process, cold = empty compile cache, compilation included;"
           " s/iter = IPOPT solve time per iteration (exact compiled Jacobians, so no FD evaluations)."
           " SLSQP: s/iter = wall/iterations; evals = simulations incl. FD;"
-          " verifies = ccl_opt.sizing.verify at simulate's default step, and design.success for ccl_opt)", ""]
+          " verifies = ccl_opt.sizing.nlp.verify at simulate's default step, and design.success for ccl_opt)", ""]
     for c in r["cases"]:
         cc, sl, comp = c["ccl_opt"], c["slsqp"], c.get("comparison", {})
         L.append(f"n = {c['n']}:")
@@ -699,18 +678,6 @@ def csv_rows(r: dict) -> list[dict]:
 
 
 
-def _json_default(o):
-    if isinstance(o, (np.bool_,)):
-        return bool(o)
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, tuple):
-        return list(o)
-    raise TypeError(type(o).__name__)
-
-
 def _clean(o):
     """NaN/inf to None (strict JSON)."""
     if isinstance(o, dict):
@@ -733,7 +700,7 @@ def write(r: dict, out: Path) -> list[Path]:
         w.writerow({k: ("" if row.get(k) is None else (f"{row[k]:.12g}" if isinstance(row.get(k), float) else row[k]))
                     for k in CSV_COLUMNS})
     paths = [out / "sizing.json", out / "sizing.csv"]
-    _atomic_write(paths[0], json.dumps(_clean(r), indent=2, default=_json_default, allow_nan=False) + "\n")
+    _atomic_write(paths[0], json.dumps(_clean(r), indent=2, default=json_default, allow_nan=False) + "\n")
     _atomic_write(paths[1], buf.getvalue())
     return paths
 

@@ -92,12 +92,7 @@ def table3() -> pd.DataFrame:
     return pd.DataFrame(TABLE3_ROWS, columns=["n", "ccl", "tau_paper_Nm", "theta1_paper_deg"])
 
 
-def table3_row(n: int, ccl: int) -> tuple[float, float]:
-    """(tau_paper_Nm, theta1_paper_deg) of Table 3 for ``n`` bodies and CCL ``ccl``."""
-    for rn, rc, tau, th in TABLE3_ROWS:
-        if rn == n and rc == ccl:
-            return tau, th
-    raise KeyError(f"Table 3 has no row for n = {n}, CCL-{ccl}; it covers n in {TABLE3_N}, CCL-1..CCL-(n-1)")
+
 
 
 def table4() -> pd.DataFrame:

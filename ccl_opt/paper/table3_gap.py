@@ -39,14 +39,14 @@ Readings (ids in the output):
     f3  n counting panels without the yoke (checked against Table 3's structure);
     f4  cable parameters (stiffness, pretension, pulley radii; checked analytically).
 
-Output (``results/paper_table3_gap/``, written atomically by ccl_opt.reports):
+Output (``results/paper_table3_gap/``, written atomically by ccl_opt.study.output.folders):
 
 * ``gap_analysis.csv`` — one row per reading, n and CCL;
 * ``gap_summary.csv`` and ``gap_summary.md`` — per reading, the largest gap to Table 3.
 
-Run from the repository root with ccl_opt installed (``pip install -e .``)::
+Run from the repository root::
 
-    python studies/table3_gap_analysis.py [--out DIR]
+    python -m ccl_opt.paper.table3_gap [--out DIR]
 """
 
 from __future__ import annotations
@@ -61,13 +61,14 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import minimize_scalar
 
-from ccl_opt import Array, Body, Hinge, build_model, ideal_sync_torques, max_sync_torque, paper_array
-from ccl_opt.array import DEG
-from ccl_opt.paper_data import table3
-from ccl_opt.reports import results_folder
+from ccl_opt.array import DEG, Array, Body, Hinge, paper_array
+from ccl_opt.ideal import ideal_sync_torques, max_sync_torque
+from ccl_opt.model import build_model
+from ccl_opt.paper.data import table3
+from ccl_opt.study.output.folders import results_folder
 
 N_VALUES = (2, 3, 4, 5, 6)
-DEFAULT_OUT = Path(__file__).resolve().parents[1] / "results" / "paper_table3_gap"
+DEFAULT_OUT = Path("results") / "paper_table3_gap"  # relative to the working directory (the repository root)
 GRID_DEG = np.linspace(0.0, 90.0, 9001)  # 0.01 deg, for the bracket of the custom curves
 
 
@@ -500,7 +501,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"results folder (default {DEFAULT_OUT})")
     args = ap.parse_args(argv)
     with results_folder(args.out, "table3_gap_analysis", "script",
-                        resolved={"script": "studies/table3_gap_analysis.py", "n_values": list(N_VALUES),
+                        resolved={"script": "python -m ccl_opt.paper.table3_gap", "n_values": list(N_VALUES),
                                   "readings": {r.id: r.label for r in READINGS}}) as rf:
         df = evaluate_all()
         # the independent evaluation must reproduce the faithful maximum, or its readings mean nothing

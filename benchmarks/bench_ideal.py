@@ -28,7 +28,7 @@ ratios compare equal work. Output: ``results/benchmarks/ideal.json`` (written at
 
 Run from the repository root with ccl_opt installed::
 
-    python studies/bench_ideal.py [--quick] [--out DIR] [--repeats N]
+    python benchmarks/bench_ideal.py [--quick] [--out DIR] [--repeats N]
 """
 
 from __future__ import annotations
@@ -37,14 +37,13 @@ import argparse
 import gc
 import json
 import math
-import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ccl_opt.reports import write_text_atomic as _atomic_write
+from ccl_opt.study.output.folders import write_text_atomic as _atomic_write
+from ccl_opt.study.output.provenance import environment
 import ccl_opt
 from ccl_opt.array import DEG, Array
 from ccl_opt.compile import FastCall, compiled, is_compiled
@@ -175,23 +174,6 @@ def _stats(ts: list[float]) -> dict:
 
 
 
-def _environment() -> dict:
-    import casadi
-
-    try:
-        from ccl_opt.reports import git_revision
-        rev, dirty = git_revision()
-    except Exception:  # pragma: no cover - metadata only
-        rev, dirty = None, None
-    try:
-        load = os.getloadavg()
-    except OSError:  # pragma: no cover
-        load = None
-    return {"git_revision": rev, "git_dirty": dirty, "cpu_count": os.cpu_count(), "platform": platform.platform(),
-            "processor": platform.processor(), "python": platform.python_version(), "numpy": np.__version__,
-            "casadi": casadi.__version__, "ccl_opt": ccl_opt.__version__, "loadavg_1_5_15": load}
-
-
 # -- main ----------------------------------------------------------------------------------
 def run(n_angles: int = N_ANGLES, repeats: int = 50, loop_repeats: int = 10) -> dict:
     arr = ccl_opt.paper_array(N_BODIES)
@@ -273,7 +255,7 @@ def run(n_angles: int = N_ANGLES, repeats: int = 50, loop_repeats: int = 10) -> 
             "proposed_fastcall": "private helper: ccl_opt's compiled mapped ideal_curve via the buffer API (FastCall), p shared",
             "proposed_compiled_map": "private helper: the mapped ideal_curve compiled as a whole, via FastCall",
         },
-        "environment": _environment(),
+        "environment": environment(),
     }
 
 

@@ -90,7 +90,7 @@ def default_workers() -> int:
 def _expected_versions() -> dict:
     import casadi
 
-    from . import __version__
+    from ccl_opt._version import __version__
 
     return {"ccl_opt": __version__, "casadi": casadi.__version__}
 
@@ -98,7 +98,9 @@ def _expected_versions() -> dict:
 def _cache_builds() -> int:
     """Compiled Functions built so far in this process (lru_cache misses of the
     per-process caches that hold them)."""
-    from . import integrator, model, simulation
+    from ccl_opt import integrator
+    from ccl_opt import model
+    from ccl_opt import simulation
 
     total = 0
     for f in (model.build_model, integrator.step_function, integrator.chunked_stepper, simulation._output_functions):
@@ -147,7 +149,7 @@ def _mp_context():
     methods = mp.get_all_start_methods()
     ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
     if ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(["ccl_opt.parallel", "ccl_opt.cases"])
+        ctx.set_forkserver_preload(["ccl_opt.study.execution.parallel", "ccl_opt.study.execution.cases"])
     return ctx
 
 

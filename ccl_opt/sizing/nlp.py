@@ -66,12 +66,12 @@ import casadi as ca
 import numpy as np
 import pandas as pd
 
-from .array import DEG, Array
-from .compile import compiled
-from .ideal import eq50_stiffness, max_sync_torque
-from .integrator import rollout
-from .model import build_model
-from .simulation import _fastest_mode_rad_s, simulate
+from ccl_opt.array import DEG, Array
+from ccl_opt.compile import compiled
+from ccl_opt.ideal import eq50_stiffness, max_sync_torque
+from ccl_opt.integrator import rollout
+from ccl_opt.model import build_model
+from ccl_opt.simulation import _fastest_mode_rad_s, simulate
 
 Mode = Literal["free", "shared", "fixed"]
 #: IPOPT return statuses that count as a solved problem.
@@ -230,7 +230,7 @@ class Design:
 
 def _deploy_time_guess(array: Array) -> float:
     """Ideal deployment time, integral of dtheta_1/|dtheta_1(theta_1)| (Eq. 40)."""
-    from .ideal import ideal_curve_arrays
+    from ccl_opt.ideal import ideal_curve_arrays
 
     th = np.linspace(array.stowed_angles_rad[0], 0.0, 2001)
     # near release |dtheta_1| ~ sqrt(theta_1(0) - theta_1), integrable: midpoint rule
@@ -490,7 +490,7 @@ def _undamped(array: Array) -> Array:
     analysis behind the warm start (Eqs. 39-41) needs it; the NLP itself keeps the dampers."""
     from dataclasses import replace
 
-    from .array import RHDA
+    from ccl_opt.array import RHDA
 
     hinges = tuple(replace(h, damping_Nms_per_rad=0.0) for h in array.hinges)
     return replace(array, hinges=hinges, rhda=RHDA(array.rhda.torque_Nm, 0.0)).with_ccls(damping_Ns_per_m=0.0)

@@ -1,6 +1,6 @@
 """Building blocks shared by every study schema: the strict base model, the fields every
-study has, the error type, and a few number types. See :mod:`ccl_opt.config` (the
-loader and the union of kinds) and :mod:`ccl_opt.kinds` (the design-study kinds)."""
+study has, the error type, and a few number types. See :mod:`ccl_opt.study.schema.loader` (the
+loader and the union of kinds) and :mod:`ccl_opt.study.schema.kinds` (the design-study kinds)."""
 
 from __future__ import annotations
 

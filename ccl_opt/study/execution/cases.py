@@ -1,4 +1,4 @@
-"""The unit computations of the design studies, run by :mod:`ccl_opt.parallel` in worker
+"""The unit computations of the design studies, run by :mod:`ccl_opt.study.execution.parallel` in worker
 processes: one function per kind of case, each a deterministic function of its argument
 (a dict of SI values and an :class:`~ccl_opt.array.Array` or an array spec), returning
 ``{"row": {...}, "frames": {name: DataFrame}, "wall_s": float}``.
@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .array import DEG, Array
+from ccl_opt.array import DEG, Array
 
 
 def as_array(spec_or_array: Any) -> tuple[Array, dict]:
@@ -105,7 +105,7 @@ def deployment_row(array: Array, dep, max_async_rad: float, allowable_load_N: fl
 def simulate_case(arg: dict) -> dict:
     """One flexible deployment. ``arg``: array (Array or spec), dt_s, scheme, t_max_s,
     max_async_rad, allowable_load_N, history_rows (None: all; 0: no history)."""
-    from .simulation import simulate
+    from ccl_opt.simulation import simulate
 
     t0 = time.perf_counter()
     array, notes = as_array(arg["array"])
@@ -122,7 +122,7 @@ def simulate_case(arg: dict) -> dict:
 def ideal_case(arg: dict) -> dict:
     """The ideal analysis: curves, exact and cubic maxima per CCL, Eq. 50's k.
     ``arg``: array, theta1_points, max_async_rad."""
-    from .ideal import eq50_stiffness, ideal_sync_torques, max_sync_torque
+    from ccl_opt.ideal import eq50_stiffness, ideal_sync_torques, max_sync_torque
 
     t0 = time.perf_counter()
     array, notes = as_array(arg["array"])
@@ -160,7 +160,7 @@ def size_case(arg: dict) -> dict:
     """The sizing NLP. ``arg``: array, max_async_deg, options (size_ccl keywords),
     history_rows. The row holds the design, IPOPT's status and iterations and the
     verification margins; ``ipopt_wall_s``/``size_wall_s`` are measured times."""
-    from .sizing import size_ccl
+    from ccl_opt.sizing.nlp import size_ccl
 
     t0 = time.perf_counter()
     array, notes = as_array(arg["array"])
@@ -218,8 +218,8 @@ def paper_design_case(arg: dict) -> dict:
     """The paper's sizing (issue 4 section 3) re-simulated: ``paper_design`` (Eq. 50 k
     sized on CCL-1 for every CCL, T0_i = ideal max |dF_i|) then ``verify``.
     ``arg``: n, max_async_deg, allowable_load_N, history_rows."""
-    from .array import paper_array
-    from .sizing import paper_design, verify
+    from ccl_opt.array import paper_array
+    from ccl_opt.sizing.nlp import paper_design, verify
 
     t0 = time.perf_counter()
     base = paper_array(arg["n"])

@@ -24,23 +24,21 @@ CSV files carry units in their column names (STYLE.md) and are written with
 from __future__ import annotations
 
 import datetime as _dt
-import importlib.metadata
 import json
 import os
 import platform
-import re
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
 from contextlib import contextmanager
-from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
 import pandas as pd
 import yaml
+
+from ccl_opt.study.output.provenance import git_revision, json_default, versions
 
 #: pandas float_format of every CSV: 12 significant digits.
 FLOAT_FORMAT = "%.12g"
@@ -50,99 +48,6 @@ RESOLVED_FILE = "study.resolved.yaml"
 
 class ResultsConflictError(ValueError):
     """The target folder exists and is not this study's results folder."""
-
-
-def git_revision(where: Path | None = None) -> tuple[str | None, bool | None]:
-    """(commit hash, dirty) of the git checkout holding ``where`` (default: this package),
-    or (None, None) when there is none. Dirty means a tracked file is modified or an
-    untracked file lies inside ``where``: the code that ran is not exactly the commit."""
-    where = Path(where) if where is not None else Path(__file__).resolve().parent
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=10
-        )
-        if rev.returncode != 0:
-            return None, None
-        prefix = subprocess.run(
-            ["git", "rev-parse", "--show-prefix"], cwd=where, capture_output=True, text=True, timeout=10
-        ).stdout.strip()
-        st = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=all"],
-            cwd=where, capture_output=True, text=True, timeout=10,
-        )
-        if st.returncode != 0:
-            return rev.stdout.strip() or None, None
-        # dirty: any tracked file modified, or an untracked file inside ``where`` (the package)
-        dirty = any(
-            not line.startswith("??") or line[3:].startswith(prefix)
-            for line in st.stdout.splitlines() if line.strip()
-        )
-        return rev.stdout.strip() or None, dirty
-    except (OSError, subprocess.SubprocessError):
-        return None, None
-
-
-_IPOPT_PROBE = r"""
-import casadi as ca
-x = ca.SX.sym("x")
-s = ca.nlpsol("s", "ipopt", {"x": x, "f": (x - 1) ** 2}, {"ipopt": {"print_level": 5, "max_iter": 1}, "print_time": False})
-s(x0=0)
-"""
-
-
-@lru_cache(maxsize=1)
-def ipopt_version() -> dict[str, str | None]:
-    """IPOPT's version and how it was obtained.
-
-    CasADi has no call that returns the version of the IPOPT it bundles. The bundled
-    IPOPT prints it in its banner ("This is Ipopt version 3.14.19, running with linear
-    solver MUMPS 5.x"), which casadi lets through unless the option ``sb`` is set: a
-    one-variable NLP is solved in a subprocess and the banner read from its stdout.
-    Where that fails, the version is read from the file name of the IPOPT library in
-    casadi's folder (``libipopt.so.3.14.19``).
-    """
-    import casadi
-
-    try:
-        out = subprocess.run([sys.executable, "-c", _IPOPT_PROBE], capture_output=True, text=True, timeout=60).stdout
-        m = re.search(r"Ipopt version ([0-9][0-9.]*[0-9])(?:, running with linear solver (\S+ [0-9.]*[0-9]))?", out)
-        if m:
-            return {"version": m.group(1), "linear_solver": m.group(2),
-                    "source": "banner of casadi's bundled IPOPT (a one-variable NLP solved in a subprocess)"}
-    except (OSError, subprocess.SubprocessError):
-        pass
-    folder = Path(casadi.__file__).resolve().parent
-    vs = sorted(re.findall(r"libipopt\.(?:so|dylib)\.(\d+\.\d+\.\d+)", " ".join(p.name for p in folder.iterdir())))
-    if vs:
-        return {"version": vs[-1], "linear_solver": None, "source": f"file name of the IPOPT library in {folder}"}
-    return {"version": None, "linear_solver": None, "source": "not found (no banner, no versioned library file)"}
-
-
-def versions() -> dict[str, Any]:
-    """Versions of the software a result depends on (IPOPT: see :func:`ipopt_version`)."""
-    import casadi
-    import numpy
-
-    try:
-        from . import __version__ as ccl_version
-    except ImportError:  # pragma: no cover - partial package
-        ccl_version = None
-    out: dict[str, Any] = {
-        "ccl_opt": ccl_version,
-        "casadi": getattr(casadi, "__version__", None),
-        "ipopt": ipopt_version()["version"],
-        "numpy": numpy.__version__,
-        "pandas": pd.__version__,
-        "python": platform.python_version(),
-    }
-    for mod in ("scipy", "pydantic", "pint", "matplotlib", "dask", "distributed"):
-        try:
-            out[mod] = importlib.metadata.version(mod)
-        except importlib.metadata.PackageNotFoundError:
-            out[mod] = None
-    out["ipopt_version_source"] = ipopt_version()["source"]
-    out["ipopt_linear_solver"] = ipopt_version()["linear_solver"]
-    return out
 
 
 def read_meta(folder: Path) -> dict | None:
@@ -203,7 +108,7 @@ class ResultsFolder:
 
     def write_json(self, name: str, obj: Any) -> Path:
         p = self.path(name)
-        p.write_text(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n", encoding="utf-8")
+        p.write_text(json.dumps(obj, indent=2, sort_keys=False, default=json_default) + "\n", encoding="utf-8")
         return p
 
     def write_yaml(self, name: str, obj: Any) -> Path:
@@ -232,21 +137,6 @@ def write_text_atomic(path: Path, text: str) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-
-
-def _json_default(o: Any):
-    try:
-        import numpy as np
-
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-    except ImportError:  # pragma: no cover
-        pass
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serializable: {type(o).__name__}")
 
 
 def _utc_now() -> str:

@@ -1,15 +1,16 @@
 """Runners of the design-study kinds (``ideal``, ``simulate``, ``size``, ``montecarlo``,
-``sweep``, ``paper_sizing``), registered in :data:`ccl_opt.studies.RUNNERS`.
+``sweep``), registered with their schema models and plotters in
+:mod:`ccl_opt.study.registry`.
 
 Every runner writes ``summary.csv`` (one row per case), the per-case CSVs, the PNGs
-(:mod:`ccl_opt.plots`, drawn from those CSVs) and ``array.resolved.yaml`` (the array as
-built, SI, with how its cable values were obtained); :func:`ccl_opt.studies.execute`
-adds ``study.resolved.yaml`` and ``meta.json`` and renames the folder into place. A
+(:mod:`ccl_opt.study.output.plots`, drawn from those CSVs) and ``array.resolved.yaml``
+(the array as built, SI, with how its cable values were obtained);
+:func:`ccl_opt.study.execution.run.execute` adds ``study.resolved.yaml`` and ``meta.json`` and renames the folder into place. A
 runner returns the criteria its study failed (exit code 1), never raises for a case
 that failed (it is reported as such).
 
 Many-case kinds (``montecarlo``, ``sweep``, ``paper_sizing``) hand their cases to
-:func:`ccl_opt.parallel.run_tasks`: a local process pool by default, a Dask cluster
+:func:`ccl_opt.study.execution.parallel.run_tasks`: a local process pool by default, a Dask cluster
 with ``--scheduler`` or the study's ``execution.scheduler``.
 
 Monte Carlo (:func:`mc_plan`): the nominal array is built once (``eq50``/``ideal``
@@ -32,13 +33,22 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import cases as C
-from .array import DEG, Array
-from .arrayspec import array_dict
-from .parallel import Task, TaskFailure, run_tasks
-from .plots import DEFAULT_METRICS, make_plots
-from .reports import ResultsFolder
-from .studies import register
+from ccl_opt.array import DEG, Array
+from ccl_opt.study.execution import cases as C
+from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
+from ccl_opt.study.output.folders import ResultsFolder
+from ccl_opt.study.output.plots import (
+    DEFAULT_METRICS,
+    make_plots,
+    plot_ideal,
+    plot_montecarlo,
+    plot_simulate,
+    plot_size,
+    plot_sweep,
+)
+from ccl_opt.study.registry import register
+from ccl_opt.study.schema.arrayspec import array_dict
+from ccl_opt.study.schema.kinds import IdealStudy, MonteCarloStudy, SimulateStudy, SizeStudy, SweepStudy
 
 #: Probabilities' confidence intervals: two-sided Clopper-Pearson at this level.
 CONFIDENCE = 0.95
@@ -47,7 +57,7 @@ MC_METRICS = ("max_tension_N", "max_abs_dF_N", "max_abs_async_deg", "t_deploy_s"
 
 
 # -- helpers -------------------------------------------------------------------------------
-def _execution(study, rf: ResultsFolder) -> dict:
+def execution_options(study, rf: ResultsFolder) -> dict:
     """scheduler / workers / chunk_size: the command line's over the study's."""
     ex = getattr(study, "execution", None)
     opt = getattr(rf, "options", {}) or {}
@@ -105,7 +115,7 @@ def _ideal_arg(case, array) -> dict:
     return dict(array=array, theta1_points=case.theta1_points, max_async_rad=case.max_async)
 
 
-@register("ideal")
+@register(IdealStudy, plotter=plot_ideal)
 def run_ideal(study, rf: ResultsFolder) -> list[str]:
     """summary.csv (one row), maxima.csv (per CCL: exact and cubic maxima), curves.csv,
     torque_curves.png, array.resolved.yaml. No criteria."""
@@ -120,9 +130,9 @@ def run_ideal(study, rf: ResultsFolder) -> list[str]:
 
 
 # -- simulate ------------------------------------------------------------------------------
-@register("simulate")
+@register(SimulateStudy, plotter=plot_simulate)
 def run_simulate(study, rf: ResultsFolder) -> list[str]:
-    """summary.csv (one row, see :mod:`ccl_opt.cases`), history.csv, slack_intervals.csv,
+    """summary.csv (one row, see :mod:`ccl_opt.study.execution.cases`), history.csv, slack_intervals.csv,
     history.png, array.resolved.yaml. Criteria: ``criteria`` of the study."""
     res = C.simulate_case(_sim_arg(study, study.array, study.history_rows))
     row = res["row"]
@@ -142,7 +152,7 @@ def _size_arg(case, array) -> dict:
                 history_rows=case.history_rows)
 
 
-def _size_failures(row: dict, label: str = "") -> list[str]:
+def size_failures(row: dict, label: str = "") -> list[str]:
     pre = f"{label}: " if label else ""
     if row["status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
         return [f"{pre}IPOPT returned {row['status']} after {row['iterations']} iterations; expected a solved NLP "
@@ -155,7 +165,7 @@ def _size_failures(row: dict, label: str = "") -> list[str]:
     return []
 
 
-@register("size")
+@register(SizeStudy, plotter=plot_size)
 def run_size(study, rf: ResultsFolder) -> list[str]:
     """summary.csv (one row: status, iterations, design, margins), design.csv,
     verification.csv, active.csv, warm_start.csv, history.csv, history.png,
@@ -169,7 +179,7 @@ def run_size(study, rf: ResultsFolder) -> list[str]:
     make_plots(rf.tmp, study)
     rf.meta["summary"] = {k: row[k] for k in ("status", "success", "iterations", "sum_T0_N", "ipopt_wall_s", "size_wall_s")}
     rf.meta["timing"] = {"case_s": res["wall_s"]}
-    return _size_failures(row)
+    return size_failures(row)
 
 
 # -- montecarlo ----------------------------------------------------------------------------
@@ -317,7 +327,7 @@ def _mc_failures(case, probs: pd.DataFrame, flat: dict) -> list[str]:
     return out
 
 
-@register("montecarlo")
+@register(MonteCarloStudy, plotter=plot_montecarlo)
 def run_montecarlo(study, rf: ResultsFolder) -> list[str]:
     """summary.csv (one row per sample: its factors and results), nominal.csv,
     statistics.csv, probabilities.csv, nominal_history.csv, worst.csv and
@@ -326,7 +336,7 @@ def run_montecarlo(study, rf: ResultsFolder) -> list[str]:
     Criteria: every sample ran; ``max_failure_probability`` if given."""
     import time
 
-    ex = _execution(study, rf)
+    ex = execution_options(study, rf)
     plan = mc_plan(study)
     t0 = time.perf_counter()
     results, info = run_tasks(plan["tasks"], scheduler=ex["scheduler"], workers=ex["workers"],
@@ -370,8 +380,8 @@ def _axis_columns(sweep, cases: list[dict]) -> tuple[list[dict], list[dict]]:
     column's unit (``<path>_<unit>``, e.g. ``array.cable.stiffness_N_per_m``); a
     dimensionless axis gives the validated number (``<path>``, plus ``<path>_as_written``
     where some were written in percent); anything else the value as written."""
-    from .kinds import get_path
-    from .units import KINDS, kind_of
+    from ccl_opt.study.schema.kinds import get_path
+    from ccl_opt.study.schema.units import KINDS, kind_of
 
     rows = [dict() for _ in cases]
     axes = []
@@ -416,7 +426,7 @@ def _case_tasks(case) -> tuple[list[Task], Any]:
     return plan["tasks"], plan
 
 
-@register("sweep")
+@register(SweepStudy, plotter=plot_sweep)
 def run_sweep(study, rf: ResultsFolder) -> list[str]:
     """summary.csv (one row per point: case, the axis values, the point's results; for a
     Monte Carlo point its statistics and probabilities), cases/case_NNNN/*.csv (per-point
@@ -424,9 +434,9 @@ def run_sweep(study, rf: ResultsFolder) -> list[str]:
     inner kind, per point."""
     import time
 
-    from .config import sweep_cases
+    from ccl_opt.study.schema.loader import sweep_cases
 
-    ex = _execution(study, rf)
+    ex = execution_options(study, rf)
     points = sweep_cases(study)
     tasks, spans, plans = [], [], []
     for p in points:
@@ -469,7 +479,7 @@ def run_sweep(study, rf: ResultsFolder) -> list[str]:
                 if kind == "simulate":
                     failures += [f"{label}: {f}" for f in _deployment_failures(r0["row"], p["study"].criteria, p["study"])]
                 elif kind == "size":
-                    failures += _size_failures(r0["row"], label)
+                    failures += size_failures(r0["row"], label)
         rows.append(row)
     summary = pd.DataFrame(rows)
     rf.write_csv("summary.csv", summary)
@@ -480,84 +490,3 @@ def run_sweep(study, rf: ResultsFolder) -> list[str]:
     rf.meta["execution"] = info
     rf.meta["timing"] = {"cases_s": wall, "tasks_per_s": len(tasks) / wall if wall > 0 else None}
     return failures
-
-
-# -- paper_sizing --------------------------------------------------------------------------
-@register("paper_sizing")
-def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
-    """For every n and method (paper, nlp, nlp_paper_pulleys; see
-    :mod:`ccl_opt.paper_sizing`): design_<method>_n{n}.csv (the design table),
-    verification_<method>_n{n}.csv (the re-simulation margins), active_/warm_start_<nlp
-    method>_n{n}.csv, history_<method>_n{n}.csv/.png; then comparison.csv (one row per n
-    and CCL, the methods side by side), summary.csv (one row per n and method),
-    comparison.png and findings.md. Criterion: every NLP design solved and verified; the
-    paper's design failing its verification is a finding, not a failure."""
-    import time
-
-    from .array import paper_array
-    from .paper_sizing import comparison_rows, findings_text
-
-    ex = _execution(study, rf)
-    lim_deg = study.max_async / DEG
-    methods = ["paper", "nlp"] + (["nlp_paper_pulleys"] if study.compare_paper_pulleys and study.pulley != "fixed" else [])
-    tasks, keys = [], []
-    for n in study.n_values:
-        for m in methods:
-            if m == "paper":
-                tasks.append(Task(C.paper_design_case, dict(n=n, max_async_deg=lim_deg, allowable_load_N=study.allowable_load,
-                                                            history_rows=study.history_rows)))
-            else:
-                opts = study.sizing_options()
-                if m == "nlp_paper_pulleys":
-                    opts["pulley"] = "fixed"
-                tasks.append(Task(C.size_case, dict(array=paper_array(n), max_async_deg=lim_deg, options=opts,
-                                                    history_rows=study.history_rows)))
-            keys.append((n, m))
-    t0 = time.perf_counter()
-    results, info = run_tasks(tasks, scheduler=ex["scheduler"], workers=ex["workers"], chunk_size=1,
-                              desc=f"{study.name}: designs", progress=ex["progress"])
-    wall = time.perf_counter() - t0
-    failures, summary, per_n = [], [], {}
-    for (n, method), res in zip(keys, results):
-        if isinstance(res, TaskFailure):
-            summary.append({"n": n, "method": method, "error": res.line()})
-            failures.append(f"n = {n}, {method}: {res.line()}")
-            continue
-        fr = res["frames"]
-        rf.write_csv(f"design_{method}_n{n}.csv", fr["design"])
-        rf.write_csv(f"verification_{method}_n{n}.csv", fr["verification"])
-        if method != "paper":
-            rf.write_csv(f"active_{method}_n{n}.csv", fr["active"])
-            rf.write_csv(f"warm_start_{method}_n{n}.csv", fr["warm_start"])
-            failures += _size_failures(res["row"], f"n = {n}, {method}")
-        if "history" in fr:
-            rf.write_csv(f"history_{method}_n{n}.csv", fr["history"])
-        summary.append({"n": n, "method": method, **_paper_sizing_summary(method, res), "error": ""})
-        per_n.setdefault(n, {})[method] = res
-    comp = pd.DataFrame([r for n, res in per_n.items() if set(res) == set(methods) for r in comparison_rows(n, res)])
-    summ = pd.DataFrame(summary)
-    rf.write_csv("comparison.csv", comp)
-    rf.write_csv("summary.csv", summ)
-    rf.write_text("findings.md", findings_text(study, comp, summ, info))
-    make_plots(rf.tmp, study)
-    nlp = summ[summ.method != "paper"]
-    rf.meta["summary"] = {"rows": len(summ), "methods": methods,
-                          "nlp_all_verified": bool(len(nlp)) and bool(nlp.get("verified", pd.Series([False])).fillna(False).all()),
-                          "paper_verified": {int(r.n): bool(r.verified) for r in summ[summ.method == "paper"].itertuples()
-                                             if r.verified == r.verified}}
-    rf.meta["execution"] = info
-    rf.meta["timing"] = {"designs_s": wall}
-    return failures
-
-
-def _paper_sizing_summary(method: str, res: dict) -> dict:
-    r = res["row"]
-    keys = ["sum_T0_N", "verified", "min_async_margin_deg", "min_slack_margin_N"]
-    out = {k: r.get(k) for k in keys}
-    if method != "paper":
-        out.update({k: r.get(k) for k in ("status", "iterations", "N", "node_refinements", "grid_refinements",
-                                          "ipopt_wall_s", "size_wall_s")})
-    else:
-        out.update({"status": "n/a (closed form)", "t_deploy_s": r.get("t_deploy_s"), "max_abs_async_deg": r.get("max_abs_async_deg")})
-    out["case_wall_s"] = res["wall_s"]
-    return out

@@ -4,7 +4,7 @@
 Cases: the 1,000 samples of ``studies/montecarlo_paper_n4.yaml`` (the paper's design, Eq.
 50 k at 2.5 deg and T0 = ideal max |dF|, with its tolerances and seed), each one
 ``ccl_opt.simulate`` run from release to latch (RK4, default step), summary row only.
-The same task list is run by :func:`ccl_opt.parallel.run_tasks` on:
+The same task list is run by :func:`ccl_opt.study.execution.parallel.run_tasks` on:
 
 * ``serial``: this process alone, compiled Functions already built (the per-case cost);
 * ``local_pool_1`` / ``local_pool_2``: the local process pool with 1 and 2 worker
@@ -30,19 +30,18 @@ atomically) and a printed table. ``--quick``: 24 cases, no file unless ``--out``
 
 Run from the repository root::
 
-    python studies/bench_montecarlo.py [--quick] [--out DIR] [--samples N]
+    python benchmarks/bench_montecarlo.py [--quick] [--out DIR] [--samples N]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
-from ccl_opt.reports import write_text_atomic as _atomic_write
+from ccl_opt.study.output.folders import write_text_atomic as _atomic_write
+from ccl_opt.study.output.provenance import environment, loadavg
 
 import pandas as pd
 
@@ -53,8 +52,8 @@ TARGET_EFFICIENCY = 0.8
 
 
 def _plan(samples: int):
-    from ccl_opt.config import load_study
-    from ccl_opt.runners import mc_plan
+    from ccl_opt.study.schema.loader import load_study
+    from ccl_opt.study.execution.runners import mc_plan
 
     study = load_study(STUDY).model_copy(update={"samples": samples})
     plan = mc_plan(study)
@@ -62,7 +61,7 @@ def _plan(samples: int):
 
 
 def _rows(results) -> pd.DataFrame:
-    from ccl_opt.parallel import TaskFailure
+    from ccl_opt.study.execution.parallel import TaskFailure
 
     bad = [r for r in results if isinstance(r, TaskFailure)]
     if bad:
@@ -71,7 +70,7 @@ def _rows(results) -> pd.DataFrame:
 
 
 def _timed(tasks, **kw) -> tuple[dict, pd.DataFrame]:
-    from ccl_opt.parallel import run_tasks
+    from ccl_opt.study.execution.parallel import run_tasks
 
     t0 = time.perf_counter()
     res, info = run_tasks(tasks, progress=False, **kw)
@@ -82,20 +81,14 @@ def _timed(tasks, **kw) -> tuple[dict, pd.DataFrame]:
 
 
 def run(samples: int) -> dict:
-    import casadi
     import dask
     import distributed
 
-    import ccl_opt
-    from ccl_opt.cases import simulate_case
+    from ccl_opt.study.execution.cases import simulate_case
 
     tasks = _plan(samples)
     r: dict = {"benchmark": "montecarlo", "cases": len(tasks), "study": str(STUDY.relative_to(ROOT)),
-               "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
-                           "loadavg_before": list(os.getloadavg())},
-               "versions": {"ccl_opt": ccl_opt.__version__, "casadi": casadi.__version__,
-                            "distributed": distributed.__version__},
-               "modes": {}}
+               "environment": environment(), "modes": {}}
     simulate_case(tasks[0].arg)  # build the compiled Functions in this process first
     t0 = time.perf_counter()
     ref = _rows([t.fn(t.arg) for t in tasks])
@@ -133,14 +126,14 @@ def run(samples: int) -> dict:
         sc[name] = {"speedup_1_to_2": sp, "efficiency": sp / 2, "meets_target": sp / 2 >= TARGET_EFFICIENCY}
     r["scaling"] = sc
     r["target"] = f"efficiency (speedup 1 -> 2 workers / 2) >= {TARGET_EFFICIENCY}"
-    r["machine"]["loadavg_after"] = list(os.getloadavg())
+    r["environment"]["loadavg_end"] = loadavg()
     return r
 
 
 def report(r: dict) -> str:
     L = [f"Monte Carlo benchmark: {r['cases']} cases of {r['study']} (paper n = 4, flexible simulation), "
-         f"{r['machine']['cpu_count']} CPUs, load average before {r['machine']['loadavg_before'][0]:.2f}, "
-         f"after {r['machine']['loadavg_after'][0]:.2f}",
+         f"{r['environment']['cpu_count']} CPUs, git {str(r['environment']['git_revision'])[:10]}{' (dirty)' if r['environment']['git_dirty'] else ''}, load average before {r['environment']['loadavg_start'][0]:.2f}, "
+         f"after {r['environment']['loadavg_end'][0]:.2f}",
          f"{'mode':<26}{'wall (s)':>10}{'cases/s':>10}",
          "-" * 46]
     for name, m in r["modes"].items():

@@ -40,7 +40,7 @@ import math
 
 import numpy as np
 
-from .array import Array
+from ccl_opt.array import Array
 
 _INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
 

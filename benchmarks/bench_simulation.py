@@ -21,7 +21,7 @@ angles and run until theta_1 = 0 (the latch), undamped, no RHDA.
    in a loop.
 
 Contenders (all on the same equations: the CasADi model of ``ccl_opt.model``, or
-MuJoCo's independent multibody model of the same chain, ``ccl_opt.mujoco_peer``):
+MuJoCo's independent multibody model of the same chain, ``ccl_opt.peers.mujoco``):
 
 * ``own_rk4`` / ``own_rk6`` / ``own_gl4``: ccl_opt's compiled step chunks
   (``ccl_opt.integrator.chunked_stepper``) called through the buffer API
@@ -37,7 +37,7 @@ MuJoCo's independent multibody model of the same chain, ``ccl_opt.mujoco_peer``)
   control and state buffers, big chunks, dF from qpos/qvel in numpy, the same latch and
   max |dF| and latch code as ``own_*`` (the latch state landed on by one MuJoCo RK4
   step of the right length, ``mj_step`` with a temporary ``opt.timestep``).
-* ``mujoco_peer``: the library peer ``ccl_opt.mujoco_peer.simulate_to_latch`` as it is
+* ``mujoco_peer``: the library peer ``ccl_opt.peers.mujoco.simulate_to_latch`` as it is
   (builds the MjModel per call; node-sampled max |dF|).
 * ``scipy_dop853``: ``scipy.integrate.solve_ivp`` DOP853, rtol 1e-9, atol 1e-12, a
   terminal event at theta_1 = 0, with the fastest right-hand side we could give it: the
@@ -64,7 +64,7 @@ Outputs (``results/benchmarks/``, written atomically; ``--out`` to change the fo
 
 Run from the repository root with ccl_opt importable, e.g.::
 
-    PYTHONPATH=. python studies/bench_simulation.py [--quick] [--out DIR] [--repeats N]
+    PYTHONPATH=. python benchmarks/bench_simulation.py [--quick] [--out DIR] [--repeats N]
 """
 
 from __future__ import annotations
@@ -76,7 +76,6 @@ import io
 import json
 import math
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -85,7 +84,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ccl_opt.reports import write_text_atomic as _atomic_write
+from ccl_opt.study.output.folders import write_text_atomic as _atomic_write
+from ccl_opt.study.output.provenance import environment, json_default, loadavg
 
 import numpy as np
 
@@ -295,7 +295,7 @@ class MujocoLean:
         self.setup_s = 0.0
 
     def set_dt(self, dt: float) -> None:
-        from ccl_opt import mujoco_peer
+        from ccl_opt.peers import mujoco as mujoco_peer
 
         mj = self.mujoco
         t0 = time.perf_counter()
@@ -353,7 +353,7 @@ class MujocoLean:
 
 
 class MujocoPeerLib:
-    """ccl_opt.mujoco_peer.simulate_to_latch as it is (node max |dF|)."""
+    """ccl_opt.peers.mujoco.simulate_to_latch as it is (node max |dF|)."""
 
     kind = "fixed"
 
@@ -367,7 +367,7 @@ class MujocoPeerLib:
         self.dt = dt
 
     def run(self, t_max: float = T_MAX_S) -> Run:
-        from ccl_opt import mujoco_peer
+        from ccl_opt.peers import mujoco as mujoco_peer
 
         r = mujoco_peer.simulate_to_latch(self.arr, self.dt, t_max_s=t_max, chunk_steps=self.K)
         return Run(bool(r["latched"]), float(r["t_latch_s"]), np.asarray(r["max_abs_dF_N"], dtype=float),
@@ -704,7 +704,7 @@ def run(cfg: Config, log=print) -> dict:
                           "criterion": f"every CCL's max |dF| and the deployment time within {REL_TOL:.1%} "
                                        "of the reference",
                           "ladder_ratio": LADDER_RATIO, "ladder_dt0_s": cfg.dt0, "t_max_s": T_MAX_S},
-                 "environment": _environment()}
+                 "environment": environment('mujoco')}
 
     # 1. reference
     log("reference ...")
@@ -907,35 +907,8 @@ def run(cfg: Config, log=print) -> dict:
                  "CPU time over wall time) near 1 means it ran on one core")
     out["batch"] = b
     out["total_wall_s"] = time.perf_counter() - t_start
-    out["environment"]["loadavg_end"] = _loadavg()
+    out["environment"]["loadavg_end"] = loadavg()
     return out
-
-
-def _loadavg():
-    try:
-        return os.getloadavg()
-    except OSError:  # pragma: no cover
-        return None
-
-
-def _environment() -> dict:
-    import casadi
-    import scipy
-
-    try:
-        import mujoco
-        mjv = mujoco.__version__
-    except ImportError:  # pragma: no cover
-        mjv = None
-    try:
-        from ccl_opt.reports import git_revision
-        rev, dirty = git_revision()
-    except Exception:  # pragma: no cover - metadata only
-        rev, dirty = None, None
-    return {"git_revision": rev, "git_dirty": dirty, "cpu_count": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-            "casadi": casadi.__version__, "mujoco": mjv, "ccl_opt": ccl_opt.__version__,
-            "loadavg_start": _loadavg()}
 
 
 # -- report -------------------------------------------------------------------------------------------
@@ -1029,16 +1002,6 @@ CSV_COLUMNS = ["contender", "dt_s", "K", "steps", "steps_computed", "wall_ms", "
 
 
 
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.bool_,)):
-        return bool(o)
-    raise TypeError(type(o).__name__)
-
-
 def write(r: dict, out: Path) -> list[Path]:
     out = Path(out)
     buf = io.StringIO()
@@ -1048,7 +1011,7 @@ def write(r: dict, out: Path) -> list[Path]:
         w.writerow({k: ("" if row.get(k) is None else (f"{row[k]:.12g}" if isinstance(row.get(k), float) else row[k]))
                     for k in CSV_COLUMNS})
     paths = [out / "simulation.json", out / "simulation.csv"]
-    _atomic_write(paths[0], json.dumps(r, indent=2, default=_json_default) + "\n")
+    _atomic_write(paths[0], json.dumps(r, indent=2, default=json_default) + "\n")
     _atomic_write(paths[1], buf.getvalue())
     return paths
 

@@ -1,312 +1,175 @@
-"""Study runners: one function per study ``kind``, looked up in :data:`RUNNERS`.
+"""The paper's Tables 4-5 (study kind ``paper_table45``): the cable stiffness of Eq. 50
+put into the flexible model (Eq. 21 with Eqs. 26-29), its maximum CCL torque against the
+ideal maximum (Eq. 45), plus a stiffness-convergence table of the flexible maxima toward
+the ideal ones and the modal damping of the cable modes.
 
-A runner receives the validated study (:mod:`ccl_opt.config`) and the temporary results
-folder (:class:`ccl_opt.reports.ResultsFolder`), writes its files there, and returns
-the list of criteria the study failed (empty when it passed). :func:`execute` wraps it
-in the atomic writer; :func:`run_study` returns just the results folder.
-
-Kinds:
-
-* ``paper_table3`` (:func:`run_paper_table3`) — the paper's Table 3 and Figure 3.
-* ``paper_table45`` (:func:`run_paper_table45`) — the paper's Tables 4-5 (Eq. 50's
-  stiffness in the flexible model) and the stiffness-convergence table.
-* ``ideal``, ``simulate``, ``size``, ``montecarlo``, ``sweep``, ``paper_sizing`` — in
-  :mod:`ccl_opt.runners` (imported at the end of this module, which registers them).
-
-A new kind registers its runner with ``@register("kind")``.
+Writes table45.csv, convergence.csv, convergence_rates.csv, damping.csv,
+history_n{n}_async{a}.csv/.png, convergence.png and findings.md.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Annotated, Literal
 
 import numpy as np
 import pandas as pd
+from pydantic import Field, StrictBool, StrictInt, ValidationInfo, field_validator
 
-from .array import DEG, Array, paper_array
-from .config import StudyError, load_study, resolved_dict
-from .ideal import (
-    CUBIC_POINTS,
-    CUBIC_SPACING_DEG,
-    build_ideal,
-    cubic_fit_extremum,
-    eq50_stiffness,
-    ideal_curve_arrays,
-    ideal_sync_torques,
-    max_sync_torque,
-)
-from .model import build_model
-from .paper_data import table3, table4, table5
-from .reports import ResultsFolder, results_folder
-
-Runner = Callable[[Any, ResultsFolder], list[str]]
-#: kind -> runner(study, results_folder) -> list of failed criteria (empty: passed).
-RUNNERS: dict[str, Runner] = {}
+from ccl_opt.array import DEG, Array, paper_array
+from ccl_opt.ideal import eq50_stiffness, ideal_sync_torques, max_sync_torque
+from ccl_opt.model import build_model
+from ccl_opt.paper.data import ASYNC_DEG_ROWS, TABLE3_N, TABLE4_N, table4, table5
+from ccl_opt.paper.text import md_table, pct_dev, value_range
+from ccl_opt.study.output.folders import ResultsFolder
+from ccl_opt.study.output.plots import figure, save
+from ccl_opt.study.registry import register
+from ccl_opt.study.schema.base import Real, StudyBase, _Strict
 
 
-def register(kind: str) -> Callable[[Runner], Runner]:
-    """Decorator: register ``fn`` as the runner of study ``kind``."""
+# -- paper_table45 --------------------------------------------------------------------------------
+#: n of Table 4 (3..6): the columns of Tables 4-5.
+Table4N = Annotated[StrictInt, Field(ge=min(TABLE4_N), le=max(TABLE4_N))]
+#: n of the convergence table: any n of Table 3 (2..6), whose ideal maxima are known.
+ConvergenceN = Annotated[StrictInt, Field(ge=min(TABLE3_N), le=max(TABLE3_N))]
+#: Design asynchronous angle of Eq. 50, deg: > 0 and at most 10 (Eq. 29 is linear in it).
+AsyncDeg = Annotated[Real, Field(gt=0.0, le=10.0)]
+#: Cable stiffness, N/m. Bounded because the default step scales as k^-1/2: 1e10 N/m is
+#: already 1.3e6 RK4 steps (about 6 s and 1 GB of history) for n = 6.
+StiffnessNPerM = Annotated[Real, Field(ge=1e3, le=1e10)]
 
-    def deco(fn: Runner) -> Runner:
-        RUNNERS[kind] = fn
-        return fn
+#: Tables 4-5 asynchronous angles (deg), erratum applied, without the 0.0 (ideal) row.
+TABLE45_ASYNC_DEG: tuple[float, ...] = tuple(c for _, c in ASYNC_DEG_ROWS if c > 0)
+#: Default convergence stiffnesses: 1e4..1e10 N/m, one per half decade (13 values).
+DEFAULT_K_VALUES_N_PER_M: tuple[float, ...] = tuple(float(f"{10 ** (4 + 0.5 * j):.6g}") for j in range(13))
 
-    return deco
+
+def _unique_list(v: list, what: str) -> list:
+    seen = set()
+    for x in v:
+        if x in seen:
+            raise ValueError(f"each {what} at most once; {x!r} is repeated")
+        seen.add(x)
+    return v
 
 
-@dataclass(frozen=True)
-class RunOutcome:
-    """What a study run produced.
+class HistoryCase(_Strict):
+    """The case whose time histories are plotted (history_*.png/csv)."""
 
-    Attributes:
-        path: the results folder.
-        passed: True when the study met all its criteria.
-        failures: one line per failed criterion.
-        summary: the runner's summary (also in meta.json).
+    n: Table4N = Field(4, description="Number of bodies n (3..6).")
+    async_deg: AsyncDeg = Field(2.5, description="Design asynchronous angle of Eq. 50, deg (0 < x <= 10).")
+
+
+class PaperTable45Study(StudyBase):
+    """The paper's Tables 4-5 and a stiffness-convergence study of the flexible model.
+
+    For each n and design asynchronous angle dtheta (deg), one cable stiffness for all
+    CCLs from Eq. 50 sized on CCL-1, k = |tau_11,max|/(2 R1 R2 dtheta), with tau_11,max
+    the ideal maximum of ``sizing_method``; the flexible model (Eq. 21 with Eqs. 28-29)
+    is deployed to latch with it and its max |tau_11| and max |async| are set next to
+    the ideal maximum and the paper's Tables 4-5. The convergence table runs the
+    flexible model over ``k_values_N_per_m`` with and without cable damping of the ratio
+    ``cable_damping_ratio``. Nothing is tuned toward the paper.
     """
 
-    path: Path
-    passed: bool
-    failures: tuple[str, ...] = ()
-    summary: dict = field(default_factory=dict)
-
-
-def _as_study(study):
-    if isinstance(study, (str, Path)):
-        return load_study(study)
-    return study
-
-
-def execute(study, out: str | Path | None = None, *, scheduler: Any = None, workers: int | None = None,
-            progress: bool | None = None) -> RunOutcome:
-    """Run a study (a model from :func:`ccl_opt.config.load_study`, or a path to a study
-    file) into ``out`` (default: the study's ``out``, i.e. ``results/<name>``).
-
-    ``scheduler`` (a Dask scheduler address or Client) and ``workers`` (local pool size)
-    override the study's ``execution``; ``progress`` shows bars (None: on a terminal)."""
-    study = _as_study(study)
-    runner = RUNNERS.get(study.kind)
-    if runner is None:
-        raise StudyError(f"kind = {study.kind!r}: no runner; expected one of {sorted(RUNNERS)}", "kind")
-    target = Path(out) if out is not None else study.out_dir
-    resolved = resolved_dict(study)
-    resolved["out"] = str(target)
-    with results_folder(target, study.name, study.kind, resolved) as rf:
-        rf.options = {"scheduler": scheduler, "workers": workers, "progress": progress}
-        failures = list(runner(study, rf))
-        rf.meta["criteria"] = {"passed": not failures, "failures": failures}
-        if scheduler is not None or workers is not None:
-            rf.meta["command_line_execution"] = {"scheduler": str(scheduler) if scheduler is not None else None,
-                                                 "workers": workers}
-    return RunOutcome(target, not failures, tuple(failures), dict(rf.meta.get("summary", {})))
-
-
-def run_study(study, out: str | Path | None = None) -> Path:
-    """Run a study and return its results folder (see :func:`execute`)."""
-    return execute(study, out).path
-
-
-# -- paper_table3 ---------------------------------------------------------------------------
-#: Criterion of the exact maximum: stationary to this (N*m/rad) and inside (0, theta_1(0)).
-STATIONARY_TOL_NM_PER_RAD = 1e-6
-
-
-def _pct(a: float, b: float) -> float:
-    """100 (a - b)/b: with a and b of one sign, positive means |a| > |b|."""
-    return 100.0 * (a - b) / b if b != 0 else math.nan
-
-
-def table3_comparison(n_values) -> pd.DataFrame:
-    """One row per n and CCL: Table 3 next to the exact and the cubic maximum (Eqs. 45-49).
-
-    Deviations are 100 (computed - reference)/reference, in % of the reference, for the
-    signed torque and for the angle; for same-sign torques a positive value means the
-    computed |tau| is larger.
-    """
-    paper = table3()
-    rows = []
-    for n in n_values:
-        arr = paper_array(n)
-        ex = max_sync_torque(arr, "exact")
-        cu = max_sync_torque(arr, "cubic")
-        for i in range(n - 1):
-            p = paper[(paper.n == n) & (paper.ccl == i + 1)]
-            if len(p) != 1:
-                raise ValueError(f"n_values: n = {n}: Table 3 has no row for CCL-{i + 1}")
-            tp, thp = float(p.tau_paper_Nm.iloc[0]), float(p.theta1_paper_deg.iloc[0])
-            te, the = float(ex.tau_max_Nm.iloc[i]), float(ex.theta1_deg.iloc[i])
-            tc, thc = float(cu.tau_max_Nm.iloc[i]), float(cu.theta1_deg.iloc[i])
-            rows.append(
-                {
-                    "n": n,
-                    "ccl": i + 1,
-                    "tau_paper_Nm": tp,
-                    "theta1_paper_deg": thp,
-                    "tau_exact_Nm": te,
-                    "theta1_exact_deg": the,
-                    "tau_cubic_Nm": tc,
-                    "theta1_cubic_deg": thc,
-                    "dev_tau_exact_vs_paper_pct": _pct(te, tp),
-                    "dev_theta1_exact_vs_paper_pct": _pct(the, thp),
-                    "dev_tau_cubic_vs_paper_pct": _pct(tc, tp),
-                    "dev_theta1_cubic_vs_paper_pct": _pct(thc, thp),
-                    "dev_tau_cubic_vs_exact_pct": _pct(tc, te),
-                    "dev_theta1_cubic_vs_exact_pct": _pct(thc, the),
-                    "diff_theta1_exact_vs_paper_deg": the - thp,
-                    "sign_agrees": bool(np.sign(te) == np.sign(tp)),
-                    "dtau_dtheta1_exact_Nm_per_rad": float(ex.dtau_dtheta1_Nm_per_rad.iloc[i]),
-                    "exact_interior": bool(ex.interior.iloc[i]),
-                }
-            )
-    return pd.DataFrame(rows)
-
-
-def cubic_samples(array: Array) -> pd.DataFrame:
-    """The sample points of the cubic method (Eqs. 46-49) for each CCL of ``array``.
-
-    Mirrors :func:`ccl_opt.ideal.max_sync_torque` (``method="cubic"``): the peak of |tau_ii|
-    on a 1-deg grid is the centre of ``CUBIC_POINTS`` samples ``CUBIC_SPACING_DEG`` apart
-    (shifted to stay within the deployment), then the cubic's analytic extremum. The
-    result is checked against ``max_sync_torque`` so the file documents the cubic that
-    produced table3.csv. Coefficients a1..a4 of Eq. 46 are for theta_1 in rad.
-    """
-    p = build_model(array.n).layout.pack(array)
-    fi = build_ideal(array.n)
-    a0 = abs(array.stowed_angles_rad[0])
-    lo, hi = (0.0, a0) if array.stowed_angles_rad[0] > 0 else (-a0, 0.0)
-    coarse = np.linspace(lo, hi, int(round((hi - lo) / DEG)) + 1)
-    tau_c = ideal_curve_arrays(array, coarse)["tau_cc"]
-    ref = max_sync_torque(array, "cubic")
-    rows = []
-    for i in range(array.n - 1):
-        centre = coarse[int(np.argmax(np.abs(tau_c[i])))]
-        fit = cubic_fit_extremum(array, i, centre, p, fi, lo, hi)
-        if not math.isclose(fit["theta"] / DEG, float(ref.theta1_deg.iloc[i]), rel_tol=1e-9, abs_tol=1e-9):
-            raise RuntimeError(
-                f"CCL-{i + 1}: cubic_samples reproduces theta1 = {fit['theta'] / DEG!r} deg but "
-                f"max_sync_torque(method='cubic') gives {float(ref.theta1_deg.iloc[i])!r} deg; "
-                "ccl_opt.ideal's cubic sampling changed and this writer must follow it"
-            )
-        pts = np.asarray(fit["samples_rad"])
-        tau = ideal_curve_arrays(array, pts)["tau_cc"][i]
-        a1, a2, a3, a4 = fit["coeffs"]
-        for k, (t, v) in enumerate(zip(pts, tau)):
-            rows.append(
-                {
-                    "n": array.n,
-                    "ccl": i + 1,
-                    "sample": k + 1,
-                    "theta1_deg": t / DEG,
-                    "tau_Nm": float(v),
-                    "tau_fit_Nm": float(a1 * t**3 + a2 * t**2 + a3 * t + a4),
-                    "grid_peak_theta1_deg": centre / DEG,
-                    "a1_Nm_per_rad3": a1,
-                    "a2_Nm_per_rad2": a2,
-                    "a3_Nm_per_rad": a3,
-                    "a4_Nm": a4,
-                    "theta1_ext_deg": fit["theta"] / DEG,
-                    "tau_ext_Nm": fit["tau"],
-                }
-            )
-    return pd.DataFrame(rows)
-
-
-def figure3(curves: pd.DataFrame, comparison: pd.DataFrame, n: int):
-    """Figure 3: tau_ii(theta_1) for each CCL of the n-body array (Eq. 45), the exact
-    maximum and the paper's Table 3 point marked. Top row: the whole deployment; bottom
-    row: the last 15 deg, where the maximum lies. theta_1 increases to the right as in
-    the paper (deployment runs right to left, 90 -> 0 deg)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    m = n - 1
-    # A bare Figure on the Agg canvas: no pyplot state, no display needed.
-    fig = Figure(figsize=(3.6 * m + 0.8, 6.4), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(2, m, squeeze=False)
-    th = curves["theta1_deg"].to_numpy()
-    rows = comparison[comparison.n == n].set_index("ccl")
-    for i in range(m):
-        tau = curves[f"tau_ccl{i + 1}_Nm"].to_numpy()
-        r = rows.loc[i + 1] if (i + 1) in rows.index else None
-        for row, (ax, xlim) in enumerate(((axes[0, i], (0, 90)), (axes[1, i], (0, 15)))):
-            sel = (th >= xlim[0]) & (th <= xlim[1])
-            ax.plot(th[sel], tau[sel], color="C0", lw=1.4, label="computed (ideal, Eq. 45)")
-            if r is not None:
-                ax.plot(r.theta1_exact_deg, r.tau_exact_Nm, "o", color="C0", ms=6,
-                        label=f"exact max {r.tau_exact_Nm:.3g} N·m at {r.theta1_exact_deg:.2f}°")
-                ax.plot(r.theta1_cubic_deg, r.tau_cubic_Nm, "+", color="C2", ms=9, mew=1.5,
-                        label=f"cubic max {r.tau_cubic_Nm:.3g} N·m at {r.theta1_cubic_deg:.2f}°")
-                ax.plot(r.theta1_paper_deg, r.tau_paper_Nm, "s", mfc="none", color="C3", ms=7, mew=1.5,
-                        label=f"paper Table 3 {r.tau_paper_Nm:.3g} N·m at {r.theta1_paper_deg:.1f}°")
-            ax.axhline(0.0, color="0.6", lw=0.6)
-            ax.set_xlim(*xlim)
-            ax.grid(True, lw=0.4, alpha=0.6)
-            if row == 0:
-                ax.set_title(f"({chr(ord('a') + i)}) CCL-{i + 1}")
-                ax.legend(fontsize=7, loc="best")
-            ax.set_xlabel("yoke angle θ1 (deg); deployment runs 90° → 0°" if row == 1 else "yoke angle θ1 (deg)")
-            if i == 0:
-                ax.set_ylabel("synchronous torque τ_ii (N·m)" + ("\n(last 15°)" if row == 1 else ""))
-    fig.suptitle(
-        f"Ideal synchronous torque of each CCL, n = {n} (yoke + {n - 1} panels), paper's array (Tables 1-2)",
-        fontsize=10,
+    kind: Literal["paper_table45"]
+    n_values: list[Table4N] = Field(
+        default_factory=lambda: list(TABLE4_N),
+        min_length=1,
+        description="Numbers of bodies n (yoke included) of the Tables 4-5 comparison; each in 3..6 "
+        "(Table 4's columns), each once.",
     )
-    return fig
+    async_deg: list[AsyncDeg] = Field(
+        default_factory=lambda: list(TABLE45_ASYNC_DEG),
+        min_length=1,
+        description="Design asynchronous angles of Eq. 50, deg (0 < x <= 10), each once. Angles not in "
+        "Tables 4-5 (0.5, 1.0, ..., 3.0) get empty paper columns.",
+    )
+    sizing_method: Literal["exact", "cubic"] = Field(
+        "exact",
+        description="Ideal maximum that sizes k by Eq. 50: 'exact' (Newton on d tau/d theta_1) or "
+        "'cubic' (the paper's Eqs. 46-49). The k of the other method is reported beside it.",
+    )
+    pretension_N: Annotated[Real, Field(gt=0.0)] | None = Field(
+        None,
+        description="Cable pretension T0 of every CCL, N (> 0). Default (null): each CCL's T0 equals its "
+        "ideal max |dF_i| (the paper's lower bound). It only sets the slack flags: the linear cable law "
+        "is kept and every |dF_i| > T0_i is flagged, never hidden.",
+    )
+    cable_damping_ratio: Annotated[Real, Field(gt=0.0, le=0.5)] = Field(
+        0.02,
+        description="Damping ratio zeta (0 < zeta <= 0.5) of the damped runs. Each CCL i gets the viscous "
+        "cable damping c_i = zeta*sqrt(2 k m_eff,i) N*s/m, with 2k the stiffness of the CCL's stretch "
+        "s_i = R_a theta_i + R_b theta_(i+1) (m) and m_eff,i = 1/(g_i^T M(0)^-1 g_i) kg its effective "
+        "mass at the deployed configuration, g_i = (R_a at hinge i, R_b at hinge i+1).",
+    )
+    table45_damped: StrictBool = Field(
+        True,
+        description="Also run every Tables 4-5 case with the cable damping (columns damped_*). The "
+        "paper's model, and the main columns, are undamped.",
+    )
+    convergence_n_values: list[ConvergenceN] = Field(
+        default_factory=lambda: list(TABLE4_N),
+        description="Numbers of bodies n of the convergence table (2..6), each once; [] skips it.",
+    )
+    k_values_N_per_m: list[StiffnessNPerM] = Field(
+        default_factory=lambda: list(DEFAULT_K_VALUES_N_PER_M),
+        min_length=2,
+        description="Cable stiffnesses of the convergence table, N/m, strictly increasing, each in "
+        "1e3..1e10 (the default step, and so the run time, grows as k^1/2).",
+    )
+    rate_fit_min_k_N_per_m: Annotated[Real, Field(gt=0.0)] = Field(
+        1e8,
+        validate_default=True,
+        description="The convergence rate is the slope of log10|relative error| against log10 k "
+        "fitted over the k_values_N_per_m >= this, N/m (at least 2 of them).",
+    )
+    late_window_theta1_deg: Annotated[Real, Field(gt=0.0, lt=45.0)] = Field(
+        20.0,
+        description="The 'late' window theta_1 <= this (deg, 0 < x < 45), where the ideal torque peak "
+        "lies; the late_* columns are restricted to it, the early_* ones to theta_1 > 45 deg (the release "
+        "transient), the mid_* ones to the swing in between.",
+    )
+    history: HistoryCase = Field(default_factory=HistoryCase, description="The case of the history plots.")
+    scheme: Literal["rk4", "rk6", "gl4"] = Field("rk4", description="Integration scheme of ccl_opt.simulate.")
+    dt_s: Annotated[Real, Field(gt=0.0, le=0.01)] | None = Field(
+        None,
+        description="Fixed step, s (0 < dt <= 0.01). Default (null): simulate's default step, 1/60 of the "
+        "period of the fastest linearized mode (capped at 2 ms), so it shrinks as k^-1/2.",
+    )
 
+    @field_validator("n_values", "convergence_n_values")
+    @classmethod
+    def _unique_n(cls, v: list[int]) -> list[int]:
+        return _unique_list(v, "n")
 
-@register("paper_table3")
-def run_paper_table3(study, rf: ResultsFolder) -> list[str]:
-    """Write table3.csv, curves_n{n}.csv, figure3.png and cubic_samples.csv.
+    @field_validator("async_deg")
+    @classmethod
+    def _unique_async(cls, v: list[float]) -> list[float]:
+        return _unique_list(v, "angle")
 
-    Criteria: every exact maximum is an interior stationary point
-    (|d tau/d theta_1| <= STATIONARY_TOL_NM_PER_RAD). The gap to the paper is reported,
-    not a criterion: nothing is tuned toward Table 3.
-    """
-    comp = table3_comparison(study.n_values)
-    rf.write_csv("table3.csv", comp)
+    @field_validator("k_values_N_per_m")
+    @classmethod
+    def _increasing(cls, v: list[float]) -> list[float]:
+        for a, b in zip(v, v[1:]):
+            if not b > a:
+                raise ValueError(f"strictly increasing stiffnesses; {b!r} follows {a!r}")
+        return v
 
-    samples = pd.concat([cubic_samples(paper_array(n)) for n in study.n_values], ignore_index=True)
-    rf.write_csv("cubic_samples.csv", samples)
-
-    n3 = study.figure3_n
-    curves = ideal_sync_torques(paper_array(n3), np.linspace(90.0, 0.0, 1801))
-    rf.write_csv(f"curves_n{n3}.csv", curves)
-    comp_fig = comp if n3 in study.n_values else table3_comparison([n3])
-    figure3(curves, comp_fig, n3).savefig(rf.path("figure3.png"), dpi=130)
-
-    def worst(col: str) -> dict:
-        k = int(comp[col].abs().idxmax())
-        return {"pct": float(comp[col].iloc[k]), "n": int(comp.n.iloc[k]), "ccl": int(comp.ccl.iloc[k])}
-
-    rf.meta["summary"] = {
-        "rows": len(comp),
-        "largest_dev_tau_exact_vs_paper": worst("dev_tau_exact_vs_paper_pct"),
-        "largest_dev_theta1_exact_vs_paper": worst("dev_theta1_exact_vs_paper_pct"),
-        "largest_dev_tau_cubic_vs_paper": worst("dev_tau_cubic_vs_paper_pct"),
-        "largest_dev_theta1_cubic_vs_paper": worst("dev_theta1_cubic_vs_paper_pct"),
-        "largest_dev_tau_cubic_vs_exact": worst("dev_tau_cubic_vs_exact_pct"),
-        "largest_dev_theta1_cubic_vs_exact": worst("dev_theta1_cubic_vs_exact_pct"),
-    }
-    rf.meta["cubic_sampling"] = {
-        "points": CUBIC_POINTS,
-        "spacing_deg": CUBIC_SPACING_DEG,
-        "centre": "peak of |tau_ii| on a 1-deg grid, window shifted to stay in [0, theta_1(0)]",
-    }
-    rf.meta["deviation_definition"] = "100*(computed - reference)/reference, signed values"
-
-    failures = []
-    for r in comp.itertuples():
-        if not r.exact_interior or abs(r.dtau_dtheta1_exact_Nm_per_rad) > STATIONARY_TOL_NM_PER_RAD:
-            failures.append(
-                f"n = {r.n}, CCL-{r.ccl}: exact maximum at theta1 = {r.theta1_exact_deg:.6g} deg is not an "
-                f"interior stationary point (d tau/d theta1 = {r.dtau_dtheta1_exact_Nm_per_rad:.3g} N*m/rad, "
-                f"interior = {r.exact_interior}); expected |d tau/d theta1| <= {STATIONARY_TOL_NM_PER_RAD:g}"
+    @field_validator("rate_fit_min_k_N_per_m")
+    @classmethod
+    def _fit_range(cls, v: float, info: ValidationInfo) -> float:
+        ks = info.data.get("k_values_N_per_m")
+        if ks is None or not info.data.get("convergence_n_values"):  # already invalid, or no table
+            return v
+        m = sum(1 for k in ks if k >= v)
+        if m < 2:
+            raise ValueError(
+                f"a bound that leaves at least 2 of k_values_N_per_m to fit (k >= {v!r} leaves {m})"
             )
-    return failures
+        return v
 
 
 # -- paper_table45 --------------------------------------------------------------------------
@@ -495,7 +358,7 @@ def _design(study, ideal: _Ideal, k: float, damped: bool) -> Array:
 
 
 def _simulate(study, arr: Array):
-    from .simulation import simulate
+    from ccl_opt.simulation import simulate
 
     return simulate(arr, dt_s=study.dt_s, scheme=study.scheme)
 
@@ -560,19 +423,19 @@ def table45_rows(study, ideals: dict[int, _Ideal], runs: dict | None = None) -> 
                 "ideal_tau_ccl1_at_release_Nm": float(ide.tau_at(0, np.array([arr0.stowed_angles_rad[0] / DEG]))[0]),
                 "flex_late_max_abs_tau_ccl1_Nm": m1["late_max_abs_tau_Nm"],
                 "flex_tau_ccl1_at_ideal_peak_Nm": m1["tau_at_ideal_peak_Nm"],
-                "rel_error_pct": _pct(m1["max_abs_tau_Nm"], ref),
-                "abs_rel_error_pct": abs(_pct(m1["max_abs_tau_Nm"], ref)),
-                "rel_error_vs_cubic_pct": _pct(m1["max_abs_tau_Nm"], abs(tau_cu)),
-                "late_rel_error_pct": _pct(m1["late_max_abs_tau_Nm"], ref),
+                "rel_error_pct": pct_dev(m1["max_abs_tau_Nm"], ref),
+                "abs_rel_error_pct": abs(pct_dev(m1["max_abs_tau_Nm"], ref)),
+                "rel_error_vs_cubic_pct": pct_dev(m1["max_abs_tau_Nm"], abs(tau_cu)),
+                "late_rel_error_pct": pct_dev(m1["late_max_abs_tau_Nm"], ref),
                 "flex_max_abs_async_deg": max(asy),
                 "flex_max_abs_async_ccl": worst + 1,
                 "flex_max_abs_async_ccl1_deg": asy[0],
                 "async_reached_over_design": max(asy) / ang,
                 "paper_table4_ideal_Nm": pap["ideal"],
                 "paper_table4_tau_ccl1_Nm": pap["tau"],
-                "paper_rel_error_pct": _pct(pap["tau"], pap["ideal"]) if math.isfinite(pap["tau"]) else math.nan,
+                "paper_rel_error_pct": pct_dev(pap["tau"], pap["ideal"]) if math.isfinite(pap["tau"]) else math.nan,
                 "paper_table5_pct": pap["t5"],
-                "dev_flex_vs_paper_table4_pct": _pct(m1["max_abs_tau_Nm"], pap["tau"]) if math.isfinite(pap["tau"]) else math.nan,
+                "dev_flex_vs_paper_table4_pct": pct_dev(m1["max_abs_tau_Nm"], pap["tau"]) if math.isfinite(pap["tau"]) else math.nan,
             }
             if study.table45_damped:
                 arr_d = _design(study, ide, k, damped=True)
@@ -582,9 +445,9 @@ def table45_rows(study, ideals: dict[int, _Ideal], runs: dict | None = None) -> 
                     {
                         "damped_c_ccl1_Ns_per_m": arr_d.ccls[0].damping_Ns_per_m,
                         "damped_flex_max_abs_tau_ccl1_Nm": md[0]["max_abs_tau_Nm"],
-                        "damped_rel_error_pct": _pct(md[0]["max_abs_tau_Nm"], ref),
+                        "damped_rel_error_pct": pct_dev(md[0]["max_abs_tau_Nm"], ref),
                         "damped_flex_late_max_abs_tau_ccl1_Nm": md[0]["late_max_abs_tau_Nm"],
-                        "damped_late_rel_error_pct": _pct(md[0]["late_max_abs_tau_Nm"], ref),
+                        "damped_late_rel_error_pct": pct_dev(md[0]["late_max_abs_tau_Nm"], ref),
                         "damped_flex_tau_ccl1_at_ideal_peak_Nm": md[0]["tau_at_ideal_peak_Nm"],
                         "damped_flex_max_abs_async_deg": max(x["max_abs_async_deg"] for x in md),
                         "damped_slack_any": bool(dep_d.row()["slack"]),
@@ -652,10 +515,10 @@ def convergence_rows(study, ideals: dict[int, _Ideal]) -> pd.DataFrame:
                             "flex_max_abs_tau_Nm": m["max_abs_tau_Nm"],
                             "flex_theta1_at_max_deg": m["theta1_at_max_deg"],
                             "flex_t_at_max_s": m["t_at_max_s"],
-                            "rel_error_pct": _pct(m["max_abs_tau_Nm"], abs(ref)),
-                            "abs_rel_error_pct": abs(_pct(m["max_abs_tau_Nm"], abs(ref))),
+                            "rel_error_pct": pct_dev(m["max_abs_tau_Nm"], abs(ref)),
+                            "abs_rel_error_pct": abs(pct_dev(m["max_abs_tau_Nm"], abs(ref))),
                             "flex_late_max_abs_tau_Nm": m["late_max_abs_tau_Nm"],
-                            "late_rel_error_pct": _pct(m["late_max_abs_tau_Nm"], abs(ref)),
+                            "late_rel_error_pct": pct_dev(m["late_max_abs_tau_Nm"], abs(ref)),
                             "flex_tau_at_ideal_peak_Nm": m["tau_at_ideal_peak_Nm"],
                             "flex_early_max_abs_tau_Nm": m["early_max_abs_tau_Nm"],
                             "mid_max_abs_dev_Nm": m["mid_max_abs_dev_Nm"],
@@ -729,18 +592,6 @@ def damping_table(study) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _figure():
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    def make(**kw):
-        fig = Figure(layout="constrained", **kw)
-        FigureCanvasAgg(fig)
-        return fig
-
-    return make
-
-
 def history_frame(dep, dep_damped, ideal: _Ideal) -> pd.DataFrame:
     """The history case's time series (undamped, and damped where run) with the ideal
     dF_i at the same theta_1; every 4th node and the latch, to keep the file small."""
@@ -771,7 +622,7 @@ def history_frame(dep, dep_damped, ideal: _Ideal) -> pd.DataFrame:
 def history_figure(dep, dep_damped, ideal: _Ideal, k: float, async_deg: float, late_deg: float):
     """dF_i(t) and async_i(t) of the history case: whole deployment (left), the late
     window theta_1 <= late_deg (right). Ideal dF_i at the flexible run's theta_1 dashed."""
-    fig = _figure()(figsize=(13, 8))
+    fig = figure(figsize=(13, 8))
     axes = fig.subplots(2, 2, squeeze=False)
     h = dep.history
     t = h.t_s.to_numpy()
@@ -812,7 +663,7 @@ def convergence_figure(conv: pd.DataFrame, t45: pd.DataFrame | None, zeta: float
     """|relative error| of max |tau_ii| (top) and flexible/ideal ratio (bottom) against k,
     one column per n, solid undamped, dashed damped. Shaded: the k of Eq. 50 for 0.5..3 deg."""
     ns = sorted(conv.n.unique())
-    fig = _figure()(figsize=(4.2 * len(ns) + 0.6, 8.2))
+    fig = figure(figsize=(4.2 * len(ns) + 0.6, 8.2))
     axes = fig.subplots(2, len(ns), squeeze=False)
     for j, n in enumerate(ns):
         g = conv[conv.n == n]
@@ -846,35 +697,9 @@ def convergence_figure(conv: pd.DataFrame, t45: pd.DataFrame | None, zeta: float
     return fig
 
 
-def _md_table(df: pd.DataFrame, fmt: dict[str, str] | None = None) -> str:
-    fmt = fmt or {}
-    cols = list(df.columns)
-    lines = ["| " + " | ".join(str(c) for c in cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for r in df.itertuples(index=False):
-        cells = []
-        for c, v in zip(cols, r):
-            if isinstance(v, float):
-                cells.append("" if math.isnan(v) else format(v, fmt.get(c, ".3g")))
-            else:
-                cells.append(str(v))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def _rng(x, fmt: str = ".2f") -> str:
-    """'a-b' of a series (or 'a' when all equal), NaN-safe."""
-    x = pd.Series(x).dropna()
-    if x.empty:
-        return "n/a"
-    lo, hi = format(float(x.min()), fmt), format(float(x.max()), fmt)
-    return lo if lo == hi else f"{lo} to {hi}"
-
-
-def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFrame,
-                  ideals: dict[int, _Ideal], checks: dict) -> str:
-    """findings.md: the verdict on the paper's claim and its reasons, every number taken
-    from this run; statements that depend on the data are worded from the data."""
-    L = []
+def _claim_section(study, t45: pd.DataFrame) -> list[str]:
+    """Title, the paper's claim and the verdict on it."""
+    L: list[str] = []
     L.append("# Findings: the paper's Tables 4-5 in ccl_opt's flexible model\n")
     L.append("Generated by the `paper_table45` study from the numbers of this run "
              "(`table45.csv`, `convergence.csv`, `convergence_rates.csv`, `damping.csv`); nothing was tuned "
@@ -890,20 +715,25 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
         best = sel.loc[sel.abs_rel_error_pct.idxmin()]
         L.append(f"**Verdict: the claim {'holds' if holds else 'does NOT hold'} in ccl_opt's model.** "
                  f"Over n = {', '.join(map(str, study.n_values))} and design angles <= 2.5 deg the relative error of "
-                 f"the flexible max |tau_11| against the ideal maximum is {_rng(sel.rel_error_pct, '.1f')} % "
+                 f"the flexible max |tau_11| against the ideal maximum is {value_range(sel.rel_error_pct, '.1f')} % "
                  f"(smallest |error|: n = {int(best.n)}, {best.async_design_deg:g} deg, {best.rel_error_pct:.1f} %; "
                  f"largest: n = {int(worst.n)}, {worst.async_design_deg:g} deg, flexible {worst.flex_max_abs_tau_ccl1_Nm:.3f} "
                  f"N*m against the ideal {abs(worst.ideal_tau_ccl1_exact_Nm):.3f} N*m, where the paper's Table 4 "
                  f"gives {worst.paper_table4_tau_ccl1_Nm:.3f} N*m). The paper's own errors for these rows are "
-                 f"{_rng(sel.paper_rel_error_pct, '.1f')} %.\n")
+                 f"{value_range(sel.paper_rel_error_pct, '.1f')} %.\n")
         if "damped_rel_error_pct" in sel:
             dh = bool((sel.damped_rel_error_pct.abs() < 5.0).all())
             L.append(f"With cable damping (zeta = {study.cable_damping_ratio:g}, below) the errors are "
-                     f"{_rng(sel.damped_rel_error_pct, '.1f')} %: the claim "
+                     f"{value_range(sel.damped_rel_error_pct, '.1f')} %: the claim "
                      f"{'holds' if dh else 'does not hold'} with damping either.\n")
     else:
         L.append("No design angle <= 2.5 deg was run; the claim is not tested.\n")
+    return L
 
+
+def _tables_section(study, t45: pd.DataFrame) -> list[str]:
+    """Tables 4-5, paper and computed side by side."""
+    L: list[str] = []
     L.append("## Tables 4-5: paper and computed side by side\n")
     L.append(f"k from Eq. 50 with the {study.sizing_method} ideal maximum of CCL-1, one k for all CCLs (the cubic's k "
              "is in `k_eq50_cubic_N_per_m`, the k the paper's own 0.0-deg row would give in "
@@ -920,10 +750,15 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
                    "theta_1 at flex max (deg)", f"flex max|tau_11|, theta_1 <= {study.late_window_theta1_deg:g} deg (N*m)",
                    "flex tau_11 at ideal peak theta_1 (N*m)", "max|async| CCL-1 (deg)", "max|async| all CCLs (deg)",
                    "CCL of that max"]
-    L.append(_md_table(tab, {"k (N/m)": ".4g", "ideal tau_11 (N*m)": ".4g", "flex max|tau_11| (N*m)": ".4g",
+    L.append(md_table(tab, {"k (N/m)": ".4g", "ideal tau_11 (N*m)": ".4g", "flex max|tau_11| (N*m)": ".4g",
                              "rel. error (%)": ".1f", "paper rel. error (%)": ".1f",
                              "theta_1 at flex max (deg)": ".1f"}) + "\n")
+    return L
 
+
+def _why_pulse(study, t45: pd.DataFrame, ideals: dict[int, _Ideal]) -> list[str]:
+    """Reason 1: the ideal peak is a short end pulse the soft cable cannot follow."""
+    L: list[str] = []
     L.append("## Why\n")
     ide_rows = []
     for n in sorted(ideals):
@@ -933,7 +768,7 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
     L.append("**1. The ideal torque peak is a short pulse at the very end of the deployment.** Ideal tau_11 at "
              "release (theta_1 = 90 deg), its maximum, where, and for how long |tau_11| stays above half its maximum "
              "along the ideal motion (FWHM in time):\n")
-    L.append(_md_table(pd.DataFrame(ide_rows, columns=["n", "tau_11 at release (N*m)", "tau_11 max (N*m)",
+    L.append(md_table(pd.DataFrame(ide_rows, columns=["n", "tau_11 at release (N*m)", "tau_11 max (N*m)",
                                                        "theta_1 at max (deg)", "pulse FWHM (s)"]),
                        {"tau_11 at release (N*m)": ".4f", "tau_11 max (N*m)": ".4f", "theta_1 at max (deg)": ".2f",
                         "pulse FWHM (s)": ".3f"}) + "\n")
@@ -941,15 +776,15 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
     per_ratio = t45.ccl1_period_deployed_s / t45.ideal_pulse_fwhm_s
     opp = np.sign(t45.flex_tau_ccl1_at_ideal_peak_Nm) != np.sign(t45.ideal_tau_ccl1_exact_Nm)
     L.append("At the Eq. 50 stiffnesses CCL-1's own stretch (`ccl1_period_deployed_s`: 2 pi sqrt(m_eff,1/(2k)) at the "
-             f"deployed configuration) has a period of {_rng(t45.ccl1_period_deployed_s)} s, {_rng(per_ratio, '.1f')} "
+             f"deployed configuration) has a period of {value_range(t45.ccl1_period_deployed_s)} s, {value_range(per_ratio, '.1f')} "
              f"times the pulse; the n - 1 coupled cable modes there have periods of {pmin:.2f} s to {pmax:.1f} s "
              "(`cable_period_*_deployed_s`). "
              + ("A cable that soft cannot build up the ideal constraint torque within the pulse. "
                 if (per_ratio > 1).all() else "")
              + f"In the late window (theta_1 <= {study.late_window_theta1_deg:g} deg) the flexible max |tau_11| is "
-             f"{_rng(t45.flex_late_max_abs_tau_ccl1_Nm)} N*m (ideal: {_rng(t45.ideal_tau_ccl1_exact_Nm.abs())} N*m), and "
-             f"where theta_1 passes the ideal peak the flexible tau_11 is {_rng(t45.flex_tau_ccl1_at_ideal_peak_Nm)} N*m "
-             f"against an ideal of {_rng(t45.ideal_tau_ccl1_exact_Nm)} N*m"
+             f"{value_range(t45.flex_late_max_abs_tau_ccl1_Nm)} N*m (ideal: {value_range(t45.ideal_tau_ccl1_exact_Nm.abs())} N*m), and "
+             f"where theta_1 passes the ideal peak the flexible tau_11 is {value_range(t45.flex_tau_ccl1_at_ideal_peak_Nm)} N*m "
+             f"against an ideal of {value_range(t45.ideal_tau_ccl1_exact_Nm)} N*m"
              + (f", of the opposite sign in {int(opp.sum())} of {len(t45)} runs" if opp.any() else "")
              + ". Late in the swing the other CCLs carry most of the synchronizing load (see the history plot).\n")
     at_l = t45.flex_theta1_at_max_tau_ccl1_deg < 0.05
@@ -957,7 +792,12 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
         which = ", ".join(f"n = {int(r.n)} at {r.async_design_deg:g} deg" for r in t45[at_l].itertuples())
         L.append(f"In {int(at_l.sum())} of {len(t45)} runs ({which}) the flexible |tau_11| is largest at the latch, "
                  "still rising when the run stops at theta_1 = 0.\n")
+    return L
 
+
+def _why_release(study, t45: pd.DataFrame, conv: pd.DataFrame) -> list[str]:
+    """Reason 2: the release transient of the unstretched cables."""
+    L: list[str] = []
     rel = t45.flex_theta1_at_max_tau_ccl1_deg > EARLY_WINDOW_THETA1_DEG
     ratio = t45.flex_early_max_abs_tau_ccl1_Nm / t45.ideal_tau_ccl1_at_release_Nm.abs()
     most = "most" if rel.sum() > len(t45) / 2 else "some" if rel.any() else "none"
@@ -965,7 +805,7 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
           + (f"; in {most} runs the max |tau_11| is that release transient.** " if rel.any() else ".** ")
           + "The array is released at rest with the cables unstretched, but the ideal motion needs a CCL torque "
           "from the first instant (a step load on a spring, whose response overshoots to about twice the static "
-          f"value). Over theta_1 > {EARLY_WINDOW_THETA1_DEG:g} deg the flexible max |tau_11| is {_rng(ratio)} times "
+          f"value). Over theta_1 > {EARLY_WINDOW_THETA1_DEG:g} deg the flexible max |tau_11| is {value_range(ratio)} times "
           f"the ideal release torque, and in {int(rel.sum())} of {len(t45)} Tables 4-5 runs the overall max |tau_11| "
           f"lies there, not near the ideal peak.")
     if not conv.empty:
@@ -979,11 +819,16 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
                + ("persists through the swing and does not vanish as k grows" if persists else "persists")
                + f": the max deviation |tau_11 - tau_11,ideal(theta_1)| over {study.late_window_theta1_deg:g} < theta_1 "
                f"<= {EARLY_WINDOW_THETA1_DEG:g} deg (`mid_max_abs_dev_Nm`, range over the n of the convergence table) is "
-               f"{_rng(u[u.k_N_per_m == kmin].mid_max_abs_dev_Nm, '.3f')} N*m at k = {kmin:.3g} N/m and "
-               f"{_rng(u_max, '.3f')} N*m at k = {kmax:.3g} N/m; with zeta = {study.cable_damping_ratio:g} it is "
-               f"{_rng(d[d.k_N_per_m == kmin].mid_max_abs_dev_Nm, '.3f')} and {_rng(d_max, '.3f')} N*m.")
+               f"{value_range(u[u.k_N_per_m == kmin].mid_max_abs_dev_Nm, '.3f')} N*m at k = {kmin:.3g} N/m and "
+               f"{value_range(u_max, '.3f')} N*m at k = {kmax:.3g} N/m; with zeta = {study.cable_damping_ratio:g} it is "
+               f"{value_range(d[d.k_N_per_m == kmin].mid_max_abs_dev_Nm, '.3f')} and {value_range(d_max, '.3f')} N*m.")
     L.append(p2 + "\n")
+    return L
 
+
+def _why_async(study, t45: pd.DataFrame) -> list[str]:
+    """Reason 3: CCL-1's asynchronous angle against the design angle."""
+    L: list[str] = []
     arr_p = paper_array(max(study.n_values))
     pul = ", ".join(f"CCL-{i + 1} {1000 * c.radius_a_m:g}/{1000 * c.radius_b_m:g} mm" for i, c in enumerate(arr_p.ccls))
     r1 = t45.flex_max_abs_async_ccl1_deg / t45.async_design_deg
@@ -993,13 +838,18 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
              + " the design angle; "
              + ("other CCLs' exceed it." if exceed else "the other CCLs' stay below it too.")
              + "** Eq. 50 assumes CCL-1 carries the ideal peak torque, so that its |async| reaches the design angle. The flexible "
-             f"max |async| of CCL-1 is {_rng(r1)} times the design angle. Over all CCLs (same k, pulleys {pul}) it is "
-             f"{_rng(t45.async_reached_over_design)} times (`async_reached_over_design`), at CCL-"
+             f"max |async| of CCL-1 is {value_range(r1)} times the design angle. Over all CCLs (same k, pulleys {pul}) it is "
+             f"{value_range(t45.async_reached_over_design)} times (`async_reached_over_design`), at CCL-"
              f"{', CCL-'.join(map(str, sorted(t45.flex_max_abs_async_ccl.unique())))}"
              + (f"; {int((t45.async_reached_over_design > 1).sum())} of {len(t45)} runs exceed the design angle"
                 if (t45.async_reached_over_design > 1).any() else "")
              + ".\n")
+    return L
 
+
+def _why_bound(study, t45: pd.DataFrame) -> list[str]:
+    """Reason 4: the ideal maximum is not an upper bound for every CCL."""
+    L: list[str] = []
     ex = []
     for r in t45.itertuples():
         for i in range(int(r.n) - 1):
@@ -1010,7 +860,7 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
     L.append(("**4. The ideal maximum is not an upper bound for every CCL.** " if len(over) else
               "**4. The ideal maxima bound the flexible ones here.** ")
              + "CCL-1's flexible max |tau_11| is "
-             f"{_rng(ex[ex.ccl == 1].ratio)} times its ideal maximum; over all CCLs (one k for all, sized on CCL-1) "
+             f"{value_range(ex[ex.ccl == 1].ratio)} times its ideal maximum; over all CCLs (one k for all, sized on CCL-1) "
              f"{len(over)} of {len(ex)} (n, angle, CCL) cases exceed their ideal maximum"
              + (f", up to {over.ratio.max():.2f} times (n = {int(over.loc[over.ratio.idxmax()].n)}, "
                 f"{over.loc[over.ratio.idxmax()].async_deg:g} deg, CCL-{int(over.loc[over.ratio.idxmax()].ccl)})" if len(over) else "")
@@ -1018,7 +868,12 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
              + ("sized on the ideal |dF_i|, " if study.pretension_N is None else "")
              + f"{int(t45.slack_any.sum())} of {len(t45)} runs are flagged slack somewhere (pretension "
              + ("= each CCL's ideal max |dF_i|" if study.pretension_N is None else f"{study.pretension_N:g} N") + ").\n")
+    return L
 
+
+def _convergence_section(study, conv: pd.DataFrame, rates: pd.DataFrame, ideals: dict[int, _Ideal]) -> list[str]:
+    """Convergence of the flexible maxima with the cable stiffness."""
+    L: list[str] = []
     if not conv.empty:
         L.append("## Convergence with k\n")
         L.append(f"`convergence.csv`: n = {', '.join(map(str, study.convergence_n_values))}, k = "
@@ -1027,7 +882,7 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
         c1 = conv[conv.ccl == 1].pivot_table(index="k_N_per_m", columns=["n", "damping"], values="rel_error_pct")
         c1.columns = [f"n={a} {'undamped' if b == 'none' else 'damped'}" for a, b in c1.columns]
         c1 = c1.reset_index().rename(columns={"k_N_per_m": "k (N/m)"})
-        L.append(_md_table(c1, {c: ".1f" for c in c1.columns if c != "k (N/m)"} | {"k (N/m)": ".3g"}) + "\n")
+        L.append(md_table(c1, {c: ".1f" for c in c1.columns if c != "k (N/m)"} | {"k (N/m)": ".3g"}) + "\n")
         arr_c = {n: paper_array(n) for n in study.convergence_n_values}
         thr = []
         for (n, damping), g in conv[conv.ccl == 1].groupby(["n", "damping"]):
@@ -1040,7 +895,7 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
             thr.append((n, "undamped" if damping == "none" else "damped", k5, ang))
         L.append("Smallest k of the grid from which on CCL-1's |rel. error| stays below 5 %, and the design angle "
                  "for which Eq. 50 gives that k (empty: not reached within the grid):\n")
-        L.append(_md_table(pd.DataFrame(thr, columns=["n", "damping", "k (N/m)", "Eq. 50 design angle (deg)"]),
+        L.append(md_table(pd.DataFrame(thr, columns=["n", "damping", "k (N/m)", "Eq. 50 design angle (deg)"]),
                            {"k (N/m)": ".3g", "Eq. 50 design angle (deg)": ".2g"}) + "\n")
         at_latch = conv[conv.flex_theta1_at_max_deg < 0.05]
         L.append(f"In {len(at_latch)} of {len(conv)} (n, k, damping, CCL) rows the flexible max |tau_ii| is at the latch "
@@ -1058,15 +913,20 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
             L.append(f"Rate of {what}: least-squares slope of log10 error against log10 k over k >= "
                      f"{study.rate_fit_min_k_N_per_m:.3g} N/m (-1: error ~ 1/k; about 0: no convergence; a low r2 "
                      "means the error is not yet a power of k there):\n")
-            L.append(_md_table(rt, {"slope_log_error_per_log_k": ".2f", "r2": ".2f", "error_at_k_min_pct": ".3g",
+            L.append(md_table(rt, {"slope_log_error_per_log_k": ".2f", "r2": ".2f", "error_at_k_min_pct": ".3g",
                                     "error_at_k_max_pct": ".3g", "k_min_N_per_m": ".3g", "k_max_N_per_m": ".3g"}) + "\n")
         for damping, name in (("none", "undamped"), ("zeta", "damped")):
             r = rates[(rates.metric == "abs_rel_error_pct") & (rates.damping == damping) & (rates.ccl == 1)]
             if not r.empty:
-                L.append(f"- CCL-1, {name}: slope {_rng(r.slope_log_error_per_log_k)}, error at the largest k "
-                         f"{_rng(r.error_at_k_max_pct)} %.")
+                L.append(f"- CCL-1, {name}: slope {value_range(r.slope_log_error_per_log_k)}, error at the largest k "
+                         f"{value_range(r.error_at_k_max_pct)} %.")
         L.append("")
+    return L
 
+
+def _damping_section(study, checks: dict) -> list[str]:
+    """The cable damping model and the modal damping it gives."""
+    L: list[str] = []
     L.append("## Cable damping\n")
     L.append(f"zeta = {study.cable_damping_ratio:g}. {DAMPING_FORMULA}\n")
     L.append("The modal damping ratios this gives (linearized about the ideal path, cable modes) are in `damping.csv`"
@@ -1075,14 +935,41 @@ def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFr
              + ". A damping ratio of a few per cent is the usual order for cables and mechanisms; zeta is held fixed "
              "as k varies, so c grows as k^1/2 and the release transient decays within about 1/(zeta omega), which "
              "shrinks as k grows, while the quasi-static cable force is unchanged.\n")
+    return L
+
+
+def _checks_section(checks: dict) -> list[str]:
+    """The run's own checks."""
+    L: list[str] = []
     L.append("## Checks of this run\n")
     for key, v in checks.items():
         L.append(f"- {key}: {v}")
     L.append("")
-    return "\n".join(L)
+    return L
 
 
-@register("paper_table45")
+def findings_text(study, t45: pd.DataFrame, conv: pd.DataFrame, rates: pd.DataFrame,
+                  ideals: dict[int, _Ideal], checks: dict) -> str:
+    """findings.md: the verdict on the paper's claim and its reasons, every number taken
+    from this run; statements that depend on the data are worded from the data."""
+    return "\n".join(
+        _claim_section(study, t45) + _tables_section(study, t45) + _why_pulse(study, t45, ideals)
+        + _why_release(study, t45, conv) + _why_async(study, t45) + _why_bound(study, t45)
+        + _convergence_section(study, conv, rates, ideals) + _damping_section(study, checks) + _checks_section(checks))
+
+
+def plot_paper_table45(folder: Path, study) -> list[str]:
+    """convergence.png of a finished folder (the history plot needs the runs themselves:
+    ``ccl-opt run`` remakes it)."""
+    folder = Path(folder)
+    if not (folder / "convergence.csv").exists():
+        return []
+    save(convergence_figure(pd.read_csv(folder / "convergence.csv"), pd.read_csv(folder / "table45.csv"),
+                            study.cable_damping_ratio), folder / "convergence.png")
+    return ["convergence.png"]
+
+
+@register(PaperTable45Study, plotter=plot_paper_table45)
 def run_paper_table45(study, rf: ResultsFolder) -> list[str]:
     """Write table45.csv, convergence.csv, convergence_rates.csv, damping.csv,
     history_n{n}_async{a}.csv/.png, convergence.png and findings.md.
@@ -1130,7 +1017,7 @@ def run_paper_table45(study, rf: ResultsFolder) -> list[str]:
     # step check: the history case again at half the step
     t3 = time.perf_counter()
     arr_h = _design(study, ideals[hn], k_hist, damped=False)
-    from .simulation import simulate
+    from ccl_opt.simulation import simulate
 
     half = simulate(arr_h, dt_s=dep.dt_s / 2, scheme=study.scheme).row()
     full = dep.row()
@@ -1177,6 +1064,3 @@ def run_paper_table45(study, rf: ResultsFolder) -> list[str]:
     rf.meta["damping_formula"] = DAMPING_FORMULA
     rf.meta["error_definition"] = "rel_error_pct = 100*(flexible max|tau_ii| - |ideal max tau_ii|)/|ideal max tau_ii| (exact ideal)"
     return failures
-
-
-from . import runners as _runners  # noqa: E402,F401  (registers the design-study kinds)

@@ -22,7 +22,7 @@ lower bound). Both are resolved on the array as written (after ``pulley_scale``)
 ideal analysis (Eqs. 30-49), when the study runs: :meth:`ArraySpec.build`.
 
 Every field with a physical dimension takes a string with its unit (see
-:mod:`ccl_opt.units`); ``pulley_scale`` and ``n`` are plain numbers.
+:mod:`ccl_opt.study.schema.units`); ``pulley_scale`` and ``n`` are plain numbers.
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, StrictInt, Tag, model_validator
 
-from . import array as _arr
-from .units import fmt, quantity
+from ccl_opt import array as _arr
+from ccl_opt.study.schema.units import fmt, quantity
 
 #: Largest number of bodies a study may ask for. The model's CasADi expressions grow as
 #: n^2 and its compile time faster; 50 bodies is far beyond any real wing.
@@ -161,7 +161,7 @@ def _with_hint(kind: str, sign: str, hint: str):
     """A quantity type whose error message also names the alternative spelling."""
     from pydantic import BeforeValidator, PlainSerializer, WithJsonSchema
 
-    from .units import KINDS, QuantityInfo, parse
+    from ccl_opt.study.schema.units import KINDS, QuantityInfo, parse
 
     def check(v):
         try:
@@ -299,7 +299,7 @@ class _ArrayCommon(_Strict):
         need_k = [i for i in range(m) if k[i] is None]
         need_T = [i for i in range(m) if T0[i] is None]
         if need_k or need_T:
-            from .ideal import eq50_stiffness, max_sync_torque
+            from ccl_opt.ideal import eq50_stiffness, max_sync_torque
 
             geo = self._array([1.0] * m, [0.0] * m)
             method = cab.stiffness.method if isinstance(cab.stiffness, Eq50Spec) else "exact"

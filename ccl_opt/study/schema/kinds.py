@@ -7,7 +7,7 @@ the kind's settings) and a *study* model (the case plus ``name``, ``description`
 case model: any of ``ideal``, ``simulate``, ``size`` or ``montecarlo``.
 
 Units: every dimensional field takes a string with its unit (``"2.5 deg"``, ``"2 ms"``,
-``"500 N"``; see :mod:`ccl_opt.units`); dimensionless fields (fractions, counts, scale
+``"500 N"``; see :mod:`ccl_opt.study.schema.units`); dimensionless fields (fractions, counts, scale
 factors, seeds) take plain numbers; fractions also take percent (``"3 %"``).
 """
 
@@ -20,9 +20,9 @@ from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import Discriminator, Field, PrivateAttr, StrictBool, StrictInt, StrictStr, Tag, model_validator
 
-from .arrayspec import ArraySpec
-from .schema_base import PositiveInt, Real, StudyBase, _Strict
-from .units import fraction, quantity
+from ccl_opt.study.schema.arrayspec import ArraySpec
+from ccl_opt.study.schema.base import Real, StudyBase, _Strict
+from ccl_opt.study.schema.units import fraction, quantity
 
 Time = quantity("time", "positive")
 AngleLimit = quantity("angle", "positive")
@@ -116,7 +116,7 @@ class SimulateCase(_Sim, _Limits):
 Mode = Literal["free", "shared", "fixed"]
 
 
-class _Sizing(_Limits):
+class SizingFields(_Limits):
     """Options of ccl_opt.size_ccl (the sizing NLP)."""
 
     stiffness: Mode = Field("free", description="Cable stiffness k_i: 'free' per CCL, 'shared' (one cable for all "
@@ -167,7 +167,7 @@ class _Sizing(_Limits):
         )
 
 
-class SizeCase(_Sizing):
+class SizeCase(SizingFields):
     """The sizing NLP (ccl_opt.size_ccl): minimum total pretension under the
     asynchronous-angle and slack constraints over the flexible deployment, verified by
     re-simulation. Fails (exit 1) when IPOPT fails or the verification does not pass."""
@@ -237,7 +237,7 @@ class RangeSpec(_Strict):
     spacing: Literal["linear", "log"] = Field("linear", description="'linear' or 'log' (geometric).")
 
     def values(self) -> list:
-        from .units import registry
+        from ccl_opt.study.schema.units import registry
 
         if isinstance(self.start, str) != isinstance(self.stop, str):
             raise ValueError("start and stop both plain numbers or both quantities with units")
@@ -349,26 +349,8 @@ class SweepCase(_Strict):
         return _overlay(dumped, copy.deepcopy(self._raw_study))
 
 
-class PaperSizingCase(_Sizing):
-    """The paper's sizing method against the NLP (issue 4 section 3), for the paper's array:
-    per n, the paper's design (Eq. 50 k sized on CCL-1 for all CCLs, T0_i = the ideal max
-    |dF_i|) re-simulated, next to ccl_opt.size_ccl's design with its verification."""
-
-    kind: Literal["paper_sizing"]
-    n_values: list[Annotated[StrictInt, Field(ge=2, le=8)]] = Field(
-        default_factory=lambda: [3, 4, 5, 6], min_length=1, description="Numbers of bodies n (2..8), each once.")
-    compare_paper_pulleys: StrictBool = Field(True, description="Also solve the NLP with the pulleys fixed at the "
-                                              "paper's (method nlp_paper_pulleys): the like-for-like comparison.")
-    history_rows: HistoryRows = Field(2000, description="Rows of each verification history CSV.")
-
-    @model_validator(mode="after")
-    def _unique(self):
-        if len(set(self.n_values)) != len(self.n_values):
-            raise ValueError(f"n_values = {self.n_values}: expected each n at most once")
-        return self
-
-
-def _execution():
+def execution_field():
+    """The ``execution`` field of a many-case study."""
     return Field(default_factory=Execution, description="Where the cases run (local pool or Dask).")
 
 
@@ -387,22 +369,16 @@ class SizeStudy(StudyBase, SizeCase):
 class MonteCarloStudy(StudyBase, MonteCarloCase):
     """A study of kind 'montecarlo'."""
 
-    execution: Execution = _execution()
+    execution: Execution = execution_field()
 
 
 class SweepStudy(StudyBase, SweepCase):
     """A study of kind 'sweep'."""
 
-    execution: Execution = _execution()
+    execution: Execution = execution_field()
 
 
-class PaperSizingStudy(StudyBase, PaperSizingCase):
-    """A study of kind 'paper_sizing'."""
-
-    execution: Execution = _execution()
-
-
-DESIGN_STUDIES = (IdealStudy, SimulateStudy, SizeStudy, MonteCarloStudy, SweepStudy, PaperSizingStudy)
+DESIGN_STUDIES = (IdealStudy, SimulateStudy, SizeStudy, MonteCarloStudy, SweepStudy)
 
 
 # -- sweep expansion ---------------------------------------------------------------------------
@@ -431,7 +407,8 @@ def _overlay(base: Any, raw: Any) -> Any:
     return raw
 
 
-def _tokens(path: str) -> list:
+def path_tokens(path: str) -> list:
+    """``'a.b[2].c'`` -> ``['a', 'b', 2, 'c']``: the keys and list indices of a dotted YAML path."""
     out: list = []
     for part in path.split("."):
         name, *idx = part.replace("]", "").split("[")
@@ -443,7 +420,7 @@ def _tokens(path: str) -> list:
 def set_path(data: dict, path: str, value: Any) -> None:
     """Set ``value`` at the dotted ``path`` of ``data`` (nested dicts/lists), creating
     missing (or null) mappings on the way. Raises KeyError/IndexError with a message."""
-    toks = _tokens(path)
+    toks = path_tokens(path)
     cur: Any = data
     for j, t in enumerate(toks):
         last = j == len(toks) - 1
@@ -472,7 +449,7 @@ def set_path(data: dict, path: str, value: Any) -> None:
 def get_path(obj: Any, path: str) -> Any:
     """The value at ``path`` of a validated model (attributes and list items)."""
     cur = obj
-    for t in _tokens(path):
+    for t in path_tokens(path):
         cur = cur[t] if isinstance(t, int) else getattr(cur, t)
     return cur
 
@@ -503,7 +480,7 @@ def expand_sweep(sweep: SweepCase) -> list[dict]:
             msg = err["msg"]
             msg = msg[len("Value error, "):] if msg.startswith("Value error, ") else msg
             for k, a in enumerate(sweep.axes):
-                at = tuple(_tokens(a.path))
+                at = tuple(path_tokens(a.path))
                 if err["type"] == "extra_forbidden" and loc == at:
                     raise SweepCaseError(f"expected a path into the {base.get('kind')!r} study: {at[-1]!r} is not a "
                                          f"field there", ("axes", k, "path"), a.path) from None

@@ -1,6 +1,7 @@
 """PNG plots of the design studies, drawn from the CSV files of a results folder.
 
-Each study kind has a ``plot_<kind>(folder, study)`` that reads the folder's CSVs and
+Each design-study kind has a ``plot_<kind>(folder, study)`` (the paper's kinds have
+theirs in :mod:`ccl_opt.paper`), registered with the kind; it reads the folder's CSVs and
 writes its PNGs; the runner calls it on the temporary folder before the atomic rename,
 and ``ccl-opt plot RESULT_DIR`` calls it again on a finished folder (the figures are a
 function of the CSVs, so they can be remade, restyled, without rerunning). PNGs are
@@ -8,8 +9,7 @@ written atomically (a temporary file renamed over the old one).
 
 Figures: the ideal synchronous torque per CCL (as the paper's Figure 3); dF_i and
 async_i histories with the pretension and the limit; Monte Carlo histograms; sweep
-maps (a heat map per metric for two axes, lines for one); the paper's sizing against
-the NLP's.
+maps (a heat map per metric for two axes, lines for one).
 """
 
 from __future__ import annotations
@@ -23,10 +23,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ccl_opt.study import registry
+
 DPI = 110
 
 
-def _figure(**kw):
+def figure(**kw):
+    """A bare Figure on the Agg canvas (constrained layout): no pyplot state, no display."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -49,13 +52,6 @@ def save(fig, path: Path) -> Path:
     return path
 
 
-def _n_ccl(df: pd.DataFrame, stem: str) -> int:
-    m = 0
-    while f"{stem}{m + 1}" in " ".join(df.columns):
-        m += 1
-    return m
-
-
 def _cols(df: pd.DataFrame, fmt: str) -> list[str]:
     out = []
     i = 1
@@ -71,7 +67,7 @@ def torque_curves(curves: pd.DataFrame, maxima: pd.DataFrame, title: str):
     deployment, bottom row 15 deg around the exact maximum (like the paper's Figure 3)."""
     cols = _cols(curves, "tau_ccl{i}_Nm")
     m = len(cols)
-    fig = _figure(figsize=(3.6 * m + 0.8, 6.4))
+    fig = figure(figsize=(3.6 * m + 0.8, 6.4))
     axes = fig.subplots(2, m, squeeze=False)
     th = curves["theta1_deg"].to_numpy()
     lo_all, hi_all = float(min(th.min(), 0.0)), float(max(th.max(), 0.0))
@@ -103,7 +99,7 @@ def torque_curves(curves: pd.DataFrame, maxima: pd.DataFrame, title: str):
 
 def history_figure(h: pd.DataFrame, T0: list[float] | None, max_async_deg: float | None, title: str):
     """theta_i(t), dF_i(t) with +-T0_i, async_i(t) with +-the limit."""
-    fig = _figure(figsize=(11, 9))
+    fig = figure(figsize=(11, 9))
     ax = fig.subplots(3, 1, sharex=True, squeeze=False)[:, 0]
     t = h["t_s"].to_numpy()
     for i, c in enumerate(_cols(h, "theta{i}_deg")):
@@ -133,7 +129,7 @@ def history_figure(h: pd.DataFrame, T0: list[float] | None, max_async_deg: float
 def mc_histograms(samples: pd.DataFrame, nominal: dict | None, limit_deg: float, title: str, bins: int = 40):
     """Histograms of max tension, max |async| (limit marked), deployment time and the
     worst |dF_i|/T0_i (slack beyond 1), the nominal design marked."""
-    fig = _figure(figsize=(11, 7.5))
+    fig = figure(figsize=(11, 7.5))
     axes = fig.subplots(2, 2, squeeze=False).ravel()
     m = len(_cols(samples, "max_abs_dF_ccl{i}_N"))
     ratio = np.max(np.stack([samples[f"max_abs_dF_ccl{i + 1}_N"] / samples[f"T0_ccl{i + 1}_N"] for i in range(m)]), axis=0) \
@@ -185,7 +181,7 @@ def sweep_maps(summary: pd.DataFrame, axes: list[dict], metrics: list[str], titl
     k = max(len(metrics), 1)
     ncol = min(k, 3)
     nrow = math.ceil(k / ncol)
-    fig = _figure(figsize=(5.2 * ncol, 4.3 * nrow))
+    fig = figure(figsize=(5.2 * ncol, 4.3 * nrow))
     grid = fig.subplots(nrow, ncol, squeeze=False).ravel()
     df = summary.copy()
     for extra in axes[2:]:
@@ -223,41 +219,6 @@ def sweep_maps(summary: pd.DataFrame, axes: list[dict], metrics: list[str], titl
         ax.set_visible(False)
     note = "" if len(axes) <= 2 else " (" + ", ".join(f"{a['label']} = {summary[a['column']].iloc[0]:.4g}" for a in axes[2:]) + ")"
     fig.suptitle(title + note, fontsize=10)
-    return fig
-
-
-def paper_sizing_figure(comp: pd.DataFrame, title: str):
-    """Per n: T0_i and k_i of every method's design, and their verified async and slack
-    margins (bars side by side: paper, NLP, NLP on the paper's pulleys)."""
-    ns = sorted(comp.n.unique())
-    methods = [m for m in ("paper", "nlp", "nlp_paper_pulleys") if f"{m}_T0_N" in comp]
-    labels = {"paper": "paper (Eq. 50, T0 = ideal max |ΔF|)", "nlp": "NLP", "nlp_paper_pulleys": "NLP, paper's pulleys"}
-    fig = _figure(figsize=(4.2 * len(ns) + 0.8, 11.5))
-    ax = fig.subplots(4, len(ns), squeeze=False)
-    w = 0.8 / max(len(methods), 1)
-    for j, n in enumerate(ns):
-        g = comp[comp.n == n].sort_values("ccl")
-        x = np.arange(len(g))
-        for k, m in enumerate(methods):
-            off = (k - (len(methods) - 1) / 2) * w
-            ax[0, j].bar(x + off, g[f"{m}_T0_N"], w, label=labels[m], color=f"C{k}")
-            ax[1, j].bar(x + off, g[f"{m}_k_N_per_m"], w, color=f"C{k}")
-            if f"{m}_async_margin_deg" in g:
-                ax[2, j].bar(x + off, g[f"{m}_async_margin_deg"], w, color=f"C{k}")
-                ax[3, j].bar(x + off, g[f"{m}_slack_margin_N"] / g[f"{m}_T0_N"], w, color=f"C{k}")
-        ax[1, j].set_yscale("log")
-        for a in ax[2:, j]:
-            a.axhline(0, color="k", lw=0.8)
-        for a in ax[:, j]:
-            a.set_xticks(x, [f"CCL-{c}" for c in g.ccl])
-            a.grid(True, axis="y", lw=0.4, alpha=0.6)
-        ax[0, j].set_title(f"n = {n}")
-    ax[0, 0].set_ylabel("pretension T0 (N)")
-    ax[1, 0].set_ylabel("cable stiffness k (N/m)")
-    ax[2, 0].set_ylabel("verified async margin (deg)\n(limit - max |async|)")
-    ax[3, 0].set_ylabel("verified slack margin / T0\n(< 0: a strand goes slack)")
-    ax[0, 0].legend(fontsize=7)
-    fig.suptitle(title, fontsize=10)
     return fig
 
 
@@ -348,53 +309,7 @@ def plot_sweep(folder: Path, study) -> list[str]:
     return ["sweep_map.png"]
 
 
-def plot_paper_sizing(folder: Path, study) -> list[str]:
-    folder = Path(folder)
-    comp = pd.read_csv(folder / "comparison.csv")
-    save(paper_sizing_figure(comp, f"{study.name}: the paper's sizing (Eq. 50 + ideal max |ΔF|) against the NLP, "
-                             f"limit {_limit_deg(study):g}°"), folder / "comparison.png")
-    made = ["comparison.png"]
-    for f in sorted(folder.glob("history_*_n*.csv")):
-        stem = f.stem
-        method, n = stem[len("history_"):].rsplit("_n", 1)
-        d = pd.read_csv(folder / f"design_{method}_n{n}.csv")
-        save(history_figure(pd.read_csv(f), list(d.T0_N), _limit_deg(study),
-                            f"{study.name}: n = {n}, design '{method}' re-simulated"), folder / f"{stem}.png")
-        made.append(f"{stem}.png")
-    return made
-
-
-def plot_paper_table3(folder: Path, study) -> list[str]:
-    from .studies import figure3
-
-    folder = Path(folder)
-    n = study.figure3_n
-    f = folder / f"curves_n{n}.csv"
-    if not f.exists():
-        return []
-    save(figure3(pd.read_csv(f), pd.read_csv(folder / "table3.csv"), n), folder / "figure3.png")
-    return ["figure3.png"]
-
-
-def plot_paper_table45(folder: Path, study) -> list[str]:
-    from .studies import convergence_figure
-
-    folder = Path(folder)
-    if not (folder / "convergence.csv").exists():
-        return []
-    save(convergence_figure(pd.read_csv(folder / "convergence.csv"), pd.read_csv(folder / "table45.csv"),
-                            study.cable_damping_ratio), folder / "convergence.png")
-    return ["convergence.png"]  # the history plot needs the runs themselves: `ccl-opt run` remakes it
-
-
-PLOTTERS = {
-    "ideal": plot_ideal, "simulate": plot_simulate, "size": plot_size, "montecarlo": plot_montecarlo,
-    "sweep": plot_sweep, "paper_sizing": plot_paper_sizing, "paper_table3": plot_paper_table3,
-    "paper_table45": plot_paper_table45,
-}
-
-
 def make_plots(folder: Path, study) -> list[str]:
     """Draw the PNGs of ``study``'s kind from the CSVs in ``folder``; names of the files."""
-    fn = PLOTTERS.get(study.kind)
-    return fn(Path(folder), study) if fn else []
+    kind = registry.lookup(study.kind)
+    return kind.plotter(Path(folder), study) if kind is not None and kind.plotter is not None else []

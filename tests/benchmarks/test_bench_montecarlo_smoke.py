@@ -1,0 +1,49 @@
+"""Smoke test of benchmarks/bench_montecarlo.py in its --quick mode (not a timing assertion):
+the script runs every mode (serial, local pool and a LocalCluster with 1 and 2 workers),
+finds identical rows everywhere, derives its ratios from the times it measured, and
+writes its JSON with the revision it ran at."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("distributed")
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_montecarlo.py"
+
+
+def test_bench_montecarlo_quick(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("_bench_montecarlo", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    try:
+        spec.loader.exec_module(mod)
+        assert mod.main(["--quick", "--out", str(tmp_path)]) == 0
+    finally:
+        sys.modules.pop(spec.name, None)
+    r = json.loads((tmp_path / "montecarlo.json").read_text())
+    assert r["mode"] == "quick" and r["cases"] == 24
+    assert set(r["modes"]) == {"serial", "local_pool_1", "local_pool_2", "dask_1", "dask_2", "dask_1_noprofile",
+                               "dask_2_noprofile"}
+    assert all(r["identical_rows"].values())
+    modes = r["modes"]
+    for name, m in modes.items():
+        assert m["wall_s"] > 0 and m["cases_per_s"] == pytest.approx(r["cases"] / m["wall_s"], rel=1e-9), name
+    pairs = {"local_pool": (modes["local_pool_1"], modes["local_pool_2"]),
+             "dask_cold": (modes["dask_1"], modes["dask_2"]),
+             "dask_warm": (modes["dask_1"]["warm"], modes["dask_2"]["warm"]),
+             "dask_noprofile_cold": (modes["dask_1_noprofile"], modes["dask_2_noprofile"]),
+             "dask_noprofile_warm": (modes["dask_1_noprofile"]["warm"], modes["dask_2_noprofile"]["warm"])}
+    assert set(r["scaling"]) == set(pairs)
+    for name, (one, two) in pairs.items():
+        sc = r["scaling"][name]
+        assert sc["speedup_1_to_2"] == pytest.approx(one["wall_s"] / two["wall_s"], rel=1e-12), name
+        assert sc["efficiency"] == pytest.approx(sc["speedup_1_to_2"] / 2, rel=1e-12), name
+        assert sc["meets_target"] == (sc["efficiency"] >= mod.TARGET_EFFICIENCY), name
+    env = r["environment"]
+    assert env["git_revision"] is None or len(env["git_revision"]) == 40
+    assert isinstance(env["git_dirty"], (bool, type(None))) and env["cpu_count"] >= 1
+    out = capsys.readouterr().out
+    assert "cases/s" in out and "efficiency" in out
