@@ -1,4 +1,4 @@
-script: studies/table3_gap_analysis.py
+script: python -m ccl_opt.paper.table3_gap
 n_values:
 - 2
 - 3
