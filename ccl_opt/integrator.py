@@ -178,36 +178,109 @@ def chunked_stepper(n: int, scheme: str = "rk4", K: int = 256, compile_c: bool =
     return ChunkedStepper(n, scheme, K, f)
 
 
+def _hermite_basis(s):
+    """Cubic Hermite basis (h00, h10, h01, h11) at s in [0, 1]."""
+    return 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+
+
+def hermite_value(t0, t1, y0, y1, dy0, dy1, t):
+    """The cubic Hermite interpolant (values y0, y1 and slopes dy0, dy1 at t0, t1) at t.
+    Works elementwise on arrays (every argument broadcasts)."""
+    h = t1 - t0
+    h00, h10, h01, h11 = _hermite_basis((t - t0) / h)
+    return h00 * y0 + h10 * h * dy0 + h01 * y1 + h11 * h * dy1
+
+
 def hermite_crossing(t0, t1, y0, y1, dy0, dy1) -> float:
     """Time in [t0, t1] where the cubic Hermite interpolant of y (values y0, y1 and
-    slopes dy0, dy1) crosses zero; y0 and y1 must have opposite signs (or y1 == 0)."""
+    slopes dy0, dy1) crosses zero; y0 and y1 must have opposite signs (or y1 == 0).
+
+    Bisection on the cubic to machine precision (the one crossing helper of the package:
+    the simulator, the MuJoCo peer and the benchmarks all locate the latch with it)."""
+    if y1 == 0.0:
+        return float(t1)
     h = t1 - t0
+
     def H(s):
-        h00 = 2 * s**3 - 3 * s**2 + 1
-        h10 = s**3 - 2 * s**2 + s
-        h01 = -2 * s**3 + 3 * s**2
-        h11 = s**3 - s**2
+        h00, h10, h01, h11 = _hermite_basis(s)
         return h00 * y0 + h10 * h * dy0 + h01 * y1 + h11 * h * dy1
+
     a, b = 0.0, 1.0
     fa = H(a)
-    for _ in range(200):  # bisection to machine precision; the cubic is monotone enough here
+    for _ in range(200):
         m = 0.5 * (a + b)
         fm = H(m)
-        if fa * fm <= 0:
-            b = m
-        else:
-            a, fa = m, fm
-        if b - a < 1e-15:
+        if fm == 0.0 or b - a < 1e-16:
+            a = b = m
             break
-    return t0 + 0.5 * (a + b) * h
+        if (fm > 0) == (fa > 0):
+            a, fa = m, fm
+        else:
+            b = m
+    return float(t0 + 0.5 * (a + b) * h)
 
 
 def hermite_state(t0, t1, x0, x1, dx0, dx1, t) -> np.ndarray:
-    """Cubic Hermite interpolation of a state vector inside one step."""
-    h = t1 - t0
-    s = (t - t0) / h
-    h00 = 2 * s**3 - 3 * s**2 + 1
-    h10 = s**3 - 2 * s**2 + s
-    h01 = -2 * s**3 + 3 * s**2
-    h11 = s**3 - s**2
-    return h00 * x0 + h10 * h * dx0 + h01 * x1 + h11 * h * dx1
+    """Cubic Hermite interpolation of a state vector inside one step (values and rates of
+    every component at both ends)."""
+    return hermite_value(t0, t1, np.asarray(x0), np.asarray(x1), np.asarray(dx0), np.asarray(dx1), t)
+
+
+def hermite_position_velocity(t0, t1, q0, q1, v0, v1, t):
+    """(q, v) at t inside one step when only positions and velocities are known at its
+    ends (a MuJoCo rollout): q by the cubic Hermite of (q, v), v linearly."""
+    s = (t - t0) / (t1 - t0)
+    q = hermite_value(t0, t1, np.asarray(q0), np.asarray(q1), np.asarray(v0), np.asarray(v1), t)
+    return q, (1 - s) * np.asarray(v0) + s * np.asarray(v1)
+
+
+def hermite_extrema(h, y0, y1, dy0, dy1):
+    """Interior extrema of the cubic Hermite interpolant on one step of length h: a list
+    of (s, value) with s in (0, 1) the fraction of the step (0, 1 or 2 entries)."""
+    # p(s) = h00 y0 + h10 h dy0 + h01 y1 + h11 h dy1;  p'(s) = qa s^2 + qb s + qc
+    qa = 6 * y0 + 3 * h * dy0 - 6 * y1 + 3 * h * dy1
+    qb = -6 * y0 - 4 * h * dy0 + 6 * y1 - 2 * h * dy1
+    qc = h * dy0
+    scale = abs(qa) + abs(qb) + abs(qc)
+    if scale == 0.0:
+        return []
+    if abs(qa) > 1e-14 * scale:
+        disc = qb * qb - 4 * qa * qc
+        if disc < 0:
+            return []
+        r = math.sqrt(disc)
+        # numerically stable pair of roots
+        qq = -0.5 * (qb + math.copysign(r, qb))
+        roots = [qq / qa] + ([qc / qq] if qq != 0 else [])
+    elif abs(qb) > 0:
+        roots = [-qc / qb]
+    else:
+        return []
+    out = []
+    for s in roots:
+        if 0.0 < s < 1.0:
+            h00, h10, h01, h11 = _hermite_basis(s)
+            out.append((s, h00 * y0 + h10 * h * dy0 + h01 * y1 + h11 * h * dy1))
+    return out
+
+
+def hermite_peak(t, y, dy, k=None) -> tuple[float, float, int]:
+    """Peak of |y| over a sampled trajectory with known rates dy: the largest node k
+    (or the given one), refined by the cubic Hermite interpolant on the steps on both
+    sides of it (error O(h^4) in the peak value, against O(h^2) for the node alone).
+
+    Returns (peak of |y|, time of the peak, index of the step start it lies in or k)."""
+    a = np.abs(y)
+    if k is None:
+        k = int(np.argmax(a))
+    best, tb, kb = float(a[k]), float(t[k]), k
+    for j in (k - 1, k):
+        if j < 0 or j + 1 >= len(y):
+            continue
+        h = t[j + 1] - t[j]
+        if h <= 0:
+            continue
+        for s, v in hermite_extrema(h, y[j], y[j + 1], dy[j], dy[j + 1]):
+            if abs(v) > best:
+                best, tb, kb = abs(float(v)), float(t[j] + s * h), j
+    return best, tb, kb

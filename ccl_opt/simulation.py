@@ -24,7 +24,8 @@ import pandas as pd
 
 from .array import DEG, Array
 from .compile import FastCall, compiled
-from .integrator import _check_scheme, chunked_stepper, hermite_crossing, hermite_state
+from .integrator import (_check_scheme, chunked_stepper, hermite_crossing, hermite_peak, hermite_state,
+                         hermite_value, scheme_order)
 from .model import build_model
 
 #: Default step as a fraction of the period of the fastest linearized mode (see
@@ -46,6 +47,10 @@ class Deployment:
         slack_intervals: rows ``ccl``, ``t_start_s``, ``t_end_s``, ``max_excess_N``
             for every interval with |dF_i| > T0_i at the integrator nodes.
         latched: whether theta_1 reached 0 within ``t_max_s``.
+        dt_s, scheme: the step and scheme of the returned run.
+        step_rule: ``auto`` (accuracy-driven, see :func:`simulate`) or ``fixed``.
+        est_rel_error: the Richardson estimate of the largest relative error of
+            t_deploy, max |dF_i| and max |async_i| (``auto`` only, else NaN).
     """
 
     history: pd.DataFrame
@@ -54,9 +59,17 @@ class Deployment:
     latched: bool
     dt_s: float
     scheme: str
+    step_rule: str = "fixed"
+    est_rel_error: float = float("nan")
 
     def row(self) -> dict:
         return self.summary.iloc[0].to_dict()
+
+
+@lru_cache(maxsize=None)
+def _mass_matrix_map(n: int, samples: int) -> FastCall:
+    M = build_model(n).mass_matrix
+    return FastCall(compiled(M.map(f"mass_matrix_map{samples}", "serial", samples, [1], [])))
 
 
 def _fastest_mode_rad_s(array: Array, samples: int = 7) -> float:
@@ -64,21 +77,17 @@ def _fastest_mode_rad_s(array: Array, samples: int = 7) -> float:
 
     K = d^2 U/d theta^2 (hinge springs plus cables) and M(theta) of Eq. 22, sampled at
     theta = c theta_1 for several theta_1."""
-    model = build_model(array.n)
-    p = model.layout.pack(array)
-    ks = np.diag([h.stiffness_Nm_per_rad for h in array.hinges])
-    K = ks.copy()
+    n = array.n
+    p = build_model(n).layout.pack(array)
+    K = np.diag([h.stiffness_Nm_per_rad for h in array.hinges])
     for i, c in enumerate(array.ccls):
-        g = np.zeros(array.n)
+        g = np.zeros(n)
         g[i], g[i + 1] = c.radius_a_m, c.radius_b_m
         K += 2 * c.stiffness_N_per_m * np.outer(g, g)
-    cs = array.sync_ratios
-    wmax = 0.0
-    for t in np.linspace(0, array.stowed_angles_rad[0], samples):
-        M = np.array(model.mass_matrix(cs * t, p))
-        w2 = np.linalg.eigvals(np.linalg.solve(M, K)).real
-        wmax = max(wmax, math.sqrt(max(w2.max(), 0.0)))
-    return wmax
+    th = np.outer(array.sync_ratios, np.linspace(0, array.stowed_angles_rad[0], samples))
+    Ms = _mass_matrix_map(n, samples)(th, p)[0].reshape(samples, n, n)
+    w2 = np.linalg.eigvals(np.linalg.solve(Ms, K[None])).real
+    return float(math.sqrt(max(w2.max(), 0.0)))
 
 
 def default_step(array: Array) -> float:
@@ -89,7 +98,9 @@ def default_step(array: Array) -> float:
 
 @lru_cache(maxsize=None)
 def _output_functions(n: int, compile_c: bool):
-    """Per-node outputs, mapped over columns: dF, tau_c, async, E, xdot."""
+    """Per-node outputs, mapped over columns: dF, tau_c, async, E, P_nc, xdot and the
+    time derivatives of dF, async and P_nc along the motion (for the cubic Hermite peak
+    refinement and the corrected-trapezoid work integral)."""
     model = build_model(n)
     x = ca.SX.sym("x", 2 * n)
     p = ca.SX.sym("p", model.layout.size)
@@ -103,8 +114,12 @@ def _output_functions(n: int, compile_c: bool):
         + (P["tauA"] - P["cA"] * x[n]) * x[n]
         - ca.sum1(2 * P["cc"] * P["rb"] ** 2 * dasyn**2)
     )
-    f = ca.Function("node_outputs", [x, p], [dF, tau_c, asyn, T + U, power, model.rhs(x, p)],
-                    ["x", "p"], ["dF", "tau_c", "async_angle", "E", "P_nc", "xdot"])
+    xdot = model.rhs(x, p)
+    f = ca.Function("node_outputs", [x, p],
+                    [dF, tau_c, asyn, T + U, power, xdot,
+                     ca.jtimes(dF, x, xdot), ca.jtimes(asyn, x, xdot), ca.jtimes(power, x, xdot), T],
+                    ["x", "p"], ["dF", "tau_c", "async_angle", "E", "P_nc", "xdot", "dF_dot", "async_dot", "P_nc_dot",
+                                 "T"])
     if compile_c:
         f = compiled(f)
     return f
@@ -132,19 +147,21 @@ def _mapped(f: ca.Function, width: int) -> ca.Function:
     return f.map(f"{f.name()}_map{width}", "serial", width, [1], [])
 
 
-def _eval_outputs(outs: ca.Function, X: np.ndarray, p: np.ndarray, width: int):
+def _eval_outputs(outs: ca.Function, X: np.ndarray, p: np.ndarray, width: int) -> dict[str, np.ndarray]:
     """Node outputs over the columns of X, in mapped blocks of a fixed width (the mapped
-    Function is built once per width; the last block is padded)."""
+    Function is built once per width; the last block is padded). Returns a dict of
+    (rows, N) arrays keyed by the output names of :func:`_output_functions`."""
     N = X.shape[1]
     F = _fast(_mapped(outs, width))
+    no = outs.n_out()
     parts = []
     for s in range(0, N, width):
         blk = X[:, s : s + width]
         m = blk.shape[1]
         if m < width:
             blk = np.hstack([blk, np.repeat(blk[:, -1:], width - m, axis=1)])
-        parts.append([v[:m].T for v in F(blk, p)[:5]])
-    return [np.hstack([q[i] for q in parts]) for i in range(5)]
+        parts.append([v[:m].T for v in F(blk, p)[:no]])
+    return {outs.name_out(i): np.hstack([q[i] for q in parts]) for i in range(no)}
 
 
 @lru_cache(maxsize=None)
@@ -152,130 +169,311 @@ def _fast(f: ca.Function) -> FastCall:
     return FastCall(f)
 
 
-def simulate(
-    array: Array,
-    dt_s: float | None = None,
-    scheme: str = "rk4",
-    t_max_s: float = 600.0,
-    chunk_steps: int = 128,
-    compile_c: bool = True,
-) -> Deployment:
-    """Deploy ``array`` from its stowed angles at rest to the latch (theta_1 = 0).
+# -- the jobs of simulate ------------------------------------------------------------------
+@dataclass
+class _Trajectory:
+    """Integrator nodes from release to the latch (or to t_max): times t (N,), states X
+    (nx, N) -- the last column the interpolated latch state when ``latched`` -- node
+    outputs ``out`` (see :func:`_eval_outputs`), and the steps taken."""
 
-    Args:
-        dt_s: fixed step in s; default :func:`default_step`.
-        scheme: ``rk4``, ``rk6`` or ``gl4`` (see :mod:`ccl_opt.integrator`).
-        t_max_s: give up (``latched=False``) if theta_1 has not reached 0 by then.
-        chunk_steps: steps per compiled call.
-        compile_c: compile to C (cached); False runs on CasADi's VM.
+    t: np.ndarray
+    X: np.ndarray
+    latched: bool
+    steps: int
+    dt_s: float
+    scheme: str
+    out: dict | None = None
 
-    Peaks are refined between the nodes by a parabola through the three nodes around
-    the largest one (:func:`_refined_peak`); slack intervals are flagged at the nodes.
 
-    Summary columns: ``latched``, ``t_deploy_s``, per CCL ``max_abs_dF_ccl{i}_N``,
-    ``t_max_dF_ccl{i}_s``, ``theta1_at_max_dF_ccl{i}_deg``, ``max_abs_tau_ccl{i}_Nm``,
-    ``max_abs_async_ccl{i}_deg``, ``slack_ccl{i}``; per hinge ``dtheta{i}_latch_rad_s``;
-    ``T_latch_J`` (kinetic energy at latch), ``energy_rel_error`` (max |E(t) - E(0)
-    - W_nc(t)| / E(0), with W_nc the work of dampers and RHDA by the trapezoidal rule;
-    for an undamped array this is the plain energy drift), ``slack``, ``dt_s``,
-    ``scheme``, ``n_steps``, ``wall_s``.
-    """
-    _check_scheme(scheme)
-    if dt_s is None:
-        dt_s = default_step(array)
-    if not (math.isfinite(dt_s) and dt_s > 0):
-        raise ValueError(f"simulate: field 'dt_s' = {dt_s!r} must be a finite step > 0")
-    if not (math.isfinite(t_max_s) and t_max_s > 0):
-        raise ValueError(f"simulate: field 't_max_s' = {t_max_s!r} must be > 0")
-    t_wall = time.perf_counter()
+def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: float, chunk_steps: int,
+               compile_c: bool) -> _Trajectory:
+    """Fixed-step integration in compiled chunks until theta_1 crosses 0 or t_max_s."""
     n = array.n
-    model = build_model(n)
-    p = model.layout.pack(array)
-    stepper = chunked_stepper(n, scheme, chunk_steps, compile_c)
-    outs = _output_functions(n, compile_c)
-    chunk = _fast(stepper.chunk)
+    chunk = _fast(chunked_stepper(n, scheme, chunk_steps, compile_c).chunk)
     x0 = np.r_[array.stowed_angles_rad, np.zeros(n)]
     s0 = math.copysign(1.0, x0[0])
+    max_steps = int(math.ceil(t_max_s / dt_s - 1e-9))
     blocks = [x0[:, None]]
     x = x0
-    latched = False
-    t_latch = None
     steps = 0
-    max_chunks = int(math.ceil(t_max_s / dt_s / chunk_steps))
-    for _ in range(max_chunks):
+    while steps < max_steps:
         X = chunk(x, p, dt_s)[0].T
+        take = min(chunk_steps, max_steps - steps)
+        X = X[:, :take]
         if not np.all(np.isfinite(X)):
             raise FloatingPointError(
-                f"simulate: the state became non-finite near t = {(steps + chunk_steps) * dt_s:.4g} s "
+                f"simulate: the state became non-finite near t = {(steps + take) * dt_s:.4g} s "
                 f"(step dt_s = {dt_s:g} s with scheme {scheme!r}); try a smaller dt_s"
             )
         crossed = np.nonzero(s0 * X[0] <= 0.0)[0]
         if crossed.size:
             j = int(crossed[0])
             xa = X[:, j - 1] if j > 0 else x
-            xb = X[:, j]
-            ta, tb = (steps + j) * dt_s, (steps + j + 1) * dt_s
-            t_latch = hermite_crossing(ta, tb, xa[0], xb[0], xa[n], xb[n])
-            fa = np.array(outs(xa, p)[5]).ravel()
-            fb = np.array(outs(xb, p)[5]).ravel()
-            xl = hermite_state(ta, tb, xa, xb, fa, fb, t_latch)
-            xl[0] = 0.0
             blocks.append(X[:, :j])
-            blocks.append(xl[:, None])
+            ta = (steps + j) * dt_s
+            t_l, x_l = _latch(array, p, xa, X[:, j], ta, ta + dt_s, scheme, compile_c)
+            blocks.append(x_l[:, None])
             steps += j + 1
-            latched = True
-            break
+            Xall = np.hstack(blocks)
+            t = np.arange(Xall.shape[1]) * dt_s
+            t[-1] = t_l
+            return _Trajectory(t, Xall, True, steps, dt_s, scheme)
         blocks.append(X)
-        steps += chunk_steps
+        steps += take
         x = X[:, -1]
     Xall = np.hstack(blocks)
-    N = Xall.shape[1]
-    t = np.arange(N) * dt_s
-    if latched:
-        t[-1] = t_latch
-    dF, tau_c, asyn, E, Pnc = _eval_outputs(outs, Xall, p, chunk_steps)
-    E = E.ravel()
-    Pnc = Pnc.ravel()
-    W = np.concatenate([[0.0], np.cumsum(0.5 * (Pnc[1:] + Pnc[:-1]) * np.diff(t))])
-    e_err = float(np.max(np.abs(E - E[0] - W)) / abs(E[0]))
+    return _Trajectory(np.arange(Xall.shape[1]) * dt_s, Xall, False, steps, dt_s, scheme)
+
+
+def _latch(array: Array, p, xa, xb, ta, tb, scheme: str, compile_c: bool):
+    """Latch inside the step [ta, tb]: the time first by the cubic Hermite crossing of
+    theta_1 (:func:`ccl_opt.integrator.hermite_crossing`), then the state by one step of
+    the run's own integrator from xa onto that time, with one Newton correction of the
+    time (t -= theta_1/dtheta_1) and a second step: so the latch time and state have the
+    integrator's order, not the O(h^4) of a Hermite state (which dominated the energy
+    error at large steps)."""
+    n = array.n
+    one = _fast(chunked_stepper(n, scheme, 1, compile_c).chunk)
+    t_l = hermite_crossing(ta, tb, xa[0], xb[0], xa[n], xb[n])
+    x_l = one(xa, p, t_l - ta)[0].ravel()
+    if x_l[n] != 0.0:
+        t_l = min(max(t_l - x_l[0] / x_l[n], ta), tb)
+        x_l = one(xa, p, t_l - ta)[0].ravel()
+    x_l = x_l.copy()
+    x_l[0] = 0.0
+    return t_l, x_l
+
+
+def _peaks(tr: _Trajectory) -> dict:
+    """Every CCL's max |dF| and max |async| refined by the cubic Hermite of the signal
+    between the nodes (values and exact rates at the nodes, :func:`hermite_peak`)."""
+    o = tr.out
+    res = {"dF": [], "t_dF": [], "k_dF": [], "async": []}
+    for i in range(o["dF"].shape[0]):
+        v, tp, k = hermite_peak(tr.t, o["dF"][i], o["dF_dot"][i])
+        res["dF"].append(v), res["t_dF"].append(tp), res["k_dF"].append(k)
+        res["async"].append(hermite_peak(tr.t, o["async_angle"][i], o["async_dot"][i])[0])
+    return res
+
+
+def _quantities(tr: _Trajectory, pk: dict) -> np.ndarray:
+    """The quantities the accuracy-driven step controls: t_deploy (if latched), every
+    max |dF| and every max |async|."""
+    q = list(pk["dF"]) + list(pk["async"])
+    return np.array(([tr.t[-1]] if tr.latched else []) + q)
+
+
+def _energy_error(tr: _Trajectory) -> float:
+    """max |E(t) - E(0) - W_nc(t)| / E(0); W_nc = the work of dampers and RHDA by the
+    corrected trapezoidal rule (node powers and their rates: error O(h^4))."""
+    o = tr.out
+    E, P, dP = o["E"].ravel(), o["P_nc"].ravel(), o["P_nc_dot"].ravel()
+    h = np.diff(tr.t)
+    dW = 0.5 * h * (P[1:] + P[:-1]) + h**2 / 12.0 * (dP[:-1] - dP[1:])
+    W = np.concatenate([[0.0], np.cumsum(dW)])
+    return float(np.max(np.abs(E - E[0] - W)) / abs(E[0]))
+
+
+def _history(array: Array, tr: _Trajectory) -> pd.DataFrame:
+    n, X, o = array.n, tr.X, tr.out
     ra = np.array([c.radius_a_m for c in array.ccls])[:, None]
-    tau_ii = 2 * ra * dF
-    hist = {"t_s": t}
-    for i in range(n):
-        hist[f"theta{i + 1}_deg"] = Xall[i] / DEG
-    for i in range(n):
-        hist[f"dtheta{i + 1}_rad_s"] = Xall[n + i]
-    for i in range(n - 1):
-        hist[f"dF_ccl{i + 1}_N"] = dF[i]
-        hist[f"tau_ccl{i + 1}_Nm"] = tau_ii[i]
-        hist[f"async_ccl{i + 1}_deg"] = asyn[i] / DEG
-    hist["E_J"] = E
-    history = pd.DataFrame(hist)
-    slack_rows = []
-    summ = {"latched": latched, "t_deploy_s": t_latch if latched else float("nan")}
+    names = (["t_s"] + [f"theta{i + 1}_deg" for i in range(n)] + [f"dtheta{i + 1}_rad_s" for i in range(n)]
+             + [f"{q}_ccl{i + 1}_{u}" for i in range(n - 1) for q, u in (("dF", "N"), ("tau", "Nm"), ("async", "deg"))]
+             + ["E_J"])
+    ccl = np.stack([o["dF"], 2 * ra * o["dF"], o["async_angle"] / DEG], axis=1).reshape(3 * (n - 1), -1)
+    data = np.vstack([tr.t[None, :], X[:n] / DEG, X[n:], ccl, o["E"].reshape(1, -1)])
+    return pd.DataFrame(data.T, columns=names)
+
+
+SLACK_COLUMNS = ["ccl", "t_start_s", "t_end_s", "max_excess_N"]
+
+
+def _slack_intervals(array: Array, tr: _Trajectory) -> pd.DataFrame:
+    """Intervals with |dF_i| > T0_i at the integrator nodes (the linear law is kept)."""
+    rows = []
+    t = tr.t
     for i, c in enumerate(array.ccls):
-        a = np.abs(dF[i])
-        k = int(np.argmax(a))
-        peak_dF, t_peak = _refined_peak(t, a, k)
-        summ[f"max_abs_dF_ccl{i + 1}_N"] = peak_dF
-        summ[f"t_max_dF_ccl{i + 1}_s"] = t_peak
-        summ[f"theta1_at_max_dF_ccl{i + 1}_deg"] = float(Xall[0, k] / DEG)
-        summ[f"max_abs_tau_ccl{i + 1}_Nm"] = 2 * c.radius_a_m * peak_dF
-        aa = np.abs(asyn[i])
-        summ[f"max_abs_async_ccl{i + 1}_deg"] = _refined_peak(t, aa, int(np.argmax(aa)))[0] / DEG
+        a = np.abs(tr.out["dF"][i])
         over = a > c.pretension_N
-        summ[f"slack_ccl{i + 1}"] = bool(over.any())
         if over.any():
             edges = np.diff(np.r_[0, over.astype(int), 0])
             for s_, e_ in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]):
-                slack_rows.append(dict(ccl=i + 1, t_start_s=float(t[s_]), t_end_s=float(t[e_ - 1]),
-                                       max_excess_N=float(np.max(a[s_:e_]) - c.pretension_N)))
+                rows.append(dict(ccl=i + 1, t_start_s=float(t[s_]), t_end_s=float(t[e_ - 1]),
+                                 max_excess_N=float(np.max(a[s_:e_]) - c.pretension_N)))
+    return pd.DataFrame(rows, columns=SLACK_COLUMNS)
+
+
+def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: pd.DataFrame) -> dict:
+    n = array.n
+    X, t = tr.X, tr.t
+    summ = {"latched": tr.latched, "t_deploy_s": float(t[-1]) if tr.latched else float("nan")}
+    for i, c in enumerate(array.ccls):
+        peak_dF, t_peak, j = pk["dF"][i], pk["t_dF"][i], pk["k_dF"][i]
+        summ[f"max_abs_dF_ccl{i + 1}_N"] = peak_dF
+        summ[f"t_max_dF_ccl{i + 1}_s"] = t_peak
+        if j + 1 < len(t) and t[j] < t_peak:
+            xd = tr.out["xdot"]
+            th1 = hermite_value(t[j], t[j + 1], X[0, j], X[0, j + 1], xd[0, j], xd[0, j + 1], t_peak)
+        else:
+            th1 = X[0, j]
+        summ[f"theta1_at_max_dF_ccl{i + 1}_deg"] = float(th1 / DEG)
+        summ[f"max_abs_tau_ccl{i + 1}_Nm"] = 2 * c.radius_a_m * peak_dF
+        summ[f"max_abs_async_ccl{i + 1}_deg"] = pk["async"][i] / DEG
+        summ[f"slack_ccl{i + 1}"] = bool(np.any(np.abs(tr.out["dF"][i]) > c.pretension_N))
     for i in range(n):
-        summ[f"dtheta{i + 1}_latch_rad_s"] = float(Xall[n + i, -1])
-    T_l, _ = model.energy(Xall[:, -1], p)
-    summ["T_latch_J"] = float(T_l)
-    summ["energy_rel_error"] = e_err
-    summ["slack"] = bool(slack_rows)
-    summ.update(dt_s=dt_s, scheme=scheme, n_steps=steps, wall_s=time.perf_counter() - t_wall)
-    slack = pd.DataFrame(slack_rows, columns=["ccl", "t_start_s", "t_end_s", "max_excess_N"])
-    return Deployment(history, pd.DataFrame([summ]), slack, latched, dt_s, scheme)
+        summ[f"dtheta{i + 1}_latch_rad_s"] = float(X[n + i, -1])
+    summ["T_latch_J"] = float(tr.out["T"].ravel()[-1])
+    summ["energy_rel_error"] = _energy_error(tr)
+    summ["slack"] = bool(len(slack))
+    return summ
+
+
+def _run(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c) -> _Trajectory:
+    tr = _integrate(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c)
+    tr.out = _eval_outputs(_output_functions(array.n, compile_c), tr.X, p, chunk_steps)
+    return tr
+
+
+# -- accuracy-driven step ---------------------------------------------------------------------
+#: Scheme of the accuracy-driven default (explicit, order 6: the cheapest per accuracy
+#: on these non-stiff-in-practice problems, see the ``simulate`` docstring).
+AUTO_SCHEME = "rk6"
+DEFAULT_RTOL = 1e-4
+#: First trial step h0 = AUTO_STEP_RAD / w_max * (rtol / 1e-4)^(1/order), w_max the fastest
+#: linearized mode (:func:`_fastest_mode_rad_s`). Calibrated so that the first probe
+#: usually succeeds; the probe, not this constant, guarantees the accuracy.
+AUTO_STEP_RAD = {"rk6": 0.45, "rk4": 0.15, "gl4": 0.15}
+#: Order assumed in the Richardson estimate: the smaller of the scheme's order and the
+#: cubic Hermite peak refinement's 4 (the conservative choice).
+PEAK_ORDER = 4
+#: Energy criterion of the accuracy-driven step: energy_rel_error <= ENERGY_TOL_PER_RTOL * rtol.
+ENERGY_TOL_PER_RTOL = 1e-2
+MAX_HALVINGS = 12
+#: Cap of the first trial step (s).
+AUTO_DT_MAX_S = 0.05
+
+
+def _rel_diff(a: np.ndarray, b: np.ndarray) -> float:
+    if a.shape != b.shape:
+        return math.inf
+    scale = np.maximum(np.abs(b), 1e-300)
+    return float(np.max(np.abs(a - b) / scale)) if a.size else 0.0
+
+
+def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c):
+    """Step-halving probe with a Richardson error estimate (see :func:`simulate`)."""
+    order = min(scheme_order(scheme), PEAK_ORDER)
+    w = _fastest_mode_rad_s(array)
+    h = min(AUTO_DT_MAX_S, AUTO_STEP_RAD[scheme] / w * (rtol / 1e-4) ** (1.0 / scheme_order(scheme)))
+    e_tol = ENERGY_TOL_PER_RTOL * rtol
+
+    def attempt(hh):
+        try:
+            tr = _run(array, p, scheme, hh, t_max_s, chunk_steps, compile_c)
+        except FloatingPointError:
+            return None
+        pk = _peaks(tr)
+        return tr, pk, _quantities(tr, pk), _energy_error(tr)
+
+    fine = attempt(h)
+    coarse = attempt(2 * h) if fine is not None else None
+    probes = [(h, fine[0].steps if fine else None), (2 * h, coarse[0].steps if coarse else None)]
+    for _ in range(MAX_HALVINGS):
+        if fine is not None and coarse is not None and fine[0].latched == coarse[0].latched:
+            d = _rel_diff(coarse[2], fine[2])
+            est_fine = d / (2**order - 1)
+            est_coarse = d * 2**order / (2**order - 1)
+            if est_coarse <= rtol and coarse[3] <= e_tol:
+                return coarse, est_coarse, probes
+            if est_fine <= rtol and fine[3] <= e_tol:
+                return fine, est_fine, probes
+        h /= 2
+        coarse = fine
+        fine = attempt(h)
+        probes.append((h, fine[0].steps if fine else None))
+    raise RuntimeError(f"simulate: no step met rtol = {rtol:g} after {MAX_HALVINGS} halvings (last h = {h:g} s)")
+
+
+def simulate(
+    array: Array,
+    dt_s: float | None = None,
+    scheme: str | None = None,
+    t_max_s: float = 600.0,
+    chunk_steps: int = 128,
+    compile_c: bool = True,
+    rtol: float = DEFAULT_RTOL,
+) -> Deployment:
+    """Deploy ``array`` from its stowed angles at rest to the latch (theta_1 = 0).
+
+    Args:
+        dt_s: fixed step in s (expert override: the run is taken as is, no error
+            control). Default: the accuracy-driven step below.
+        scheme: ``rk4``, ``rk6`` or ``gl4`` (see :mod:`ccl_opt.integrator`). Default
+            ``rk6`` for the accuracy-driven step, ``rk4`` with an explicit ``dt_s``.
+        t_max_s: give up (``latched=False``) if theta_1 has not reached 0 by then.
+        chunk_steps: steps per compiled call.
+        compile_c: compile to C (cached); False runs on CasADi's VM.
+        rtol: relative accuracy of the accuracy-driven step (ignored with ``dt_s``).
+
+    **Accuracy-driven step** (no ``dt_s``): a step-halving probe with a Richardson error
+    estimate. Trial step h0 = ``AUTO_STEP_RAD[scheme]`` / w_max (w_max the fastest
+    linearized mode along the ideal path) scaled by (rtol/1e-4)^(1/order). The array is
+    run at h and at 2h; the quantities of interest Q = (t_deploy, every max |dF_i|, every
+    max |async_i|) of the two runs give d = max_i |Q_i(2h) - Q_i(h)| / |Q_i(h)| and the
+    error estimates err(h) = d / (2^q - 1), err(2h) = d 2^q / (2^q - 1) with q = 4 (the
+    cubic Hermite peak refinement's order; rk6 is order 6, so the estimate is
+    conservative in the asymptotic range). The larger step whose estimate is <= rtol and
+    whose measured energy error (``energy_rel_error``, no reference needed) is <= 1e-2
+    rtol is accepted; otherwise h is halved (the old fine run becomes the coarse one)
+    and the test repeated. Cost: typically 1.5 runs (one at h, one at 2h); each halving
+    adds one run at the new h. The chosen run is returned, with ``dt_s``, ``scheme``,
+    ``est_rel_error`` and the probe steps in the summary.
+
+    Stiff cables: the explicit rk6 step shrinks like 1/sqrt(k) because the cable modes
+    excited at release are never damped out in an undamped array and must be resolved
+    for max |dF| (n = 6 at k = 1e9 N/m: ~100k steps, well under 1 s). The rigid-CCL
+    limit (:mod:`ccl_opt.ideal`) is *not* the limit of max |dF| as k -> infinity for a
+    release from rest (the vibration of amplitude ~ |dF_ideal(release)| survives), so
+    no automatic switch to it is made; see ``benchmarks/bench_default_simulate.py``.
+
+    Peaks are refined between the nodes by the cubic Hermite interpolant of dF_i (and
+    async_i) with their exact rates at the nodes (:func:`ccl_opt.integrator.hermite_peak`);
+    slack intervals are flagged at the nodes.
+
+    Summary columns: ``latched``, ``t_deploy_s``, per CCL ``max_abs_dF_ccl{i}_N``,
+    ``t_max_dF_ccl{i}_s``, ``theta1_at_max_dF_ccl{i}_deg``, ``max_abs_tau_ccl{i}_Nm``,
+    ``max_abs_async_ccl{i}_deg``, ``slack_ccl{i}``; per hinge ``dtheta{i}_latch_rad_s``;
+    ``T_latch_J`` (kinetic energy at latch), ``energy_rel_error`` (max |E(t) - E(0)
+    - W_nc(t)| / E(0), with W_nc the work of dampers and RHDA by the corrected
+    trapezoidal rule; for an undamped array this is the plain energy drift), ``slack``,
+    ``dt_s``, ``scheme``, ``n_steps``, ``step_rule`` (``auto`` or ``fixed``), ``rtol``
+    and ``est_rel_error`` (auto only, else NaN), ``n_probe_steps`` (all steps computed,
+    probes included), ``wall_s``.
+    """
+    if dt_s is not None and not (math.isfinite(dt_s) and dt_s > 0):
+        raise ValueError(f"simulate: field 'dt_s' = {dt_s!r} must be a finite step > 0")
+    if not (math.isfinite(t_max_s) and t_max_s > 0):
+        raise ValueError(f"simulate: field 't_max_s' = {t_max_s!r} must be > 0")
+    if not (math.isfinite(rtol) and 0 < rtol < 1):
+        raise ValueError(f"simulate: field 'rtol' = {rtol!r} must be in (0, 1)")
+    if scheme is None:
+        scheme = "rk4" if dt_s is not None else AUTO_SCHEME
+    _check_scheme(scheme)
+    t_wall = time.perf_counter()
+    model = build_model(array.n)
+    p = model.layout.pack(array)
+    if dt_s is None:
+        (tr, pk, _, _), est, probes = _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c)
+        probe_steps = sum(k for _, k in probes if k is not None)
+        rule = "auto"
+    else:
+        tr = _run(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c)
+        pk = _peaks(tr)
+        est, rule, probe_steps = float("nan"), "fixed", tr.steps
+    slack = _slack_intervals(array, tr)
+    summ = _summary(array, model, p, tr, pk, slack)
+    summ.update(dt_s=tr.dt_s, scheme=scheme, n_steps=tr.steps, step_rule=rule,
+                rtol=rtol if rule == "auto" else float("nan"), est_rel_error=est, n_probe_steps=probe_steps,
+                wall_s=time.perf_counter() - t_wall)
+    return Deployment(_history(array, tr), pd.DataFrame([summ]), slack, tr.latched, tr.dt_s, scheme,
+                      rule, est)
