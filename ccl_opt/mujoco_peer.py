@@ -41,6 +41,7 @@ import math
 import numpy as np
 
 from .array import Array
+from .integrator import hermite_crossing, hermite_position_velocity
 
 _INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
 
@@ -204,35 +205,6 @@ def rollout(array: Array, dt: float, n_steps: int, x0=None, integrator: str = "R
     return states[:, 0].copy(), states[:, 1 : 1 + n].copy(), states[:, 1 + n : 1 + 2 * n].copy()
 
 
-def _hermite_root(t0, t1, y0, y1, v0, v1) -> float:
-    """Root in [t0, t1] of the cubic Hermite interpolant of (y, dy/dt); y0, y1 of opposite sign
-    (or y1 == 0)."""
-    h = t1 - t0
-
-    def p(s):  # s in [0, 1]
-        h00 = 2 * s**3 - 3 * s**2 + 1
-        h10 = s**3 - 2 * s**2 + s
-        h01 = -2 * s**3 + 3 * s**2
-        h11 = s**3 - s**2
-        return h00 * y0 + h10 * h * v0 + h01 * y1 + h11 * h * v1
-
-    a, b = 0.0, 1.0
-    pa = p(a)
-    if p(b) == 0.0:
-        return t1
-    for _ in range(200):  # bisection to machine precision (the cubic is cheap)
-        c = 0.5 * (a + b)
-        pc = p(c)
-        if pc == 0.0 or b - a < 1e-16:
-            a = b = c
-            break
-        if (pc > 0) == (pa > 0):
-            a, pa = c, pc
-        else:
-            b = c
-    return t0 + 0.5 * (a + b) * h
-
-
 def simulate_to_latch(
     array: Array,
     dt: float,
@@ -296,15 +268,8 @@ def simulate_to_latch(
         t, q, v = states[:, 0], states[:, 1 : 1 + n], states[:, 1 + n : 1 + 2 * n]
         dF = cable_force_change(array, q, v)
         i0, i1 = k_cross - 1, k_cross
-        t_l = _hermite_root(t[i0], t[i1], q[i0, 0], q[i1, 0], v[i0, 0], v[i1, 0])
-        h = t[i1] - t[i0]
-        s_ = (t_l - t[i0]) / h
-        h00 = 2 * s_**3 - 3 * s_**2 + 1
-        h10 = s_**3 - 2 * s_**2 + s_
-        h01 = -2 * s_**3 + 3 * s_**2
-        h11 = s_**3 - s_**2
-        q_l = h00 * q[i0] + h10 * h * v[i0] + h01 * q[i1] + h11 * h * v[i1]
-        v_l = (1 - s_) * v[i0] + s_ * v[i1]
+        t_l = hermite_crossing(t[i0], t[i1], q[i0, 0], q[i1, 0], v[i0, 0], v[i1, 0])
+        q_l, v_l = hermite_position_velocity(t[i0], t[i1], q[i0], q[i1], v[i0], v[i1], t_l)
         dF_l = cable_force_change(array, q_l, v_l)
         result.update(
             t_latch_s=float(t_l),

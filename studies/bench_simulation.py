@@ -92,7 +92,7 @@ import numpy as np
 import ccl_opt
 from ccl_opt.array import Array
 from ccl_opt.compile import FastCall, compiled, is_compiled
-from ccl_opt.integrator import chunked_stepper, hermite_crossing
+from ccl_opt.integrator import chunked_stepper, hermite_crossing, hermite_extrema, hermite_position_velocity
 from ccl_opt.model import build_model
 from ccl_opt.simulation import simulate
 
@@ -155,12 +155,7 @@ class CablePost:
             return t, S
         tl = hermite_crossing(ta, tb, xa[0], xb[0], xa[n], xb[n])
         if step_to is None:
-            h = tb - ta
-            s = (tl - ta) / h
-            h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-            xl = np.empty_like(xa)
-            xl[:n] = h00 * xa[:n] + h10 * h * xa[n:] + h01 * xb[:n] + h11 * h * xb[n:]
-            xl[n:] = (1 - s) * xa[n:] + s * xb[n:]
+            xl = np.concatenate(hermite_position_velocity(ta, tb, xa[:n], xb[:n], xa[n:], xb[n:], tl))
         else:
             xl = step_to(xa, tl - ta)
             if xl[n] != 0.0:
@@ -186,22 +181,8 @@ class CablePost:
                 ya, yb = F[a, i], F[a + 1, i]
                 ma, mb = self.dF_rate(rows)[:, i]
                 h = t[a + 1] - t[a]
-                # p(s) = cubic Hermite on [0, 1]; p'(s) = qa s^2 + qb s + qc
-                qa = 6 * ya + 3 * h * ma - 6 * yb + 3 * h * mb
-                qb = -6 * ya - 4 * h * ma + 6 * yb - 2 * h * mb
-                qc = h * ma
-                if abs(qa) > 1e-300:
-                    disc = qb * qb - 4 * qa * qc
-                    roots = [] if disc < 0 else [(-qb + sg * math.sqrt(disc)) / (2 * qa) for sg in (1.0, -1.0)]
-                elif abs(qb) > 1e-300:
-                    roots = [-qc / qb]
-                else:
-                    roots = []
-                for s in roots:
-                    if 0.0 < s < 1.0:
-                        p = ((2 * s**3 - 3 * s**2 + 1) * ya + (s**3 - 2 * s**2 + s) * h * ma
-                             + (-2 * s**3 + 3 * s**2) * yb + (s**3 - s**2) * h * mb)
-                        ref[i] = max(ref[i], abs(p))
+                for _, p in hermite_extrema(h, ya, yb, ma, mb):
+                    ref[i] = max(ref[i], abs(p))
         return ref, node
 
 
