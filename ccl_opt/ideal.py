@@ -282,3 +282,17 @@ def eq50_stiffness(tau_max_Nm: float, radius_a_m: float, radius_b_m: float, asyn
         if v <= 0:
             raise ValueError(f"eq50_stiffness: field '{name}' = {v!r} must be > 0")
     return abs(tau_max_Nm) / (2.0 * radius_a_m * radius_b_m * async_deg * DEG)
+
+
+def ideal_deploy_time(array: Array, points: int = 4001) -> float:
+    """Deployment time of the ideal (rigid-CCL) motion, t = int dtheta_1 / |dtheta_1/dt|
+    from theta_1(0) to 0 (Eq. 40). The release singularity (dtheta_1 = 0) is removed by
+    theta_1 = theta_1(0) - sign * u^2, so t = int 2u du / |dtheta_1|: a smooth integrand,
+    integrated by Gauss-Legendre on ``points`` nodes."""
+    a0 = array.stowed_angles_rad[0]
+    umax = math.sqrt(abs(a0))
+    x, w = np.polynomial.legendre.leggauss(points)
+    u = 0.5 * umax * (x + 1)
+    th = a0 - math.copysign(1.0, a0) * u**2
+    v = np.abs(ideal_curve_arrays(array, th)["dtheta1"][0])
+    return float(np.sum(0.5 * umax * w * 2 * u / v))

@@ -378,20 +378,31 @@ def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c):
     fine = attempt(h)
     coarse = attempt(2 * h) if fine is not None else None
     probes = [(h, fine[0].steps if fine else None), (2 * h, coarse[0].steps if coarse else None)]
+    h_coarse = 2 * h
     for _ in range(MAX_HALVINGS):
+        r = h_coarse / h
+        est_fine = math.inf
         if fine is not None and coarse is not None and fine[0].latched == coarse[0].latched:
             d = _rel_diff(coarse[2], fine[2])
-            est_fine = d / (2**order - 1)
-            est_coarse = d * 2**order / (2**order - 1)
+            est_fine = d / (r**order - 1)
+            est_coarse = d * r**order / (r**order - 1)
             if est_coarse <= rtol and coarse[3] <= e_tol:
                 return coarse, est_coarse, probes
             if est_fine <= rtol and fine[3] <= e_tol:
                 return fine, est_fine, probes
-        h /= 2
-        coarse = fine
+        # next fine step: from the estimate (and the measured energy error), between h/4 and h/1.33
+        f = 0.5
+        if fine is not None and math.isfinite(est_fine):
+            f = 0.9 * (rtol / max(est_fine, 1e-300)) ** (1.0 / order)
+            if fine[3] > e_tol:
+                f = min(f, 0.9 * (e_tol / fine[3]) ** (1.0 / scheme_order(scheme)))
+        f = min(max(f, 0.25), 0.75)
+        if fine is not None:
+            coarse, h_coarse = fine, h
+        h = h * f
         fine = attempt(h)
         probes.append((h, fine[0].steps if fine else None))
-    raise RuntimeError(f"simulate: no step met rtol = {rtol:g} after {MAX_HALVINGS} halvings (last h = {h:g} s)")
+    raise RuntimeError(f"simulate: no step met rtol = {rtol:g} after {MAX_HALVINGS} refinements (last h = {h:g} s)")
 
 
 def simulate(
@@ -418,15 +429,17 @@ def simulate(
     **Accuracy-driven step** (no ``dt_s``): a step-halving probe with a Richardson error
     estimate. Trial step h0 = ``AUTO_STEP_RAD[scheme]`` / w_max (w_max the fastest
     linearized mode along the ideal path) scaled by (rtol/1e-4)^(1/order). The array is
-    run at h and at 2h; the quantities of interest Q = (t_deploy, every max |dF_i|, every
-    max |async_i|) of the two runs give d = max_i |Q_i(2h) - Q_i(h)| / |Q_i(h)| and the
-    error estimates err(h) = d / (2^q - 1), err(2h) = d 2^q / (2^q - 1) with q = 4 (the
-    cubic Hermite peak refinement's order; rk6 is order 6, so the estimate is
-    conservative in the asymptotic range). The larger step whose estimate is <= rtol and
-    whose measured energy error (``energy_rel_error``, no reference needed) is <= 1e-2
-    rtol is accepted; otherwise h is halved (the old fine run becomes the coarse one)
-    and the test repeated. Cost: typically 1.5 runs (one at h, one at 2h); each halving
-    adds one run at the new h. The chosen run is returned, with ``dt_s``, ``scheme``,
+    run at h and at H = 2h; the quantities of interest Q = (t_deploy, every max |dF_i|,
+    every max |async_i|) of the two runs give d = max_i |Q_i(H) - Q_i(h)| / |Q_i(h)| and
+    the Richardson error estimates err(h) = d / (r^q - 1), err(H) = d r^q / (r^q - 1),
+    r = H/h, with q = 4 (the cubic Hermite peak refinement's order; rk6 is order 6, so
+    the estimate is conservative in the asymptotic range). The larger step whose
+    estimate is <= rtol and whose measured energy error (``energy_rel_error``, no
+    reference needed) is <= 1e-2 rtol is accepted. Otherwise the old fine run becomes
+    the coarse one and a new fine step h' = f h is run, f = 0.9 (rtol/err(h))^(1/q)
+    (or what the energy error asks, with order 6), clipped to [1/4, 3/4], and the test
+    repeated on (h', h). Cost: typically 1.5 runs (one at h, one at 2h); each
+    refinement adds one run at the new step. The chosen run is returned, with ``dt_s``, ``scheme``,
     ``est_rel_error`` and the probe steps in the summary.
 
     Stiff cables: the explicit rk6 step shrinks like 1/sqrt(k) because the cable modes

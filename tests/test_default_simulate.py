@@ -1,0 +1,104 @@
+"""The accuracy-driven default of ``simulate`` (issue 11): with no ``dt_s`` the chosen
+scheme and step must give t_deploy and every max |dF| and max |async| within rtol of a
+much finer reference run (rk6 at 1/8 of the chosen step: its error is ~4096 times smaller
+than the chosen run's for any order >= 4)."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+import ccl_opt
+from ccl_opt.array import RHDA, Array, Hinge
+from ccl_opt.simulation import simulate
+from ccl_opt.sizing import paper_design
+
+from test_simulation import unequal_array
+from test_mujoco_peer import unequal_array as unequal_damped_array
+
+
+def _keys(n):
+    return (["t_deploy_s"] + [f"max_abs_dF_ccl{i + 1}_N" for i in range(n - 1)]
+            + [f"max_abs_async_ccl{i + 1}_deg" for i in range(n - 1)])
+
+
+def achieved_error(arr: Array, d) -> float:
+    r = d.row()
+    ref = simulate(arr, dt_s=d.dt_s / 8, scheme="rk6").row()
+    return max(abs(r[k] - ref[k]) / abs(ref[k]) for k in _keys(arr.n))
+
+
+def paper_slack_design(n: int) -> Array:
+    """paper_sizing's paper design (Eq. 50 on CCL-1, T0_i = ideal max |dF_i|): goes slack."""
+    base = ccl_opt.paper_array(n)
+    pdz = paper_design(base, 2.5)
+    return base.with_ccls(stiffness_N_per_m=list(pdz.k_N_per_m), pretension_N=list(pdz.T0_N))
+
+
+def damped_unequal() -> Array:
+    """Hinge, cable and RHDA damping plus an RHDA torque (test_mujoco_peer's array)."""
+    return unequal_damped_array(damped=True, rhda=True)
+
+
+CASES = {
+    "paper-n3": lambda: ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e5),
+    "paper-n6": lambda: ccl_opt.paper_array(6, cable_stiffness_N_per_m=1e5),
+    "unequal-n4": unequal_array,
+    "paper-n3-k1e7": lambda: ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e7),
+    "damped-unequal-n4": damped_unequal,
+    "paper-design-n6-slack": lambda: paper_slack_design(6),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_default_achieves_rtol(name):
+    arr = CASES[name]()
+    d = simulate(arr)
+    r = d.row()
+    assert d.latched and d.step_rule == "auto" and r["step_rule"] == "auto"
+    assert r["scheme"] == d.scheme == "rk6" and r["dt_s"] == d.dt_s and r["rtol"] == 1e-4
+    assert 0 <= r["est_rel_error"] <= 1e-4 and r["n_probe_steps"] > r["n_steps"]
+    err = achieved_error(arr, d)
+    assert err <= 1e-4, (name, err, r["est_rel_error"], d.dt_s)
+    if name == "paper-design-n6-slack":
+        assert r["slack"]  # the linear law is kept and the slack flagged
+    if name == "damped-unequal-n4":
+        assert not arr.conservative
+    assert r["energy_rel_error"] <= 1e-6
+
+
+@pytest.mark.parametrize("rtol", [1e-3, 1e-6])
+def test_rtol_is_honoured_and_moves_the_step(rtol):
+    arr = CASES["paper-n3"]()
+    d = simulate(arr, rtol=rtol)
+    d4 = simulate(arr)
+    assert achieved_error(arr, d) <= rtol
+    assert d.row()["est_rel_error"] <= rtol
+    if rtol < 1e-4:
+        assert d.dt_s < d4.dt_s
+
+
+def test_explicit_step_and_scheme_are_expert_overrides():
+    arr = CASES["paper-n3"]()
+    d = simulate(arr, dt_s=0.004)
+    assert d.scheme == "rk4" and d.dt_s == 0.004 and d.step_rule == "fixed"
+    assert math.isnan(d.row()["est_rel_error"]) and d.row()["n_steps"] == d.row()["n_probe_steps"]
+    g = simulate(arr, scheme="rk4")  # a scheme without a step: the accuracy-driven step for it
+    assert g.scheme == "rk4" and g.step_rule == "auto"
+    assert achieved_error(arr, g) <= 1e-4
+
+
+def test_bad_rtol_rejected():
+    with pytest.raises(ValueError, match="rtol"):
+        simulate(CASES["paper-n3"](), rtol=0.0)
+
+
+def test_stiff_n6_k1e9_under_one_second():
+    arr = ccl_opt.paper_array(6, cable_stiffness_N_per_m=1e9)
+    simulate(ccl_opt.paper_array(6, cable_stiffness_N_per_m=1e5))  # warm (compiled chunks loaded)
+    t0 = time.perf_counter()
+    d = simulate(arr)
+    wall = time.perf_counter() - t0
+    assert d.latched and d.row()["est_rel_error"] <= 1e-4
+    assert wall < 1.0, wall
