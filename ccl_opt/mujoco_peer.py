@@ -41,7 +41,7 @@ import math
 import numpy as np
 
 from .array import Array
-from .integrator import hermite_crossing, hermite_position_velocity
+from .integrator import hermite_crossing, hermite_peak, hermite_position_velocity
 
 _INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
 
@@ -205,6 +205,20 @@ def rollout(array: Array, dt: float, n_steps: int, x0=None, integrator: str = "R
     return states[:, 0].copy(), states[:, 1 : 1 + n].copy(), states[:, 1 + n : 1 + 2 * n].copy()
 
 
+def _peak_dF(array: Array, t, q, v, dF) -> np.ndarray:
+    """max |dF_i| over the nodes; for undamped cables refined between the nodes by the
+    cubic Hermite of dF_i with its exact rate -k_i dL_i (the same refinement as
+    ``ccl_opt.simulate``). With cable damping the rate would need qacc: node maximum."""
+    node = np.max(np.abs(dF), axis=0)
+    if any(c.damping_Ns_per_m for c in array.ccls):
+        return node
+    ra = np.array([c.radius_a_m for c in array.ccls])
+    rb = np.array([c.radius_b_m for c in array.ccls])
+    k = np.array([c.stiffness_N_per_m for c in array.ccls])
+    rate = -k * (ra * v[:, :-1] + rb * v[:, 1:])
+    return np.array([hermite_peak(t, dF[:, i], rate[:, i])[0] for i in range(dF.shape[1])])
+
+
 def simulate_to_latch(
     array: Array,
     dt: float,
@@ -223,7 +237,8 @@ def simulate_to_latch(
         ``latched`` (bool), ``t_latch_s`` (float, nan if not latched within t_max_s),
         ``theta_latch_rad``, ``dtheta_latch_rad_s`` (state at latch: Hermite for
         theta, linear for dtheta), ``max_abs_dF_N`` ((n-1,) max |dF_i| over the states up
-        to latch, including the interpolated latch state), ``n_steps`` (steps taken),
+        to latch, including the interpolated latch state; refined between the nodes by
+        the cubic Hermite of dF_i for undamped cables, see :func:`_peak_dF`), ``n_steps`` (steps taken),
         ``t``, ``qpos``, ``qvel``, ``dF`` (history from t=0 to the first state past the
         latch; ``dF`` from :func:`cable_force_change`), ``wall_time_s``.
     """
@@ -275,7 +290,8 @@ def simulate_to_latch(
             t_latch_s=float(t_l),
             theta_latch_rad=q_l,
             dtheta_latch_rad_s=v_l,
-            max_abs_dF_N=np.maximum(np.max(np.abs(dF[:i1]), axis=0), np.abs(dF_l)),
+            max_abs_dF_N=_peak_dF(array, np.r_[t[:i1], t_l], np.vstack([q[:i1], q_l]), np.vstack([v[:i1], v_l]),
+                                  np.vstack([dF[:i1], dF_l])),
         )
     result.update(t=t.copy(), qpos=q.copy(), qvel=v.copy(), dF=dF, wall_time_s=_time.perf_counter() - wall0)
     return result

@@ -3,8 +3,18 @@ Eqs. 26-29), from release to latch.
 
 The array is released at rest from its stowed angles. The run ends at the latch, when
 theta_1 reaches 0; the crossing is located inside the last step by a cubic Hermite
-interpolant of theta_1 (values and rates at both ends of the step), and the state there
-by Hermite interpolation with the model's rates.
+interpolant of theta_1 (:func:`ccl_opt.integrator.hermite_crossing`) and the latch state
+by one step of the run's own integrator onto that time (one Newton correction).
+
+By default (no ``dt_s``) the scheme (rk6) and the step are chosen for accuracy: t_deploy
+and every max |dF| and max |async| within ``rtol`` (default 1e-4) by a step-halving
+probe with a Richardson estimate (see :func:`simulate`). An explicit ``dt_s`` (and
+``scheme``) is an expert override, run as given.
+
+``simulate`` is split along its jobs: :func:`_integrate` (compiled chunks to the latch),
+:func:`_latch`, :func:`_eval_outputs` (node outputs and their rates), :func:`_peaks`
+(cubic Hermite peak refinement), :func:`_history`, :func:`_slack_intervals`,
+:func:`_summary` and :func:`_auto` (the accuracy-driven step).
 
 The linear cable law (Eq. 29) holds only while both strands stay taut, |dF_i| <= T0_i.
 The simulation keeps the linear law and *flags* every interval where a strand would go
@@ -28,8 +38,9 @@ from .integrator import (_check_scheme, chunked_stepper, hermite_crossing, hermi
                          hermite_value, scheme_order)
 from .model import build_model
 
-#: Default step as a fraction of the period of the fastest linearized mode (see
-#: :func:`default_step`): 1/60 of the period keeps RK4's energy error below 1e-6.
+#: The former default step (kept as :func:`default_step` for callers that want it): a
+#: fraction of the period of the fastest linearized mode; 1/60 of the period keeps RK4's
+#: energy error below 1e-6. ``simulate`` no longer uses it.
 STEPS_PER_FASTEST_PERIOD = 60.0
 DT_MAX_S = 2e-3
 
