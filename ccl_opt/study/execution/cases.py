@@ -103,13 +103,14 @@ def deployment_row(array: Array, dep, max_async_rad: float, allowable_load_N: fl
 
 
 def simulate_case(arg: dict) -> dict:
-    """One flexible deployment. ``arg``: array (Array or spec), dt_s, scheme, t_max_s,
+    """One flexible deployment. ``arg``: array (Array or spec), dt_s, scheme, rtol, t_max_s,
     max_async_rad, allowable_load_N, history_rows (None: all; 0: no history)."""
     from ccl_opt.simulation import simulate
 
     t0 = time.perf_counter()
     array, notes = as_array(arg["array"])
-    dep = simulate(array, dt_s=arg.get("dt_s"), scheme=arg.get("scheme", "rk4"), t_max_s=arg.get("t_max_s", 600.0))
+    dep = simulate(array, dt_s=arg.get("dt_s"), scheme=arg.get("scheme"), t_max_s=arg.get("t_max_s", 600.0),
+                   **({"rtol": arg["rtol"]} if arg.get("rtol") is not None else {}))
     row = deployment_row(array, dep, arg["max_async_rad"], arg.get("allowable_load_N"))
     frames = {}
     hist = decimate(dep.history, arg.get("history_rows", 0))

@@ -55,9 +55,13 @@ class _Sim(_Strict):
     """Settings of the flexible simulation (ccl_opt.simulate)."""
 
     dt: Optional[Annotated[Time, Field(ge=1e-5, le=0.01)]] = Field(
-        None, description="Fixed step (e.g. '1 ms'), 10 us..10 ms. Default (null): 1/60 of the period of the fastest "
-        "linearized mode, at most 2 ms.")
-    scheme: Literal["rk4", "rk6", "gl4"] = Field("rk4", description="Integration scheme.")
+        None, description="Fixed step (e.g. '1 ms'), 10 us..10 ms: an expert override, run as given with no error "
+        "control. Default (null): the accuracy-driven step of ccl_opt.simulate (see 'rtol').")
+    scheme: Optional[Literal["rk4", "rk6", "gl4"]] = Field(None, description=(
+        "Integration scheme. Default (null): rk6 for the accuracy-driven step, rk4 with an explicit 'dt'."))
+    rtol: Annotated[Real, Field(ge=1e-8, le=1e-2)] = Field(1e-4, description=(
+        "Relative accuracy of the accuracy-driven step (plain number, 1e-8..1e-2): t_deploy and every max |dF| and "
+        "max |async| within rtol of the converged values, by a step-halving probe. Ignored with 'dt'."))
     t_max: Annotated[Time, Field(le=3600.0)] = Field(600.0, validate_default=False, description=(
         "Give up after this time of deployment without latching (e.g. '600 s'), at most 1 h. Default 600 s."))
 
