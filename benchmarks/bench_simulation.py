@@ -677,17 +677,8 @@ FULL = Config(False, 1e-4, 5e-5, 1e-3, 40, 15, (64, 128, 256, 512, 1024, 2048), 
 QUICK = Config(True, 2e-3, 1e-3, 8e-3, 3, 1, (), False, False, (2, 2), (1, 4), 1, False)
 
 
-def run(cfg: Config, log=print) -> dict:
-    arr = case_array()
-    t_start = time.perf_counter()
-    out: dict = {"benchmark": "deployment_to_latch", "mode": "quick" if cfg.quick else "full",
-                 "case": {"array": f"paper_array({N_BODIES}, cable_stiffness_N_per_m={CASE_K_N_PER_M:g})",
-                          "criterion": f"every CCL's max |dF| and the deployment time within {REL_TOL:.1%} "
-                                       "of the reference",
-                          "ladder_ratio": LADDER_RATIO, "ladder_dt0_s": cfg.dt0, "t_max_s": T_MAX_S},
-                 "environment": environment('mujoco')}
-
-    # 1. reference
+def _reference(arr, cfg: Config, out: dict, log):
+    """1. The converged reference: rk6 at a tiny step, confirmed by rk4 at another."""
     log("reference ...")
     r6 = OwnLean(arr, "rk6", 2048)
     r6.set_dt(cfg.ref_rk6_dt)
@@ -706,7 +697,11 @@ def run(cfg: Config, log=print) -> dict:
         + ", ".join(f"{x:.6f}" for x in ref.max_dF_N) + " N")
     log(f"  rk4 dt {cfg.ref_rk4_dt:g}: largest relative difference {conf['max_rel']:.2e}")
 
-    # 2. contenders and their steps
+    return ref
+
+
+def _ladders(arr, ref, cfg: Config, out: dict, log):
+    """2. Every contender's largest step meeting the criterion (its step ladder)."""
     contenders = [OwnLean(arr, "rk4"), OwnLean(arr, "rk6")]
     if cfg.gl4:
         t0 = time.perf_counter()
@@ -737,7 +732,12 @@ def run(cfg: Config, log=print) -> dict:
             c.set_dt(L["dt_chosen_s"])
             timed.append(c)
 
-    # chunk size per lean contender (the same sizes offered to own and MuJoCo)
+    return contenders, ladders, timed
+
+
+def _chunk_sweep(arr, timed: list, ladders: dict, cfg: Config, out: dict, log) -> dict:
+    """The chunk size per lean contender (the same sizes offered to own and MuJoCo), and
+    the library-overhead probe."""
     sweep = {}
     if cfg.chunk_sweep:
         log("chunk-size sweep ...")
@@ -772,7 +772,11 @@ def run(cfg: Config, log=print) -> dict:
         probe.set_dt(ladders["own_rk6"]["dt_chosen_s"])
         timed.append(probe)
 
-    # 3. timing
+    return sweep
+
+
+def _timing(timed: list, ref, cfg: Config, out: dict, log):
+    """3. Round-robin timing of the contenders at their chosen steps, and the ratios."""
     log("timing ...")
     times = time_round_robin(timed, cfg.repeats, warmup=1)
     rows = []
@@ -823,7 +827,11 @@ def run(cfg: Config, log=print) -> dict:
                                       if sim_best and sp_name else None),
     }
 
-    # compile / setup costs
+    return best
+
+
+def _compile_costs(timed: list, cfg: Config, out: dict, log) -> None:
+    """In-process setup and cold (fresh process, empty cache) compile times."""
     comp = {"in_process_setup_s": {c.name: getattr(c, "setup_s", None) for c in timed}}
     if cfg.cold_compile:
         log("cold compiles (fresh process, empty cache) ...")
@@ -837,7 +845,10 @@ def run(cfg: Config, log=print) -> dict:
                     "MuJoCo: MJCF -> MjModel build; scipy: compiling the rhs")
     out["compile"] = comp
 
-    # 4. batch throughput
+
+
+def _batch(best, ladders: dict, sweep: dict, cfg: Config, out: dict, log) -> None:
+    """4. Batch throughput of many designs through CasADi's map."""
     log("batch throughput ...")
     scheme = best["contender"].split("_", 1)[1] if best else "rk6"
     dt_case = ladders[f"own_{scheme}"]["dt_chosen_s"]
@@ -887,6 +898,23 @@ def run(cfg: Config, log=print) -> dict:
     b["note"] = (f"os.cpu_count() = {os.cpu_count()}: 'thread2' asks CasADi's map for 2 threads; cpu/wall (process "
                  "CPU time over wall time) near 1 means it ran on one core")
     out["batch"] = b
+
+
+def run(cfg: Config, log=print) -> dict:
+    arr = case_array()
+    t_start = time.perf_counter()
+    out: dict = {"benchmark": "deployment_to_latch", "mode": "quick" if cfg.quick else "full",
+                 "case": {"array": f"paper_array({N_BODIES}, cable_stiffness_N_per_m={CASE_K_N_PER_M:g})",
+                          "criterion": f"every CCL's max |dF| and the deployment time within {REL_TOL:.1%} "
+                                       "of the reference",
+                          "ladder_ratio": LADDER_RATIO, "ladder_dt0_s": cfg.dt0, "t_max_s": T_MAX_S},
+                 "environment": environment('mujoco')}
+    ref = _reference(arr, cfg, out, log)
+    contenders, ladders, timed = _ladders(arr, ref, cfg, out, log)
+    sweep = _chunk_sweep(arr, timed, ladders, cfg, out, log)
+    best = _timing(timed, ref, cfg, out, log)
+    _compile_costs(timed, cfg, out, log)
+    _batch(best, ladders, sweep, cfg, out, log)
     out["total_wall_s"] = time.perf_counter() - t_start
     out["environment"]["loadavg_end"] = loadavg()
     return out

@@ -225,7 +225,7 @@ def perturb(nominal: Array, f: dict) -> Array:
 
 def mc_plan(case) -> dict:
     """Nominal array, factors and the tasks (nominal first, then the samples)."""
-    nominal, notes = case.array.build()
+    nominal, notes = case.nominal()
     factors = mc_factors(case, nominal.n)
     tasks = [Task(C.simulate_case, _sim_arg(case, nominal, 0))]
     for f in factors.to_dict("records"):
@@ -364,6 +364,8 @@ def run_montecarlo(study, rf: ResultsFolder) -> list[str]:
     make_plots(rf.tmp, study)
     rf.meta["summary"] = flat
     rf.meta["execution"] = info
+    if study.design is not None:  # where the nominal design came from (issue 9: chaining)
+        rf.meta["design"] = plan["notes"]
     rf.meta["timing"] = {"samples_s": wall, "cases_per_s": len(plan["tasks"]) / wall if wall > 0 else None}
     rf.meta["sampling"] = {"seed": study.seed, "distribution": study.distribution, "truncate_sigma": study.truncate_sigma,
                            "factor_order": list(plan["factors"].columns),

@@ -461,3 +461,49 @@ def array_dict(array: _arr.Array) -> dict:
                   "pretension_N": c.pretension_N, "damping_Ns_per_m": c.damping_Ns_per_m} for c in array.ccls],
         "rhda": {"torque_Nm": array.rhda.torque_Nm, "damping_Nms_per_rad": array.rhda.damping_Nms_per_rad},
     }
+
+
+def array_from_dict(d: dict) -> _arr.Array:
+    """The inverse of :func:`array_dict`: an Array from its SI, unit-suffixed dict (as in a
+    results folder's ``array.resolved.yaml``). Raises ValueError naming a missing key."""
+    try:
+        bodies = tuple(_arr.Body(b["mass_kg"], b["inertia_kgm2"], b["length_m"], b["com_m"]) for b in d["bodies"])
+        hinges = tuple(_arr.Hinge(h["stiffness_Nm_per_rad"], h["residual_torque_Nm"], h["stowed_angle_deg"] * _arr.DEG,
+                                  h.get("damping_Nms_per_rad", 0.0)) for h in d["hinges"])
+        ccls = tuple(_arr.CCL(c["radius_a_m"], c["radius_b_m"], c["stiffness_N_per_m"], c["pretension_N"],
+                              c.get("damping_Ns_per_m", 0.0)) for c in d["ccls"])
+        r = d.get("rhda") or {}
+        rhda = _arr.RHDA(r.get("torque_Nm", 0.0), r.get("damping_Nms_per_rad", 0.0))
+    except KeyError as exc:
+        raise ValueError(f"array: key {exc.args[0]!r} missing (expected the form written by array_dict)") from None
+    return _arr.Array(bodies, hinges, ccls, rhda)
+
+
+def read_design(folder: str) -> tuple[_arr.Array, dict]:
+    """The sized array of a ``size`` study's results folder (its ``array.resolved.yaml``)
+    and notes on where it came from (the folder, the study, its success and revision).
+    Raises ValueError naming the folder and what is wrong with it."""
+    import json
+    from pathlib import Path
+
+    import yaml
+
+    f = Path(folder)
+    meta_f, arr_f = f / "meta.json", f / "array.resolved.yaml"
+    if not f.is_dir():
+        raise ValueError(f"{folder!r}: no such results folder; expected the folder of a finished 'size' study")
+    try:
+        meta = json.loads(meta_f.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        raise ValueError(f"{folder!r}: no readable meta.json; expected the folder of a finished 'size' study") from None
+    kind = (meta.get("study") or {}).get("kind")
+    if kind != "size":
+        raise ValueError(f"{folder!r} holds the results of a {kind!r} study; expected a 'size' study's folder")
+    try:
+        d = yaml.safe_load(arr_f.read_text(encoding="utf-8"))["array"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ValueError(f"{folder!r}: no readable array.resolved.yaml with an 'array' block") from None
+    crit = meta.get("criteria", {})
+    notes = {"design_from": str(folder), "design_study": (meta.get("study") or {}).get("name"),
+             "design_passed": crit.get("passed"), "design_git_revision": meta.get("git_revision")}
+    return array_from_dict(d), notes

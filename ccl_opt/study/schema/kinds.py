@@ -20,7 +20,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import Discriminator, Field, PrivateAttr, StrictBool, StrictInt, StrictStr, Tag, model_validator
 
-from ccl_opt.study.schema.arrayspec import ArraySpec
+from ccl_opt.study.schema.arrayspec import ArraySpec, read_design
 from ccl_opt.study.schema.base import Real, StudyBase, _Strict
 from ccl_opt.study.schema.units import fraction, quantity
 
@@ -203,7 +203,11 @@ class MonteCarloCase(_Sim, _Limits):
     slack, the async limit is broken, the load limit is broken, or the array does not latch."""
 
     kind: Literal["montecarlo"]
-    array: ArraySpec = Field(description="The nominal array (see 'array').")
+    array: Optional[ArraySpec] = Field(None, description="The nominal array (see 'array'). Give this or 'design'.")
+    design: Optional[StrictStr] = Field(None, description=(
+        "Instead of 'array': the results folder of a 'size' study (e.g. 'results/size_unequal_panels'), whose "
+        "sized array (array.resolved.yaml) is the nominal design, so no one retypes it. A relative path is "
+        "taken from the working directory."))
     samples: Annotated[StrictInt, Field(ge=1, le=MAX_SAMPLES)] = Field(1000, description=f"Number of samples (1..{MAX_SAMPLES}).")
     seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(0, description="Seed of numpy's default_rng; sample i "
                                                                   "is the same for any 'samples' > i.")
@@ -215,6 +219,19 @@ class MonteCarloCase(_Sim, _Limits):
         None, description="The study fails (exit 1) when the estimated probability of any failure (slack, async, "
         "load, no latch) exceeds this (e.g. '1 %'). Default (null): reported only.")
     history_rows: HistoryRows = Field(2000, description="Rows of the nominal and worst-case history CSVs.")
+
+    @model_validator(mode="after")
+    def _array_or_design(self):
+        if (self.array is None) == (self.design is None):
+            raise ValueError("give exactly one of 'array' (the nominal array) and 'design' (a size study's results "
+                             f"folder); got {'both' if self.array is not None else 'neither'}")
+        if self.design is not None:
+            read_design(self.design)  # a bad folder is reported at validation, naming it
+        return self
+
+    def nominal(self):
+        """(Array, notes): the nominal design, built from 'array' or read from 'design'."""
+        return self.array.build() if self.array is not None else read_design(self.design)
 
     @model_validator(mode="after")
     def _positive_factors(self):
