@@ -17,6 +17,7 @@ from ccl_opt.study.execution import parallel  # noqa: E402
 from ccl_opt.cli import main  # noqa: E402
 from ccl_opt.study.schema.loader import validate_study  # noqa: E402
 from ccl_opt.study.execution.parallel import ExecutionError, Task, run_tasks  # noqa: E402
+from tests.test_montecarlo import BUILDS_PER_PROCESS  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +67,9 @@ def test_montecarlo_identical_on_dask_local_pool_and_inline(tmp_path, cluster):
     assert sum(p["cases"] for p in procs) == 31  # the nominal and 30 samples
     assert len(procs) == 2  # both worker processes took cases
     # the compiled Functions are built once per worker process, not once per case
-    assert all(p["builds"] <= 4 and p["cases"] > 4 for p in procs)
+    # (at least one process ran more cases than it built Functions, so a build per case would show)
+    assert all(p["builds"] <= BUILDS_PER_PROCESS for p in procs), procs
+    assert max(p["cases"] for p in procs) > BUILDS_PER_PROCESS, procs
     assert meta["command_line_execution"]["scheduler"] == cluster.scheduler_address
 
 

@@ -9,6 +9,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+#: Compiled Functions one worker process builds for the flexible simulation: the model,
+#: the one-step function, two chunked steppers (the 128-step chunks and the one-step
+#: stepper of the latch) and the output Functions. Built once per process, not per case.
+BUILDS_PER_PROCESS = 5
+
 from ccl_opt import study as studies
 from ccl_opt.array import paper_array
 from ccl_opt.study.schema.loader import validate_study
@@ -118,7 +123,7 @@ def test_run_files_and_identity_across_workers(tmp_path):
     assert meta["execution"]["backend"] == "process-pool" and meta["execution"]["workers"] == 2
     assert meta["sampling"]["seed"] == 7 and meta["summary"]["samples"] == 24
     # every worker process built the compiled Functions once (4 per-process caches for n = 3)
-    assert all(p["builds"] <= 4 for p in meta["execution"]["processes"])
+    assert all(p["builds"] <= BUILDS_PER_PROCESS for p in meta["execution"]["processes"])
     w = pd.read_csv(one.path / "worst.csv").iloc[0]
     assert w.max_abs_async_deg == pytest.approx(a.max_abs_async_deg.iloc[int(w["sample"]) - 1], rel=1e-12)
 

@@ -123,7 +123,8 @@ def test_eq50_k_is_that_of_the_exact_max_and_the_flexible_run_is_simulate(small_
     assert r.k_eq50_cubic_N_per_m == pytest.approx(eq50_stiffness(cu, ra, rb, 2.5), rel=1e-10)
     assert r.k_eq50_paper_tau_N_per_m == pytest.approx(eq50_stiffness(r.paper_table4_ideal_Nm, ra, rb, 2.5), rel=1e-10)
     # the flexible columns are simulate(paper_array(n).with_ccls(stiffness_N_per_m=k)); T0 only sets slack flags
-    s = simulate(arr.with_ccls(stiffness_N_per_m=r.k_eq50_N_per_m)).row()
+    scheme = yaml.safe_load((small_run.path / "study.resolved.yaml").read_text())["scheme"]
+    s = simulate(arr.with_ccls(stiffness_N_per_m=r.k_eq50_N_per_m), scheme=scheme).row()
     assert r.flex_max_abs_tau_ccl1_Nm == pytest.approx(s["max_abs_tau_ccl1_Nm"], rel=1e-9)
     assert r.flex_max_abs_async_ccl2_deg == pytest.approx(s["max_abs_async_ccl2_deg"], rel=1e-9)
     assert r.t_deploy_s == pytest.approx(s["t_deploy_s"], rel=1e-10)  # CSV: 12 digits

@@ -8,7 +8,8 @@ out: results/montecarlo_paper_n4
 max_async: 2.5 deg
 allowable_load: null
 dt: null
-scheme: rk4
+scheme: null
+rtol: 0.0001
 t_max: 600.0 s
 array:
   pulley_scale: 1.0

@@ -7,7 +7,8 @@ out: results/unequal_panels
 max_async: 2.5 deg
 allowable_load: null
 dt: null
-scheme: rk4
+scheme: null
+rtol: 0.0001
 t_max: 600.0 s
 array:
   pulley_scale: 1.0
