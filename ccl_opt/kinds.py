@@ -214,13 +214,16 @@ class MonteCarloCase(_Sim, _Limits):
 
     @model_validator(mode="after")
     def _positive_factors(self):
-        reach = self.truncate_sigma if self.distribution == "normal" else 1.0
-        for name in Tolerances.model_fields:
-            tol = getattr(self.tolerances, name)
-            if tol * reach >= 1.0:
-                raise ValueError(f"tolerances.{name} = {tol!r}: expected tolerance * {reach:g} < 1 ({self.distribution} "
-                                 f"factors reach 1 -+ {reach:g} x tolerance, and a factor must stay > 0)")
+        self.tolerance_model()  # the one tolerance model validates (same message as before)
         return self
+
+    def tolerance_model(self):
+        """The study's tolerances as the :class:`ccl_opt.tolerances.Tolerances` shared with robust sizing."""
+        from .tolerances import Tolerances as ToleranceModel
+
+        t = self.tolerances
+        return ToleranceModel(**{name: getattr(t, name) for name in Tolerances.model_fields},
+                              distribution=self.distribution, truncate_sigma=self.truncate_sigma)
 
 
 #: What a sweep may run at each point.

@@ -26,13 +26,13 @@ number of samples > i and any tolerances.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from . import cases as C
+from . import tolerances as _tol
 from .array import DEG, Array
 from .arrayspec import array_dict
 from .parallel import Task, TaskFailure, run_tasks
@@ -173,44 +173,15 @@ def run_size(study, rf: ResultsFolder) -> list[str]:
 
 
 # -- montecarlo ----------------------------------------------------------------------------
-def factor_names(n: int) -> list[str]:
-    """Monte Carlo factors in draw order."""
-    m = n - 1
-    return ([f"f_mass_body{i + 1}" for i in range(n)] + [f"f_inertia_body{i + 1}" for i in range(n)]
-            + [f"f_spring_hinge{i + 1}" for i in range(n)] + [f"f_k_ccl{i + 1}" for i in range(m)]
-            + [f"f_T0_ccl{i + 1}" for i in range(m)])
+# factor_names, mc_factors, perturb and clopper_pearson delegate to the one tolerance
+# model of ccl_opt.tolerances (shared with robust sizing)
+factor_names = _tol.factor_names
+perturb = _tol.perturb
 
 
 def mc_factors(case, n: int) -> pd.DataFrame:
-    """(samples x factors) multiplicative factors, see the module docstring."""
-    from scipy.special import ndtr, ndtri
-
-    names = factor_names(n)
-    m = n - 1
-    u = np.random.default_rng(case.seed).random((case.samples, len(names)))
-    if case.distribution == "normal":
-        c = case.truncate_sigma
-        lo, hi = ndtr(-c), ndtr(c)
-        z = ndtri(lo + u * (hi - lo))
-    else:
-        z = 2.0 * u - 1.0
-    t = case.tolerances
-    tol = np.array([t.mass] * n + [t.inertia] * n + [t.spring] * n + [t.cable_stiffness] * m + [t.pretension] * m)
-    return pd.DataFrame(1.0 + tol * z, columns=names)
-
-
-def perturb(nominal: Array, f: dict) -> Array:
-    """The nominal array with one sample's factors applied."""
-    n = nominal.n
-    bodies = tuple(replace(b, mass_kg=b.mass_kg * f[f"f_mass_body{i + 1}"], inertia_kgm2=b.inertia_kgm2 * f[f"f_inertia_body{i + 1}"])
-                   for i, b in enumerate(nominal.bodies))
-    hinges = tuple(replace(h, stiffness_Nm_per_rad=h.stiffness_Nm_per_rad * f[f"f_spring_hinge{i + 1}"],
-                           residual_torque_Nm=h.residual_torque_Nm * f[f"f_spring_hinge{i + 1}"])
-                   for i, h in enumerate(nominal.hinges))
-    ccls = tuple(replace(c, stiffness_N_per_m=c.stiffness_N_per_m * f[f"f_k_ccl{i + 1}"],
-                         pretension_N=c.pretension_N * f[f"f_T0_ccl{i + 1}"]) for i, c in enumerate(nominal.ccls))
-    assert len(bodies) == n
-    return Array(bodies, hinges, ccls, nominal.rhda)
+    """(samples x factors) multiplicative factors, see :mod:`ccl_opt.tolerances`."""
+    return _tol.sample_factors(case.tolerance_model(), n, case.samples, case.seed)
 
 
 def mc_plan(case) -> dict:
@@ -225,12 +196,7 @@ def mc_plan(case) -> dict:
 
 def clopper_pearson(k: int, n: int, level: float = CONFIDENCE) -> tuple[float, float]:
     """Exact two-sided confidence interval of a binomial proportion k/n."""
-    from scipy.stats import beta
-
-    a = 1.0 - level
-    lo = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
-    hi = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
-    return lo, hi
+    return _tol.clopper_pearson(k, n, level)
 
 
 def mc_samples_frame(factors: pd.DataFrame, results: list) -> pd.DataFrame:

@@ -1,0 +1,284 @@
+"""The one tolerance model of ccl_opt: manufacturing spreads of the hardware, their seeded
+samples, their application to an array, and Monte Carlo of a design under them.
+
+Used by the ``montecarlo`` study kind (:mod:`ccl_opt.runners` delegates to this module)
+and by robust sizing (:mod:`ccl_opt.robust`). Sizing layer: imports only core modules.
+
+Sampling (:func:`sample_factors`): every body's mass and inertia, every hinge spring (rate
+and residual torque together), every CCL's stiffness and pretension get their own factor
+1 + tol * z. z is standard normal truncated at +-truncate_sigma (inverse CDF of a uniform)
+or uniform in [-1, 1]. The uniforms come from ``numpy.random.default_rng(seed)`` as one
+(samples x factors) array, row by row, factors in the order of :func:`factor_names`
+(every factor is drawn even when its tolerance is 0), so sample i is the same for any
+number of samples > i and any tolerances.
+
+Pretension loss (:func:`perturb`): the installed pretension of sample j is
+T0_i * f_T0_i * (1 - pretension_loss), e.g. creep or relaxation after installation.
+
+Confidence bounds. :func:`clopper_pearson` is the exact two-sided interval (the study
+reports it at 95 %). Acceptance of a design against a failure probability p_max uses the
+exact *one-sided* upper bound at 95 % (:func:`cp_upper`, equal to the upper end of the
+two-sided 90 % interval): a design with k failures in n samples is shown to have
+P(failure) <= p_max at 95 % confidence if cp_upper(k, n) <= p_max. With zero failures
+that needs n >= ln(0.05) / ln(1 - p_max) samples (:func:`samples_needed`: 1109 at
+p_max = 0.27 %, the 3-sigma two-sided normal tail).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable, Iterable, Literal
+
+import numpy as np
+import pandas as pd
+
+from .array import Array
+
+#: field names of the tolerances, in draw order of their factors
+FIELDS = ("mass", "inertia", "spring", "cable_stiffness", "pretension")
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Relative tolerances, one independent factor per item (body, hinge, CCL). With
+    ``distribution="normal"`` a tolerance is one standard deviation (truncated at
+    ``truncate_sigma``); with ``"uniform"`` the half-width. 0 holds the item at nominal.
+    Validated on construction (ValueError naming the field, its value and the range)."""
+
+    mass: float = 0.0
+    inertia: float = 0.0
+    spring: float = 0.0
+    cable_stiffness: float = 0.0
+    pretension: float = 0.0
+    distribution: Literal["normal", "uniform"] = "normal"
+    truncate_sigma: float = 3.0
+
+    def __post_init__(self) -> None:
+        if self.distribution not in ("normal", "uniform"):
+            raise ValueError(f"tolerances.distribution = {self.distribution!r}: expected 'normal' or 'uniform'")
+        ts = self.truncate_sigma
+        if not (isinstance(ts, (int, float)) and math.isfinite(ts) and 0 < ts <= 10):
+            raise ValueError(f"tolerances.truncate_sigma = {ts!r}: expected 0 < value <= 10")
+        reach = self.reach
+        for name in FIELDS:
+            tol = getattr(self, name)
+            if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol >= 0):
+                raise ValueError(f"tolerances.{name} = {tol!r}: expected a finite fraction >= 0")
+            if tol * reach >= 1.0:
+                raise ValueError(f"tolerances.{name} = {tol!r}: expected tolerance * {reach:g} < 1 ({self.distribution} "
+                                 f"factors reach 1 -+ {reach:g} x tolerance, and a factor must stay > 0)")
+
+    @property
+    def reach(self) -> float:
+        """Largest |z| of a factor 1 + tol z."""
+        return float(self.truncate_sigma) if self.distribution == "normal" else 1.0
+
+    def vector(self, n: int) -> np.ndarray:
+        """Tolerance of every factor, in the order of :func:`factor_names`."""
+        m = n - 1
+        return np.array([self.mass] * n + [self.inertia] * n + [self.spring] * n
+                        + [self.cable_stiffness] * m + [self.pretension] * m, dtype=float)
+
+
+def factor_names(n: int) -> list[str]:
+    """Monte Carlo factors in draw order."""
+    m = n - 1
+    return ([f"f_mass_body{i + 1}" for i in range(n)] + [f"f_inertia_body{i + 1}" for i in range(n)]
+            + [f"f_spring_hinge{i + 1}" for i in range(n)] + [f"f_k_ccl{i + 1}" for i in range(m)]
+            + [f"f_T0_ccl{i + 1}" for i in range(m)])
+
+
+def sample_factors(tol: Tolerances, n: int, samples: int, seed: int) -> pd.DataFrame:
+    """(samples x factors) multiplicative factors, see the module docstring."""
+    from scipy.special import ndtr, ndtri
+
+    if not isinstance(tol, Tolerances):
+        raise ValueError(f"sample_factors: field 'tol' = {tol!r}; expected a Tolerances")
+    if not (isinstance(samples, (int, np.integer)) and samples >= 0):
+        raise ValueError(f"sample_factors: field 'samples' = {samples!r}; expected an integer >= 0")
+    names = factor_names(n)
+    u = np.random.default_rng(seed).random((samples, len(names)))
+    if tol.distribution == "normal":
+        c = tol.truncate_sigma
+        lo, hi = ndtr(-c), ndtr(c)
+        z = ndtri(lo + u * (hi - lo))
+    else:
+        z = 2.0 * u - 1.0
+    return pd.DataFrame(1.0 + tol.vector(n) * z, columns=names)
+
+
+def check_pretension_loss(loss: float, where: str = "size_ccl") -> float:
+    if not (isinstance(loss, (int, float)) and math.isfinite(loss) and 0 <= loss < 1):
+        raise ValueError(f"{where}: field 'pretension_loss' = {loss!r}; expected 0 <= value < 1")
+    return float(loss)
+
+
+def perturb(array: Array, f: dict, pretension_loss: float = 0.0) -> Array:
+    """``array`` with one sample's factors ``f`` (a row of :func:`sample_factors`)
+    applied; the installed pretension is T0 * f_T0 * (1 - pretension_loss)."""
+    check_pretension_loss(pretension_loss, "perturb")
+    n = array.n
+    keep = 1.0 - pretension_loss
+    bodies = tuple(replace(b, mass_kg=b.mass_kg * f[f"f_mass_body{i + 1}"], inertia_kgm2=b.inertia_kgm2 * f[f"f_inertia_body{i + 1}"])
+                   for i, b in enumerate(array.bodies))
+    hinges = tuple(replace(h, stiffness_Nm_per_rad=h.stiffness_Nm_per_rad * f[f"f_spring_hinge{i + 1}"],
+                           residual_torque_Nm=h.residual_torque_Nm * f[f"f_spring_hinge{i + 1}"])
+                   for i, h in enumerate(array.hinges))
+    if pretension_loss == 0.0:  # bit for bit the study's historical arithmetic
+        ccls = tuple(replace(c, stiffness_N_per_m=c.stiffness_N_per_m * f[f"f_k_ccl{i + 1}"],
+                             pretension_N=c.pretension_N * f[f"f_T0_ccl{i + 1}"]) for i, c in enumerate(array.ccls))
+    else:
+        ccls = tuple(replace(c, stiffness_N_per_m=c.stiffness_N_per_m * f[f"f_k_ccl{i + 1}"],
+                             pretension_N=c.pretension_N * f[f"f_T0_ccl{i + 1}"] * keep) for i, c in enumerate(array.ccls))
+    assert len(bodies) == n
+    return Array(bodies, hinges, ccls, array.rhda)
+
+
+def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Exact two-sided confidence interval of a binomial proportion k/n."""
+    from scipy.stats import beta
+
+    a = 1.0 - level
+    lo = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    return lo, hi
+
+
+def cp_upper(k: int, n: int, level: float = 0.95) -> float:
+    """Exact one-sided upper confidence bound of a binomial proportion k/n at ``level``."""
+    from scipy.stats import beta
+
+    if n <= 0:
+        return 1.0
+    return 1.0 if k >= n else float(beta.ppf(level, k + 1, n - k))
+
+
+def _check_probability(p: float, field_name: str, where: str) -> float:
+    if not (isinstance(p, (int, float)) and math.isfinite(p) and 0 < p < 1):
+        raise ValueError(f"{where}: field '{field_name}' = {p!r}; expected 0 < value < 1")
+    return float(p)
+
+
+def samples_needed(p_max: float, level: float = 0.95) -> int:
+    """Smallest sample count whose zero-failure one-sided upper Clopper-Pearson bound at
+    ``level`` is <= p_max: 1 - (1 - level)^(1/n) <= p_max."""
+    _check_probability(p_max, "max_failure_probability", "samples_needed")
+    _check_probability(level, "level", "samples_needed")
+    n = max(1, int(math.ceil(math.log(1.0 - level) / math.log1p(-p_max))))
+    while cp_upper(0, n, level) > p_max:  # guard the rounding of the closed form
+        n += 1
+    while n > 1 and cp_upper(0, n - 1, level) <= p_max:
+        n -= 1
+    return n
+
+
+# -- Monte Carlo of a design -----------------------------------------------------------
+def evaluate_sample(arg: tuple) -> dict:
+    """One sample: ``arg = (array, factors dict, pretension_loss, max_async_deg, dt_s)``.
+    Simulated by :func:`ccl_opt.simulation.simulate`; a failed simulation is a row with
+    ``error`` set (counted as a failure), never an exception."""
+    from .simulation import simulate
+
+    array, f, loss, max_async_deg, dt_s = arg
+    m = array.n - 1
+    row: dict = {}
+    try:
+        arr = perturb(array, f, loss)
+        dep = simulate(arr, dt_s=dt_s)
+        s = dep.row()
+        row["latched"] = bool(dep.latched)
+        row["t_deploy_s"] = float(s["t_deploy_s"])
+        for i, c in enumerate(arr.ccls):
+            j = i + 1
+            dF = float(s[f"max_abs_dF_ccl{j}_N"])
+            a = float(s[f"max_abs_async_ccl{j}_deg"])
+            row[f"max_abs_dF_ccl{j}_N"] = dF
+            row[f"T0_installed_ccl{j}_N"] = c.pretension_N
+            row[f"max_abs_async_ccl{j}_deg"] = a
+            row[f"slack_ccl{j}"] = bool(dF > c.pretension_N)
+            row[f"async_ccl{j}"] = bool(a > max_async_deg)
+        row["error"] = ""
+    except (FloatingPointError, ValueError) as exc:
+        row = {"latched": False, "t_deploy_s": float("nan"), "error": str(exc)}
+        for j in range(1, m + 1):
+            row.update({f"max_abs_dF_ccl{j}_N": float("nan"), f"T0_installed_ccl{j}_N": float("nan"),
+                        f"max_abs_async_ccl{j}_deg": float("nan"), f"slack_ccl{j}": False, f"async_ccl{j}": False})
+    row["slack"] = any(row[f"slack_ccl{j}"] for j in range(1, m + 1))
+    row["async"] = any(row[f"async_ccl{j}"] for j in range(1, m + 1))
+    row["any_failure"] = bool(row["slack"] or row["async"] or not row["latched"] or row["error"] != "")
+    return row
+
+
+@dataclass
+class MonteCarloResult:
+    """Per-sample rows and failure probabilities of one Monte Carlo of a design.
+
+    ``samples``: per sample its factors, ``max_abs_dF_ccl{i}_N``,
+    ``T0_installed_ccl{i}_N``, ``max_abs_async_ccl{i}_deg``, ``slack_ccl{i}``,
+    ``async_ccl{i}``, ``t_deploy_s``, ``latched``, ``error``, ``slack``, ``async``,
+    ``any_failure``, and ``score`` (the largest of max|dF_i|/T0_installed,i and
+    max|async_i|/limit: > 1 fails). ``probabilities``: per event (slack, async,
+    any_failure) its count, p, the two-sided 95 % CP interval and the one-sided 95 %
+    upper bound ``upper95``."""
+
+    samples: pd.DataFrame
+    probabilities: dict
+    seed: int
+    n_samples: int
+    wall_s: float
+    by_ccl: pd.DataFrame = field(default_factory=pd.DataFrame)
+
+    @property
+    def p_any_upper(self) -> float:
+        return self.probabilities["P_any"]["upper95"]
+
+
+def _probability(k: int, n: int) -> dict:
+    lo, hi = clopper_pearson(k, n) if n else (math.nan, math.nan)
+    return {"count": int(k), "samples": int(n), "p": k / n if n else math.nan, "ci95": (lo, hi),
+            "upper95": cp_upper(k, n)}
+
+
+def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_async_deg: float,
+                pretension_loss: float = 0.0, dt_s: float | None = None,
+                map: Callable[[Callable, Iterable], Iterable] | None = None,
+                workers: int = 1) -> MonteCarloResult:
+    """Monte Carlo of the design ``array`` (its k, T0 and pulleys fixed) under ``tol``:
+    ``samples`` draws of :func:`sample_factors` with ``seed``, each deployed by
+    :func:`ccl_opt.simulation.simulate` (its default step unless ``dt_s``).
+
+    ``map(fn, iterable)`` runs the samples (e.g. ``executor.map``); else ``workers`` > 1
+    starts a local process pool for this call; else the samples run inline."""
+    if not isinstance(tol, Tolerances):
+        raise ValueError(f"monte_carlo: field 'tol' = {tol!r}; expected a Tolerances")
+    check_pretension_loss(pretension_loss, "monte_carlo")
+    t0 = time.perf_counter()
+    factors = sample_factors(tol, array.n, samples, seed)
+    args = [(array, f, pretension_loss, max_async_deg, dt_s) for f in factors.to_dict("records")]
+    if map is not None:
+        rows = list(map(evaluate_sample, args))
+    elif workers > 1 and len(args) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        from .parallel import _mp_context
+
+        with ProcessPoolExecutor(workers, mp_context=_mp_context()) as ex:
+            rows = list(ex.map(evaluate_sample, args, chunksize=max(1, len(args) // (4 * workers))))
+    else:
+        rows = [evaluate_sample(a) for a in args]
+    res = pd.DataFrame(rows)
+    m = array.n - 1
+    ratio = np.max(np.stack([res[f"max_abs_dF_ccl{i + 1}_N"] / res[f"T0_installed_ccl{i + 1}_N"].where(
+        res[f"T0_installed_ccl{i + 1}_N"] > 0, 1e-300) for i in range(m)]), axis=0)
+    asy = np.max(np.stack([res[f"max_abs_async_ccl{i + 1}_deg"] for i in range(m)]), axis=0) / max_async_deg
+    score = np.maximum(ratio, asy)
+    res["score"] = np.where(np.isfinite(score) & (res["error"] == ""), score, np.inf)
+    df = pd.concat([pd.DataFrame({"sample": np.arange(1, samples + 1)}), factors, res], axis=1)
+    probs = {"P_slack": _probability(int(df["slack"].sum()), samples),
+             "P_async": _probability(int(df["async"].sum()), samples),
+             "P_any": _probability(int(df["any_failure"].sum()), samples)}
+    by = pd.DataFrame([{"ccl": i + 1, "slack": int(df[f"slack_ccl{i + 1}"].sum()),
+                        "async": int(df[f"async_ccl{i + 1}"].sum())} for i in range(m)])
+    return MonteCarloResult(df, probs, int(seed), int(samples), time.perf_counter() - t0, by)
