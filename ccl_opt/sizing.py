@@ -170,6 +170,15 @@ class SizingOptions:
     max_refinements: int = 3
     verify: bool = True
     ipopt: dict = field(default_factory=dict)
+    # -- issue 9 (global search), see ccl_opt.robust.multistart ------------------------
+    #: space-filling starts over the per-CCL log-stiffnesses (and free pulley scales); 0: off
+    multistart: int = 0
+    #: the best-scored starts solved by IPOPT (plus the start-scan point)
+    multistart_solves: int = 4
+    multistart_seed: int = 0
+    #: optional map(fn, iterable) to solve the starts in parallel (e.g. an executor's map)
+    multistart_map: object = None
+    # -- end issue 9 ------------------------------------------------------------------
 
     def check(self, array: Array) -> None:
         for name in ("stiffness", "pretension", "pulley"):
@@ -193,6 +202,10 @@ class SizingOptions:
             raise ValueError(f"size_ccl: field 'discretization_margin' = {self.discretization_margin!r}; expected 0 <= value < 0.5")
         if self.derive_k_from_EA and self.stiffness != "shared":
             raise ValueError("size_ccl: field 'derive_k_from_EA' = True needs stiffness = 'shared'")
+        for name in ("multistart", "multistart_solves"):  # issue 9
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= (0 if name == "multistart" else 1)):
+                raise ValueError(f"size_ccl: field '{name}' = {v!r}; expected an integer >= {0 if name == 'multistart' else 1}")
         if self.motorization is not None:
             if not isinstance(self.motorization, Motorization):
                 raise ValueError(f"size_ccl: field 'motorization' = {self.motorization!r}; expected a Motorization")
@@ -226,6 +239,10 @@ class Design:
     array: Array
     warm_start: pd.DataFrame
     multipliers: dict
+    #: issue 9: robust sizing's verification Monte Carlo and its bookkeeping (None: nominal sizing)
+    robustness: dict | None = None
+    #: issue 9: every distinct local optimum of the multi-start (None: no multi-start)
+    local_optima: pd.DataFrame | None = None
 
 
 def _deploy_time_guess(array: Array) -> float:
@@ -762,6 +779,14 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
     Never raises on a failed solve: the Design carries IPOPT's status, the last iterate
     (``Design.array``) and the most violated constraints (``Design.active``).
     """
+    # -- issue 9: robust sizing (tolerances given) is ccl_opt.robust's -------------------
+    from . import robust as _robust
+
+    robust_kw = {k: options.pop(k) for k in _robust.ROBUST_KEYS if k in options}
+    if robust_kw.get("tolerances") is not None:
+        return _robust.size_robust(array, max_async_deg, options, robust_kw)
+    local_optima = None
+    # -- end issue 9 ------------------------------------------------------------------
     opt = SizingOptions(max_async_deg=max_async_deg, **options)
     opt.check(array)
     t_start = time.perf_counter()
@@ -779,7 +804,10 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
             z = _warm_start(prob, ws, opt) if opt.warm_start == "paper" else _cold_start(prob)
         if opt.start_scan > 0:  # on every grid: the local optima move with the grid
             z, stats["start_objective"] = _scan_start(prob, z, opt.start_scan)
-        res, z, status, lay, lbg, ubg = _solve_with_refinement(prob, z, stats)
+        if opt.multistart > 0 and local_optima is None:  # issue 9: first grid only
+            (res, z, status, lay, lbg, ubg), local_optima = _robust.multistart(prob, z, stats, z_scan=z)
+        else:
+            res, z, status, lay, lbg, ubg = _solve_with_refinement(prob, z, stats)
         stats["N_history"].append(N)
         if status not in SUCCESS or opt.n_steps is not None:
             break
@@ -821,4 +849,5 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
             stats["verification_error"] = str(exc)
     success = solved and (ok or not opt.verify)
     mult = {"lam_g": np.array(res["lam_g"]).ravel(), "lam_x": np.array(res["lam_x"]).ravel(), "names_x": prob.names}
-    return Design(table, status, success, verification, history, active, stats, sized, ws, mult)
+    return Design(table, status, success, verification, history, active, stats, sized, ws, mult,
+                  local_optima=local_optima)

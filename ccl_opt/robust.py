@@ -1,0 +1,733 @@
+"""Robust CCL sizing by scenario refinement, and a multi-start global search of the
+nominal NLP.
+
+Robust sizing (``size_ccl(..., tolerances=Tolerances(...))``)
+-------------------------------------------------------------
+The nominal NLP (:mod:`ccl_opt.sizing`) puts every constraint exactly at its limit on the
+nominal hardware, so almost every manufactured unit fails: the paper's n = 4 array at the
+``montecarlo_paper_n4`` tolerances goes slack in ~94 % of samples. Robust sizing asks for
+the least total pretension whose probability of any failure (a slack strand,
+|dF_i| > installed T0_i, or |async_i| above the limit, or no latch) is <= p_max
+(default 0.27 %, the two-sided 3-sigma tail), at 95 % confidence.
+
+Why scenarios. The failure probability is not a smooth function of the design, and a
+chance-constrained NLP over the flexible deployment (Eq. 21 with Eqs. 26-29) has no
+closed form; worst-case bounds over the tolerance box (every factor at +-3 sigma at once)
+are far too conservative (the paper's rule, Eqs. 45/49-50 with T0 = ideal max|dF|, already
+needs 110.5 N for n = 4 and still fails 13 % of samples). The scenario approach keeps the
+NLP exact and small: the design variables (k_i, T0_i, pulley scale s_i) are shared by
+the nominal array and a set of hardware scenarios j (samples of the tolerance model);
+each scenario has its own deployment (own masses, inertias, springs, cable stiffness
+k_i f_k,ij) and its own latch time T_f,j (theta_1(T_f,j) = 0, Eq. 21 integrated by
+RK4); its sync constraint is |async_ij(t)| <= limit and its slack constraint uses its
+installed pretension, |dF_ij(t)| <= T0_i f_T0,ij (1 - pretension_loss). The scenario
+set grows by refinement, the same idea as the node-subset refinement of the nominal
+NLP: after each solve, a Monte Carlo of the design (``scenario_seed``, simulated by
+:func:`ccl_opt.simulation.simulate`) finds the samples that fail, and the worst of
+them (per CCL and family the most violating, then the largest score) join the scenario
+set; a sample counts as failing in this search when its score (largest of
+max|dF_i|/T0_installed and max|async|/limit) exceeds 1/(1 + search_margin), so the
+design keeps a small margin beyond the search sample's extremes. The loop stops when the
+search MC meets the target (one-sided 95 % Clopper-Pearson bound <= p_max with the
+margin-flagged failures).
+
+Acceptance is independent of the search: one more Monte Carlo with ``verification_seed``
+(never used during the solve) and at least :func:`ccl_opt.tolerances.samples_needed`
+(p_max) samples (1109 at 0.27 %); the design is accepted (``Design.success``) only if
+the one-sided 95 % upper Clopper-Pearson bound of P(any failure) there is <= p_max.
+
+Implementation. The nominal NLP's compiled trajectory ``traj(z, p0, ref)`` takes the
+array's parameter vector p0 as an input, so every scenario reuses one compiled
+Function: the scenario's p0 carries its perturbed masses, inertias and springs, and its
+stiffness factor enters through z: the trajectory is built for the structure "k, T0, s
+free per CCL" (the nominal one when every variable is free) and scenario j evaluates it
+at z_j = A_j w + b_j, an affine map of the robust decision vector w = (nominal z,
+T_f,1..T_f,S): log10 k_ij = log10 k_i + log10 f_k,ij (for a fixed or EA-derived k, the
+constant part moves to b_j), s_i as designed, and T_f from the scenario's own entry.
+No change to the nominal NLP's code path was needed. The path constraints are imposed at
+node subsets per scenario (every ~N/50-th node and the local peaks), refined until no
+node of any scenario is violated. The grid N is checked against the stiffest scenario.
+
+A robust problem without a feasible design inside the bounds never raises: the Design
+carries IPOPT's status, the last (best) design, its verification Monte Carlo and the
+constraint family failing most often, by CCL (``robustness["failing_by_ccl"]``).
+
+Multi-start (``size_ccl(..., multistart=K)``)
+--------------------------------------------
+The peak tension is not monotone in the stiffness, so the nominal NLP has many local
+optima (see :mod:`ccl_opt.sizing`). The built-in start scan varies one common
+log-stiffness; :func:`multistart` draws a scrambled Sobol set (seeded) over the
+per-CCL log-stiffnesses (and the free pulley scales), scores each point cheaply (one
+latch-time secant on the compiled trajectory, T0_i = max|dF_i|, infeasible if an async
+angle breaks the limit), and solves the ``multistart_solves`` best (plus the start-scan
+point) by IPOPT with node refinement (optionally on a ``multistart_map``).
+``Design.local_optima`` lists every distinct local optimum found.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+import pandas as pd
+
+from . import sizing as S
+from .array import DEG, Array
+from .model import build_model
+from .tolerances import (Tolerances, check_pretension_loss, cp_upper, factor_names, monte_carlo, perturb,
+                         samples_needed)
+
+#: keyword arguments of size_ccl that belong to robust sizing
+ROBUST_KEYS = ("tolerances", "pretension_loss", "max_failure_probability", "verification_samples",
+               "verification_seed", "scenario_seed", "scenario_samples", "scenarios_per_round", "max_rounds",
+               "search_margin", "workers", "map")
+DEFAULT_VERIFICATION_SEED = 20250101
+DEFAULT_SCENARIO_SEED = 1
+
+
+def _ipopt_options(opt) -> dict:
+    # the nominal NLP's settings (sizing._Problem.solver_for)
+    d = {"hessian_approximation": "limited-memory", "tol": 1e-8, "acceptable_tol": 1e-6, "max_iter": 300,
+         "print_level": 0, "sb": "yes", "nlp_scaling_method": "none", "obj_scaling_factor": 1000.0,
+         "limited_memory_max_history": 30}
+    d.update(opt.ipopt)
+    return d
+
+
+# =========================================================================================
+# the scenario NLP
+# =========================================================================================
+class _Robust:
+    """Nominal problem ``prob`` plus scenarios (factor dicts); scenario 0 is the nominal
+    hardware (all factors 1). Decision vector w = (z of prob, T_f of scenarios 1..S-1)."""
+
+    def __init__(self, prob: S._Problem, scenarios: list[dict], loss: float, margin: float = 0.0):
+        self.prob, self.loss, self.margin = prob, loss, margin
+        n, m, N = prob.n, prob.m, prob.N
+        self.n, self.m, self.N = n, m, N
+        self.nz = len(prob.names)
+        ones = {c: 1.0 for c in factor_names(n)}
+        self.scen = [ones] + list(scenarios)
+        self.S = len(self.scen)
+        self.nw = self.nz + self.S - 1
+        key = (tuple(range(m)), tuple(range(m, 2 * m)), tuple(range(2 * m, 3 * m)), 3 * m)
+        self.nze = 3 * m + 1
+        _, self.traj = S._trajectory_functions(n, N, self.nze, key, False)
+        lay = build_model(n).layout
+        opt = prob.opt
+        ref = prob.ref
+        lengths = np.array([b.length_m for b in prob.array.bodies[:m]])
+        kc0 = np.array([c.stiffness_N_per_m for c in prob.array.ccls])
+        self.A, self.b, self.p0, self.cT, self.fT = [], [], [], [], []
+        for j, f in enumerate(self.scen):
+            A = np.zeros((self.nze, self.nw))
+            b = np.zeros(self.nze)
+            fk = np.array([f[f"f_k_ccl{i + 1}"] for i in range(m)])
+            for i in range(m):
+                jk, js = prob.index["k"][i], prob.index["s"][i]
+                if opt.derive_k_from_EA:  # k_i = EA / l_i
+                    A[i, jk] = 1.0
+                    b[i] = math.log10(ref[3] / (lengths[i] * ref[0])) + math.log10(fk[i])
+                elif jk is None:
+                    b[i] = math.log10(kc0[i] * fk[i] / ref[0])
+                else:
+                    A[i, jk] = 1.0
+                    b[i] = math.log10(fk[i])
+                # T0 does not enter the dynamics (entry stays 0)
+                if js is None:
+                    b[2 * m + i] = 1.0
+                else:
+                    A[2 * m + i, js] = 1.0
+            A[3 * m, prob.index["Tf"] if j == 0 else self.nz + j - 1] = 1.0
+            self.A.append(A)
+            self.b.append(b)
+            self.p0.append(lay.pack(perturb(prob.array, f)))
+            fT = np.array([f[f"f_T0_ccl{i + 1}"] for i in range(m)])
+            self.fT.append(fT)
+            self.cT.append(fT * (1.0 - loss))  # installed pretension factor
+
+    # -- numeric ------------------------------------------------------------------------
+    def z_of(self, w: np.ndarray) -> np.ndarray:
+        return w[: self.nz]
+
+    def T0(self, w: np.ndarray) -> np.ndarray:
+        p = self.prob
+        return np.array(p.params_fun(self.z_of(w), p.p0, p.ref)[1]).ravel()
+
+    def evaluate(self, w: np.ndarray, j: int) -> dict:
+        Y = np.array(self.traj(self.A[j] @ w + self.b[j], self.p0[j], self.prob.ref)).ravel()
+        N, m = self.N, self.m
+        return {"latch": Y[0], "async": Y[1 : 1 + m * N].reshape(m, N), "dF": Y[1 + m * N :].reshape(m, N)}
+
+    def _limits(self):
+        # the scenario constraints hold with the search margin on top of the grid's margin,
+        # so that a scenario never counts as failing in the next search Monte Carlo
+        opt = self.prob.opt
+        shrink = 1.0 / ((1.0 + opt.discretization_margin) * (1.0 + self.margin))
+        return shrink, opt.max_async_deg * DEG * shrink
+
+    def violations(self, w: np.ndarray, j: int, ev: dict | None = None) -> dict:
+        opt = self.prob.opt
+        shrink, lim = self._limits()
+        ev = ev or self.evaluate(w, j)
+        T0 = self.T0(w)
+        out = {"sync": np.abs(ev["async"]) / lim - 1.0,
+               "slack": (np.abs(ev["dF"]) - shrink * (T0 * self.cT[j])[:, None]) / self.prob.ref[1]}
+        if opt.allowable_load_N is not None:
+            out["load"] = ((T0 * self.fT[j])[:, None] + np.abs(ev["dF"])) / (opt.allowable_load_N * shrink) - 1.0
+        return out
+
+    def peak_nodes(self, ev: dict) -> np.ndarray:
+        a = np.abs(ev["async"])
+        nodes = [np.array([self.N])]
+        for row in a:
+            left = np.r_[-np.inf, row[:-1]]
+            right = np.r_[row[1:], -np.inf]
+            nodes.append(np.nonzero((row >= left) & (row >= right))[0] + 1)
+        return np.unique(np.concatenate(nodes))
+
+    def latch_time(self, w: np.ndarray, j: int, iters: int = 30) -> np.ndarray:
+        """w with scenario j's T_f set so that theta_1(T_f) = 0 (secant steps)."""
+        col = int(np.nonzero(self.A[j][3 * self.m])[0][0])
+        lo, hi = self.bounds()
+        w = w.copy()
+        f0 = self.evaluate(w, j)["latch"]
+        w1 = w.copy()
+        w1[col] *= 1.01
+        f1 = self.evaluate(w1, j)["latch"]
+        for _ in range(iters):
+            if not (np.isfinite(f0) and np.isfinite(f1)) or f1 == f0:
+                break
+            nxt = w1[col] - f1 * (w1[col] - w[col]) / (f1 - f0)
+            w, f0 = w1, f1
+            w1 = w.copy()
+            w1[col] = float(np.clip(nxt, lo[col], hi[col]))
+            f1 = self.evaluate(w1, j)["latch"]
+            if abs(f1) < 1e-12:
+                break
+        return w1
+
+    def bounds(self):
+        p = self.prob
+        jt = p.index["Tf"]
+        extra = self.S - 1
+        return np.r_[p.lbz, np.full(extra, p.lbz[jt])], np.r_[p.ubz, np.full(extra, p.ubz[jt])]
+
+    # -- symbolic -----------------------------------------------------------------------
+    def rows(self, nodes: np.ndarray) -> dict:
+        return self.prob.rows(nodes)
+
+    def constraints(self, w, subsets: list[np.ndarray]):
+        """(g, lbg, ubg, layout) of the scenario NLP at node subsets (one per scenario):
+        per scenario [latch; sync; slack+; slack-; (load+; load-)], then motorization."""
+        p, opt, m = self.prob, self.prob.opt, self.m
+        shrink, lim = self._limits()
+        ref = ca.DM(p.ref)
+        kk, TT, _, _, _ = p.params_fun(w[: self.nz], ca.DM(p.p0), ref)
+        Tref = float(p.ref[1])
+        g, lbg, ubg, lay = [], [], [], []
+        pos = 0
+        for j in range(self.S):
+            nodes = subsets[j]
+            nS = len(nodes)
+            Y = self.traj(ca.mtimes(ca.DM(self.A[j]), w) + ca.DM(self.b[j]), ca.DM(self.p0[j]), ref)
+            r = self.rows(nodes)
+            asyn, dF = Y[r["sync"]], Y[r["dF"]]
+            Tinst = ca.vec(ca.repmat((TT * ca.DM(self.cT[j])).T, nS, 1))
+            gj = [Y[0], asyn / lim, (dF - shrink * Tinst) / Tref, (-dF - shrink * Tinst) / Tref]
+            lj = [np.zeros(1), -np.ones(m * nS), np.full(m * nS, -np.inf), np.full(m * nS, -np.inf)]
+            uj = [np.zeros(1), np.ones(m * nS), np.zeros(m * nS), np.zeros(m * nS)]
+            fams = ["sync", "slack+", "slack-"]
+            if opt.allowable_load_N is not None:
+                A_ = opt.allowable_load_N * shrink
+                Tf_ = ca.vec(ca.repmat((TT * ca.DM(self.fT[j])).T, nS, 1))
+                gj += [(Tf_ + dF) / A_, (Tf_ - dF) / A_]
+                lj += [np.full(m * nS, -np.inf)] * 2
+                uj += [np.ones(m * nS)] * 2
+                fams += ["load+", "load-"]
+            lay.append({"scenario": j, "start": pos, "S": np.asarray(nodes), "families": fams, "block": m * nS})
+            pos += 1 + len(fams) * m * nS
+            g += gj
+            lbg += lj
+            ubg += uj
+        if opt.motorization is not None:
+            A_, b_, tau_min = opt.motorization.rows(p.array)
+            scale = np.maximum(opt.motorization.spring_factor * tau_min, 1e-12)
+            g.append((ca.mtimes(ca.DM(A_), TT) + b_ - opt.motorization.spring_factor * tau_min) / scale)
+            lbg.append(np.full(self.n, -np.inf))
+            ubg.append(np.zeros(self.n))
+        f = ca.sum1(TT) / Tref / m
+        if opt.stiffness != "fixed" and opt.stiffness_weight > 0:
+            f = f + opt.stiffness_weight * ca.sum1(ca.log10(kk / ref[0])) / m
+        return ca.vertcat(*g), np.concatenate(lbg), np.concatenate(ubg), lay, f
+
+    def solve(self, w: np.ndarray, stats: dict, tol: float = 1e-7, max_node_rounds: int = 6):
+        """Solve with node refinement per scenario; returns (w, status, res, layout)."""
+        subsets = []
+        for j in range(self.S):
+            ev = self.evaluate(w, j)
+            stride = max(1, self.N // 50)
+            subsets.append(np.unique(np.r_[np.arange(stride, self.N + 1, stride), self.peak_nodes(ev)]))
+        lo, hi = self.bounds()
+        status, res, lay = "not solved", None, None
+        for _ in range(max_node_rounds):
+            wsym = ca.MX.sym("w", self.nw)
+            g, lbg, ubg, lay, f = self.constraints(wsym, subsets)
+            solver = ca.nlpsol("ccl_robust", "ipopt", {"x": wsym, "f": f, "g": g},
+                               {"ipopt": _ipopt_options(self.prob.opt), "print_time": False})
+            t0 = time.perf_counter()
+            res = solver(x0=np.clip(w, lo, hi), lbx=lo, ubx=hi, lbg=lbg, ubg=ubg)
+            stats["solve_s"] += time.perf_counter() - t0
+            st = solver.stats()
+            stats["iterations"] += int(st.get("iter_count", 0))
+            status = st.get("return_status", "unknown")
+            w = np.array(res["x"]).ravel()
+            if status not in S.SUCCESS:
+                break
+            added = 0
+            for j in range(self.S):
+                ev = self.evaluate(w, j)
+                v = np.maximum.reduce(list(self.violations(w, j, ev).values()))
+                bad = np.unique(np.nonzero(v > tol)[1] + 1)
+                if bad.size:
+                    subsets[j] = np.unique(np.r_[subsets[j], bad, self.peak_nodes(ev)])
+                    added += bad.size
+            if not added:
+                break
+            stats["node_refinements"] += 1
+        stats["constraints"] = int(sum(1 + len(L["families"]) * L["block"] for L in lay)) if lay else 0
+        return w, status, res, lay
+
+    def active(self, res, lay, tol=1e-6) -> pd.DataFrame:
+        """Active path constraints per scenario, family and CCL (largest multiplier)."""
+        if res is None:
+            return pd.DataFrame(columns=["constraint", "ccl", "scenario", "multiplier", "n_active_nodes"])
+        lam = np.array(res["lam_g"]).ravel()
+        rows = []
+        labels = S._LABELS
+        for L in lay:
+            nS = len(L["S"])
+            for fidx, fam in enumerate(L["families"]):
+                for c in range(self.m):
+                    a = L["start"] + 1 + fidx * L["block"] + c * nS
+                    ll = lam[a : a + nS]
+                    if np.max(np.abs(ll)) > tol:
+                        rows.append(dict(constraint=labels[fam], ccl=c + 1, scenario=L["scenario"],
+                                         multiplier=float(ll[int(np.argmax(np.abs(ll)))]),
+                                         n_active_nodes=int(np.sum(np.abs(ll) > tol))))
+        lamx = np.array(res["lam_x"]).ravel()
+        lo, hi = self.bounds()
+        ww = np.array(res["x"]).ravel()
+        for j, nm in enumerate(self.prob.names):
+            at_lo = abs(ww[j] - lo[j]) <= tol * max(1, abs(lo[j]))
+            at_hi = abs(ww[j] - hi[j]) <= tol * max(1, abs(hi[j]))
+            if at_lo or at_hi:
+                ccl = int(nm.rsplit("CCL-", 1)[1]) if "CCL-" in nm else None
+                rows.append(dict(constraint=f"bound {'lower' if at_lo else 'upper'}: {nm}", ccl=ccl, scenario=None,
+                                 multiplier=float(lamx[j]), n_active_nodes=None))
+        return pd.DataFrame(rows, columns=["constraint", "ccl", "scenario", "multiplier", "n_active_nodes"])
+
+
+def _z_from_design(prob: S._Problem, design) -> np.ndarray:
+    """The nominal problem's z of a sized Design (k, T0, s from its table; T_f by latch)."""
+    z = np.zeros(len(prob.names))
+    t = design.table
+    m = prob.m
+    for i in range(m):
+        jk, jT, js = prob.index["k"][i], prob.index["T0"][i], prob.index["s"][i]
+        if jk is not None:
+            k = float(t.k_N_per_m.iloc[i])
+            if prob.opt.derive_k_from_EA:
+                z[jk] = math.log10(k * prob.array.bodies[i].length_m / prob.ref[3])
+            else:
+                z[jk] = math.log10(k / prob.ref[0])
+        if jT is not None:
+            z[jT] = max(z[jT], float(t.T0_N.iloc[i]) / prob.ref[1])
+        if js is not None:
+            z[js] = float(t.pulley_scale.iloc[i])
+    z[prob.index["Tf"]] = 1.0
+    z = np.clip(z, prob.lbz, prob.ubz)
+    return S._latch_time(prob, z)
+
+
+def _lift_pretension(rob: _Robust, w: np.ndarray) -> np.ndarray:
+    """Raise free/shared T0 entries so that every scenario's slack holds at w."""
+    p = rob.prob
+    shrink, _ = rob._limits()
+    need = np.zeros(rob.m)
+    for j in range(rob.S):
+        ev = rob.evaluate(w, j)
+        need = np.maximum(need, np.max(np.abs(ev["dF"]), axis=1) / (shrink * rob.cT[j]))
+    w = w.copy()
+    for i, jT in enumerate(p.index["T0"]):
+        if jT is not None:
+            w[jT] = max(w[jT], need[i] / p.ref[1] * 1.0001)
+    return w
+
+
+def _select(mc, thr: float, m: int, max_async_deg: float, per_round: int, taken: set) -> list[int]:
+    """Indices (rows of mc.samples) of new scenarios: per CCL and family the most
+    violating sample, then the largest scores, among the samples with score > thr."""
+    df = mc.samples
+    fail = df.index[(df["score"] > thr) & (df["error"] == "")]
+    out: list[int] = []
+    if not len(fail):
+        return out
+    cand = df.loc[fail]
+    for i in range(m):
+        for col in (cand[f"max_abs_dF_ccl{i + 1}_N"] / cand[f"T0_installed_ccl{i + 1}_N"],
+                    cand[f"max_abs_async_ccl{i + 1}_deg"] / max_async_deg):
+            col = col[col > thr]
+            for idx in col.sort_values(ascending=False).index:
+                if idx not in taken and idx not in out:
+                    out.append(int(idx))
+                    break
+    for idx in cand["score"].sort_values(ascending=False).index:
+        if len(out) >= per_round:
+            break
+        if idx not in taken and idx not in out:
+            out.append(int(idx))
+    return out[: max(per_round, 1)]
+
+
+def _check_robust(kw: dict, opt) -> dict:
+    tol = kw.get("tolerances")
+    if not isinstance(tol, Tolerances):
+        raise ValueError(f"size_ccl: field 'tolerances' = {tol!r}; expected a ccl_opt.tolerances.Tolerances or None")
+    out = dict(kw)
+    out["pretension_loss"] = check_pretension_loss(kw.get("pretension_loss", 0.0))
+    p = kw.get("max_failure_probability", 0.0027)
+    if not (isinstance(p, (int, float)) and math.isfinite(p) and 0 < p < 1):
+        raise ValueError(f"size_ccl: field 'max_failure_probability' = {p!r}; expected 0 < value < 1")
+    out["max_failure_probability"] = float(p)
+    need = samples_needed(p)
+    vs = kw.get("verification_samples")
+    if vs is None:
+        vs = need
+    if not (isinstance(vs, (int, np.integer)) and vs >= need):
+        raise ValueError(f"size_ccl: field 'verification_samples' = {vs!r}; expected an integer >= {need} (with fewer, "
+                         f"even zero failures cannot show P(failure) <= {p:g} at 95 % confidence)")
+    out["verification_samples"] = int(vs)
+    ss = kw.get("scenario_samples")
+    ss = need if ss is None else ss
+    if not (isinstance(ss, (int, np.integer)) and ss >= 1):
+        raise ValueError(f"size_ccl: field 'scenario_samples' = {ss!r}; expected an integer >= 1")
+    out["scenario_samples"] = int(ss)
+    vseed = kw.get("verification_seed", DEFAULT_VERIFICATION_SEED)
+    sseed = kw.get("scenario_seed", DEFAULT_SCENARIO_SEED)
+    if vseed == sseed:
+        raise ValueError(f"size_ccl: field 'verification_seed' = {vseed!r} equals 'scenario_seed'; expected a seed never "
+                         "used during the solve")
+    out["verification_seed"], out["scenario_seed"] = vseed, sseed
+    sm = kw.get("search_margin", 0.05)
+    if not (isinstance(sm, (int, float)) and 0 <= sm < 0.5):
+        raise ValueError(f"size_ccl: field 'search_margin' = {sm!r}; expected 0 <= value < 0.5")
+    out["search_margin"] = float(sm)
+    mr = kw.get("max_rounds", 12)
+    if not (isinstance(mr, int) and mr >= 1):
+        raise ValueError(f"size_ccl: field 'max_rounds' = {mr!r}; expected an integer >= 1")
+    out["max_rounds"] = mr
+    pr = kw.get("scenarios_per_round")
+    if pr is not None and not (isinstance(pr, int) and pr >= 1):
+        raise ValueError(f"size_ccl: field 'scenarios_per_round' = {pr!r}; expected None (2 per CCL) or an integer >= 1")
+    out["scenarios_per_round"] = pr
+    w = kw.get("workers", 1)
+    if not (isinstance(w, int) and w >= 1):
+        raise ValueError(f"size_ccl: field 'workers' = {w!r}; expected an integer >= 1")
+    out["workers"] = w
+    out["map"] = kw.get("map")
+    return out
+
+
+def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict):
+    """Robust sizing (see the module docstring); called by :func:`ccl_opt.sizing.size_ccl`
+    when ``tolerances`` is given. ``options``: SizingOptions fields; ``robust``: the
+    ROBUST_KEYS given."""
+    t_start = time.perf_counter()
+    opt = S.SizingOptions(max_async_deg=max_async_deg, **options)
+    opt.check(array)
+    r = _check_robust(robust, opt)
+    tol, loss, pmax = r["tolerances"], r["pretension_loss"], r["max_failure_probability"]
+    m = array.n - 1
+    per_round = r["scenarios_per_round"] or 2 * m
+    timing = {"nominal_s": 0.0, "solve_s": 0.0, "scenario_mc_s": 0.0, "final_mc_s": 0.0, "build_s": 0.0}
+    pool = None
+    mapper = r["map"]
+    if mapper is None and r["workers"] > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        from .parallel import _mp_context
+
+        pool = ProcessPoolExecutor(r["workers"], mp_context=_mp_context())
+
+        def mapper(fn, it):
+            it = list(it)
+            return pool.map(fn, it, chunksize=max(1, len(it) // (4 * r["workers"])))
+    try:
+        # 1. the nominal optimum (today's size_ccl) starts the refinement
+        t0 = time.perf_counter()
+        nominal = S.size_ccl(array, max_async_deg, **options)
+        timing["nominal_s"] = time.perf_counter() - t0
+        refs, _, ws = S._refs(array, opt)
+        N = nominal.stats["N"]
+        tb = time.perf_counter()
+        prob = S._Problem(array, opt, N, dict(refs))
+        timing["build_s"] += time.perf_counter() - tb
+        z = _z_from_design(prob, nominal)
+        scen_rows: list[int] = []
+        all_factors = None
+        w = z.copy()
+        rounds, history = 0, []
+        status, res, lay, rob = nominal.status, None, None, None
+        stats = {"solve_s": 0.0, "iterations": 0, "node_refinements": 0, "grid_refinements": 0, "N_history": [N]}
+        thr = 1.0 / (1.0 + r["search_margin"])
+        solved_any = False
+        best = None  # (w, rob, res, lay, status) of the last successful solve
+        for rnd in range(r["max_rounds"] + 1):
+            # search Monte Carlo of the current design
+            sized = _sized(prob, w)
+            t0 = time.perf_counter()
+            mc = monte_carlo(sized, tol, r["scenario_samples"], r["scenario_seed"], max_async_deg, loss, map=mapper)
+            timing["scenario_mc_s"] += time.perf_counter() - t0
+            if all_factors is None:
+                all_factors = mc.samples[factor_names(array.n)]
+            k_fail = int((mc.samples["score"] > thr).sum())
+            history.append(dict(round=rnd, sum_T0_N=float(np.sum([c.pretension_N for c in sized.ccls])),
+                                status=status, n_scenarios=len(scen_rows), search_failures=k_fail,
+                                search_failures_unmargined=int(mc.samples["any_failure"].sum()),
+                                search_upper95=cp_upper(k_fail, r["scenario_samples"])))
+            if cp_upper(k_fail, r["scenario_samples"]) <= pmax or rnd == r["max_rounds"]:
+                break
+            if rnd > 0 and status not in S.SUCCESS:
+                break
+            new = _select(mc, thr, m, max_async_deg, per_round, set(scen_rows))
+            if not new:
+                break
+            scen_rows += new
+            rounds += 1
+            # the scenario NLP, from the current design (new scenarios' T_f by latch)
+            scen = [all_factors.iloc[i].to_dict() for i in scen_rows]
+            w_old = w
+            tb = time.perf_counter()
+            rob = _Robust(prob, scen, loss, r["search_margin"])
+            timing["build_s"] += time.perf_counter() - tb
+            w = np.r_[w_old[: rob.nz], np.full(rob.S - 1, w_old[prob.index["Tf"]])]
+            if w_old.size > rob.nz:
+                w[rob.nz : rob.nz + w_old.size - rob.nz] = w_old[rob.nz :]
+            for j in range(1 + (w_old.size - rob.nz), rob.S):
+                w = rob.latch_time(w, j)
+            w = _lift_pretension(rob, w)
+            w, status, res, lay = rob.solve(w, stats)
+            # grid check against the stiffest scenario
+            while status in S.SUCCESS:
+                need = 0
+                for j in range(rob.S):
+                    arr_j = perturb(_sized(prob, w), rob.scen[j])
+                    Tf_j = float(rob.A[j][3 * m] @ w) * prob.ref[2]
+                    need = max(need, S._required_steps(arr_j, Tf_j))
+                if need <= prob.N:
+                    break
+                Nn = int(math.ceil(need * 1.1))
+                stats["grid_refinements"] += 1
+                stats["N_history"].append(Nn)
+                tb = time.perf_counter()
+                prob = S._Problem(array, opt, Nn, dict(refs))
+                rob = _Robust(prob, scen, loss, r["search_margin"])
+                timing["build_s"] += time.perf_counter() - tb
+                w, status, res, lay = rob.solve(w, stats)
+            history[-1]["solve_status"] = status
+            if status in S.SUCCESS:
+                solved_any = True
+                best = (w.copy(), rob, res, lay, status)
+            elif best is not None:  # keep the last robust-feasible design
+                w, rob, res, lay, _ = best
+                w = w.copy()
+        timing["solve_s"] = stats["solve_s"]
+        # 2. independent verification Monte Carlo
+        sized = _sized(prob, w)
+        t0 = time.perf_counter()
+        ver = monte_carlo(sized, tol, r["verification_samples"], r["verification_seed"], max_async_deg, loss,
+                          map=mapper)
+        timing["final_mc_s"] = time.perf_counter() - t0
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    wall = time.perf_counter() - t_start
+    timing["wall_s"] = wall
+    timing["other_s"] = wall - sum(timing[k] for k in ("nominal_s", "solve_s", "scenario_mc_s", "final_mc_s"))
+    timing["shares"] = {k: timing[f"{k}_s"] / wall for k in ("nominal", "solve", "scenario_mc", "final_mc", "other")}
+    accepted = ver.p_any_upper <= pmax
+    by = ver.by_ccl.copy()
+    worst = None
+    if len(by) and (by[["slack", "async"]].to_numpy().sum() > 0):
+        flat = [(int(row[fam]), fam, int(row.ccl)) for _, row in by.iterrows() for fam in ("slack", "async")]
+        cnt, fam, ccl = max(flat)
+        worst = f"{fam}, CCL-{ccl} ({cnt} of {ver.n_samples} samples)"
+    final_status = status if rounds else nominal.status
+    robustness = {
+        **{k: dict(v) for k, v in ver.probabilities.items()},
+        "samples": ver.n_samples, "seed": ver.seed, "accepted": bool(accepted),
+        "max_failure_probability": pmax, "pretension_loss": loss, "tolerances": tol,
+        "scenario_seed": r["scenario_seed"], "scenario_samples": r["scenario_samples"],
+        "search_margin": r["search_margin"], "n_scenarios": len(scen_rows), "rounds": rounds,
+        "round_history": pd.DataFrame(history), "failing_by_ccl": by, "most_frequent_failure": worst,
+        "scenarios": (all_factors.iloc[scen_rows].reset_index(drop=True) if scen_rows else None),
+        "verification_mc": ver.samples, "timing": timing, "ipopt_status": final_status,
+        "nominal_sum_T0_N": float(nominal.table.T0_N.sum()),
+    }
+    design = _robust_design(array, opt, prob, rob, w, res, lay, final_status, nominal, stats, ws, wall)
+    design.robustness = robustness
+    design.success = bool(design.success and accepted and (solved_any or rounds == 0))
+    return design
+
+
+def _sized(prob: S._Problem, w: np.ndarray) -> Array:
+    return S._sized_array(prob, w[: len(prob.names)])
+
+
+def _robust_design(array, opt, prob, rob, w, res, lay, status, nominal, stats, ws, wall):
+    if rob is None:  # the nominal design already met the target on the search MC
+        return replace(nominal, stats={**nominal.stats, "robust": stats})
+    z = w[: rob.nz]
+    sized = _sized(prob, w)
+    ev = prob.evaluate_all(z)
+    solved = status in S.SUCCESS
+    active = rob.active(res, lay) if solved else pd.DataFrame(columns=["constraint", "ccl", "scenario", "multiplier"])
+    rows = []
+    for i, c in enumerate(sized.ccls):
+        binds = active[active.ccl == i + 1]
+        b = sorted({f"{a.constraint}" + ("" if a.scenario is None or (isinstance(a.scenario, float) and math.isnan(a.scenario))
+                                          else (" (nominal)" if int(a.scenario) == 0 else " (scenario)"))
+                    for a in binds.itertuples()})
+        rows.append(dict(ccl=i + 1, k_N_per_m=c.stiffness_N_per_m, T0_N=c.pretension_N, radius_a_m=c.radius_a_m,
+                         radius_b_m=c.radius_b_m, pulley_scale=c.radius_a_m / array.ccls[i].radius_a_m,
+                         max_abs_dF_N=float(np.max(np.abs(ev["dF"][i]))),
+                         max_abs_async_deg=float(np.max(np.abs(ev["async"][i])) / DEG),
+                         binding="; ".join(b) if b else ("none" if solved else "unsolved")))
+    table = pd.DataFrame(rows)
+    dt = float(prob.params_fun(z, prob.p0, prob.ref)[4]) / prob.N
+    verification = pd.DataFrame(columns=["ccl", "constraint", "value", "limit", "margin", "ok"])
+    history, ok = None, False
+    if opt.verify:
+        try:
+            verification, dep = S.verify(sized, opt.max_async_deg, opt.allowable_load_N, dt_s=dt / 2,
+                                         motorization=opt.motorization)
+            history = dep.history
+            ok = bool(verification["ok"].all()) and dep.latched
+        except (FloatingPointError, ValueError) as exc:
+            stats["verification_error"] = str(exc)
+    st = dict(stats)
+    st.update(N=prob.N, status=status, wall_s=wall, dt_nlp_s=dt, objective=float(S.prob_objective(prob, z)),
+              n_scenarios=rob.S - 1, nominal_stats=nominal.stats)
+    mult = {"lam_g": np.array(res["lam_g"]).ravel() if res is not None else None,
+            "lam_x": np.array(res["lam_x"]).ravel() if res is not None else None, "names_x": prob.names}
+    success = solved and (ok or not opt.verify)
+    return S.Design(table, status, success, verification, history, active, st, sized, ws, mult)
+
+
+# =========================================================================================
+# multi-start (issue 9 part 2)
+# =========================================================================================
+def _start_score(prob: S._Problem, z: np.ndarray):
+    """(z with T_f by latch and T0 = max|dF| (tightened), objective or inf, async ratio)."""
+    opt = prob.opt
+    shrink = 1.0 / (1.0 + opt.discretization_margin)
+    lim = opt.max_async_deg * DEG * shrink
+    z = S._latch_time(prob, z)
+    ev = prob.evaluate_all(z)
+    if not (np.all(np.isfinite(ev["async"])) and abs(ev["latch"]) < 1e-9):
+        return z, np.inf, np.inf
+    ratio = float(np.max(np.abs(ev["async"])) / lim)
+    T0 = np.max(np.abs(ev["dF"]), axis=1) / shrink
+    for i, j in enumerate(prob.index["T0"]):
+        if j is not None:
+            z[j] = max(T0[i] / prob.ref[1], z[j]) if opt.pretension == "shared" and i else T0[i] / prob.ref[1]
+    z = np.clip(z, prob.lbz, prob.ubz)
+    feasible = ratio <= 1.0 and not (opt.allowable_load_N is not None and np.any(2 * T0 > opt.allowable_load_N))
+    return z, (float(S.prob_objective(prob, z)) if feasible else np.inf), ratio
+
+
+def _solve_start(arg):
+    """Worker: rebuild the problem and solve from one start (for a multistart_map)."""
+    array, opt, N, refs, z = arg
+    prob = S._Problem(array, opt, N, dict(refs))
+    stats = {"solve_s": 0.0, "iterations": 0, "node_refinements": 0, "subset_sizes": [], "evaluations": {}}
+    _, zz, status, _, _, _ = S._solve_with_refinement(prob, z, stats)
+    return zz, status, stats
+
+
+def multistart(prob: S._Problem, z0: np.ndarray, stats: dict, z_scan: np.ndarray | None = None):
+    """Space-filling multi-start (see the module docstring). Returns (solve tuple of the
+    best optimum as from sizing._solve_with_refinement, DataFrame of distinct local optima)."""
+    from scipy.stats import qmc
+
+    opt = prob.opt
+    t0 = time.perf_counter()
+    kidx = sorted({j for j in prob.index["k"] if j is not None})
+    sidx = sorted({j for j in prob.index["s"] if j is not None})
+    dims = kidx + sidx
+    cands = []  # (key, z, score info, origin)
+    if z_scan is not None:
+        cands.append((z_scan, "start scan"))
+    cands.append((z0.copy(), "warm start"))
+    if dims:
+        npts = int(opt.multistart)
+        u = qmc.Sobol(len(dims), scramble=True, seed=opt.multistart_seed).random_base2(max(0, math.ceil(math.log2(npts))))
+        for q in u[:npts]:
+            z = z0.copy()
+            z[dims] = prob.lbz[dims] + q * (prob.ubz[dims] - prob.lbz[dims])
+            cands.append((z, "sobol"))
+    scored = []
+    for z, origin in cands:
+        zz, f, ratio = _start_score(prob, z)
+        scored.append((0 if np.isfinite(f) else 1, f if np.isfinite(f) else ratio, origin, zz))
+    scored.sort(key=lambda t: (t[0], t[1]))
+    K = max(1, int(opt.multistart_solves))
+    chosen = scored[:K]
+    if z_scan is not None and not any(c[2] == "start scan" for c in chosen):
+        chosen.append(next(c for c in scored if c[2] == "start scan"))
+    stats["multistart_scoring_s"] = time.perf_counter() - t0
+    stats["multistart_points"] = len(cands)
+    results = []
+    if opt.multistart_map is not None:
+        o2 = replace(opt, multistart_map=None)
+        outs = list(opt.multistart_map(_solve_start, [(prob.array, o2, prob.N, prob.refs, c[3]) for c in chosen]))
+        for c, (zz, status, st) in zip(chosen, outs):
+            stats["iterations"] += st["iterations"]
+            stats["solve_s"] += st["solve_s"]
+            results.append((c, zz, status, None))
+    else:
+        for c in chosen:
+            sol = S._solve_with_refinement(prob, c[3].copy(), stats)
+            results.append((c, sol[1], sol[2], sol))
+    rows = []
+    for c, zz, status, sol in results:
+        v = prob.full_violations(zz)
+        feas = bool(np.all(v <= 1e-6))
+        kk, TT, ra, _, _ = (np.array(x).ravel() for x in prob.params_fun(zz, prob.p0, prob.ref))
+        rows.append(dict(objective=float(S.prob_objective(prob, zz)), sum_T0_N=float(np.sum(TT)),
+                         status=status, feasible=feas, start=c[2], start_score=c[1],
+                         k_N_per_m=tuple(float(x) for x in kk),
+                         pulley_scale=tuple(float(x) for x in ra / np.array([cc.radius_a_m for cc in prob.array.ccls])),
+                         T0_N=tuple(float(x) for x in TT), _z=zz, _sol=sol))
+    df = pd.DataFrame(rows)
+    ok = df[(df.status.isin(S.SUCCESS)) & df.feasible]
+    pick = (ok if len(ok) else df).objective.idxmin()
+    best = df.loc[pick]
+    sol = best["_sol"]
+    if sol is None:  # solved on the map: polish on this process to get the multipliers
+        sol = S._solve_with_refinement(prob, best["_z"].copy(), stats)
+    # distinct optima: same objective (rel 1e-4) and log-k within 0.01 decade
+    distinct = []
+    for _, r_ in df.sort_values("objective").iterrows():
+        lk = np.log10(r_.k_N_per_m)
+        if not any(abs(r_.objective - d.objective) <= 1e-4 * max(1e-12, abs(d.objective))
+                   and np.all(np.abs(lk - np.log10(d.k_N_per_m)) < 0.01) for d in distinct):
+            distinct.append(r_)
+    local = pd.DataFrame(distinct).drop(columns=["_z", "_sol"]).reset_index(drop=True)
+    stats["multistart_s"] = time.perf_counter() - t0
+    return sol, local
