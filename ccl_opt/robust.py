@@ -94,6 +94,7 @@ def _ipopt_options(opt) -> dict:
     d = {"hessian_approximation": "limited-memory", "tol": 1e-8, "acceptable_tol": 1e-6, "max_iter": 300,
          "print_level": 0, "sb": "yes", "nlp_scaling_method": "none", "obj_scaling_factor": 1000.0,
          "limited_memory_max_history": 30}
+    d["max_iter"] = 1000  # the scenario NLP starts infeasible for its new scenarios
     d.update(opt.ipopt)
     return d
 
@@ -180,6 +181,13 @@ class _Robust:
         if opt.allowable_load_N is not None:
             out["load"] = ((T0 * self.fT[j])[:, None] + np.abs(ev["dF"])) / (opt.allowable_load_N * shrink) - 1.0
         return out
+
+    def feasible(self, w: np.ndarray, tol: float = 1e-7) -> bool:
+        for j in range(self.S):
+            ev = self.evaluate(w, j)
+            if abs(ev["latch"]) > 1e-6 or np.max(np.maximum.reduce(list(self.violations(w, j, ev).values()))) > tol:
+                return False
+        return True
 
     def peak_nodes(self, ev: dict) -> np.ndarray:
         a = np.abs(ev["async"])
@@ -287,7 +295,14 @@ class _Robust:
             status = st.get("return_status", "unknown")
             w = np.array(res["x"]).ravel()
             if status not in S.SUCCESS:
-                break
+                # a last iterate meeting every scenario at every node is a valid (if not
+                # proven optimal) robust design: keep refining from it
+                if status == "Maximum_Iterations_Exceeded" and self.feasible(w, tol):
+                    stats.setdefault("feasible_unconverged", 0)
+                    stats["feasible_unconverged"] += 1
+                    status = "Solved_To_Acceptable_Level"
+                else:
+                    break
             added = 0
             for j in range(self.S):
                 ev = self.evaluate(w, j)

@@ -108,7 +108,7 @@ def test_robust_n3_meets_its_target_on_an_independent_monte_carlo():
     """n = 3, p_max = 5 %: the nominal design fails nearly every sample; the robust one
     passes the verification MC (seed never used in the solve, samples_needed(5 %) = 59)."""
     arr = ccl_opt.paper_array(3)
-    d = size_ccl(arr, pulley="fixed", tolerances=TOL, max_failure_probability=0.05, scenario_seed=4,
+    d = size_ccl(arr, tolerances=TOL, max_failure_probability=0.05, scenario_seed=4,
                  verification_seed=99)
     r = d.robustness
     assert r["samples"] == samples_needed(0.05) == 59 and r["seed"] == 99
