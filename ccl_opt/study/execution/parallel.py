@@ -34,7 +34,6 @@ per core instead).
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import os
 import socket
 import threading
@@ -43,6 +42,8 @@ import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
+
+from ccl_opt.processes import mp_context
 
 #: Chunks per worker by default: small enough to balance, large enough to amortize.
 CHUNKS_PER_WORKER = 8
@@ -146,11 +147,7 @@ def _progress(total: int, desc: str, progress: bool | None):
 
 
 def _mp_context():
-    methods = mp.get_all_start_methods()
-    ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-    if ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(["ccl_opt.study.execution.parallel", "ccl_opt.study.execution.cases"])
-    return ctx
+    return mp_context(["ccl_opt.study.execution.parallel", "ccl_opt.study.execution.cases"])
 
 
 def run_tasks(
