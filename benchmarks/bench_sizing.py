@@ -116,7 +116,7 @@ QUICK = Config("quick", (2,), {"other": 5.0}, False, 5, 4)
 def child_main(n: int, max_async_deg: float) -> int:
     """Run size_ccl once and print its figures as JSON (the body of the child process)."""
     t0 = time.perf_counter()
-    from ccl_opt.sizing.nlp import size_ccl  # noqa: F401  (import timed)
+    from ccl_opt.sizing import size_ccl  # noqa: F401  (import timed)
 
     t1 = time.perf_counter()
     d = size_ccl(paper_array(n), max_async_deg)

@@ -11,7 +11,8 @@ import pytest
 import ccl_opt
 from ccl_opt.sizing.robust import _Robust
 from ccl_opt.simulation import simulate
-from ccl_opt.sizing import SizingOptions, _Problem, _refs, _warm_start, size_ccl
+from ccl_opt.sizing import size_ccl
+from ccl_opt.sizing.nlp import SizingOptions, _Problem, _refs, _warm_start
 from ccl_opt.sizing.tolerances import Tolerances, cp_upper, factor_names, sample_factors, samples_needed
 
 TOL = Tolerances(mass=0.03, inertia=0.05, spring=0.1, cable_stiffness=0.1, pretension=0.1)
@@ -40,9 +41,12 @@ def test_tolerance_out_of_range_is_named():
 def test_tolerances_none_is_the_nominal_design():
     arr = ccl_opt.paper_array(3)
     a = size_ccl(arr, pulley="fixed")
-    b = size_ccl(arr, pulley="fixed", tolerances=None, pretension_loss=0.3)
+    b = size_ccl(arr, pulley="fixed", tolerances=None)
     assert a.robustness is None and b.robustness is None and a.local_optima is None
     np.testing.assert_array_equal(a.table[["k_N_per_m", "T0_N"]].to_numpy(), b.table[["k_N_per_m", "T0_N"]].to_numpy())
+    # a robust-only option without tolerances is an error, not silently ignored
+    with pytest.raises(ValueError, match=r"'pretension_loss'.*need 'tolerances'"):
+        size_ccl(arr, pulley="fixed", tolerances=None, pretension_loss=0.3)
 
 
 def _robust_problem(n=3, scenarios=3, **kw):

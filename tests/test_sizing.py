@@ -9,7 +9,8 @@ import pytest
 import ccl_opt
 from ccl_opt.peers import mujoco as mujoco_peer
 from ccl_opt.array import DEG
-from ccl_opt.sizing.nlp import SizingOptions, _Problem, _refs, _warm_start, paper_design, size_ccl
+from ccl_opt.sizing import size_ccl
+from ccl_opt.sizing.nlp import SizingOptions, _Problem, _refs, _warm_start, paper_design
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,8 @@ import pandas as pd
 import pytest
 
 from ccl_opt.array import paper_array
-from ccl_opt.config import validate_study
-from ccl_opt.runners import mc_factors
+from ccl_opt.study.schema.loader import validate_study
+from ccl_opt.study.execution.runners import mc_factors
 from ccl_opt.sizing.tolerances import (Tolerances, clopper_pearson, cp_upper, factor_names, monte_carlo, perturb,
                                 sample_factors, samples_needed)
 

@@ -770,23 +770,19 @@ def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, d
     return v, d
 
 
-def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
-    """Size the CCLs of ``array``: minimum total pretension such that every asynchronous
-    angle stays within ``max_async_deg`` and no strand goes slack, over the whole flexible
-    deployment. See the module docstring for the problem; ``options`` are the fields of
-    :class:`SizingOptions`.
+def size_nominal(array: Array, max_async_deg: float = 2.5, first_solve=None, **options) -> Design:
+    """Size the CCLs of ``array`` on the nominal hardware: minimum total pretension such
+    that every asynchronous angle stays within ``max_async_deg`` and no strand goes slack,
+    over the whole flexible deployment. See the module docstring for the problem;
+    ``options`` are the fields of :class:`SizingOptions`. ``first_solve(prob, z, stats)``,
+    if given, replaces the first grid's solve (the multi-start of
+    :mod:`ccl_opt.sizing.search` plugs in here) and returns (solve result, local optima).
+    The public entry point is :func:`ccl_opt.sizing.size_ccl`.
 
     Never raises on a failed solve: the Design carries IPOPT's status, the last iterate
     (``Design.array``) and the most violated constraints (``Design.active``).
     """
-    # -- issue 9: robust sizing (tolerances given) is ccl_opt.sizing.robust's -------------------
-    from ccl_opt.sizing import robust as _robust
-
-    robust_kw = {k: options.pop(k) for k in _robust.ROBUST_KEYS if k in options}
-    if robust_kw.get("tolerances") is not None:
-        return _robust.size_robust(array, max_async_deg, options, robust_kw)
     local_optima = None
-    # -- end issue 9 ------------------------------------------------------------------
     opt = SizingOptions(max_async_deg=max_async_deg, **options)
     opt.check(array)
     t_start = time.perf_counter()
@@ -804,8 +800,8 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
             z = _warm_start(prob, ws, opt) if opt.warm_start == "paper" else _cold_start(prob)
         if opt.start_scan > 0:  # on every grid: the local optima move with the grid
             z, stats["start_objective"] = _scan_start(prob, z, opt.start_scan)
-        if opt.multistart > 0 and local_optima is None:  # issue 9: first grid only
-            (res, z, status, lay, lbg, ubg), local_optima = _robust.multistart(prob, z, stats, z_scan=z)
+        if first_solve is not None and local_optima is None:  # e.g. the multi-start, first grid only
+            (res, z, status, lay, lbg, ubg), local_optima = first_solve(prob, z, stats)
         else:
             res, z, status, lay, lbg, ubg = _solve_with_refinement(prob, z, stats)
         stats["N_history"].append(N)

@@ -161,7 +161,7 @@ def size_case(arg: dict) -> dict:
     """The sizing NLP. ``arg``: array, max_async_deg, options (size_ccl keywords),
     history_rows. The row holds the design, IPOPT's status and iterations and the
     verification margins; ``ipopt_wall_s``/``size_wall_s`` are measured times."""
-    from ccl_opt.sizing.nlp import size_ccl
+    from ccl_opt.sizing import size_ccl
 
     t0 = time.perf_counter()
     array, notes = as_array(arg["array"])
