@@ -33,7 +33,8 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> nlp.Design:
     nominal = partial(nlp.size_nominal, first_solve=first)
     if robust_kw.get("tolerances") is not None:
         return robust.size_robust(array, max_async_deg, options, robust_kw, nominal_fn=nominal)
-    if robust_kw:
-        raise ValueError(f"size_ccl: field(s) {sorted(robust_kw)} need 'tolerances' (a Tolerances); "
+    extra = sorted(k for k in robust_kw if k != "tolerances")
+    if extra:
+        raise ValueError(f"size_ccl: field(s) {extra} need 'tolerances' (a Tolerances); "
                          "got tolerances = None (a nominal sizing)")
     return nominal(array, max_async_deg, **options)
