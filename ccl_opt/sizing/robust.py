@@ -57,7 +57,6 @@ from __future__ import annotations
 import math
 import time
 from contextlib import ExitStack
-from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -67,15 +66,29 @@ from ccl_opt.sizing import nlp as S
 from ccl_opt.array import DEG, Array
 from ccl_opt.model import build_model
 from ccl_opt.processes import process_map
-from ccl_opt.sizing.tolerances import (Tolerances, check_pretension_loss, cp_upper, factor_names, monte_carlo, perturb,
+from ccl_opt.sizing.tolerances import (Tolerances, allowed_failures, check_pretension_loss, cp_upper, factor_names,
+                                      monte_carlo, perturb, samples_for_failures,
                          samples_needed)
 
 #: keyword arguments of size_ccl that belong to robust sizing
 ROBUST_KEYS = ("tolerances", "pretension_loss", "max_failure_probability", "verification_samples",
-               "verification_seed", "scenario_seed", "scenario_samples", "scenarios_per_round", "max_rounds",
+               "verification_seed", "scenario_seed", "scenario_samples", "pretension_samples", "pretension_seed", "scenarios_per_round", "max_rounds",
                "search_margin", "workers", "map")
 DEFAULT_VERIFICATION_SEED = 20250101
 DEFAULT_SCENARIO_SEED = 1
+DEFAULT_PRETENSION_SEED = 2
+#: samples of the pretension stage's Monte Carlo (see the module docstring)
+DEFAULT_PRETENSION_SAMPLES = 4000
+#: the pretension stage keeps the estimated probability of a slack strand at most this
+#: share of max_failure_probability: a design whose true failure probability is a tenth
+#: of the target passes a verification allowing 3 failures in 2,870 samples with
+#: probability 0.99 (binomial, mean 0.78 failures)
+PRETENSION_STAGE_SHARE = 0.1
+#: failures the default verification allows while still showing the target
+DEFAULT_VERIFICATION_FAILURES = 3
+#: relative margin of the pretension stage over the largest covered tension change (the
+#: simulator's own accuracy is 1e-4)
+PRETENSION_STAGE_MARGIN = 1e-3
 
 
 def _ipopt_options(opt) -> dict:
@@ -411,7 +424,7 @@ def _check_robust(kw: dict, opt) -> dict:
     need = samples_needed(p)
     vs = kw.get("verification_samples")
     if vs is None:
-        vs = need
+        vs = samples_for_failures(p, DEFAULT_VERIFICATION_FAILURES)
     if not (isinstance(vs, (int, np.integer)) and vs >= need):
         raise ValueError(f"size_ccl: field 'verification_samples' = {vs!r}; expected an integer >= {need} (with fewer, "
                          f"even zero failures cannot show P(failure) <= {p:g} at 95 % confidence)")
@@ -421,12 +434,18 @@ def _check_robust(kw: dict, opt) -> dict:
     if not (isinstance(ss, (int, np.integer)) and ss >= 1):
         raise ValueError(f"size_ccl: field 'scenario_samples' = {ss!r}; expected an integer >= 1")
     out["scenario_samples"] = int(ss)
+    ps = kw.get("pretension_samples", DEFAULT_PRETENSION_SAMPLES)
+    if not (isinstance(ps, (int, np.integer)) and ps >= 0):
+        raise ValueError(f"size_ccl: field 'pretension_samples' = {ps!r}; expected an integer >= 0 (0: no pretension stage)")
+    out["pretension_samples"] = int(ps)
     vseed = kw.get("verification_seed", DEFAULT_VERIFICATION_SEED)
     sseed = kw.get("scenario_seed", DEFAULT_SCENARIO_SEED)
-    if vseed == sseed:
-        raise ValueError(f"size_ccl: field 'verification_seed' = {vseed!r} equals 'scenario_seed'; expected a seed never "
-                         "used during the solve")
-    out["verification_seed"], out["scenario_seed"] = vseed, sseed
+    pseed = kw.get("pretension_seed", DEFAULT_PRETENSION_SEED)
+    for name, v in (("scenario_seed", sseed), ("pretension_seed", pseed)):
+        if vseed == v:
+            raise ValueError(f"size_ccl: field 'verification_seed' = {vseed!r} equals '{name}'; expected a seed never "
+                             "used during the solve")
+    out["verification_seed"], out["scenario_seed"], out["pretension_seed"] = vseed, sseed, pseed
     sm = kw.get("search_margin", 0.05)
     if not (isinstance(sm, (int, float)) and 0 <= sm < 0.5):
         raise ValueError(f"size_ccl: field 'search_margin' = {sm!r}; expected 0 <= value < 0.5")
@@ -458,7 +477,8 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
     tol, loss, pmax = r["tolerances"], r["pretension_loss"], r["max_failure_probability"]
     m = array.n - 1
     per_round = r["scenarios_per_round"] or 2 * m
-    timing = {"nominal_s": 0.0, "solve_s": 0.0, "scenario_mc_s": 0.0, "final_mc_s": 0.0, "build_s": 0.0}
+    timing = {"nominal_s": 0.0, "solve_s": 0.0, "scenario_mc_s": 0.0, "pretension_mc_s": 0.0, "final_mc_s": 0.0,
+              "build_s": 0.0}
     stack = ExitStack()  # the local pool, stopped on any exit (an interrupt included)
     mapper = r["map"]
     if mapper is None and r["workers"] > 1:
@@ -543,7 +563,17 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
                 w, rob, res, lay, _ = best
                 w = w.copy()
         timing["solve_s"] = stats["solve_s"]
-        # 2. independent verification Monte Carlo
+        # 2. the pretension stage: T0 from a larger Monte Carlo of the final k and pulleys
+        pre_info = None
+        if r["pretension_samples"] and opt.pretension != "fixed" and (solved_any or rounds == 0):
+            t0 = time.perf_counter()
+            pmc = monte_carlo(_sized(prob, w), tol, r["pretension_samples"], r["pretension_seed"], max_async_deg,
+                              loss, map=mapper)
+            T0_new, pre_info = pretension_from_samples(_sized(prob, w), pmc.samples, tol, loss,
+                                                       PRETENSION_STAGE_SHARE * pmax)
+            w = _with_pretension(prob, w, T0_new, opt.pretension)
+            timing["pretension_mc_s"] = time.perf_counter() - t0
+        # 3. independent verification Monte Carlo
         sized = _sized(prob, w)
         t0 = time.perf_counter()
         ver = monte_carlo(sized, tol, r["verification_samples"], r["verification_seed"], max_async_deg, loss,
@@ -551,8 +581,9 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
         timing["final_mc_s"] = time.perf_counter() - t0
     wall = time.perf_counter() - t_start
     timing["wall_s"] = wall
-    timing["other_s"] = wall - sum(timing[k] for k in ("nominal_s", "solve_s", "scenario_mc_s", "final_mc_s"))
-    timing["shares"] = {k: timing[f"{k}_s"] / wall for k in ("nominal", "solve", "scenario_mc", "final_mc", "other")}
+    parts = ("nominal", "solve", "scenario_mc", "pretension_mc", "final_mc")
+    timing["other_s"] = wall - sum(timing[f"{k}_s"] for k in parts)
+    timing["shares"] = {k: timing[f"{k}_s"] / wall for k in (*parts, "other")}
     accepted = ver.p_any_upper <= pmax
     by = ver.by_ccl.copy()
     worst = None
@@ -567,10 +598,11 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
         "max_failure_probability": pmax, "pretension_loss": loss, "tolerances": tol,
         "scenario_seed": r["scenario_seed"], "scenario_samples": r["scenario_samples"],
         "search_margin": r["search_margin"], "n_scenarios": len(scen_rows), "rounds": rounds,
+        "pretension_stage": pre_info, "allowed_failures": allowed_failures(pmax, ver.n_samples),
         "round_history": pd.DataFrame(history), "failing_by_ccl": by, "most_frequent_failure": worst,
         "scenarios": (all_factors.iloc[scen_rows].reset_index(drop=True) if scen_rows else None),
         "verification_mc": ver.samples, "timing": timing, "ipopt_status": final_status,
-        "nominal_sum_T0_N": float(nominal.table.T0_N.sum()),
+        "nominal_sum_T0_N": float(nominal.table.T0_N.sum()), "nominal_array": nominal.array,
     }
     design = _robust_design(array, opt, prob, rob, w, res, lay, final_status, nominal, stats, ws, wall)
     design.robustness = robustness
@@ -578,22 +610,95 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
     return design
 
 
+def pretension_from_samples(sized: Array, samples: pd.DataFrame, tol: Tolerances, loss: float,
+                            target: float) -> tuple[np.ndarray, dict]:
+    """The least pretensions whose estimated probability of a slack strand is at most
+    ``target`` (split evenly over the CCLs), from one Monte Carlo of ``sized``.
+
+    The tension change dF does not depend on T0 while both strands are taut (Eq. 29: T0
+    enters neither the model's right-hand side nor its tension change), and the
+    pretension factor f_T0 of a sample is drawn independently of its other factors. So for
+    CCL i, with D_ij = max|dF_ij| of sample j, a strand goes slack iff
+    T0_i f_T0,ij (1 - loss) < D_ij, and
+
+        P(slack_i | T0_i) = E_j[ F(D_ij / (T0_i (1 - loss))) ],
+
+    F the known CDF of the factor (:meth:`Tolerances.factor_cdf`): a conditional Monte
+    Carlo estimate, exact in f_T0 and sampled only in the other factors, which has far
+    less variance in the tail than counting slack samples. T0_i solves
+    P(slack_i | T0_i) = target / m by bisection (P decreases in T0), times
+    (1 + PRETENSION_STAGE_MARGIN) for the simulator's own accuracy. Samples that fail for
+    another reason (async limit, no latch, an error) are left out of D: they fail at any
+    T0 and are reported by the verification. Without a pretension tolerance F is a step
+    and T0_i = max_j D_ij / (1 - loss)."""
+    m = sized.n - 1
+    T0_old = np.array([c.pretension_N for c in sized.ccls])
+    other = (samples["async"].to_numpy().astype(bool) | ~samples["latched"].to_numpy().astype(bool)
+             | (samples["error"].to_numpy() != ""))
+    share = target / m
+    T0_new, est = np.zeros(m), []
+    for i in range(m):
+        D = samples[f"max_abs_dF_ccl{i + 1}_N"].to_numpy()[~other]
+        D = D[np.isfinite(D)]
+        if D.size == 0:
+            T0_new[i], p_i = T0_old[i], float("nan")
+        elif tol.pretension == 0:
+            T0_new[i] = float(np.max(D)) / (1.0 - loss)
+            p_i = 0.0
+        else:
+            def prob(T0):
+                return float(np.mean(tol.factor_cdf("pretension", D / (T0 * (1.0 - loss)))))
+
+            lo, hi = 1e-9, float(np.max(D)) / ((1.0 - loss) * (1.0 - tol.reach * tol.pretension)) * (1 + 1e-9)
+            for _ in range(200):  # bisection: prob(hi) = 0 <= share < prob(lo)
+                mid = 0.5 * (lo + hi)
+                if prob(mid) > share:
+                    lo = mid
+                else:
+                    hi = mid
+                if hi - lo <= 1e-12 * hi:
+                    break
+            T0_new[i], p_i = hi, prob(hi)
+        est.append(p_i)
+    T0_new *= 1.0 + PRETENSION_STAGE_MARGIN
+    info = {"samples": int(len(samples)), "target_P_slack": float(target), "per_ccl_target": float(share),
+            "failing_otherwise": int(other.sum()), "estimated_P_slack_per_ccl": est,
+            "T0_before_N": T0_old.tolist(), "T0_after_N": T0_new.tolist(), "margin": PRETENSION_STAGE_MARGIN}
+    return T0_new, info
+
+
+def _with_pretension(prob: S._Problem, w: np.ndarray, T0: np.ndarray, mode: str) -> np.ndarray:
+    """w with the design's pretensions set to T0 (N); a shared pretension takes the largest."""
+    w = w.copy()
+    idx = prob.index["T0"]
+    Tref = prob.ref[1]
+    if mode == "shared":
+        w[idx[0]] = float(np.max(T0)) / Tref
+    else:
+        for i, j in enumerate(idx):
+            w[j] = float(T0[i]) / Tref
+    return w
+
+
 def _sized(prob: S._Problem, w: np.ndarray) -> Array:
     return S._sized_array(prob, w[: len(prob.names)])
 
 
 def _robust_design(array, opt, prob, rob, w, res, lay, status, nominal, stats, ws, wall):
-    if rob is None:  # the nominal design already met the target on the search MC
-        return replace(nominal, stats={**nominal.stats, "robust": stats})
-    z = w[: rob.nz]
+    z = w[: len(prob.names)]
     sized = _sized(prob, w)
     ev = prob.evaluate_all(z)
     solved = status in S.SUCCESS
-    active = rob.active(res, lay) if solved else pd.DataFrame(columns=["constraint", "ccl", "scenario", "multiplier"])
+    if rob is None:  # the nominal design already met the target on the search MC
+        active, n_scen = nominal.active, 0
+    else:
+        active = rob.active(res, lay) if solved else pd.DataFrame(columns=["constraint", "ccl", "scenario", "multiplier"])
+        n_scen = rob.S - 1
     rows = []
     for i, c in enumerate(sized.ccls):
-        binds = active[active.ccl == i + 1]
-        b = sorted({f"{a.constraint}" + ("" if a.scenario is None or (isinstance(a.scenario, float) and math.isnan(a.scenario))
+        binds = active[active.ccl == i + 1] if len(active) else active
+        b = sorted({f"{a.constraint}" + ("" if getattr(a, "scenario", None) is None
+                                          or (isinstance(a.scenario, float) and math.isnan(a.scenario))
                                           else (" (nominal)" if int(a.scenario) == 0 else " (scenario)"))
                     for a in binds.itertuples()})
         rows.append(dict(ccl=i + 1, k_N_per_m=c.stiffness_N_per_m, T0_N=c.pretension_N, radius_a_m=c.radius_a_m,
@@ -615,7 +720,7 @@ def _robust_design(array, opt, prob, rob, w, res, lay, status, nominal, stats, w
             stats["verification_error"] = str(exc)
     st = dict(stats)
     st.update(N=prob.N, status=status, wall_s=wall, dt_nlp_s=dt, objective=float(S.prob_objective(prob, z)),
-              n_scenarios=rob.S - 1, nominal_stats=nominal.stats)
+              n_scenarios=n_scen, nominal_stats=nominal.stats)
     mult = {"lam_g": np.array(res["lam_g"]).ravel() if res is not None else None,
             "lam_x": np.array(res["lam_x"]).ravel() if res is not None else None, "names_x": prob.names}
     success = solved and (ok or not opt.verify)

@@ -75,6 +75,23 @@ class Tolerances:
         """Largest |z| of a factor 1 + tol z."""
         return float(self.truncate_sigma) if self.distribution == "normal" else 1.0
 
+    def factor_cdf(self, field_name: str, q) -> np.ndarray:
+        """P(factor <= q) for the factor 1 + tol z of ``field_name`` (z standard normal
+        truncated at +-truncate_sigma, or uniform on [-1, 1]), as the samples are drawn
+        (:func:`sample_factors`). A zero tolerance is a step at 1."""
+        from scipy.special import ndtr
+
+        tol = getattr(self, field_name)
+        q = np.asarray(q, dtype=float)
+        if tol == 0:
+            return (q >= 1.0).astype(float)
+        z = (q - 1.0) / tol
+        if self.distribution == "normal":
+            c = self.truncate_sigma
+            lo, hi = ndtr(-c), ndtr(c)
+            return np.clip((ndtr(np.clip(z, -c, c)) - lo) / (hi - lo), 0.0, 1.0)
+        return np.clip((z + 1.0) / 2.0, 0.0, 1.0)
+
     def vector(self, n: int) -> np.ndarray:
         """Tolerance of every factor, in the order of :func:`factor_names`."""
         m = n - 1
@@ -172,6 +189,35 @@ def samples_needed(p_max: float, level: float = 0.95) -> int:
     while n > 1 and cp_upper(0, n - 1, level) <= p_max:
         n -= 1
     return n
+
+
+def samples_for_failures(p_max: float, failures: int, level: float = 0.95) -> int:
+    """Smallest sample count n whose one-sided upper Clopper-Pearson bound at ``level``
+    with ``failures`` failures is still <= p_max (``failures = 0``: :func:`samples_needed`).
+    A verification with this many samples accepts a design with up to ``failures``
+    failures, so a design whose true failure probability is well below p_max passes with
+    high probability instead of needing zero failures."""
+    n = samples_needed(p_max, level)
+    if failures <= 0:
+        return n
+    lo, hi = n, max(2 * n, int(4 * (failures + 3) / p_max))
+    while cp_upper(failures, hi, level) > p_max:
+        hi *= 2
+    while lo < hi:  # cp_upper(k, n) decreases in n
+        mid = (lo + hi) // 2
+        if cp_upper(failures, mid, level) <= p_max:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+def allowed_failures(p_max: float, n: int, level: float = 0.95) -> int:
+    """Largest failure count k with cp_upper(k, n) <= p_max (-1 if even 0 is too many)."""
+    k = -1
+    while cp_upper(k + 1, n, level) <= p_max:
+        k += 1
+    return k
 
 
 # -- Monte Carlo of a design -----------------------------------------------------------
@@ -280,3 +326,23 @@ def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_asyn
     by = pd.DataFrame([{"ccl": i + 1, "slack": int(df[f"slack_ccl{i + 1}"].sum()),
                         "async": int(df[f"async_ccl{i + 1}"].sum())} for i in range(m)])
     return MonteCarloResult(df, probs, int(seed), int(samples), time.perf_counter() - t0, by)
+
+
+def compare_on_samples(designs: dict, tol: Tolerances, samples: int, seed: int, max_async_deg: float,
+                       pretension_loss: float = 0.0, map=None, workers: int = 1) -> pd.DataFrame:
+    """The failure probabilities of several designs (name -> Array) on the *same* Monte
+    Carlo samples (same seed, same factors): one row per design with ``sum_T0_N`` and,
+    per event (slack, async, any), the count, p, the two-sided 95 % CP interval and the
+    one-sided 95 % upper bound. The price of robustness is read off it."""
+    rows = []
+    for name, arr in designs.items():
+        mc = monte_carlo(arr, tol, samples, seed, max_async_deg, pretension_loss, map=map, workers=workers)
+        row = {"design": name, "sum_T0_N": float(sum(c.pretension_N for c in arr.ccls)), "samples": samples, "seed": seed}
+        for ev, pr in mc.probabilities.items():
+            key = ev.replace("P_", "")
+            row[f"{key}_count"] = pr["count"]
+            row[f"p_{key}"] = pr["p"]
+            row[f"p_{key}_ci95_low"], row[f"p_{key}_ci95_high"] = pr["ci95"]
+            row[f"p_{key}_upper95"] = pr["upper95"]
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -166,8 +166,64 @@ def size_case(arg: dict) -> dict:
     t0 = time.perf_counter()
     array, notes = as_array(arg["array"])
     d = size_ccl(array, arg["max_async_deg"], **arg["options"])
-    return {"row": design_row(d), "frames": design_frames(d, arg.get("history_rows", 0)),
-            "wall_s": time.perf_counter() - t0, "array": d.array, "notes": notes}
+    frames = design_frames(d, arg.get("history_rows", 0))
+    row = design_row(d)
+    if d.robustness is not None:
+        row.update(robustness_row(d.robustness))
+        frames.update(robustness_frames(d, array, arg["max_async_deg"], arg["options"]))
+        row.update({f"{r.design}_{k}": getattr(r, k) for r in frames["price_of_robustness"].itertuples()
+                    for k in ("sum_T0_N", "p_any", "p_any_upper95")})
+    if d.local_optima is not None:
+        frames["local_optima"] = d.local_optima
+    return {"row": row, "frames": frames, "wall_s": time.perf_counter() - t0, "array": d.array, "notes": notes}
+
+
+def robustness_row(rb: dict) -> dict:
+    """Summary columns of a robust design: its verification Monte Carlo's probabilities
+    (p, two-sided 95 % interval, one-sided 95 % upper bound), samples, seed, acceptance."""
+    row = {"robust": True, "accepted": bool(rb["accepted"]), "max_failure_probability": rb["max_failure_probability"],
+           "verification_samples": int(rb["samples"]), "verification_seed": int(rb["seed"]),
+           "allowed_failures": int(rb["allowed_failures"]), "pretension_loss": rb["pretension_loss"],
+           "n_scenarios": int(rb["n_scenarios"]), "rounds": int(rb["rounds"]),
+           "most_frequent_failure": rb["most_frequent_failure"] or "none"}
+    for ev in ("P_slack", "P_async", "P_any"):
+        pr, key = rb[ev], ev[2:].lower()
+        row[f"{key}_count"] = int(pr["count"])
+        row[f"p_{key}"] = float(pr["p"])
+        row[f"p_{key}_ci95_low"], row[f"p_{key}_ci95_high"] = (float(x) for x in pr["ci95"])
+        row[f"p_{key}_upper95"] = float(pr["upper95"])
+    for k, v in rb["timing"].items():
+        if k != "shares":
+            row[f"robust_{k}"] = float(v)
+    return row
+
+
+def robustness_frames(d, array: Array, max_async_deg: float, options: dict) -> dict:
+    """CSVs of a robust design: the verification Monte Carlo (one row per sample), the
+    probabilities, the scenario rounds, the scenarios, the pretension stage, and the
+    price of robustness: the nominal NLP's, the robust NLP's and the paper rule's designs
+    on the *same* verification samples."""
+    from ccl_opt.sizing import paper_design
+    from ccl_opt.sizing.tolerances import compare_on_samples
+
+    rb = d.robustness
+    probs = pd.DataFrame([{"event": ev[2:].lower(), "count": pr["count"], "samples": pr["samples"], "probability": pr["p"],
+                           "ci95_low": pr["ci95"][0], "ci95_high": pr["ci95"][1], "upper95_one_sided": pr["upper95"]}
+                          for ev, pr in ((e, rb[e]) for e in ("P_slack", "P_async", "P_any"))])
+    designs = {"robust_nlp": d.array, "nominal_nlp": rb["nominal_array"]}
+    try:
+        pdz = paper_design(array, max_async_deg)
+        designs["paper_rule"] = array.with_ccls(stiffness_N_per_m=pdz.k_N_per_m.values, pretension_N=pdz.T0_N.values)
+    except ValueError:  # the paper's ideal analysis needs an undamped array
+        pass
+    price = compare_on_samples(designs, rb["tolerances"], rb["samples"], rb["seed"], max_async_deg,
+                               rb["pretension_loss"], workers=options.get("workers", 1))
+    pre = rb.get("pretension_stage")
+    return {"robustness": probs, "verification_mc": rb["verification_mc"], "round_history": rb["round_history"],
+            "scenarios": rb["scenarios"], "failing_by_ccl": rb["failing_by_ccl"], "price_of_robustness": price,
+            "pretension_stage": (pd.DataFrame({"ccl": np.arange(1, len(pre["T0_after_N"]) + 1),
+                                               "T0_before_N": pre["T0_before_N"], "T0_after_N": pre["T0_after_N"]})
+                                 if pre else None)}
 
 
 #: verification constraint (ccl_opt.sizing.verify) -> (column stem, unit)

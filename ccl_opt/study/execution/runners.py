@@ -148,7 +148,7 @@ def run_simulate(study, rf: ResultsFolder) -> list[str]:
 
 # -- size ----------------------------------------------------------------------------------
 def _size_arg(case, array) -> dict:
-    return dict(array=array, max_async_deg=case.max_async / DEG, options=case.sizing_options(),
+    return dict(array=array, max_async_deg=case.max_async / DEG, options={**case.sizing_options(), **case.robust_options()},
                 history_rows=case.history_rows)
 
 
@@ -161,6 +161,10 @@ def size_failures(row: dict, label: str = "") -> list[str]:
         why = row.get("verification_error") or (
             f"min async margin {row.get('min_async_margin_deg', math.nan):.3g} deg, min slack margin "
             f"{row.get('min_slack_margin_N', math.nan):.3g} N")
+        if row.get("robust") and not row.get("accepted"):
+            return [f"{pre}the robust design is not accepted: P(any failure) <= {row['p_any_upper95']:.3%} (one-sided "
+                    f"95 %, {row['any_count']} failures in {row['verification_samples']} independent samples, most "
+                    f"often {row['most_frequent_failure']}); expected <= {row['max_failure_probability']:.3%}"]
         return [f"{pre}the design does not pass the re-simulation ({why}); expected every margin >= 0"]
     return []
 

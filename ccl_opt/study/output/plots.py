@@ -265,9 +265,22 @@ def plot_simulate(folder: Path, study) -> list[str]:
 
 
 def plot_size(folder: Path, study) -> list[str]:
-    return _plot_history(folder, study, lambda row: (
+    made = _plot_history(folder, study, lambda row: (
         f"{study.name}: the NLP's design re-simulated (status {row['status']}, "
         f"sum T0 = {row['sum_T0_N']:.4g} N)"))
+    f = Path(folder) / "verification_mc.csv"
+    if f.exists():  # a robust design: histograms of its independent verification Monte Carlo
+        s = pd.read_csv(f)
+        m = len(_cols(s, "max_abs_dF_ccl{i}_N"))
+        for i in range(m):
+            s[f"T0_ccl{i + 1}_N"] = s[f"T0_installed_ccl{i + 1}_N"]
+        s["max_tension_N"] = np.max(np.stack([s[f"T0_installed_ccl{i + 1}_N"] + s[f"max_abs_dF_ccl{i + 1}_N"]
+                                              for i in range(m)]), axis=0)
+        s["max_abs_async_deg"] = np.max(np.stack([s[f"max_abs_async_ccl{i + 1}_deg"] for i in range(m)]), axis=0)
+        save(mc_histograms(s, None, _limit_deg(study), f"{study.name}: the robust design over {len(s)} independent "
+                           f"verification samples"), Path(folder) / "verification_histograms.png")
+        made.append("verification_histograms.png")
+    return made
 
 
 def plot_montecarlo(folder: Path, study) -> list[str]:

@@ -120,6 +120,45 @@ class SimulateCase(_Sim, _Limits):
 Mode = Literal["free", "shared", "fixed"]
 
 
+class Tolerances(_Strict):
+    """Relative tolerances, one independent factor per item (body, hinge, CCL). With
+    ``distribution: normal`` a tolerance is one standard deviation; with ``uniform`` the
+    half-width. Plain fractions (0.03) or percent ('3 %'); 0 (the default) holds the item
+    at its nominal value."""
+
+    mass: fraction(0.5) = Field(0.0, description="Mass of each body.")
+    inertia: fraction(0.5) = Field(0.0, description="Moment of inertia of each body.")
+    spring: fraction(0.5) = Field(0.0, description="Each hinge spring: its rate and its residual torque scale together.")
+    cable_stiffness: fraction(0.5) = Field(0.0, description="Cable stiffness of each CCL.")
+    pretension: fraction(0.5) = Field(0.0, description="Pretension of each CCL.")
+
+
+class HardwareSpread(_Strict):
+    """How the hardware varies: the distribution of every tolerance factor (the tolerance
+    model of :class:`ccl_opt.sizing.tolerances.Tolerances`, shared by the ``montecarlo``
+    kind and the robust ``size`` kind; its ranges are checked there, once)."""
+
+    distribution: Literal["normal", "uniform"] = Field("normal", description="Distribution of every factor.")
+    truncate_sigma: Annotated[Real, Field(gt=0, le=10)] = Field(3.0, description="Normal factors are truncated at this "
+                                                                "many standard deviations (plain number, default 3).")
+
+    def tolerance_model(self):
+        """The study's tolerances as the :class:`ccl_opt.sizing.tolerances.Tolerances`
+        shared with robust sizing (None: no tolerances given)."""
+        from ccl_opt.sizing.tolerances import Tolerances as ToleranceModel
+
+        t = getattr(self, "tolerances", None)
+        if t is None:
+            return None
+        return ToleranceModel(**{name: getattr(t, name) for name in Tolerances.model_fields},
+                              distribution=self.distribution, truncate_sigma=self.truncate_sigma)
+
+    @model_validator(mode="after")
+    def _positive_factors(self):
+        self.tolerance_model()  # the model's own check: ValueError naming the field, value and range
+        return self
+
+
 class SizingFields(_Limits):
     """Options of ccl_opt.size_ccl (the sizing NLP)."""
 
@@ -171,10 +210,76 @@ class SizingFields(_Limits):
         )
 
 
-class SizeCase(SizingFields):
+class RobustFields(HardwareSpread):
+    """Robust sizing (ccl_opt.size_ccl with tolerances): the least total pretension whose
+    probability of any failure under the tolerances is at most max_failure_probability,
+    accepted only by an independent Monte Carlo (see ccl_opt.sizing.robust)."""
+
+    tolerances: Optional[Tolerances] = Field(None, description=(
+        "Hardware tolerances (as in the montecarlo kind). Given: a tolerance-robust design, accepted by an independent "
+        "Monte Carlo. Default (null): the nominal design."))
+    pretension_loss: fraction(0.999999) = Field(0.0, description=(
+        "Fraction of the installed pretension lost to creep and thermal change (deterministic, 0 <= value < 1; e.g. "
+        "'5 %'): every slack check uses T0 x factor x (1 - loss)."))
+    max_failure_probability: Annotated[Real, Field(gt=0, lt=1)] = Field(0.0027, description=(
+        "Target probability of any failure (slack, async, no latch), 0 < value < 1; default 0.27 % (two-sided 3 "
+        "sigma). Shown when the one-sided 95 % Clopper-Pearson upper bound of the verification is at or below it."))
+    verification_samples: Optional[Annotated[StrictInt, Field(ge=1, le=MAX_SAMPLES)]] = Field(None, description=(
+        "Samples of the independent verification Monte Carlo. Default (null): enough to accept up to 3 failures at "
+        "the target (2,870 at 0.27 %); fewer than the zero-failure minimum (1,109 at 0.27 %) are refused."))
+    verification_seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(20250101, description=(
+        "Seed of the verification Monte Carlo; never used during the solve."))
+    scenario_seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(1, description=(
+        "Seed of the scenario-search Monte Carlos."))
+    pretension_seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(2, description=(
+        "Seed of the pretension stage's Monte Carlo."))
+    pretension_samples: Annotated[StrictInt, Field(ge=0, le=MAX_SAMPLES)] = Field(4000, description=(
+        "Samples of the pretension stage (T0 from a Monte Carlo of the final stiffnesses and pulleys); 0: off."))
+    multistart: Annotated[StrictInt, Field(ge=0, le=4096)] = Field(0, description=(
+        "Global search: space-filling starts over the per-CCL stiffnesses (and free pulley scales), the best few "
+        "solved by IPOPT; 0: the one-dimensional start scan only."))
+    workers: Optional[Annotated[StrictInt, Field(ge=1, le=1024)]] = Field(None, description=(
+        "Local processes for the Monte Carlos of robust sizing. Default (null): every core."))
+
+    @model_validator(mode="after")
+    def _robust_seeds(self):
+        if self.tolerances is not None:
+            for name in ("scenario_seed", "pretension_seed"):
+                if getattr(self, name) == self.verification_seed:
+                    raise ValueError(f"verification_seed = {self.verification_seed}: equals {name}; expected a seed "
+                                     "never used during the solve")
+            if self.verification_samples is not None:
+                from ccl_opt.sizing.tolerances import samples_needed
+
+                need = samples_needed(self.max_failure_probability)
+                if self.verification_samples < need:
+                    raise ValueError(f"verification_samples = {self.verification_samples}: expected >= {need} (with "
+                                     f"fewer, even zero failures cannot show P(failure) <= "
+                                     f"{self.max_failure_probability:g} at 95 % confidence)")
+        return self
+
+    def robust_options(self) -> dict:
+        """Keyword arguments of ccl_opt.size_ccl for robust sizing ({} without tolerances)."""
+        out = {"multistart": self.multistart} if self.multistart else {}
+        if self.tolerances is None:
+            return out
+        import os
+
+        out.update(tolerances=self.tolerance_model(), pretension_loss=self.pretension_loss,
+                   max_failure_probability=self.max_failure_probability, verification_seed=self.verification_seed,
+                   scenario_seed=self.scenario_seed, pretension_seed=self.pretension_seed,
+                   pretension_samples=self.pretension_samples, workers=self.workers or os.cpu_count() or 1)
+        if self.verification_samples is not None:
+            out["verification_samples"] = self.verification_samples
+        return out
+
+
+class SizeCase(SizingFields, RobustFields):
     """The sizing NLP (ccl_opt.size_ccl): minimum total pretension under the
     asynchronous-angle and slack constraints over the flexible deployment, verified by
-    re-simulation. Fails (exit 1) when IPOPT fails or the verification does not pass."""
+    re-simulation; with ``tolerances``, the tolerance-robust design, accepted by an
+    independent Monte Carlo. Fails (exit 1) when IPOPT fails, the verification does not
+    pass, or a robust design misses its failure-probability target."""
 
     kind: Literal["size"]
     array: ArraySpec = Field(description="The array (see 'array'); its cable values are the 'fixed' ones and the "
@@ -182,20 +287,7 @@ class SizeCase(SizingFields):
     history_rows: HistoryRows = Field(2000, description="Rows of the verification history CSV (see simulate).")
 
 
-class Tolerances(_Strict):
-    """Relative tolerances, one independent factor per item (body, hinge, CCL). With
-    ``distribution: normal`` a tolerance is one standard deviation; with ``uniform`` the
-    half-width. Plain fractions (0.03) or percent ('3 %'); 0 (the default) holds the item
-    at its nominal value."""
-
-    mass: fraction(0.5) = Field(0.0, description="Mass of each body.")
-    inertia: fraction(0.5) = Field(0.0, description="Moment of inertia of each body.")
-    spring: fraction(0.5) = Field(0.0, description="Each hinge spring: its rate and its residual torque scale together.")
-    cable_stiffness: fraction(0.5) = Field(0.0, description="Cable stiffness of each CCL.")
-    pretension: fraction(0.5) = Field(0.0, description="Pretension of each CCL.")
-
-
-class MonteCarloCase(_Sim, _Limits):
+class MonteCarloCase(_Sim, _Limits, HardwareSpread):
     """Monte Carlo over manufacturing tolerances: the nominal design (``array``, its cable
     resolved once) with every body, hinge and CCL perturbed independently, deployed by
     the flexible simulation. Gives the distributions of the max tension, the max
@@ -211,9 +303,6 @@ class MonteCarloCase(_Sim, _Limits):
     samples: Annotated[StrictInt, Field(ge=1, le=MAX_SAMPLES)] = Field(1000, description=f"Number of samples (1..{MAX_SAMPLES}).")
     seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(0, description="Seed of numpy's default_rng; sample i "
                                                                   "is the same for any 'samples' > i.")
-    distribution: Literal["normal", "uniform"] = Field("normal", description="Distribution of every factor.")
-    truncate_sigma: Annotated[Real, Field(gt=0, le=10)] = Field(3.0, description="Normal factors are truncated at this "
-                                                                "many standard deviations (plain number, default 3).")
     tolerances: Tolerances = Field(default_factory=Tolerances, description="Relative tolerances.")
     max_failure_probability: Optional[fraction(1.0)] = Field(
         None, description="The study fails (exit 1) when the estimated probability of any failure (slack, async, "
@@ -233,18 +322,6 @@ class MonteCarloCase(_Sim, _Limits):
         """(Array, notes): the nominal design, built from 'array' or read from 'design'."""
         return self.array.build() if self.array is not None else read_design(self.design)
 
-    @model_validator(mode="after")
-    def _positive_factors(self):
-        self.tolerance_model()  # the one tolerance model validates (same message as before)
-        return self
-
-    def tolerance_model(self):
-        """The study's tolerances as the :class:`ccl_opt.tolerances.Tolerances` shared with robust sizing."""
-        from ccl_opt.sizing.tolerances import Tolerances as ToleranceModel
-
-        t = self.tolerances
-        return ToleranceModel(**{name: getattr(t, name) for name in Tolerances.model_fields},
-                              distribution=self.distribution, truncate_sigma=self.truncate_sigma)
 
 
 #: What a sweep may run at each point.
