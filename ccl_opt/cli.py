@@ -2,10 +2,12 @@
 
 Commands::
 
-    ccl-opt run STUDY.yaml [--out DIR] [--scheduler tcp://HOST:PORT] [--workers N] [--quiet] [--debug]
+    ccl-opt run STUDY.yaml [--out DIR] [--scheduler tcp://HOST:PORT] [--workers N] [--resume]
+                           [--quiet | --verbose] [--debug]
     ccl-opt validate STUDY.yaml [--debug]          check a study file without running it
     ccl-opt schema [--kind KIND] [--markdown]      print the study files' JSON schema (or a field reference)
     ccl-opt plot RESULT_DIR [--debug]              remake a results folder's PNGs from its CSVs
+    ccl-opt report RESULT_DIR [--debug]            rebuild a results folder's report.html
 
 Exit codes:
 
@@ -13,13 +15,22 @@ Exit codes:
 * 1 — the study ran (its results are written) but failed its criteria, e.g. a sizing
   that IPOPT could not solve or whose design fails its re-simulation;
 * 2 — bad input: a study file that does not validate, a missing file, a results folder
-  that belongs to another study, a scheduler that cannot be reached, bad command-line
-  usage. One line on stderr naming the field; the traceback only with ``--debug``;
+  that belongs to another study, an ``out`` that cannot be written (no permission, a
+  file in the way, a full disk), a scheduler that cannot be reached, a ``--resume``
+  whose study differs from the checkpoint's, bad command-line usage. One line on stderr
+  naming the field or path; the traceback only with ``--debug``;
 * 3 — an internal error (a bug): one line, the traceback with ``--debug``;
-* 130 — interrupted (Ctrl-C); the previous results are left intact.
+* 128 + signal — interrupted: 130 (SIGINT, Ctrl-C), 143 (SIGTERM), 129 (SIGHUP). All
+  three stop the study the same way: the worker processes are stopped, the temporary
+  folder is removed, the previous results are left intact, and the finished cases of a
+  many-case study are kept as a checkpoint (``results/.<name>.partial``) that
+  ``--resume`` continues. One line on stderr says what was kept.
 
-Progress bars (tqdm, on stderr) show the cases of sweeps, Monte Carlo studies and the
-paper_sizing designs; they switch themselves off when stderr is not a terminal.
+Progress (stderr; :mod:`ccl_opt.study.execution.progress`): on a terminal a tqdm line
+(cases, cases/s and ETA of sweeps, Monte Carlo studies and paper_sizing; IPOPT's
+iterations of a ``size`` study); off a terminal nothing, but a ``size`` study's log line
+every 10 s. ``--quiet``: only errors. ``--verbose``: a log line per chunk and per IPOPT
+iteration.
 """
 
 from __future__ import annotations
@@ -56,19 +67,25 @@ def _parser() -> argparse.ArgumentParser:
     ap = _Parser(
         prog="ccl-opt",
         description="Design studies for the closed cable loops (CCLs) of a solar array's deployment.",
-        epilog="Exit codes: 0 success, 1 study ran but failed its criteria, 2 bad input, 3 internal error.",
+        epilog="Exit codes: 0 success, 1 study ran but failed its criteria, 2 bad input, 3 internal error, "
+               "130/143/129 interrupted by SIGINT/SIGTERM/SIGHUP.",
     )
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
     run = sub.add_parser("run", parents=[common], help="run a study", description="Run a study file; "
                          "results are written atomically to its 'out' folder (default results/<name>).",
-                         epilog="Exit codes: 0 passed, 1 ran but failed its criteria, 2 bad input, 3 internal error.")
+                         epilog="Exit codes: 0 passed, 1 ran but failed its criteria, 2 bad input, 3 internal error, "
+                                "130/143/129 interrupted by SIGINT/SIGTERM/SIGHUP (finished cases kept for --resume).")
     run.add_argument("study", metavar="STUDY.yaml", help="study file")
     run.add_argument("--out", metavar="DIR", default=None, help="results folder (overrides the study's 'out')")
     run.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                      help="run the cases on this Dask distributed scheduler (overrides execution.scheduler)")
     run.add_argument("--workers", metavar="N", type=_positive_int, default=None,
                      help="processes of the local pool (default: every core; overrides execution.workers)")
-    run.add_argument("--quiet", action="store_true", help="no progress bars even on a terminal")
+    run.add_argument("--resume", action="store_true", help="continue an interrupted run of the same study from its "
+                     "checkpoint (results/.<name>.partial): only the missing cases are computed")
+    loud = run.add_mutually_exclusive_group()
+    loud.add_argument("--quiet", action="store_true", help="print only errors (no progress, no result line)")
+    loud.add_argument("--verbose", action="store_true", help="a log line per finished chunk and per IPOPT iteration")
     val = sub.add_parser("validate", parents=[common], help="check a study file without running it",
                          description="Load and validate a study file (a sweep: every point); print what it would run.")
     val.add_argument("study", metavar="STUDY.yaml", help="study file")
@@ -81,6 +98,10 @@ def _parser() -> argparse.ArgumentParser:
                           description="Redraw the plots of a results folder (written by 'ccl-opt run') from its CSV "
                           "files and study.resolved.yaml; each PNG is replaced atomically.")
     plot.add_argument("result_dir", metavar="RESULT_DIR", help="a results folder")
+    rep = sub.add_parser("report", parents=[common], help="rebuild the report.html of a results folder",
+                         description="Rebuild report.html of a results folder (written by 'ccl-opt run') from its "
+                         "files: self-contained, opens from disk with no server and no network.")
+    rep.add_argument("result_dir", metavar="RESULT_DIR", help="a results folder")
     return ap
 
 
@@ -123,6 +144,42 @@ def _plot(folder: str) -> int:
     return EXIT_OK
 
 
+def _report(folder: str) -> int:
+    from pathlib import Path
+
+    from ccl_opt.study.output.folders import RESOLVED_FILE, read_meta
+    from ccl_opt.study.output.report import write_report
+    from ccl_opt.study.schema.loader import StudyError, load_study
+
+    p = Path(folder)
+    meta = read_meta(p)
+    if meta is None:
+        raise StudyError(f"RESULT_DIR = '{folder}': no readable meta.json; expected a results folder of 'ccl-opt run'")
+    study = load_study(p / RESOLVED_FILE)
+    out = write_report(p, study, meta)
+    print(f"{folder}: wrote {out.name}")
+    return EXIT_OK
+
+
+def _interrupted(exc: BaseException, signum: int | None, target) -> int:
+    """One line on stderr: which signal, what was kept; the exit code 128 + signal."""
+    import signal as _signal
+
+    from ccl_opt.study.execution.interrupt import EXIT_CODES
+
+    signum = signum or int(_signal.SIGINT)
+    name = _signal.Signals(signum).name
+    ck = getattr(exc, "checkpoint", None)
+    kept = f"previous results in {target} left intact" if target is not None else "previous results left intact"
+    if ck is not None:
+        n = ck.loaded + ck.saved
+        kept += f"; {n} finished case{'s' if n != 1 else ''} kept in {ck.folder} (continue with --resume)"
+    else:
+        kept += "; nothing else kept"
+    print(f"ccl-opt: interrupted by {name}: {kept}", file=sys.stderr)
+    return EXIT_CODES.get(signum, 128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (see module docstring)."""
     ap = _parser()
@@ -134,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from ccl_opt.study.schema.loader import StudyError, load_study, study_json_schema
     from ccl_opt.study.execution.parallel import ExecutionError
-    from ccl_opt.study.output.folders import ResultsConflictError
+    from ccl_opt.study.output.folders import ResultsConflictError, ResultsWriteError
 
     try:
         if args.command == "schema" and args.markdown:
@@ -155,21 +212,36 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_OK
         if args.command == "plot":
             return _plot(args.result_dir)
+        if args.command == "report":
+            return _report(args.result_dir)
         study = load_study(args.study)
         if args.command == "validate":
             print(f"{args.study}: OK: {_describe(study)}")
             return EXIT_OK
+        from ccl_opt.study.execution import interrupt, progress
         from ccl_opt.study.execution.run import execute
 
-        outcome = execute(study, args.out, scheduler=args.scheduler, workers=args.workers,
-                          progress=False if args.quiet else None)
-        print(f"{study.name}: results in {outcome.path}")
+        progress.set_verbosity(progress.QUIET if args.quiet else progress.VERBOSE if args.verbose else progress.NORMAL)
+        target = args.out or study.out_dir
+        try:
+            with interrupt.raise_on_signals():
+                outcome = execute(study, args.out, scheduler=args.scheduler, workers=args.workers,
+                                  progress=False if args.quiet else None, resume=args.resume)
+        except BaseException as exc:
+            if interrupt.received() is not None or isinstance(exc, KeyboardInterrupt):
+                # a signal, even when it surfaced as another exception (e.g. through CasADi)
+                if debug:
+                    traceback.print_exc()
+                return _interrupted(exc, interrupt.received(), target)
+            raise
+        if not args.quiet:
+            print(f"{study.name}: results in {outcome.path}")
         if not outcome.passed:
             for f in outcome.failures:
                 print(f"ccl-opt: criterion failed: {f}", file=sys.stderr)
             return EXIT_CRITERIA
         return EXIT_OK
-    except (StudyError, ResultsConflictError, ExecutionError) as exc:
+    except (StudyError, ResultsConflictError, ResultsWriteError, ExecutionError) as exc:
         if debug:
             traceback.print_exc()
         return _fail(EXIT_INPUT, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)

@@ -30,9 +30,10 @@ from ccl_opt.array import DEG, paper_array
 from ccl_opt.paper.text import fmt_value, value_range
 from ccl_opt.study.execution import cases as C
 from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
-from ccl_opt.study.execution.runners import execution_options, size_failures
+from ccl_opt.study.execution.runners import checkpoint_stage, execution_options, size_failures
 from ccl_opt.study.output.folders import ResultsFolder
 from ccl_opt.study.output.plots import figure, history_figure, save
+from ccl_opt.study.output.report import report_markdown
 from ccl_opt.study.registry import register
 from ccl_opt.study.schema.base import StudyBase
 from ccl_opt.study.schema.kinds import Execution, HistoryRows, SizingFields, execution_field
@@ -261,7 +262,7 @@ def plot_paper_sizing(folder: Path, study) -> list[str]:
 
 
 
-@register(PaperSizingStudy, plotter=plot_paper_sizing)
+@register(PaperSizingStudy, plotter=plot_paper_sizing, reporter=report_markdown("findings.md"))
 def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
     """For every n and method (paper, nlp, nlp_paper_pulleys; see
     :mod:`ccl_opt.paper.sizing`): design_<method>_n{n}.csv (the design table),
@@ -288,7 +289,8 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
             keys.append((n, m))
     t0 = time.perf_counter()
     results, info = run_tasks(tasks, scheduler=ex["scheduler"], workers=ex["workers"], chunk_size=1,
-                              desc=f"{study.name}: designs", progress=ex["progress"])
+                              desc=f"{study.name}: designs", progress=ex["progress"],
+                              checkpoint=checkpoint_stage(ex, "designs"))
     wall = time.perf_counter() - t0
     failures, summary, per_n = [], [], {}
     for (n, method), res in zip(keys, results):

@@ -60,7 +60,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Literal
+from typing import Callable, Literal
 
 import casadi as ca
 import numpy as np
@@ -170,6 +170,12 @@ class SizingOptions:
     max_refinements: int = 3
     verify: bool = True
     ipopt: dict = field(default_factory=dict)
+    # --- progress (issue 12) ----------------------------------------------------------
+    #: None, or a callable receiving one dict per IPOPT iteration: iteration, objective,
+    #: inf_pr (largest constraint violation), round (grid and node refinements so far),
+    #: grid, nodes, N. Plain Python: the caller decides how to show it.
+    progress: Callable[[dict], None] | None = None
+    # --- end progress -----------------------------------------------------------------
 
     def check(self, array: Array) -> None:
         for name in ("stiffness", "pretension", "pulley"):
@@ -441,8 +447,14 @@ class _Problem:
         }
         ipopt.update(opt.ipopt)
         gv = ca.vertcat(*g)
-        solver = ca.nlpsol("ccl_sizing", "ipopt", {"x": z, "p": P, "f": f, "g": gv},
-                           {"ipopt": ipopt, "print_time": False})
+        nlp_opts = {"ipopt": ipopt, "print_time": False}
+        # --- progress (issue 12) --------------------------------------------------------
+        if opt.progress is not None:
+            self._callback = _IterationCallback(self, len(self.names), gv.numel(), P.numel(),
+                                                np.concatenate(lbg), np.concatenate(ubg))
+            nlp_opts["iteration_callback"] = self._callback
+        # --- end progress ---------------------------------------------------------------
+        solver = ca.nlpsol("ccl_sizing", "ipopt", {"x": z, "p": P, "f": f, "g": gv}, nlp_opts)
         layout = {"S": np.asarray(S), "families": fams, "block": m * nS, "motor": motor,
                   "g_fun": ca.Function("g", [z, P], [gv]), "f_fun": ca.Function("f", [z, P], [f])}
         return solver, np.concatenate(lbg), np.concatenate(ubg), layout
@@ -689,6 +701,59 @@ def _violations(prob: _Problem, z: np.ndarray, top: int = 10) -> pd.DataFrame:
     return df.sort_values("scaled_violation", ascending=False, ignore_index=True).head(top)
 
 
+# --- progress (issue 12) ------------------------------------------------------------------
+class _IterationCallback(ca.Callback):
+    """CasADi's ``iteration_callback`` of nlpsol: called once per IPOPT iteration with the
+    iterate; hands SizingOptions.progress a plain dict (see there). Never stops IPOPT."""
+
+    def __init__(self, prob, nx: int, ng: int, npar: int, lbg: np.ndarray, ubg: np.ndarray):
+        ca.Callback.__init__(self)
+        self.prob, self.nx, self.ng, self.npar = prob, nx, ng, npar
+        self.lbg, self.ubg = lbg, ubg
+        self.iteration = 0
+        self.construct("ccl_sizing_progress", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        if name == "lam_p":
+            return ca.Sparsity.dense(self.npar)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
+        viol = float(np.max(np.r_[0.0, self.lbg - g, g - self.ubg])) if g.size else 0.0
+        st = self.prob.progress_state
+        info = {"iteration": self.iteration, "objective": float(arg[ca.nlpsol_out().index("f")]),
+                "inf_pr": viol, "round": st["grid"] + st["nodes"], "grid": st["grid"], "nodes": st["nodes"],
+                "N": self.prob.N}
+        self.iteration += 1
+        self.prob.opt.progress(info)
+        return [0]
+
+
+def _set_round(prob: "_Problem", stats: dict) -> None:
+    prob.progress_state = {"grid": stats["grid_refinements"], "nodes": stats["node_refinements"]}
+# --- end progress ---------------------------------------------------------------------
+
+
 def _initial_nodes(prob: _Problem, z: np.ndarray, target: int = 200) -> np.ndarray:
     stride = max(1, prob.N // target)
     return np.unique(np.r_[np.arange(stride, prob.N + 1, stride), prob.peak_nodes(z)])
@@ -707,6 +772,7 @@ def _solve_with_refinement(prob: _Problem, z: np.ndarray, stats: dict, tol: floa
     while True:
         # each subset restarts IPOPT from the last z (a multiplier warm restart with a small
         # barrier was measured: n = 4 took 448 iterations instead of 43)
+        _set_round(prob, stats)  # progress (issue 12)
         solver, lbg, ubg, lay = prob.solver_for(S)
         t0 = time.perf_counter()
         res = solver(x0=z, p=prob.Pvec(), lbx=prob.lbz, ubx=prob.ubz, lbg=lbg, ubg=ubg)

@@ -10,7 +10,9 @@ Nothing here imports a runner: importing :mod:`ccl_opt` loads both.
 A runner ``runner(study, results_folder) -> list[str]`` writes its files into the
 temporary results folder and returns the criteria the study failed (empty: passed).
 A plotter ``plotter(folder, study) -> list[str]`` draws the PNGs of a finished folder
-from its CSVs and returns their names.
+from its CSVs and returns their names. A reporter ``reporter(folder, study, meta) ->
+list[tuple[str, str]]`` gives the kind's sections of report.html as (title, HTML body)
+pairs (:mod:`ccl_opt.study.output.report`; None: the generic report only).
 """
 
 from __future__ import annotations
@@ -20,17 +22,20 @@ from typing import Any, Callable
 
 Runner = Callable[[Any, Any], list[str]]
 Plotter = Callable[[Any, Any], list[str]]
+Reporter = Callable[[Any, Any, dict], list[tuple[str, str]]]
 
 
 @dataclass(frozen=True)
 class Kind:
     """One study kind: ``name`` (the ``kind:`` of a study file), its pydantic ``model``,
-    its ``runner`` and its ``plotter`` (None: no PNGs)."""
+    its ``runner``, its ``plotter`` (None: no PNGs) and its ``reporter`` (None: the
+    generic report)."""
 
     name: str
     model: type
     runner: Runner
     plotter: Plotter | None = None
+    reporter: Reporter | None = None
 
 
 _KINDS: dict[str, Kind] = {}
@@ -41,15 +46,24 @@ def kind_name(model: type) -> str:
     return model.model_fields["kind"].annotation.__args__[0]
 
 
-def register(model: type, plotter: Plotter | None = None) -> Callable[[Runner], Runner]:
-    """Decorator of a runner: register it, with its study ``model`` and ``plotter``."""
+def register(model: type, plotter: Plotter | None = None, reporter: Reporter | None = None) -> Callable[[Runner], Runner]:
+    """Decorator of a runner: register it, with its study ``model``, ``plotter`` and
+    ``reporter``."""
 
     def deco(fn: Runner) -> Runner:
         name = kind_name(model)
-        _KINDS[name] = Kind(name, model, fn, plotter)
+        _KINDS[name] = Kind(name, model, fn, plotter, reporter)
         return fn
 
     return deco
+
+
+def set_reporter(name: str, reporter: Reporter) -> None:
+    """Give an already registered kind its reporter (for modules that add report
+    sections to kinds registered elsewhere)."""
+    from dataclasses import replace
+
+    _KINDS[name] = replace(_KINDS[name], reporter=reporter)
 
 
 def kinds() -> dict[str, Kind]:

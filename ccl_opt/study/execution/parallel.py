@@ -29,6 +29,19 @@ happened once per process. Tasks of one process are serialized by a lock: CasADi
 buffer-API calls are not thread-safe, so a Dask worker started with several threads
 runs its tasks one after another (start workers with ``--nthreads 1`` and one process
 per core instead).
+
+Interruption and faults (issue 12):
+
+* a signal in this process (:mod:`ccl_opt.study.execution.interrupt`) terminates the
+  pool's worker processes (SIGTERM, then SIGKILL after :data:`STOP_TIMEOUT_S`); on Dask
+  the futures are cancelled and a running chunk stops before its next case (it checks
+  its task's state on the worker at most every :data:`CANCEL_POLL_S`);
+* a Dask worker that dies mid-chunk: the scheduler reruns the chunk elsewhere
+  (tasks are deterministic, so the rows are the same);
+* a case that raises is a :class:`TaskFailure` in its place; the other cases complete;
+* ``checkpoint``: a :class:`ccl_opt.study.execution.checkpoint.Stage` (or any object with
+  ``done``, a dict {index: result}, and ``save(pairs)``): the cases in ``done`` are not
+  run again, every finished chunk is saved.
 """
 
 from __future__ import annotations
@@ -44,10 +57,18 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+from ccl_opt.study.execution import interrupt
+from ccl_opt.study.execution.progress import CaseProgress
+
 #: Chunks per worker by default: small enough to balance, large enough to amortize.
 CHUNKS_PER_WORKER = 8
 #: Seconds to wait for a Dask scheduler before giving up.
 CONNECT_TIMEOUT_S = 10
+
+#: Seconds a terminated pool worker gets before SIGKILL.
+STOP_TIMEOUT_S = 2.0
+#: Seconds between two checks of a Dask chunk for its cancellation.
+CANCEL_POLL_S = 0.5
 
 _LOCK = threading.Lock()
 
@@ -124,32 +145,61 @@ def _run_chunk(items: Sequence[tuple[int, Task]], expect: dict | None = None) ->
         b0 = _cache_builds()
         t0 = time.perf_counter()
         out = []
+        cancelled = _dask_cancel_check() if expect is not None else None
+        last = time.perf_counter()
         for idx, task in items:
+            if cancelled is not None and time.perf_counter() - last >= CANCEL_POLL_S:
+                last = time.perf_counter()
+                if cancelled():
+                    break  # the client is gone or cancelled us: nobody reads the rest
             try:
                 out.append((idx, task.fn(task.arg)))
             except Exception as exc:  # a case that fails is a result, not a crash
+                interrupt.check()  # ... unless a signal arrived in this process meanwhile
                 out.append((idx, TaskFailure(idx, type(exc).__name__, str(exc), traceback.format_exc())))
         return {"results": out, "pid": os.getpid(), "host": socket.gethostname(),
                 "builds": _cache_builds() - b0, "busy_s": time.perf_counter() - t0}
 
 
-def _chunks(n: int, size: int) -> list[range]:
-    return [range(s, min(n, s + size)) for s in range(0, n, size)]
+def _dask_cancel_check():
+    """On a Dask worker: a function telling whether this chunk's task was cancelled
+    (released by the scheduler); None elsewhere."""
+    try:
+        from distributed import get_worker
+        from distributed.worker import thread_state
+
+        w = get_worker()
+        key = getattr(thread_state, "key", None)
+    except (ImportError, ValueError, AttributeError):
+        return None
+    if key is None:
+        return None
+
+    def cancelled() -> bool:
+        try:
+            ts = w.state.tasks.get(key)
+        except AttributeError:  # another distributed version: never cancel
+            return False
+        return ts is None or ts.state in ("cancelled", "released", "forgotten")
+
+    return cancelled
 
 
-def _progress(total: int, desc: str, progress: bool | None):
-    from tqdm.auto import tqdm
+def _chunks(indices: Sequence[int], size: int) -> list[list[int]]:
+    idx = list(indices)
+    return [idx[s:s + size] for s in range(0, len(idx), size)]
 
-    # disable=None: tqdm switches itself off when stderr is not a terminal
-    return tqdm(total=total, desc=desc, unit="case", disable=None if progress is None else not progress,
-                dynamic_ncols=True, leave=False)
+
+def _progress(total: int, desc: str, progress: bool | None, initial: int = 0):
+    return CaseProgress(total, desc, progress, initial)
 
 
 def _mp_context():
     methods = mp.get_all_start_methods()
     ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
     if ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(["ccl_opt.study.execution.parallel", "ccl_opt.study.execution.cases"])
+        ctx.set_forkserver_preload(["ccl_opt.study.execution.parallel", "ccl_opt.study.execution.cases",
+                                    "ccl_opt.study.execution.interrupt"])
     return ctx
 
 
@@ -162,6 +212,7 @@ def run_tasks(
     desc: str = "cases",
     progress: bool | None = None,
     force_pool: bool = False,
+    checkpoint: Any = None,
 ) -> tuple[list, dict]:
     """Run ``tasks`` and return (results in task order, execution info).
 
@@ -170,8 +221,13 @@ def run_tasks(
             ``distributed.Client``, or None for the local pool.
         workers: local pool size (default: every core); ignored with a scheduler.
         chunk_size: tasks per chunk (default: about CHUNKS_PER_WORKER chunks per worker).
-        progress: show a tqdm bar (None: only on a terminal).
+        progress: show a bar (None: only on a terminal; see
+            :mod:`ccl_opt.study.execution.progress`).
         force_pool: use a process pool even for one worker (benchmarks).
+        checkpoint: None, or an object with ``done`` ({index: result} of the tasks
+            finished earlier: not run again) and ``save(pairs)`` (called with the
+            (index, result) pairs of every finished chunk), e.g. a
+            :class:`ccl_opt.study.execution.checkpoint.Stage`.
 
     A task that raises gives a :class:`TaskFailure` in its place. Raises
     :class:`ExecutionError` when the backend itself fails.
@@ -180,22 +236,30 @@ def run_tasks(
     n = len(tasks)
     t0 = time.perf_counter()
     info: dict = {"tasks": n}
-    if n == 0:
-        return [], dict(info, backend="inline", wall_s=0.0, processes=[])
+    done = dict(getattr(checkpoint, "done", None) or {}) if checkpoint is not None else {}
+    done = {i: r for i, r in done.items() if 0 <= i < n}
+    todo = [i for i in range(n) if i not in done]
+    save = getattr(checkpoint, "save", None)
+    if done:
+        info["from_checkpoint"] = len(done)
+    if not todo:
+        return _collect(n, [{"results": list(done.items())}]), dict(info, backend="checkpoint", wall_s=0.0,
+                                                                    processes=[])
     if scheduler is not None:
-        results, ex = _run_dask(tasks, scheduler, chunk_size, desc, progress)
+        reports, ex = _run_dask(tasks, todo, scheduler, chunk_size, desc, progress, len(done), save)
     else:
         w = default_workers() if workers is None else int(workers)
-        size = chunk_size or max(1, math.ceil(n / (w * CHUNKS_PER_WORKER)))
-        chunks = _chunks(n, size)
+        size = chunk_size or max(1, math.ceil(len(todo) / (w * CHUNKS_PER_WORKER)))
+        chunks = _chunks(todo, size)
         if (w == 1 or len(chunks) == 1) and not force_pool:
-            results, ex = _run_inline(tasks, chunks, desc, progress)
+            reports, ex = _run_inline(tasks, chunks, desc, progress, len(done), save)
         else:
-            results, ex = _run_pool(tasks, chunks, min(w, len(chunks)), desc, progress)
+            reports, ex = _run_pool(tasks, chunks, min(w, len(chunks)), desc, progress, len(done), save)
         ex["chunk_size"] = size
     info.update(ex)
+    info["processes"] = _summarize(reports)
     info["wall_s"] = time.perf_counter() - t0
-    return results, info
+    return _collect(n, reports + [{"results": list(done.items())}]), info
 
 
 def _summarize(reports: list[dict]) -> list[dict]:
@@ -218,41 +282,65 @@ def _collect(n: int, reports: list[dict]) -> list:
     return results
 
 
-def _run_inline(tasks, chunks, desc, progress):
-    reports = []
-    with _progress(len(tasks), desc, progress) as bar:
+def _finished(rep: dict, reports: list, bar, save) -> None:
+    """Book a finished chunk: keep it, checkpoint it, advance the bar."""
+    reports.append(rep)
+    if save is not None:
+        save(rep["results"])
+    bar.update(len(rep["results"]))
+
+
+def _run_inline(tasks, chunks, desc, progress, initial=0, save=None):
+    reports: list = []
+    with _progress(len(tasks), desc, progress, initial) as bar:
         for ch in chunks:
-            rep = _run_chunk([(i, tasks[i]) for i in ch])
-            reports.append(rep)
-            bar.update(len(ch))
-    return _collect(len(tasks), reports), {"backend": "inline", "workers": 1, "chunks": len(chunks),
-                                           "processes": _summarize(reports)}
+            _finished(_run_chunk([(i, tasks[i]) for i in ch]), reports, bar, save)
+    return reports, {"backend": "inline", "workers": 1, "chunks": len(chunks)}
 
 
-def _run_pool(tasks, chunks, workers, desc, progress):
+def _stop_pool(ex: ProcessPoolExecutor) -> None:
+    """Stop a pool now: cancel what has not started, terminate the worker processes
+    (SIGKILL after STOP_TIMEOUT_S) and wait for them."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        try:
+            p.terminate()
+        except (OSError, ValueError, AttributeError):
+            pass
+    deadline = time.monotonic() + STOP_TIMEOUT_S
+    for p in procs:
+        try:
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.is_alive():
+                p.kill()
+                p.join(1.0)
+        except (OSError, ValueError, AssertionError, AttributeError):
+            pass
+
+
+def _run_pool(tasks, chunks, workers, desc, progress, initial=0, save=None):
     from concurrent.futures.process import BrokenProcessPool
 
-    reports = []
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context())
+    reports: list = []
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context(), initializer=interrupt.worker_init)
     try:
-        with _progress(len(tasks), desc, progress) as bar:
+        with _progress(len(tasks), desc, progress, initial) as bar:
             pending = {ex.submit(_run_chunk, [(i, tasks[i]) for i in ch]) for ch in chunks}
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for f in done:
-                    rep = f.result()
-                    reports.append(rep)
-                    bar.update(len(rep["results"]))
+                    _finished(f.result(), reports, bar, save)
     except BrokenProcessPool as exc:
+        _stop_pool(ex)
         raise ExecutionError(f"a worker process of the local pool died ({exc}); rerun with --workers 1 to see "
                              "the case that kills it") from None
     except BaseException:
-        ex.shutdown(wait=False, cancel_futures=True)
+        _stop_pool(ex)
         raise
     ex.shutdown(wait=True)
-    return _collect(len(tasks), reports), {"backend": "process-pool", "workers": workers, "chunks": len(chunks),
-                                           "start_method": ex._mp_context.get_start_method(),
-                                           "processes": _summarize(reports)}
+    return reports, {"backend": "process-pool", "workers": workers, "chunks": len(chunks),
+                     "start_method": ex._mp_context.get_start_method()}
 
 
 def _client(scheduler):
@@ -270,34 +358,49 @@ def _client(scheduler):
                              "expected the address of a running Dask scheduler, e.g. tcp://10.0.0.5:8786") from None
 
 
-def _run_dask(tasks, scheduler, chunk_size, desc, progress):
+def _run_dask(tasks, todo, scheduler, chunk_size, desc, progress, initial=0, save=None):
     from distributed import as_completed
 
     client, own = _client(scheduler)
+    futs: list = []
     try:
         winfo = client.scheduler_info().get("workers", {})
         nthreads = sum(int(w.get("nthreads", 1)) for w in winfo.values()) or 1
-        size = chunk_size or max(1, math.ceil(len(tasks) / (nthreads * CHUNKS_PER_WORKER)))
-        chunks = _chunks(len(tasks), size)
+        size = chunk_size or max(1, math.ceil(len(todo) / (nthreads * CHUNKS_PER_WORKER)))
+        chunks = _chunks(todo, size)
         expect = _expected_versions()
-        futs = [client.submit(_run_chunk, [(i, tasks[i]) for i in ch], expect, pure=False) for ch in chunks]
-        reports = []
-        try:
-            with _progress(len(tasks), desc, progress) as bar:
-                for f in as_completed(futs, loop=client.loop):
-                    rep = f.result()
-                    reports.append(rep)
-                    bar.update(len(rep["results"]))
-        except ExecutionError:
-            client.cancel(futs)
-            raise
-        except BaseException:
-            client.cancel(futs)
-            raise
+        # retries: a chunk whose worker died (or lost its connection) is run again elsewhere
+        futs = [client.submit(_run_chunk, [(i, tasks[i]) for i in ch], expect, pure=False, retries=DASK_RETRIES)
+                for ch in chunks]
+        reports: list = []
+        with _progress(len(tasks), desc, progress, initial) as bar:
+            for f in as_completed(futs, loop=client.loop):
+                _finished(f.result(), reports, bar, save)
         addr = getattr(client.scheduler, "address", None) or str(scheduler)
-        return _collect(len(tasks), reports), {"backend": "dask", "scheduler": addr, "workers": len(winfo),
-                                               "threads": nthreads, "chunks": len(chunks), "chunk_size": size,
-                                               "processes": _summarize(reports)}
+        return reports, {"backend": "dask", "scheduler": addr, "workers": len(winfo), "threads": nthreads,
+                         "chunks": len(chunks), "chunk_size": size}
+    except BaseException as exc:
+        if futs:
+            try:
+                client.cancel(futs)
+            except Exception:  # noqa: BLE001 - the scheduler may be gone; nothing more to do
+                pass
+        if _is_killed_worker(exc):
+            raise ExecutionError(f"Dask gave up on a chunk whose workers died {DASK_RETRIES + 1} times ({exc}); "
+                                 "a case may kill its worker: rerun with --workers 1 to see which") from None
+        raise
     finally:
         if own:
             client.close()
+
+
+#: Times Dask reruns a chunk whose worker failed (died, lost, or raised outside a case).
+DASK_RETRIES = 3
+
+
+def _is_killed_worker(exc: BaseException) -> bool:
+    try:
+        from distributed.scheduler import KilledWorker
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(exc, KilledWorker)

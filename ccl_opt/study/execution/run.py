@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from ccl_opt.study import registry
+from ccl_opt.study.execution.checkpoint import Checkpoint, partial_folder
+from ccl_opt.study.execution.progress import log
 from ccl_opt.study.output.folders import results_folder
 from ccl_opt.study.schema.loader import StudyError, load_study, resolved_dict
 
@@ -44,12 +46,20 @@ def _as_study(study):
 
 
 def execute(study, out: str | Path | None = None, *, scheduler: Any = None, workers: int | None = None,
-            progress: bool | None = None) -> RunOutcome:
+            progress: bool | None = None, resume: bool = False, report: bool = True) -> RunOutcome:
     """Run a study (a model from :func:`ccl_opt.study.schema.loader.load_study`, or a path
     to a study file) into ``out`` (default: the study's ``out``, i.e. ``results/<name>``).
 
     ``scheduler`` (a Dask scheduler address or Client) and ``workers`` (local pool size)
-    override the study's ``execution``; ``progress`` shows bars (None: on a terminal)."""
+    override the study's ``execution``; ``progress`` shows bars (None: on a terminal).
+
+    Many-case studies checkpoint their finished chunks next to the target
+    (:mod:`ccl_opt.study.execution.checkpoint`); ``resume`` reuses an earlier run's
+    checkpoint of the same study (refused, :class:`CheckpointMismatch`, when the study
+    differs). The checkpoint is removed once the results folder is in place and kept
+    when the run fails or is interrupted: the exception then carries it as
+    ``exc.checkpoint``. ``report``: write report.html (:mod:`ccl_opt.study.output.report`).
+    """
     study = _as_study(study)
     kind = registry.lookup(study.kind)
     if kind is None:
@@ -57,13 +67,34 @@ def execute(study, out: str | Path | None = None, *, scheduler: Any = None, work
     target = Path(out) if out is not None else study.out_dir
     resolved = resolved_dict(study)
     resolved["out"] = str(target)
-    with results_folder(target, study.name, study.kind, resolved) as rf:
-        rf.options = {"scheduler": scheduler, "workers": workers, "progress": progress}
-        failures = list(kind.runner(study, rf))
-        rf.meta["criteria"] = {"passed": not failures, "failures": failures}
-        if scheduler is not None or workers is not None:
-            rf.meta["command_line_execution"] = {"scheduler": str(scheduler) if scheduler is not None else None,
-                                                 "workers": workers}
+    had = partial_folder(target).exists()
+    ckpt = Checkpoint(target, resolved, resume=resume)
+    if had and not resume:
+        log(f"discarded the checkpoint of an earlier run in {ckpt.folder} (use --resume to continue one)")
+    finalize = None
+    if report:
+        def finalize(tmp, meta):
+            from ccl_opt.study.output.report import write_report
+
+            write_report(tmp, study, meta)
+    try:
+        with results_folder(target, study.name, study.kind, resolved, finalize=finalize,
+                            finalize_files=("report.html",) if report else ()) as rf:
+            rf.options = {"scheduler": scheduler, "workers": workers, "progress": progress, "checkpoint": ckpt}
+            failures = list(kind.runner(study, rf))
+            rf.meta["criteria"] = {"passed": not failures, "failures": failures}
+            if scheduler is not None or workers is not None:
+                rf.meta["command_line_execution"] = {"scheduler": str(scheduler) if scheduler is not None else None,
+                                                     "workers": workers}
+            if ckpt.loaded:
+                rf.meta["resumed"] = {"cases_from_checkpoint": ckpt.loaded, "cases_computed": ckpt.saved}
+    except BaseException as exc:
+        try:
+            exc.checkpoint = ckpt if ckpt.exists() else None
+        except AttributeError:  # pragma: no cover - an exception type without __dict__
+            pass
+        raise
+    ckpt.remove()
     return RunOutcome(target, not failures, tuple(failures), dict(rf.meta.get("summary", {})))
 
 

@@ -36,6 +36,7 @@ import pandas as pd
 from ccl_opt.array import DEG, Array
 from ccl_opt.study.execution import cases as C
 from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
+from ccl_opt.study.execution.progress import iteration_reporter
 from ccl_opt.study.output.folders import ResultsFolder
 from ccl_opt.study.output.plots import (
     DEFAULT_METRICS,
@@ -46,6 +47,7 @@ from ccl_opt.study.output.plots import (
     plot_size,
     plot_sweep,
 )
+from ccl_opt.study.output.report import report_ideal, report_montecarlo, report_simulate, report_size, report_sweep
 from ccl_opt.study.registry import register
 from ccl_opt.study.schema.arrayspec import array_dict
 from ccl_opt.study.schema.kinds import IdealStudy, MonteCarloStudy, SimulateStudy, SizeStudy, SweepStudy
@@ -66,7 +68,14 @@ def execution_options(study, rf: ResultsFolder) -> dict:
         "workers": opt.get("workers") or (ex.workers if ex else None),
         "chunk_size": ex.chunk_size if ex else None,
         "progress": opt.get("progress"),
+        "checkpoint": opt.get("checkpoint"),
     }
+
+
+def checkpoint_stage(ex: dict, name: str = "cases"):
+    """The checkpoint hook of one run_tasks call (None when the run has no checkpoint)."""
+    ck = ex.get("checkpoint")
+    return ck.stage(name) if ck is not None else None
 
 
 def _sim_arg(case, array: Any, history_rows) -> dict:
@@ -115,7 +124,7 @@ def _ideal_arg(case, array) -> dict:
     return dict(array=array, theta1_points=case.theta1_points, max_async_rad=case.max_async)
 
 
-@register(IdealStudy, plotter=plot_ideal)
+@register(IdealStudy, plotter=plot_ideal, reporter=report_ideal)
 def run_ideal(study, rf: ResultsFolder) -> list[str]:
     """summary.csv (one row), maxima.csv (per CCL: exact and cubic maxima), curves.csv,
     torque_curves.png, array.resolved.yaml. No criteria."""
@@ -130,7 +139,7 @@ def run_ideal(study, rf: ResultsFolder) -> list[str]:
 
 
 # -- simulate ------------------------------------------------------------------------------
-@register(SimulateStudy, plotter=plot_simulate)
+@register(SimulateStudy, plotter=plot_simulate, reporter=report_simulate)
 def run_simulate(study, rf: ResultsFolder) -> list[str]:
     """summary.csv (one row, see :mod:`ccl_opt.study.execution.cases`), history.csv, slack_intervals.csv,
     history.png, array.resolved.yaml. Criteria: ``criteria`` of the study."""
@@ -165,13 +174,21 @@ def size_failures(row: dict, label: str = "") -> list[str]:
     return []
 
 
-@register(SizeStudy, plotter=plot_size)
+@register(SizeStudy, plotter=plot_size, reporter=report_size)
 def run_size(study, rf: ResultsFolder) -> list[str]:
     """summary.csv (one row: status, iterations, design, margins), design.csv,
     verification.csv, active.csv, warm_start.csv, history.csv, history.png,
     array.resolved.yaml (the sized array). Criterion: IPOPT solved and the re-simulation
     meets every constraint."""
-    res = C.size_case(_size_arg(study, study.array))
+    arg = _size_arg(study, study.array)
+    reporter = iteration_reporter(f"{study.name}: IPOPT", execution_options(study, rf)["progress"])
+    if reporter is not None:
+        arg["options"] = {**arg["options"], "progress": reporter}
+    try:
+        res = C.size_case(arg)
+    finally:
+        if reporter is not None:
+            reporter.close()
     row = res["row"]
     rf.write_csv("summary.csv", pd.DataFrame([row]))
     _write_frames(rf, "", res["frames"])
@@ -327,7 +344,7 @@ def _mc_failures(case, probs: pd.DataFrame, flat: dict) -> list[str]:
     return out
 
 
-@register(MonteCarloStudy, plotter=plot_montecarlo)
+@register(MonteCarloStudy, plotter=plot_montecarlo, reporter=report_montecarlo)
 def run_montecarlo(study, rf: ResultsFolder) -> list[str]:
     """summary.csv (one row per sample: its factors and results), nominal.csv,
     statistics.csv, probabilities.csv, nominal_history.csv, worst.csv and
@@ -340,7 +357,8 @@ def run_montecarlo(study, rf: ResultsFolder) -> list[str]:
     plan = mc_plan(study)
     t0 = time.perf_counter()
     results, info = run_tasks(plan["tasks"], scheduler=ex["scheduler"], workers=ex["workers"],
-                              chunk_size=ex["chunk_size"], desc=f"{study.name}: samples", progress=ex["progress"])
+                              chunk_size=ex["chunk_size"], desc=f"{study.name}: samples", progress=ex["progress"],
+                              checkpoint=checkpoint_stage(ex, "samples"))
     wall = time.perf_counter() - t0
     nominal_res, sample_res = results[0], results[1:]
     samples = mc_samples_frame(plan["factors"], sample_res)
@@ -426,7 +444,7 @@ def _case_tasks(case) -> tuple[list[Task], Any]:
     return plan["tasks"], plan
 
 
-@register(SweepStudy, plotter=plot_sweep)
+@register(SweepStudy, plotter=plot_sweep, reporter=report_sweep)
 def run_sweep(study, rf: ResultsFolder) -> list[str]:
     """summary.csv (one row per point: case, the axis values, the point's results; for a
     Monte Carlo point its statistics and probabilities), cases/case_NNNN/*.csv (per-point
@@ -446,7 +464,8 @@ def run_sweep(study, rf: ResultsFolder) -> list[str]:
         plans.append(plan)
     t0 = time.perf_counter()
     results, info = run_tasks(tasks, scheduler=ex["scheduler"], workers=ex["workers"], chunk_size=ex["chunk_size"],
-                              desc=f"{study.name}: cases", progress=ex["progress"])
+                              desc=f"{study.name}: cases", progress=ex["progress"],
+                              checkpoint=checkpoint_stage(ex, "cases"))
     wall = time.perf_counter() - t0
     axis_rows, axes = _axis_columns(study, points)
     rows, failures = [], []

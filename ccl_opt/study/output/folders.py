@@ -33,7 +33,7 @@ import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 import pandas as pd
 import yaml
@@ -48,6 +48,27 @@ RESOLVED_FILE = "study.resolved.yaml"
 
 class ResultsConflictError(ValueError):
     """The target folder exists and is not this study's results folder."""
+
+
+class ResultsWriteError(ValueError):
+    """The results folder cannot be created or written (no such parent, a file in the
+    way, no permission, a full disk). One line naming the path and the cause."""
+
+
+def describe_os_error(exc: OSError, target: Path) -> str:
+    """One line for an OSError met while writing the results folder ``target``."""
+    import errno
+
+    where = exc.filename if exc.filename else target
+    cause = exc.strerror or errno.errorcode.get(exc.errno or 0) or str(exc) or type(exc).__name__
+    hint = {errno.ENOSPC: "free some space or choose another --out",
+            errno.EDQUOT: "free some space or choose another --out",
+            errno.EACCES: "choose a folder you may write (--out)", errno.EPERM: "choose a folder you may write (--out)",
+            errno.EROFS: "choose a writable folder (--out)",
+            errno.ENOENT: "expected a path whose parent can be created (--out)",
+            errno.ENOTDIR: "a file is in the way of the folder path (--out)",
+            errno.EEXIST: "a file is in the way of the folder path (--out)"}.get(exc.errno, "choose another --out")
+    return f"out = '{target}': cannot write '{where}' ({cause}); {hint}"
 
 
 def read_meta(folder: Path) -> dict | None:
@@ -149,6 +170,8 @@ def results_folder(
     study_name: str,
     study_kind: str,
     resolved: Mapping[str, Any] | None = None,
+    finalize: Callable[[Path, dict], Any] | None = None,
+    finalize_files: tuple[str, ...] = (),
 ) -> Iterator[ResultsFolder]:
     """Write a results folder atomically.
 
@@ -160,13 +183,20 @@ def results_folder(
 
     On normal exit ``meta.json`` (versions, git revision, wall and CPU time, CPU count,
     study name and kind, files, and whatever the caller put in ``rf.meta``) and
-    ``study.resolved.yaml`` are written, then the folder replaces ``target``. On an
-    exception the temporary folder is removed and ``target`` is untouched.
+    ``study.resolved.yaml`` are written, then ``finalize(tmp, meta)`` (if given: e.g. the
+    report, which reads meta.json; ``finalize_files`` names the files it writes, listed in
+    meta.json), then the
+    folder replaces ``target``. On an exception (or a signal) the temporary folder is
+    removed and ``target`` is untouched. An OSError while creating or writing the folder
+    becomes :class:`ResultsWriteError` (bad input, exit 2) naming the path and the cause.
     """
     target = Path(target)
     check_target(target, study_name)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    except OSError as exc:
+        raise ResultsWriteError(describe_os_error(exc, target)) from None
     rf = ResultsFolder(tmp, target)
     t0, c0 = time.perf_counter(), time.process_time()
     started = _utc_now()
@@ -190,15 +220,39 @@ def results_folder(
             "command": sys.argv,
         }
         meta.update(rf.meta)
-        meta["files"] = sorted(str(p.relative_to(tmp)) for p in tmp.rglob("*") if p.is_file()) + [META_FILE]
+        later = [f for f in finalize_files if finalize is not None]
+        meta["files"] = sorted([str(p.relative_to(tmp)) for p in tmp.rglob("*") if p.is_file()] + later) + [META_FILE]
         rf.write_json(META_FILE, meta)
+        if finalize is not None:
+            finalize(tmp, meta)
         _swap_into_place(tmp, target, study_name)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, BrokenPipeError):  # the reader of stdout/stderr left: not the folder's fault
+            raise
+        raise ResultsWriteError(describe_os_error(exc, target)) from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
 def _swap_into_place(tmp: Path, target: Path, study_name: str) -> None:
+    """Rename ``tmp`` to ``target`` with SIGINT/SIGTERM/SIGHUP held back meanwhile (a
+    signal then takes effect after the swap, never halfway)."""
+    import signal
+    import threading
+
+    sigs = {getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n)}
+    block = threading.current_thread() is threading.main_thread() and hasattr(signal, "pthread_sigmask")
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, sigs) if block else None
+    try:
+        _swap(tmp, target, study_name)
+    finally:
+        if block:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+
+
+def _swap(tmp: Path, target: Path, study_name: str) -> None:
     """Rename ``tmp`` to ``target``; the old ``target`` is moved aside first and deleted
     last, and put back if the rename fails."""
     check_target(target, study_name)  # again: another process may have written meanwhile
