@@ -259,15 +259,22 @@ def _plot_history(folder: Path, study, title) -> list[str]:
 
 
 def plot_simulate(folder: Path, study) -> list[str]:
+    """history.png and deployment.gif (:mod:`ccl_opt.study.output.animation`)."""
+    from ccl_opt.study.output.animation import deployment_gif
+
     return _plot_history(folder, study, lambda row: (
         f"{study.name}: flexible deployment, t_deploy = {row['t_deploy_s']:.3f} s, "
-        f"max |ΔF| = {row['max_abs_dF_N']:.4g} N, max |async| = {row['max_abs_async_deg']:.3g}°"))
+        f"max |ΔF| = {row['max_abs_dF_N']:.4g} N, max |async| = {row['max_abs_async_deg']:.3g}°")) \
+        + deployment_gif(folder, f"{study.name}: flexible deployment")
 
 
 def plot_size(folder: Path, study) -> list[str]:
+    """history.png and deployment.gif of the sized design's re-simulation."""
+    from ccl_opt.study.output.animation import deployment_gif
+
     return _plot_history(folder, study, lambda row: (
         f"{study.name}: the NLP's design re-simulated (status {row['status']}, "
-        f"sum T0 = {row['sum_T0_N']:.4g} N)"))
+        f"sum T0 = {row['sum_T0_N']:.4g} N)")) + deployment_gif(folder, f"{study.name}: sized design re-simulated")
 
 
 def plot_montecarlo(folder: Path, study) -> list[str]:
