@@ -1,0 +1,100 @@
+"""Helpers of the interruption tests: real ``python -m ccl_opt run`` subprocesses in their
+own process group (so that their children can be found), a /proc scan for processes
+left in that group, and a fingerprint of a results folder's files."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def env() -> dict:
+    """The environment of a subprocess: this repository first on PYTHONPATH."""
+    e = dict(os.environ)
+    e["PYTHONPATH"] = str(ROOT) + (os.pathsep + e["PYTHONPATH"] if e.get("PYTHONPATH") else "")
+    return e
+
+
+def mc_study(tmp_path: Path, samples: int = 1500, name: str = "mc", chunk_size: int = 60, **extra) -> Path:
+    d = {"name": name, "kind": "montecarlo",
+         "array": {"paper": {"n": 3}, "cable": {"stiffness": {"eq50": "2.5 deg"}, "pretension": "ideal"}},
+         "samples": samples, "seed": 7, "history_rows": 0,
+         "tolerances": {"mass": "3 %", "inertia": "5 %", "spring": "10 %", "cable_stiffness": "10 %",
+                        "pretension": "10 %"},
+         "execution": {"chunk_size": chunk_size},
+         "out": str(tmp_path / "results" / name), **extra}
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(d, sort_keys=False), encoding="utf-8")
+    return p
+
+
+def start(args: list[str]) -> subprocess.Popen:
+    """``python -m ccl_opt ARGS`` in a new session (its pid is its process group)."""
+    return subprocess.Popen([sys.executable, "-m", "ccl_opt", *args], cwd=ROOT, env=env(), start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def group_members(pgid: int) -> list[tuple[int, str]]:
+    """(pid, command) of every live process of process group ``pgid`` (a /proc scan; a
+    zombie counts as gone)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        rest = stat[stat.rindex(")") + 2:].split()
+        state, pg = rest[0], int(rest[2])
+        if pg == pgid and state not in ("Z", "X"):
+            try:
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")[:120]
+            except OSError:
+                cmd = "?"
+            out.append((int(d.name), cmd))
+    return out
+
+
+def wait_group_gone(pgid: int, timeout: float = 10.0) -> float:
+    """Seconds until no process of the group is left (raises AssertionError after timeout)."""
+    t0 = time.monotonic()
+    while True:
+        left = group_members(pgid)
+        if not left:
+            return time.monotonic() - t0
+        if time.monotonic() - t0 > timeout:
+            for pid, _ in left:  # do not leak them into the rest of the test session
+                try:
+                    os.kill(pid, 9)
+                except OSError:
+                    pass
+            raise AssertionError(f"processes left in group {pgid} after {timeout} s: {left}")
+        time.sleep(0.05)
+
+
+def folder_digest(folder: Path) -> dict[str, str]:
+    """{relative path: sha256} of every file under ``folder``."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(Path(folder).rglob("*")) if p.is_file()}
+
+
+def chunk_files(partial: Path) -> list[Path]:
+    return sorted(partial.glob("*.pkl")) if partial.is_dir() else []
+
+
+def wait_for(cond, timeout: float, poll: float = 0.05) -> bool:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if cond():
+            return True
+        time.sleep(poll)
+    return False

@@ -1,0 +1,124 @@
+"""Studies that survive interruption (issue 12), with real ``python -m ccl_opt run``
+subprocesses:
+
+* fault injection: SIGINT, SIGTERM and SIGHUP at seeded random moments, on the local
+  pool and inline: the exit code is 128 + signal with one line on stderr, no process of
+  the run's process group (children included) outlives it by more than 5 s, no stray
+  file is left next to the results, and the earlier results are byte-identical;
+* resume: runs killed at several points and resumed with --resume end in a summary.csv
+  byte-identical to an uninterrupted run's, having computed only the missing cases.
+"""
+
+import json
+import os
+import random
+import re
+import signal
+import subprocess
+import time
+
+import pytest
+
+from ccl_opt.study.execution.run import execute
+from ccl_opt.study.schema.loader import load_study
+from tests.survive_helpers import (chunk_files, folder_digest, mc_study, start, wait_for, wait_group_gone)
+
+STOP_LIMIT_S = 5.0
+ALLOWED_PARTIAL = re.compile(r"^(study\.json|samples-\d+-\d+\.pkl)$")
+
+
+def _kill_and_check(proc: subprocess.Popen, sig: int) -> tuple[int, str, float]:
+    """Send ``sig`` to the ccl-opt process; wait for it and its whole group; returns
+    (exit code, stderr, seconds from the signal until no process of the group is left)."""
+    t_kill = time.monotonic()
+    os.kill(proc.pid, sig)
+    try:
+        _, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise AssertionError(f"ccl-opt did not exit within 30 s of {signal.Signals(sig).name}")
+    wait_group_gone(proc.pid, timeout=10.0)
+    return proc.returncode, err, time.monotonic() - t_kill
+
+
+def _check_no_strays(results, name: str) -> None:
+    names = sorted(p.name for p in results.iterdir())
+    assert set(names) <= {name, f".{name}.partial"}, names
+    partial = results / f".{name}.partial"
+    if partial.exists():
+        bad = [p.name for p in partial.iterdir() if not ALLOWED_PARTIAL.match(p.name)]
+        assert not bad, bad
+
+
+@pytest.mark.slow
+def test_signals_at_random_moments_leave_no_process_no_stray_file_and_the_old_results(tmp_path):
+    rng = random.Random(20240612)
+    small = mc_study(tmp_path, samples=60, name="mc")
+    execute(load_study(small), workers=1)  # the earlier results: same study name and folder
+    results = tmp_path / "results"
+    before = folder_digest(results / "mc")
+    study = mc_study(tmp_path, samples=1500, name="mc")  # overwrites the file: ~20 s of cases
+    partial = results / ".mc.partial"
+    plan = [(signal.SIGINT, 2), (signal.SIGTERM, 2), (signal.SIGHUP, 2),
+            (signal.SIGTERM, 1), (signal.SIGHUP, 1), (signal.SIGINT, 1)]
+    stops = []
+    for sig, workers in plan:
+        earlier = chunk_files(partial)  # the checkpoint of the previous iteration
+        proc = start(["run", str(study), "--workers", str(workers)])
+        if rng.random() < 0.5:  # a moment in time: during start-up or during the cases
+            time.sleep(rng.uniform(0.2, 6.0))
+        else:  # a moment in the cases: after k finished chunks
+            k = rng.randint(1, 3)
+            wait_for(lambda: len(chunk_files(partial)) >= k or proc.poll() is not None, 40)
+            time.sleep(rng.uniform(0.0, 0.5))
+        assert proc.poll() is None, proc.communicate()
+        rc, err, stop_s = _kill_and_check(proc, sig)
+        stops.append(stop_s)
+        what = f"{signal.Signals(sig).name} with --workers {workers}: rc {rc}, stderr {err!r}"
+        if rc == -sig:  # killed before ccl-opt had installed its handlers (importing): nothing was started
+            assert chunk_files(partial) == earlier, what
+        else:
+            assert rc == 128 + sig, what
+            # one line about the interruption (after, maybe, the note that the previous
+            # iteration's checkpoint was discarded: this run has no --resume)
+            lines = [x for x in err.strip().splitlines() if "discarded the checkpoint" not in x]
+            assert len(lines) == 1 and lines[0].startswith(f"ccl-opt: interrupted by {signal.Signals(sig).name}: "), what
+            assert "left intact" in lines[0]
+            if chunk_files(partial):
+                assert "--resume" in lines[0] and str(partial) in lines[0], what
+        assert stop_s < STOP_LIMIT_S, what + f", stopped after {stop_s:.2f} s"
+        _check_no_strays(results, "mc")
+        assert folder_digest(results / "mc") == before, what
+    print(f"\nstop times after the signal (s): {', '.join(f'{s:.2f}' for s in stops)}")
+
+
+def _summary(folder):
+    return (folder / "summary.csv").read_bytes()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers, kills", [(2, [(signal.SIGTERM, 1), (signal.SIGINT, 2)]), (1, [(signal.SIGHUP, 2)])])
+def test_resume_after_kills_gives_the_uninterrupted_summary(tmp_path, workers, kills):
+    study = mc_study(tmp_path, samples=400, name="mcr", chunk_size=40)
+    reference = execute(load_study(study), tmp_path / "reference", workers=1).path
+    partial = tmp_path / "results" / ".mcr.partial"
+    args = ["run", str(study), "--workers", str(workers)]
+    have = 0
+    for j, (sig, more) in enumerate(kills):
+        proc = start(args + (["--resume"] if j else []))
+        assert wait_for(lambda: len(chunk_files(partial)) >= have + more or proc.poll() is not None, 60)
+        assert proc.poll() is None, proc.communicate()
+        rc, err, _ = _kill_and_check(proc, sig)
+        assert rc == 128 + sig, err
+        n = len(chunk_files(partial))
+        assert n >= have + more and "--resume" in err
+        have = n
+    proc = start(args + ["--resume"])
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    out = tmp_path / "results" / "mcr"
+    assert _summary(out) == _summary(reference)
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["resumed"]["cases_from_checkpoint"] >= have
+    assert meta["resumed"]["cases_from_checkpoint"] + meta["resumed"]["cases_computed"] == 401
+    assert not partial.exists()
