@@ -12,8 +12,9 @@ T0_i + dF_i on the left of the body's direction and T0_i - dF_i on the right, co
 tension (one colour scale for the whole film). A strand is slack when T0_i - |dF_i| <= 0:
 that strand is drawn dashed grey.
 
-Frames: :data:`FRAMES` frames sampled uniformly in time, played at the study's time
-scale (real time), unless that needs frames shorter than :data:`MIN_FRAME_MS` (a short
+Frames: about :data:`FRAMES` frames sampled uniformly in time (their duration rounded to
+the GIF's whole centiseconds), played at the study's time scale (real time), unless that
+needs frames shorter than :data:`MIN_FRAME_MS` (a short
 deployment is then slowed down, and the film says by how much). Drawn with matplotlib
 (the static axes once, the moving artists blitted per frame: 80 frames in about a second)
 and written by pillow; a film over :data:`MAX_BYTES` is redrawn with fewer frames.
@@ -61,10 +62,6 @@ def _strands(p0: np.ndarray, p1: np.ndarray, ra: float, rb: float) -> tuple[np.n
     return np.array([p0 + ra * nrm, p1 + rb * nrm]), np.array([p0 - ra * nrm, p1 - rb * nrm])
 
 
-def _frame_times(t: np.ndarray, frames: int) -> np.ndarray:
-    return np.linspace(float(t[0]), float(t[-1]), max(2, min(frames, len(t))))
-
-
 def draw_deployment(history: pd.DataFrame, array: dict, path: Path, title: str = "", frames: int = FRAMES,
                     dpi: int = 80) -> Path:
     """Write the GIF of one deployment; returns its path (see the module docstring)."""
@@ -82,14 +79,16 @@ def draw_deployment(history: pd.DataFrame, array: dict, path: Path, title: str =
     t = history["t_s"].to_numpy(dtype=float)
     th = np.column_stack([history[f"theta{i + 1}_deg"].to_numpy(dtype=float) for i in range(n)]) * math.pi / 180
     dF = np.column_stack([history[f"dF_ccl{i + 1}_N"].to_numpy(dtype=float) for i in range(m)]) if m else np.zeros((len(t), 0))
-    tf = _frame_times(t, frames)
-    idx = np.clip(np.searchsorted(t, tf), 0, len(t) - 1)
     span = float(t[-1] - t[0]) or 1.0
-    frame_ms = 1000.0 * span / max(len(tf) - 1, 1)
-    slow = 1.0
-    if frame_ms < MIN_FRAME_MS:
-        slow = MIN_FRAME_MS / frame_ms
-        frame_ms = MIN_FRAME_MS
+    play_ms = 1000.0 * span / max(frames - 1, 1)  # one frame's share at real time
+    if play_ms < MIN_FRAME_MS:
+        slow, frame_ms = MIN_FRAME_MS / play_ms, float(MIN_FRAME_MS)
+    else:  # GIF durations are whole centiseconds: round, and fit the frame count to it
+        slow, frame_ms = 1.0, 10.0 * max(1, round(play_ms / 10.0))
+    step = frame_ms / 1000.0 / slow  # simulated seconds per frame
+    K = int(math.ceil(span / step - 1e-9)) + 1
+    tf = np.minimum(t[0] + step * np.arange(K), t[-1])
+    idx = np.clip(np.searchsorted(t, tf), 0, len(t) - 1)
     Tmax = float(np.max(T0[None, :] + np.abs(dF))) if m else 1.0
     norm = colors.Normalize(0.0, max(Tmax, 1e-9))
     cmap = colormaps["plasma"]
@@ -165,7 +164,7 @@ def draw_deployment(history: pd.DataFrame, array: dict, path: Path, title: str =
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".gif", dir=path.parent)
     os.close(fd)
     try:
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(round(frame_ms)),
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(frame_ms),
                        loop=0, optimize=False)
         if os.path.getsize(tmp) > MAX_BYTES and frames > 30:
             os.unlink(tmp)
