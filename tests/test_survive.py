@@ -122,3 +122,37 @@ def test_resume_after_kills_gives_the_uninterrupted_summary(tmp_path, workers, k
     assert meta["resumed"]["cases_from_checkpoint"] >= have
     assert meta["resumed"]["cases_from_checkpoint"] + meta["resumed"]["cases_computed"] == 401
     assert not partial.exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["--verbose", "--quiet"])
+def test_sigterm_inside_ipopt_stops_a_size_study_at_once(tmp_path, mode):
+    """IPOPT runs in C: the study's per-iteration callback lets the signal through (else
+    CasADi would swallow it and IPOPT return a failed status that would be written)."""
+    import yaml
+
+    def size_study(**extra):
+        d = {"name": "szi", "kind": "size", "out": str(tmp_path / "results" / "szi"),
+             "array": {"paper": {"n": 3}, "cable": {"stiffness": {"eq50": "2.5 deg"}, "pretension": "ideal"}}, **extra}
+        p = tmp_path / "szi.yaml"
+        p.write_text(yaml.safe_dump(d, sort_keys=False), encoding="utf-8")
+        return p
+
+    execute(load_study(size_study()))
+    before = folder_digest(tmp_path / "results" / "szi")
+    # tol 1e-14 is never met: IPOPT iterates until it is stopped
+    proc = start(["run", str(size_study(ipopt={"tol": 1e-14, "acceptable_tol": 1e-14, "max_iter": 100000})), mode])
+    seen = []
+    if mode == "--verbose":
+        for line in proc.stderr:
+            seen.append(line)
+            if "IPOPT: round 0" in line and "iteration 20," in line:
+                break
+    else:  # no output to wait for: by then it is deep in IPOPT's 100000 iterations
+        time.sleep(9.0)
+    rc, err, stop_s = _kill_and_check(proc, signal.SIGTERM)
+    assert rc == 143, "".join(seen) + err
+    assert err.strip().splitlines()[-1].startswith("ccl-opt: interrupted by SIGTERM")
+    assert stop_s < 2.0, (err, stop_s)
+    assert folder_digest(tmp_path / "results" / "szi") == before
+    _check_no_strays(tmp_path / "results", "szi")

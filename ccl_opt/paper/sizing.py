@@ -30,6 +30,7 @@ from ccl_opt.array import DEG, paper_array
 from ccl_opt.paper.text import fmt_value, value_range
 from ccl_opt.study.execution import cases as C
 from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
+from ccl_opt.study.execution.progress import ignore
 from ccl_opt.study.execution.runners import checkpoint_stage, execution_options, size_failures
 from ccl_opt.study.output.folders import ResultsFolder
 from ccl_opt.study.output.plots import figure, history_figure, save
@@ -281,7 +282,7 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
                 tasks.append(Task(C.paper_design_case, dict(n=n, max_async_deg=lim_deg, allowable_load_N=study.allowable_load,
                                                             history_rows=study.history_rows)))
             else:
-                opts = study.sizing_options()
+                opts = {**study.sizing_options(), "progress": ignore}  # lets a signal through IPOPT at once
                 if m == "nlp_paper_pulleys":
                     opts["pulley"] = "fixed"
                 tasks.append(Task(C.size_case, dict(array=paper_array(n), max_async_deg=lim_deg, options=opts,

@@ -154,6 +154,7 @@ def _run_chunk(items: Sequence[tuple[int, Task]], expect: dict | None = None) ->
                     break  # the client is gone or cancelled us: nobody reads the rest
             try:
                 out.append((idx, task.fn(task.arg)))
+                interrupt.check()  # a signal swallowed by a C library during the case (CasADi)
             except Exception as exc:  # a case that fails is a result, not a crash
                 interrupt.check()  # ... unless a signal arrived in this process meanwhile
                 out.append((idx, TaskFailure(idx, type(exc).__name__, str(exc), traceback.format_exc())))

@@ -139,8 +139,14 @@ class IterationProgress:
             self.bar = None
 
 
-def iteration_reporter(desc: str, progress: bool | None = None) -> Callable[[dict], None] | None:
-    """An :class:`IterationProgress`, or None when nothing would be shown (no callback
-    then: IPOPT runs without the per-iteration call)."""
+def ignore(info: dict) -> None:
+    """A ``progress`` that shows nothing. Passed to every NLP solve of a study anyway:
+    with a Python callback per IPOPT iteration a signal is raised within microseconds
+    (without one CasADi swallows it inside IPOPT, which then returns a failed status
+    after a warning). Module level, so it pickles to pool workers."""
+
+
+def iteration_reporter(desc: str, progress: bool | None = None) -> Callable[[dict], None]:
+    """An :class:`IterationProgress`, or :func:`ignore` when nothing would be shown."""
     p = IterationProgress(desc, progress)
-    return p if p.enabled else None
+    return p if p.enabled else ignore

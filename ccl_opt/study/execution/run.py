@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from ccl_opt.study import registry
+from ccl_opt.study.execution import interrupt
 from ccl_opt.study.execution.checkpoint import Checkpoint, partial_folder
 from ccl_opt.study.execution.progress import log
 from ccl_opt.study.output.folders import results_folder
@@ -82,6 +83,9 @@ def execute(study, out: str | Path | None = None, *, scheduler: Any = None, work
                             finalize_files=("report.html",) if report else ()) as rf:
             rf.options = {"scheduler": scheduler, "workers": workers, "progress": progress, "checkpoint": ckpt}
             failures = list(kind.runner(study, rf))
+            # a signal that a C library swallowed (CasADi turns it into an IPOPT status) is
+            # still an interruption: never put such results in place
+            interrupt.check()
             rf.meta["criteria"] = {"passed": not failures, "failures": failures}
             if scheduler is not None or workers is not None:
                 rf.meta["command_line_execution"] = {"scheduler": str(scheduler) if scheduler is not None else None,

@@ -36,7 +36,7 @@ import pandas as pd
 from ccl_opt.array import DEG, Array
 from ccl_opt.study.execution import cases as C
 from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
-from ccl_opt.study.execution.progress import iteration_reporter
+from ccl_opt.study.execution.progress import ignore, iteration_reporter
 from ccl_opt.study.output.folders import ResultsFolder
 from ccl_opt.study.output.plots import (
     DEFAULT_METRICS,
@@ -157,7 +157,8 @@ def run_simulate(study, rf: ResultsFolder) -> list[str]:
 
 # -- size ----------------------------------------------------------------------------------
 def _size_arg(case, array) -> dict:
-    return dict(array=array, max_async_deg=case.max_async / DEG, options=case.sizing_options(),
+    # progress=ignore: a Python callback per IPOPT iteration lets a signal through at once
+    return dict(array=array, max_async_deg=case.max_async / DEG, options={**case.sizing_options(), "progress": ignore},
                 history_rows=case.history_rows)
 
 
@@ -182,13 +183,11 @@ def run_size(study, rf: ResultsFolder) -> list[str]:
     meets every constraint."""
     arg = _size_arg(study, study.array)
     reporter = iteration_reporter(f"{study.name}: IPOPT", execution_options(study, rf)["progress"])
-    if reporter is not None:
-        arg["options"] = {**arg["options"], "progress": reporter}
+    arg["options"] = {**arg["options"], "progress": reporter}
     try:
         res = C.size_case(arg)
     finally:
-        if reporter is not None:
-            reporter.close()
+        getattr(reporter, "close", lambda: None)()
     row = res["row"]
     rf.write_csv("summary.csv", pd.DataFrame([row]))
     _write_frames(rf, "", res["frames"])
