@@ -176,7 +176,10 @@ def _interrupted(exc: BaseException, signum: int | None, target) -> int:
         kept += f"; {n} finished case{'s' if n != 1 else ''} kept in {ck.folder} (continue with --resume)"
     else:
         kept += "; nothing else kept"
-    print(f"ccl-opt: interrupted by {name}: {kept}", file=sys.stderr)
+    try:
+        print(f"ccl-opt: interrupted by {name}: {kept}", file=sys.stderr)
+    except (OSError, ValueError):  # SIGHUP: the terminal may be gone
+        pass
     return EXIT_CODES.get(signum, 128 + signum)
 
 
