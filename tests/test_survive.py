@@ -154,5 +154,6 @@ def test_sigterm_inside_ipopt_stops_a_size_study_at_once(tmp_path, mode):
     assert rc == 143, "".join(seen) + err
     assert err.strip().splitlines()[-1].startswith("ccl-opt: interrupted by SIGTERM")
     assert stop_s < 2.0, (err, stop_s)
+    print(f"\nsize study {mode}: stopped {stop_s:.2f} s after SIGTERM")
     assert folder_digest(tmp_path / "results" / "szi") == before
     _check_no_strays(tmp_path / "results", "szi")

@@ -35,6 +35,7 @@ import pandas as pd
 
 from ccl_opt.array import DEG, Array
 from ccl_opt.study.execution import cases as C
+from ccl_opt.study.execution import interrupt
 from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
 from ccl_opt.study.execution.progress import ignore, iteration_reporter
 from ccl_opt.study.output.folders import ResultsFolder
@@ -188,6 +189,7 @@ def run_size(study, rf: ResultsFolder) -> list[str]:
         res = C.size_case(arg)
     finally:
         getattr(reporter, "close", lambda: None)()
+    interrupt.check()  # a signal that stopped IPOPT (User_Requested_Stop): stop here, write nothing
     row = res["row"]
     rf.write_csv("summary.csv", pd.DataFrame([row]))
     _write_frames(rf, "", res["frames"])
