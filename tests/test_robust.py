@@ -13,7 +13,8 @@ from ccl_opt.sizing.robust import _Robust
 from ccl_opt.simulation import simulate
 from ccl_opt.sizing import size_ccl
 from ccl_opt.sizing.nlp import SizingOptions, _Problem, _refs, _warm_start
-from ccl_opt.sizing.tolerances import Tolerances, cp_upper, factor_names, sample_factors, samples_needed
+from ccl_opt.sizing.tolerances import (Tolerances, cp_upper, factor_names, sample_factors, samples_for_failures,
+                                      samples_needed)
 
 TOL = Tolerances(mass=0.03, inertia=0.05, spring=0.1, cable_stiffness=0.1, pretension=0.1)
 
@@ -110,19 +111,21 @@ def test_scenario_constraint_jacobian_matches_finite_differences():
 
 def test_robust_n3_meets_its_target_on_an_independent_monte_carlo():
     """n = 3, p_max = 5 %: the nominal design fails nearly every sample; the robust one
-    passes the verification MC (seed never used in the solve, samples_needed(5 %) = 59)."""
+    passes the verification MC (seed never used in the solve; by default enough samples
+    to accept up to 10 failures at the target, 336 at 5 %)."""
     arr = ccl_opt.paper_array(3)
     d = size_ccl(arr, tolerances=TOL, max_failure_probability=0.05, scenario_seed=4, search_margin=0.05, scenario_samples=200,
-                 verification_seed=99)
+                 verification_seed=99, pretension_samples=400)
     r = d.robustness
-    assert r["samples"] == samples_needed(0.05) == 59 and r["seed"] == 99
-    assert r["P_any"]["upper95"] == cp_upper(r["P_any"]["count"], 59) <= 0.05
+    nv = samples_for_failures(0.05, 10)
+    assert r["samples"] == nv and r["seed"] == 99 and r["allowed_failures"] >= 10
+    assert r["P_any"]["upper95"] == cp_upper(r["P_any"]["count"], nv) <= 0.05
     assert r["accepted"] and d.success and r["n_scenarios"] >= 1
     assert r["round_history"].search_failures.iloc[0] > 50  # the nominal design fails on the search MC
     assert d.table.T0_N.sum() > r["nominal_sum_T0_N"]
-    assert set(r["timing"]["shares"]) == {"nominal", "solve", "scenario_mc", "final_mc", "other"}
+    assert set(r["timing"]["shares"]) == {"nominal", "solve", "scenario_mc", "pretension_mc", "final_mc", "other"}
     # the verification rows are the independent seed's samples
-    fac = sample_factors(TOL, 3, 59, 99)
+    fac = sample_factors(TOL, 3, nv, 99)
     np.testing.assert_array_equal(r["verification_mc"][factor_names(3)].to_numpy(), fac.to_numpy())
 
 

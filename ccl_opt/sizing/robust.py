@@ -80,12 +80,13 @@ DEFAULT_PRETENSION_SEED = 2
 #: samples of the pretension stage's Monte Carlo (see the module docstring)
 DEFAULT_PRETENSION_SAMPLES = 4000
 #: the pretension stage keeps the estimated probability of a slack strand at most this
-#: share of max_failure_probability: a design whose true failure probability is a tenth
-#: of the target passes a verification allowing 3 failures in 2,870 samples with
-#: probability 0.99 (binomial, mean 0.78 failures)
-PRETENSION_STAGE_SHARE = 0.1
-#: failures the default verification allows while still showing the target
-DEFAULT_VERIFICATION_FAILURES = 3
+#: share of max_failure_probability
+PRETENSION_STAGE_SHARE = 0.25
+#: failures the default verification allows while still showing the target: at 0.27 %
+#: that is 6,279 samples, and a design whose true failure probability is a quarter of the
+#: target (what the pretension stage aims at) passes with probability 0.996 (binomial);
+#: with zero failures allowed (1,109 samples) it would pass with probability 0.47
+DEFAULT_VERIFICATION_FAILURES = 10
 #: relative margin of the pretension stage over the largest covered tension change (the
 #: simulator's own accuracy is 1e-4)
 PRETENSION_STAGE_MARGIN = 1e-3

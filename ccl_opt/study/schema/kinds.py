@@ -225,8 +225,8 @@ class RobustFields(HardwareSpread):
         "Target probability of any failure (slack, async, no latch), 0 < value < 1; default 0.27 % (two-sided 3 "
         "sigma). Shown when the one-sided 95 % Clopper-Pearson upper bound of the verification is at or below it."))
     verification_samples: Optional[Annotated[StrictInt, Field(ge=1, le=MAX_SAMPLES)]] = Field(None, description=(
-        "Samples of the independent verification Monte Carlo. Default (null): enough to accept up to 3 failures at "
-        "the target (2,870 at 0.27 %); fewer than the zero-failure minimum (1,109 at 0.27 %) are refused."))
+        "Samples of the independent verification Monte Carlo. Default (null): enough to accept up to 10 failures at "
+        "the target (6,279 at 0.27 %); fewer than the zero-failure minimum (1,109 at 0.27 %) are refused."))
     verification_seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(20250101, description=(
         "Seed of the verification Monte Carlo; never used during the solve."))
     scenario_seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(1, description=(
