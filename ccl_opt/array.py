@@ -94,12 +94,20 @@ class Hinge:
             and keeps pushing has a negative residual torque.
         stowed_angle_rad: theta_i(0), the hinge angle at release; non-zero.
         damping_Nms_per_rad: optional viscous damping at the hinge (off by default).
+        friction_torque_Nm: constant Coulomb friction torque of the hinge (>= 0, smoothed
+            by the array's ``friction_width_rad_s``; off by default).
+        latch_stiffness_Nm_per_rad: stiffness of the latch stop at theta_i = 0 (>= 0;
+            0: no stop modelled, the latch is only located).
+        latch_damping_Nms_per_rad: damping of the latch stop (>= 0; needs a stiffness).
     """
 
     stiffness_Nm_per_rad: float
     residual_torque_Nm: float
     stowed_angle_rad: float
     damping_Nms_per_rad: float = 0.0
+    friction_torque_Nm: float = 0.0
+    latch_stiffness_Nm_per_rad: float = 0.0
+    latch_damping_Nms_per_rad: float = 0.0
 
     @property
     def neutral_angle_rad(self) -> float:
@@ -113,7 +121,17 @@ class Hinge:
         if a == 0.0:
             raise ValueError(f"{where}: field 'stowed_angle_rad' = 0.0 must be non-zero")
         c = _nonnegative(where, "damping_Nms_per_rad", self.damping_Nms_per_rad)
-        return Hinge(k, t, a, c)
+        tf = _nonnegative(where, "friction_torque_Nm", self.friction_torque_Nm)
+        kl = _nonnegative(where, "latch_stiffness_Nm_per_rad", self.latch_stiffness_Nm_per_rad)
+        cl = _nonnegative(where, "latch_damping_Nms_per_rad", self.latch_damping_Nms_per_rad)
+        if cl > 0 and kl == 0:
+            raise ValueError(f"{where}: field 'latch_damping_Nms_per_rad' = {cl!r} needs a latch stop; "
+                             f"expected latch_stiffness_Nm_per_rad > 0 (got 0.0)")
+        return Hinge(k, t, a, c, tf, kl, cl)
+
+    @property
+    def has_stop(self) -> bool:
+        return self.latch_stiffness_Nm_per_rad > 0.0
 
 
 @dataclass(frozen=True)
@@ -127,6 +145,10 @@ class CCL:
             metre of asynchronous stretch).
         pretension_N: T0_i, the installed tension of each strand.
         damping_Ns_per_m: optional viscous cable damping (off by default).
+        bearing_friction: mu, friction coefficient of both pulley bearings, 0 <= mu <= 1
+            (off by default). Bearing friction torque at a pulley: mu * r_bearing * (T+ + T-).
+        bearing_radius_a_m, bearing_radius_b_m: bearing (shaft) radius of the pulley at
+            hinge i / i+1, 0 <= r_bearing <= the pulley radius.
 
     The kinematic synchronization condition requires
     radius_a*theta_i(0) + radius_b*theta_{i+1}(0) = 0; it is checked by :class:`Array`.
@@ -137,14 +159,28 @@ class CCL:
     stiffness_N_per_m: float
     pretension_N: float
     damping_Ns_per_m: float = 0.0
+    bearing_friction: float = 0.0
+    bearing_radius_a_m: float = 0.0
+    bearing_radius_b_m: float = 0.0
 
     def validated(self, where: str) -> "CCL":
+        ra = _positive(where, "radius_a_m", self.radius_a_m)
+        rb = _positive(where, "radius_b_m", self.radius_b_m)
+        mu = _nonnegative(where, "bearing_friction", self.bearing_friction)
+        if mu > 1.0:
+            raise ValueError(f"{where}: field 'bearing_friction' = {mu!r}; expected 0 <= mu <= 1")
+        rba = _nonnegative(where, "bearing_radius_a_m", self.bearing_radius_a_m)
+        rbb = _nonnegative(where, "bearing_radius_b_m", self.bearing_radius_b_m)
+        for name, v, r in (("bearing_radius_a_m", rba, ra), ("bearing_radius_b_m", rbb, rb)):
+            if v > r:
+                raise ValueError(f"{where}: field '{name}' = {v!r} is larger than its pulley; "
+                                 f"expected 0 <= {name} <= the pulley radius {r!r}")
         return CCL(
-            _positive(where, "radius_a_m", self.radius_a_m),
-            _positive(where, "radius_b_m", self.radius_b_m),
+            ra, rb,
             _positive(where, "stiffness_N_per_m", self.stiffness_N_per_m),
             _nonnegative(where, "pretension_N", self.pretension_N),
             _nonnegative(where, "damping_Ns_per_m", self.damping_Ns_per_m),
+            mu, rba, rbb,
         )
 
 
@@ -171,12 +207,17 @@ class RHDA:
 
 @dataclass(frozen=True)
 class Array:
-    """A yoke plus n-1 panels, n hinges and n-1 CCLs. Validated on construction."""
+    """A yoke plus n-1 panels, n hinges and n-1 CCLs. Validated on construction.
+
+    ``friction_width_rad_s``: width w_s of the smoothed Coulomb friction laws (hinge and
+    bearing friction), tau = -F w / sqrt(w^2 + w_s^2); 1e-6 <= w_s <= 1 rad/s, default
+    1e-3 rad/s (the paper's hinges move at 0.05-0.3 rad/s)."""
 
     bodies: tuple[Body, ...]
     hinges: tuple[Hinge, ...]
     ccls: tuple[CCL, ...]
     rhda: RHDA = field(default_factory=RHDA)
+    friction_width_rad_s: float = 1e-3
 
     def __post_init__(self) -> None:
         bodies = tuple(self.bodies)
@@ -208,6 +249,10 @@ class Array:
         object.__setattr__(self, "hinges", hinges)
         object.__setattr__(self, "ccls", ccls)
         object.__setattr__(self, "rhda", (self.rhda or RHDA()).validated())
+        w = _finite("array", "friction_width_rad_s", self.friction_width_rad_s)
+        if not 1e-6 <= w <= 1.0:
+            raise ValueError(f"array: field 'friction_width_rad_s' = {w!r}; expected 1e-6 <= w <= 1 rad/s")
+        object.__setattr__(self, "friction_width_rad_s", w)
 
     # -- derived quantities ---------------------------------------------------------
     @property
@@ -227,12 +272,30 @@ class Array:
 
     @property
     def conservative(self) -> bool:
-        """True when no damping and no RHDA act (Eq. 39 then holds)."""
+        """True when no damping, no friction and no RHDA act (Eq. 39 then holds)."""
         return (
             not self.rhda.active
             and all(h.damping_Nms_per_rad == 0.0 for h in self.hinges)
             and all(c.damping_Ns_per_m == 0.0 for c in self.ccls)
+            and not self.has_friction
         )
+
+    @property
+    def has_friction(self) -> bool:
+        return any(h.friction_torque_Nm > 0 for h in self.hinges) or any(
+            c.bearing_friction > 0 and (c.bearing_radius_a_m > 0 or c.bearing_radius_b_m > 0) for c in self.ccls)
+
+    @property
+    def has_stops(self) -> bool:
+        return any(h.has_stop for h in self.hinges)
+
+    def with_hinges(self, **changes: float | Sequence[float]) -> "Array":
+        """Copy with hinge fields changed, each a scalar (all hinges) or a sequence."""
+        new = list(self.hinges)
+        for name, val in changes.items():
+            vals = list(np.broadcast_to(np.asarray(val, dtype=float), (self.n,)))
+            new = [replace(h, **{name: float(v)}) for h, v in zip(new, vals)]
+        return replace(self, hinges=tuple(new))
 
     # -- convenient copies ----------------------------------------------------------
     def with_ccls(self, **changes: float | Sequence[float]) -> "Array":

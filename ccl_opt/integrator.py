@@ -109,16 +109,18 @@ def _check_scheme(scheme: str) -> str:
 
 
 @lru_cache(maxsize=None)
-def step_function(n: int, scheme: str = "rk4") -> ca.Function:
-    """``step(x, p, h) -> x_next`` for the n-body model with the named scheme."""
-    model = build_model(n)
+def step_function(n: int, scheme: str = "rk4", cable_law: str = "linear") -> ca.Function:
+    """``step(x, p, h) -> x_next`` for the n-body model with the named scheme (and cable
+    law, see :func:`ccl_opt.model.build_model`)."""
+    model = build_model(n, cable_law)
     stepper, _ = SCHEMES[_check_scheme(scheme)]
     x = ca.SX.sym("x", model.nx)
     p = ca.SX.sym("p", model.layout.size)
     h = ca.SX.sym("h")
     rhs = model.rhs
     xn = stepper(lambda xx, pp: rhs(xx, pp), x, p, h)
-    return ca.Function(f"step_{scheme}_n{n}", [x, p, h], [xn], ["x", "p", "h"], ["x_next"])
+    tag = "" if cable_law == "linear" else f"_{cable_law}"
+    return ca.Function(f"step_{scheme}_n{n}{tag}", [x, p, h], [xn], ["x", "p", "h"], ["x_next"])
 
 
 #: Forward-mode directions per derivative call of a rollout. One direction at a time keeps
@@ -164,15 +166,17 @@ class ChunkedStepper:
 
 
 @lru_cache(maxsize=None)
-def chunked_stepper(n: int, scheme: str = "rk4", K: int = 256, compile_c: bool = True) -> ChunkedStepper:
-    step = step_function(n, scheme)
+def chunked_stepper(n: int, scheme: str = "rk4", K: int = 256, compile_c: bool = True,
+                    cable_law: str = "linear") -> ChunkedStepper:
+    step = step_function(n, scheme, cable_law)
     # MX wrapper: the K steps stay a loop over one step Function in the generated C
     x0 = ca.MX.sym("x0", 2 * n)
     p = ca.MX.sym("p", step.size1_in(1))
     h = ca.MX.sym("h")
     acc = step.mapaccum("acc", K, [0], [0])
     X = acc(x0, ca.repmat(p, 1, K), ca.repmat(h, 1, K))
-    f = ca.Function(f"chunk_{scheme}_n{n}_K{K}", [x0, p, h], [X], ["x0", "p", "h"], ["X"])
+    tag = "" if cable_law == "linear" else f"_{cable_law}"
+    f = ca.Function(f"chunk_{scheme}_n{n}_K{K}{tag}", [x0, p, h], [X], ["x0", "p", "h"], ["X"])
     if compile_c:
         f = compiled(f)
     return ChunkedStepper(n, scheme, K, f)

@@ -13,7 +13,34 @@ Functions (all ``casadi.Function`` with named inputs and outputs, see :class:`Mo
 * ``spring_torque`` (theta, p) -> tau_s             Eq. 28
 * ``ccl``           (theta, dtheta, p) -> dF, tau_c, async_angle   Eq. 29
 * ``rhs``           (x, p) -> xdot                  Eq. 21 with Eqs. 26-29
-* ``energy``        (x, p) -> T, U                  Eqs. 17-18 plus the cable energy
+* ``energy``        (x, p) -> T, U                  Eqs. 17-18 plus the cable and latch-stop energy
+* ``strands``       (x, p) -> T_plus, T_minus        strand tensions under the cable law
+* ``friction``      (x, p) -> F, tau_f               Coulomb capacity and smoothed friction torque
+* ``latch``         (x, p) -> tau_L, pen             latch-stop torque and penetration per hinge
+* ``power_nc``      (x, p) -> P_nc                   power of every non-conservative force
+
+Beyond the paper (issue 10), all optional and off for an array that does not set them:
+
+* **Cable law** (``build_model(n, cable_law)``). ``"linear"`` is Eq. 29 as the paper
+  writes it: strand tensions T0 + dF and T0 - dF, whatever their sign. ``"tension_only"``:
+  a strand never pushes, T+- = max(0, T0 +- dF) (dF includes the cable damping); the CCL
+  torques are ra (T+ - T-) at hinge i and rb (T+ - T-) at hinge i+1, which is Eq. 29's
+  2 ra dF while both strands are taut. Cable energy per strand (1/(2k)) max(0, T0 +- k s)^2
+  (s = rb a the elastic stretch), less the constant T0^2/k so that both laws read the
+  same energy while taut.
+* **Friction** (smoothed Coulomb, width ``wf`` rad/s): at hinge i the capacity
+  F_i = tauf_i + sum over the CCL pulleys at hinge i of mu_j r_bear (T+_j + T-_j) (the
+  bearing carries the radial load of its two strands), and the torque
+  tau_f,i = -F_i w_i / sqrt(w_i^2 + wf^2), w_i = dtheta_i: |tau_f,i - (-F_i sign w_i)| <= F_i
+  and the two agree to F_i wf^2 / (2 w^2) for |w| >> wf.
+* **Latch stop** at theta_i = 0 (stiffness ``kL`` N*m/rad, damping ``cL`` N*m*s/rad, off
+  with kL = 0): with the penetration pen_i = -sign(theta_i(0)) theta_i past the deployed
+  angle, the stop pushes back with f_i = max(0, kL pen_i + cL dpen_i/dt) while pen_i > 0
+  (a Kelvin-Voigt stop that never pulls, as MuJoCo's soft joint limits); energy (kL/2) pen_i^2.
+
+``power_nc`` is the power of every force that is not the gradient of U (dampers, RHDA,
+friction, the strand damping, the stop damping and clamp): tau . dtheta + dU/dt. The
+energy balance E(t) - E(0) = int P_nc dt then holds exactly for the continuous system.
 """
 
 from __future__ import annotations
@@ -36,12 +63,19 @@ class ParamLayout:
     Per CCL (n-1 each): ``kc`` N/m, ``ra`` m (pulley at hinge i), ``rb`` m (pulley at
     hinge i+1), ``T0`` N (pretension), ``cc`` N*s/m (cable damping).
     RHDA (1 each): ``tauA`` N*m, ``cA`` N*m*s/rad.
+    Issue 10, appended so that the earlier positions are unchanged: per hinge ``tauf``
+    N*m (constant friction), ``kL`` N*m/rad and ``cL`` N*m*s/rad (latch stop); per CCL
+    ``mu`` (bearing friction coefficient), ``rba``/``rbb`` m (bearing radius of the pulley
+    at hinge i / i+1); ``wf`` rad/s (1 each, the friction smoothing width).
     """
 
     BODY = ("m", "J", "l", "e")
     HINGE = ("ks", "theta0", "theta_stow", "ch")
     CCL = ("kc", "ra", "rb", "T0", "cc")
     RHDA = ("tauA", "cA")
+    HINGE2 = ("tauf", "kL", "cL")
+    CCL2 = ("mu", "rba", "rbb")
+    GLOBAL = ("wf",)
 
     def __init__(self, n: int):
         if n < 2:
@@ -49,7 +83,8 @@ class ParamLayout:
         self.n = n
         self.slices: dict[str, slice] = {}
         pos = 0
-        for names, size in ((self.BODY, n), (self.HINGE, n), (self.CCL, n - 1), (self.RHDA, 1)):
+        for names, size in ((self.BODY, n), (self.HINGE, n), (self.CCL, n - 1), (self.RHDA, 1),
+                            (self.HINGE2, n), (self.CCL2, n - 1), (self.GLOBAL, 1)):
             for name in names:
                 self.slices[name] = slice(pos, pos + size)
                 pos += size
@@ -80,6 +115,13 @@ class ParamLayout:
             "cc": [c.damping_Ns_per_m for c in array.ccls],
             "tauA": [array.rhda.torque_Nm],
             "cA": [array.rhda.damping_Nms_per_rad],
+            "tauf": [h.friction_torque_Nm for h in array.hinges],
+            "kL": [h.latch_stiffness_Nm_per_rad for h in array.hinges],
+            "cL": [h.latch_damping_Nms_per_rad for h in array.hinges],
+            "mu": [c.bearing_friction for c in array.ccls],
+            "rba": [c.bearing_radius_a_m for c in array.ccls],
+            "rbb": [c.bearing_radius_b_m for c in array.ccls],
+            "wf": [array.friction_width_rad_s],
         }
         for k, v in vals.items():
             p[self.slices[k]] = v
@@ -226,7 +268,27 @@ def spring_torque_expr(theta, P):
     return P["ks"] * (P["theta0"] - theta)
 
 
-def ccl_expr(theta, dtheta, P, n):
+CABLE_LAWS = ("linear", "tension_only")
+
+
+def check_cable_law(cable_law: str) -> str:
+    if cable_law not in CABLE_LAWS:
+        raise ValueError(f"model: field 'cable_law' = {cable_law!r}; expected one of {list(CABLE_LAWS)}")
+    return cable_law
+
+
+def strand_expr(dF, P, cable_law: str):
+    """Strand tensions (T+, T-) = (T0 + dF, T0 - dF), each clipped at 0 under the
+    tension-only law. Written as T0 +- dF + max(0, -(T0 +- dF)) so that, with both strands
+    taut, T+ - T- is 2 dF to the last bit (the linear law's torques exactly)."""
+    Tp, Tm = P["T0"] + dF, P["T0"] - dF
+    if cable_law == "tension_only":
+        Tp = Tp + ca.fmax(0, -Tp)
+        Tm = Tm + ca.fmax(0, -Tm)
+    return Tp, Tm
+
+
+def ccl_expr(theta, dtheta, P, n, cable_law: str = "linear"):
     """CCL tension changes, joint torques and asynchronous angles, Eq. 29.
 
     One pulley pair per CCL: ``ra`` at hinge i, ``rb`` at hinge i+1. The paper's ratio
@@ -246,8 +308,34 @@ def ccl_expr(theta, dtheta, P, n):
     asyn = rho * theta[:m] - theta[1:]
     dasyn = rho * dtheta[:m] - dtheta[1:]
     dF = P["kc"] * P["rb"] * asyn + P["cc"] * P["rb"] * dasyn
-    tau = ca.vertcat(2 * P["ra"] * dF, 0) + ca.vertcat(0, 2 * P["rb"] * dF)
+    if cable_law == "linear":
+        net = 2 * dF
+    else:  # tension-only: T+ - T- (see strand_expr); 2 dF exactly while both are taut
+        net = 2 * dF + (ca.fmax(0, -(P["T0"] + dF)) - ca.fmax(0, -(P["T0"] - dF)))
+    tau = ca.vertcat(P["ra"] * net, 0) + ca.vertcat(0, P["rb"] * net)
     return dF, tau, asyn
+
+
+def friction_expr(dtheta, Tp, Tm, P, n):
+    """(F, tau_f): the Coulomb capacity per hinge, F_i = tauf_i + mu r_bear (T+ + T-) of
+    every CCL pulley at hinge i, and the smoothed Coulomb torque
+    tau_f,i = -F_i dtheta_i / sqrt(dtheta_i^2 + wf^2) (see the module docstring)."""
+    load = Tp + Tm
+    Fa = P["mu"] * P["rba"] * load  # CCL i's pulley at hinge i
+    Fb = P["mu"] * P["rbb"] * load  # CCL i's pulley at hinge i+1
+    F = P["tauf"] + ca.vertcat(Fa, 0) + ca.vertcat(0, Fb)
+    tau_f = -F * dtheta / ca.sqrt(dtheta**2 + P["wf"] ** 2)
+    return F, tau_f
+
+
+def latch_expr(theta, dtheta, P):
+    """(tau_L, pen, f): the latch-stop torque per hinge (signed, generalized), the
+    penetration past theta_i = 0 and the stop force magnitude f >= 0 (module docstring)."""
+    sgn = ca.sign(P["theta_stow"])
+    pen = -sgn * theta
+    dpen = -sgn * dtheta
+    f = ca.if_else(pen > 0, ca.fmax(0, P["kL"] * pen + P["cL"] * dpen), 0)
+    return sgn * f, pen, f
 
 
 @dataclass(frozen=True)
@@ -263,6 +351,11 @@ class Model:
     rhs: ca.Function
     energy: ca.Function
     hinge_torque: ca.Function
+    strands: ca.Function
+    friction: ca.Function
+    latch: ca.Function
+    power_nc: ca.Function
+    cable_law: str = "linear"
 
     @property
     def nx(self) -> int:
@@ -270,8 +363,12 @@ class Model:
 
 
 @lru_cache(maxsize=None)
-def build_model(n: int) -> Model:
-    """Build (once per n) the named CasADi Functions of the n-DOF model."""
+def build_model(n: int, cable_law: str = "linear") -> Model:
+    """Build (once per n and cable law) the named CasADi Functions of the n-DOF model.
+
+    ``cable_law``: ``"linear"`` (Eq. 29 as written; the default here, so the sizing NLP and
+    every paper reproduction keep it) or ``"tension_only"`` (module docstring)."""
+    check_cable_law(cable_law)
     lay = ParamLayout(n)
     th = ca.SX.sym("theta", n)
     dth = ca.SX.sym("dtheta", n)
@@ -280,17 +377,30 @@ def build_model(n: int) -> Model:
     M = mass_matrix_expr(th, P, n)
     V = bias_expr(th, dth, P, n)  # shares the trig nodes of M (same SX expressions)
     tau_s = spring_torque_expr(th, P)
-    dF, tau_c, asyn = ccl_expr(th, dth, P, n)
+    dF, tau_c, asyn = ccl_expr(th, dth, P, n, cable_law)
+    Tp, Tm = strand_expr(dF, P, cable_law)
+    F_fr, tau_f = friction_expr(dth, Tp, Tm, P, n)
+    tau_L, pen, f_L = latch_expr(th, dth, P)
     # Eq. 26-27 plus the optional dampers: hinge viscous damping and the RHDA at hinge 1
     tau_d = -P["ch"] * dth
     tau_A = P["tauA"] - P["cA"] * dth[0]
-    tau = tau_s + tau_c + tau_d + ca.vertcat(tau_A, ca.SX.zeros(n - 1))
+    tau = tau_s + tau_c + tau_d + ca.vertcat(tau_A, ca.SX.zeros(n - 1)) + tau_f + tau_L
     ddth = ldl_solve(M, tau - V)  # Eq. 21
     x = ca.vertcat(th, dth)
     T = 0.5 * ca.dot(dth, ca.mtimes(M, dth))
     U_s = 0.5 * ca.sum1(P["ks"] * (P["theta0"] - th) ** 2)  # Eq. 18
     stretch = P["ra"] * th[: n - 1] + P["rb"] * th[1:]
-    U_c = ca.sum1(P["kc"] * stretch**2)  # two strands, each (k/2) stretch^2
+    if cable_law == "linear":
+        U_c = ca.sum1(P["kc"] * stretch**2)  # two strands, each (k/2) stretch^2
+    else:  # per strand (1/2k) max(0, T0 +- k s)^2 - T0^2/(2k), s = rb a = -stretch
+        s_el = -stretch
+        up = ca.fmax(0, P["T0"] + P["kc"] * s_el)
+        um = ca.fmax(0, P["T0"] - P["kc"] * s_el)
+        U_c = ca.sum1((up**2 + um**2 - 2 * P["T0"] ** 2) / (2 * P["kc"]))
+    U_L = 0.5 * ca.sum1(P["kL"] * ca.fmax(0, pen) ** 2)
+    U = U_s + U_c + U_L
+    # power of every force that is not -grad U: tau . dtheta + dU/dt
+    P_nc = ca.dot(tau, dth) + ca.dot(ca.gradient(U, th), dth)
     return Model(
         n=n,
         layout=lay,
@@ -301,8 +411,13 @@ def build_model(n: int) -> Model:
             "ccl", [th, dth, p], [dF, tau_c, asyn], ["theta", "dtheta", "p"], ["dF", "tau_c", "async_angle"]
         ),
         rhs=ca.Function("rhs", [x, p], [ca.vertcat(dth, ddth)], ["x", "p"], ["xdot"]),
-        energy=ca.Function("energy", [x, p], [T, U_s + U_c], ["x", "p"], ["T", "U"]),
+        energy=ca.Function("energy", [x, p], [T, U], ["x", "p"], ["T", "U"]),
         hinge_torque=ca.Function(
             "hinge_torque", [x, p], [tau, tau_s, tau_c], ["x", "p"], ["tau", "tau_s", "tau_c"]
         ),
+        strands=ca.Function("strands", [x, p], [Tp, Tm], ["x", "p"], ["T_plus", "T_minus"]),
+        friction=ca.Function("friction", [x, p], [F_fr, tau_f], ["x", "p"], ["F", "tau_f"]),
+        latch=ca.Function("latch", [x, p], [tau_L, pen, f_L], ["x", "p"], ["tau_L", "pen", "f_L"]),
+        power_nc=ca.Function("power_nc", [x, p], [P_nc], ["x", "p"], ["P_nc"]),
+        cable_law=cable_law,
     )

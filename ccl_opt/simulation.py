@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import casadi as ca
@@ -35,7 +35,12 @@ import pandas as pd
 from ccl_opt.array import DEG, Array
 from ccl_opt.compile import FastCall, compiled
 from ccl_opt.integrator import (_check_scheme, chunked_stepper, hermite_crossing, hermite_peak, hermite_value, scheme_order)
-from ccl_opt.model import build_model
+from ccl_opt.model import build_model, check_cable_law
+
+#: Default cable law of :func:`simulate` (issue 10): strands carry tension only. The
+#: paper's reproductions pass ``cable_law="linear"``.
+DEFAULT_CABLE_LAW = "tension_only"
+STOP_MODES = ("latch1", "settled")
 
 #: The former default step (kept as :func:`default_step` for callers that want it): a
 #: fraction of the period of the fastest linearized mode; 1/60 of the period keeps RK4's
@@ -61,6 +66,17 @@ class Deployment:
         step_rule: ``auto`` (accuracy-driven, see :func:`simulate`) or ``fixed``.
         est_rel_error: the Richardson estimate of the largest relative error of
             t_deploy, max |dF_i| and max |async_i| (``auto`` only, else NaN).
+        latches: per hinge that latched (``LATCH_COLUMNS``): latch time, latch speed,
+            stop contacts, peak latch torque (NaN without a stop) and its time, peak
+            strand tension of its CCLs from the latch on.
+        cable_law, stop: as passed to :func:`simulate`.
+        settled: with ``stop="settled"``, whether the settling test was met before t_max.
+
+    The history also has per CCL ``T_plus_ccl{i}_N``, ``T_minus_ccl{i}_N`` (strand
+    tensions) and per hinge ``tau_spring{i}_Nm``, ``F_fric{i}_Nm`` (Coulomb capacity),
+    ``tau_fric{i}_Nm`` (the smoothed friction torque) and ``tau_latch{i}_Nm`` (stop
+    force, >= 0). ``slack_intervals`` has the columns ``SLACK_COLUMNS`` (see
+    :func:`_slack_intervals`).
     """
 
     history: pd.DataFrame
@@ -71,6 +87,10 @@ class Deployment:
     scheme: str
     step_rule: str = "fixed"
     est_rel_error: float = float("nan")
+    latches: pd.DataFrame = field(default_factory=pd.DataFrame)
+    cable_law: str = "linear"
+    stop: str = "latch1"
+    settled: bool = False
 
     def row(self) -> dict:
         return self.summary.iloc[0].to_dict()
@@ -107,32 +127,40 @@ def default_step(array: Array) -> float:
 
 
 @lru_cache(maxsize=None)
-def _output_functions(n: int, compile_c: bool):
-    """Per-node outputs, mapped over columns: dF, tau_c, async, E, P_nc, xdot and the
-    time derivatives of dF, async and P_nc along the motion (for the cubic Hermite peak
-    refinement and the corrected-trapezoid work integral)."""
-    model = build_model(n)
+def _output_functions(n: int, compile_c: bool, cable_law: str = "linear"):
+    """Per-node outputs, mapped over columns: dF, tau_c, async, E, P_nc, xdot, the time
+    derivatives of dF, async and P_nc along the motion (for the cubic Hermite peak
+    refinement and the corrected-trapezoid work integral), the strand tensions and their
+    rates, the spring torque, the friction capacity and torque, the latch-stop force and
+    its rate (see :mod:`ccl_opt.model`)."""
+    model = build_model(n, cable_law)
     x = ca.SX.sym("x", 2 * n)
     p = ca.SX.sym("p", model.layout.size)
     dF, tau_c, asyn = model.ccl(x[:n], x[n:], p)
     T, U = model.energy(x, p)
-    P = model.layout.split(p)
-    # power of the non-conservative forces (dampers, RHDA), for the energy balance
-    dasyn = (-P["ra"] / P["rb"]) * x[n : 2 * n - 1] - x[n + 1 :]
-    power = (
-        -ca.sum1(P["ch"] * x[n:] ** 2)
-        + (P["tauA"] - P["cA"] * x[n]) * x[n]
-        - ca.sum1(2 * P["cc"] * P["rb"] ** 2 * dasyn**2)
-    )
+    power = model.power_nc(x, p)
+    Tp, Tm = model.strands(x, p)
+    F_fr, tau_f = model.friction(x, p)
+    _, _, f_L = model.latch(x, p)
+    tau_s = model.spring_torque(x[:n], p)
     xdot = model.rhs(x, p)
-    f = ca.Function("node_outputs", [x, p],
+    names = ["dF", "tau_c", "async_angle", "E", "P_nc", "xdot", "dF_dot", "async_dot", "P_nc_dot", "T",
+             "T_plus", "T_minus", "T_plus_dot", "T_minus_dot", "tau_s", "F_fr", "tau_f", "f_L", "f_L_dot"]
+    f = ca.Function("node_outputs" + ("" if cable_law == "linear" else "_" + cable_law), [x, p],
                     [dF, tau_c, asyn, T + U, power, xdot,
-                     ca.jtimes(dF, x, xdot), ca.jtimes(asyn, x, xdot), ca.jtimes(power, x, xdot), T],
-                    ["x", "p"], ["dF", "tau_c", "async_angle", "E", "P_nc", "xdot", "dF_dot", "async_dot", "P_nc_dot",
-                                 "T"])
+                     ca.jtimes(dF, x, xdot), ca.jtimes(asyn, x, xdot), ca.jtimes(power, x, xdot), T,
+                     Tp, Tm, ca.jtimes(Tp, x, xdot), ca.jtimes(Tm, x, xdot), tau_s, F_fr, tau_f,
+                     f_L, ca.jtimes(f_L, x, xdot)],
+                    ["x", "p"], names)
     if compile_c:
         f = compiled(f)
     return f
+
+
+@lru_cache(maxsize=None)
+def _rhs_function(n: int, compile_c: bool, cable_law: str) -> FastCall:
+    rhs = build_model(n, cable_law).rhs
+    return FastCall(compiled(rhs) if compile_c else rhs)
 
 
 def _refined_peak(t: np.ndarray, y: np.ndarray, k: int) -> tuple[float, float]:
@@ -182,9 +210,10 @@ def _fast(f: ca.Function) -> FastCall:
 # -- the jobs of simulate ------------------------------------------------------------------
 @dataclass
 class _Trajectory:
-    """Integrator nodes from release to the latch (or to t_max): times t (N,), states X
-    (nx, N) -- the last column the interpolated latch state when ``latched`` -- node
-    outputs ``out`` (see :func:`_eval_outputs`), and the steps taken."""
+    """Integrator nodes from release to the end (latch of hinge 1, settled, or t_max):
+    times t (N,), states X (nx, N), node outputs ``out`` (see :func:`_eval_outputs`), the
+    steps taken and the located transitions ``events`` (rows: kind, index, strand,
+    t_s, node index of the state just past it)."""
 
     t: np.ndarray
     X: np.ndarray
@@ -193,130 +222,465 @@ class _Trajectory:
     dt_s: float
     scheme: str
     out: dict | None = None
+    events: list = field(default_factory=list)
+    k_latch1: int = -1  # node of theta_1 = 0 (the last node with stop="latch1")
+    settled: bool = False
+    cable_law: str = "linear"
+
+
+@dataclass
+class _Switching:
+    """The switching functions of the run, all affine in the state: g = A x + b. Rows:
+    ``end`` (s0 theta_1, the latch of hinge 1 that ends a ``latch1`` run), ``strand``
+    (T0_i +- dF_i, tension-only law), ``pen`` (the penetration past theta_i = 0 of a
+    hinge with a latch stop: contact and separation) and ``force`` (kL pen + cL dpen/dt,
+    where the stop force's clamp at 0 switches, only counted while pen > 0)."""
+
+    A: np.ndarray
+    b: np.ndarray
+    kind: list
+    index: list
+    strand: list
+    pen_row: dict  # hinge -> row of its pen function
+
+
+def _switching(array: Array, cable_law: str, stop: str) -> _Switching:
+    n = array.n
+    rows, b, kind, idx, strand = [], [], [], [], []
+    s0 = math.copysign(1.0, array.stowed_angles_rad[0])
+    if stop == "latch1":
+        r = np.zeros(2 * n)
+        r[0] = s0
+        rows.append(r), b.append(0.0), kind.append("end"), idx.append(0), strand.append(0)
+    if cable_law == "tension_only":
+        for i, c in enumerate(array.ccls):
+            rho = -c.radius_a_m / c.radius_b_m
+            g = np.zeros(2 * n)
+            g[i], g[i + 1] = c.stiffness_N_per_m * c.radius_b_m * rho, -c.stiffness_N_per_m * c.radius_b_m
+            g[n + i], g[n + i + 1] = c.damping_Ns_per_m * c.radius_b_m * rho, -c.damping_Ns_per_m * c.radius_b_m
+            for sg in (+1, -1):
+                rows.append(sg * g), b.append(c.pretension_N), kind.append("strand"), idx.append(i), strand.append(sg)
+    pen_row = {}
+    for i, h in enumerate(array.hinges):
+        if not h.has_stop:
+            continue
+        sg = math.copysign(1.0, h.stowed_angle_rad)
+        r = np.zeros(2 * n)
+        r[i] = -sg
+        pen_row[i] = len(rows)
+        rows.append(r), b.append(0.0), kind.append("pen"), idx.append(i), strand.append(0)
+        if h.latch_damping_Nms_per_rad > 0:
+            r = np.zeros(2 * n)
+            r[i], r[n + i] = -sg * h.latch_stiffness_Nm_per_rad, -sg * h.latch_damping_Nms_per_rad
+            rows.append(r), b.append(0.0), kind.append("force"), idx.append(i), strand.append(0)
+    A = np.array(rows).reshape(len(rows), 2 * n)
+    return _Switching(A, np.array(b), kind, idx, strand, pen_row)
+
+
+#: Chunk used right after a located transition (transitions come in clusters: bounces
+#: in a stop, a strand that flickers), so that less of a chunk is thrown away.
+SMALL_CHUNK = 16
+#: Settling (stop="settled"): every hinge has latched and, over a trailing window of
+#: SETTLE_PERIODS periods of the slowest mode of the latched array, every |dtheta_i| stays
+#: below SETTLE_RTOL times the largest latch speed.
+SETTLE_RTOL = 1e-3
+SETTLE_PERIODS = 2.0
+
+
+def _settle_window_s(array: Array, p: np.ndarray) -> float:
+    """SETTLE_PERIODS periods of the slowest mode of the array latched at theta = 0
+    (hinge springs, cables and latch stops, M(0) of Eq. 22)."""
+    n = array.n
+    K = np.diag([h.stiffness_Nm_per_rad + h.latch_stiffness_Nm_per_rad for h in array.hinges])
+    for i, c in enumerate(array.ccls):
+        g = np.zeros(n)
+        g[i], g[i + 1] = c.radius_a_m, c.radius_b_m
+        K += 2 * c.stiffness_N_per_m * np.outer(g, g)
+    M = np.array(build_model(n).mass_matrix(np.zeros(n), p))
+    w2 = np.linalg.eigvals(np.linalg.solve(M, K)).real
+    return SETTLE_PERIODS * 2 * math.pi / math.sqrt(max(w2.min(), 1e-300))
+
+
+def _locate(one, rhs, p, sw: _Switching, e: int, xa, xb, ta, h):
+    """Crossing of switching function e inside the step [ta, ta + h] from xa to xb: the
+    time first by the cubic Hermite of g (values and rates g' = A_e xdot at both ends,
+    :func:`ccl_opt.integrator.hermite_crossing`), then Newton on the step fraction with
+    the run's own integrator (x(tau) = one step of length tau from xa; g' from the rhs),
+    so the location has the integrator's accuracy. Returns (tau, x) of the located
+    crossing and (tau-, x-), (tau+, x+): two states a hair (<= 1e-9 h) before and past
+    it, on the sides of xa and xb."""
+    a, b0 = sw.A[e], sw.b[e]
+    ga, gb = a @ xa + b0, a @ xb + b0
+    da, db = a @ rhs(xa, p)[0].ravel(), a @ rhs(xb, p)[0].ravel()
+    tau = hermite_crossing(0.0, h, ga, gb, da, db)
+
+    def at(tt):
+        x = one(xa, p, tt)[0].ravel()
+        return x, a @ x + b0
+
+    x, g = at(tau)
+    for _ in range(4):
+        dg = a @ rhs(x, p)[0].ravel()
+        if dg == 0.0 or g == 0.0:
+            break
+        new = min(max(tau - g / dg, 0.0), h)
+        if abs(new - tau) <= 1e-15 * max(h, 1.0):
+            tau = new
+            break
+        tau = new
+        x, g = at(tau)
+    side_a, side_b = ga > 0, gb > 0
+    d = 1e-11 * h
+    lo = hi = None
+    for _ in range(8):
+        t_lo, t_hi = max(tau - d, 0.0), min(tau + d, h)
+        x_lo, g_lo = at(t_lo)
+        x_hi, g_hi = at(t_hi)
+        if (g_lo > 0) == side_a and (g_hi > 0) == side_b:
+            lo, hi = (t_lo, x_lo), (t_hi, x_hi)
+            break
+        d *= 10
+    if lo is None:  # fall back on the step's ends
+        lo, hi = (0.0, np.asarray(xa, float)), (h, np.asarray(xb, float))
+    return tau, x, lo, hi
 
 
 def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: float, chunk_steps: int,
-               compile_c: bool) -> _Trajectory:
-    """Fixed-step integration in compiled chunks until theta_1 crosses 0 or t_max_s."""
+               compile_c: bool, cable_law: str = "linear", stop: str = "latch1", locate: bool = True) -> _Trajectory:
+    """Fixed-step integration in compiled chunks, every transition located inside its
+    step and the step restarted there (see :func:`simulate`), until the end: theta_1
+    crosses 0 (``latch1``), the motion has settled (``settled``), or t_max_s.
+
+    ``locate=False`` (for the convergence-order measurements only) steps straight over
+    the transitions."""
     n = array.n
-    chunk = _fast(chunked_stepper(n, scheme, chunk_steps, compile_c).chunk)
-    x0 = np.r_[array.stowed_angles_rad, np.zeros(n)]
-    s0 = math.copysign(1.0, x0[0])
-    max_steps = int(math.ceil(t_max_s / dt_s - 1e-9))
-    blocks = [x0[:, None]]
-    x = x0
+    big = _fast(chunked_stepper(n, scheme, chunk_steps, compile_c, cable_law).chunk)
+    small = _fast(chunked_stepper(n, scheme, min(SMALL_CHUNK, chunk_steps), compile_c, cable_law).chunk)
+    one = _fast(chunked_stepper(n, scheme, 1, compile_c, cable_law).chunk)
+    rhs = _rhs_function(n, compile_c, cable_law)
+    sw = _switching(array, cable_law, stop)
+    if not locate:
+        keep = [i for i, k in enumerate(sw.kind) if k == "end"]
+        sw = _Switching(sw.A[keep], sw.b[keep], [sw.kind[i] for i in keep], [sw.index[i] for i in keep],
+                        [sw.strand[i] for i in keep], {})
+    x = np.r_[array.stowed_angles_rad, np.zeros(n)]
+    t = 0.0
+    Ts, Xs = [np.array([0.0])], [x[:, None]]
+    N = 1  # nodes so far
     steps = 0
-    while steps < max_steps:
-        X = chunk(x, p, dt_s)[0].T
-        take = min(chunk_steps, max_steps - steps)
-        X = X[:, :take]
+    events = []
+    quick = 0
+    k_latch1 = -1
+    latched = False
+    settled = False
+    first_contact = {}
+    # settling
+    window = _settle_window_s(array, p) if stop == "settled" else math.inf
+    vmax_hist_t, last_viol = [], -math.inf
+    v_ref = 0.0
+    while t < t_max_s * (1 - 1e-12):
+        f = small if quick > 0 else big
+        K = SMALL_CHUNK if quick > 0 else chunk_steps
+        quick = max(quick - 1, 0)
+        X = f(x, p, dt_s)[0].T
+        tk = t + dt_s * np.arange(1, K + 1)
+        take = int(np.searchsorted(tk, t_max_s * (1 + 1e-12), side="right"))
+        take = max(min(take, K), 1)
+        X, tk = X[:, :take], tk[:take]
         if not np.all(np.isfinite(X)):
             raise FloatingPointError(
-                f"simulate: the state became non-finite near t = {(steps + take) * dt_s:.4g} s "
+                f"simulate: the state became non-finite near t = {tk[-1]:.4g} s "
                 f"(step dt_s = {dt_s:g} s with scheme {scheme!r}); try a smaller dt_s"
             )
-        crossed = np.nonzero(s0 * X[0] <= 0.0)[0]
-        if crossed.size:
-            j = int(crossed[0])
-            xa = X[:, j - 1] if j > 0 else x
-            blocks.append(X[:, :j])
-            ta = (steps + j) * dt_s
-            t_l, x_l = _latch(array, p, xa, X[:, j], ta, ta + dt_s, scheme, compile_c)
-            blocks.append(x_l[:, None])
-            steps += j + 1
-            Xall = np.hstack(blocks)
-            t = np.arange(Xall.shape[1]) * dt_s
-            t[-1] = t_l
-            return _Trajectory(t, Xall, True, steps, dt_s, scheme)
-        blocks.append(X)
-        steps += take
-        x = X[:, -1]
-    Xall = np.hstack(blocks)
-    return _Trajectory(np.arange(Xall.shape[1]) * dt_s, Xall, False, steps, dt_s, scheme)
-
-
-def _latch(array: Array, p, xa, xb, ta, tb, scheme: str, compile_c: bool):
-    """Latch inside the step [ta, tb]: the time first by the cubic Hermite crossing of
-    theta_1 (:func:`ccl_opt.integrator.hermite_crossing`), then the state by one step of
-    the run's own integrator from xa onto that time, with one Newton correction of the
-    time (t -= theta_1/dtheta_1) and a second step: so the latch time and state have the
-    integrator's order, not the O(h^4) of a Hermite state (which dominated the energy
-    error at large steps)."""
-    n = array.n
-    one = _fast(chunked_stepper(n, scheme, 1, compile_c).chunk)
-    t_l = hermite_crossing(ta, tb, xa[0], xb[0], xa[n], xb[n])
-    x_l = one(xa, p, t_l - ta)[0].ravel()
-    if x_l[n] != 0.0:
-        t_l = min(max(t_l - x_l[0] / x_l[n], ta), tb)
-        x_l = one(xa, p, t_l - ta)[0].ravel()
-    x_l = x_l.copy()
-    x_l[0] = 0.0
-    return t_l, x_l
+        j_ev = None
+        if len(sw.kind):
+            XX = np.hstack([x[:, None], X])
+            G = sw.A @ XX + sw.b[:, None]
+            pos = G > 0
+            ch = pos[:, :-1] != pos[:, 1:]
+            for e, kd in enumerate(sw.kind):
+                if kd == "force":  # the clamp switches only inside the stop
+                    pr = sw.pen_row[sw.index[e]]
+                    ch[e] &= (G[pr, :-1] > 0) & (G[pr, 1:] > 0)
+            cols = np.nonzero(ch.any(axis=0))[0]
+            if cols.size:
+                j_ev = int(cols[0])
+        if j_ev is None:
+            Ts.append(tk), Xs.append(X)
+            N += take
+            steps += take
+            x, t = X[:, -1], tk[-1]
+        else:
+            xa = x if j_ev == 0 else X[:, j_ev - 1]
+            ta = t if j_ev == 0 else tk[j_ev - 1]
+            xb = X[:, j_ev]
+            Ts.append(tk[:j_ev]), Xs.append(X[:, :j_ev])
+            N += j_ev
+            steps += j_ev + 1
+            cands = []
+            for e in np.nonzero(ch[:, j_ev])[0]:
+                cands.append((_locate(one, rhs, p, sw, int(e), xa, xb, ta, dt_s), int(e)))
+            (tau, x_at, lo, hi), e = min(cands, key=lambda c: c[0][0])
+            kd, i = sw.kind[e], sw.index[e]
+            if kd == "end":
+                x_l = x_at.copy()
+                x_l[0] = 0.0
+                Ts.append(np.array([ta + tau])), Xs.append(x_l[:, None])
+                N += 1
+                k_latch1 = N - 1
+                latched = True
+                events.append(dict(kind="end", index=0, strand=0, t_s=ta + tau, node=N - 1, rising=False))
+                t = ta + tau
+                break
+            rising = bool(sw.A[e] @ xb + sw.b[e] > 0)
+            Ts.append(np.array([ta + lo[0], ta + hi[0]])), Xs.append(np.column_stack([lo[1], hi[1]]))
+            N += 2
+            events.append(dict(kind=kd, index=i, strand=sw.strand[e], t_s=ta + tau, node=N - 1, rising=rising))
+            if kd == "pen" and rising:
+                if i not in first_contact:
+                    first_contact[i] = ta + tau
+                    v_ref = max(v_ref, abs(x_at[n + i]))
+                if i == 0 and k_latch1 < 0:
+                    k_latch1 = N - 2  # the node just before contact: theta_1 = 0 to rounding
+                    latched = True
+            x, t = hi[1], ta + hi[0]
+            quick = 2
+            tk = np.r_[tk[:j_ev], ta + lo[0], t]
+            X = np.column_stack([X[:, :j_ev], lo[1], hi[1]])
+        if stop == "settled" and len(first_contact) == n:
+            # every hinge has latched: the trailing-window test on the new nodes
+            vm = np.max(np.abs(X[n:]), axis=0)
+            t_all = max(first_contact.values())
+            thr = SETTLE_RTOL * v_ref
+            for tt, v in zip(tk, vm):
+                if v > thr:
+                    last_viol = tt
+                elif tt - window >= max(last_viol, t_all):
+                    settled = True
+                    break
+            if settled:
+                break
+    T = np.concatenate(Ts)
+    Xall = np.hstack(Xs)
+    if settled:  # cut at the first settled node
+        kcut = int(np.searchsorted(T, tt, side="right"))
+        T, Xall = T[:kcut], Xall[:, :kcut]
+    tr = _Trajectory(T, Xall, latched, steps, dt_s, scheme, events=events, k_latch1=k_latch1, settled=settled,
+                     cable_law=cable_law)
+    tr.first_contact = first_contact
+    return tr
 
 
 def _peaks(tr: _Trajectory) -> dict:
-    """Every CCL's max |dF| and max |async| refined by the cubic Hermite of the signal
-    between the nodes (values and exact rates at the nodes, :func:`hermite_peak`)."""
+    """Every CCL's max |dF|, max |async| and max strand tension, and every hinge's peak
+    latch-stop force, refined by the cubic Hermite of the signal between the nodes
+    (values and exact rates at the nodes, :func:`hermite_peak`)."""
     o = tr.out
-    res = {"dF": [], "t_dF": [], "k_dF": [], "async": []}
+    res = {"dF": [], "t_dF": [], "k_dF": [], "async": [], "T": [], "fL": [], "t_fL": []}
     for i in range(o["dF"].shape[0]):
         v, tp, k = hermite_peak(tr.t, o["dF"][i], o["dF_dot"][i])
         res["dF"].append(v), res["t_dF"].append(tp), res["k_dF"].append(k)
         res["async"].append(hermite_peak(tr.t, o["async_angle"][i], o["async_dot"][i])[0])
+        res["T"].append(max(hermite_peak(tr.t, o["T_plus"][i], o["T_plus_dot"][i])[0],
+                            hermite_peak(tr.t, o["T_minus"][i], o["T_minus_dot"][i])[0]))
+    for i in range(o["f_L"].shape[0]):
+        if np.any(o["f_L"][i] > 0):
+            v, tp, _ = hermite_peak(tr.t, o["f_L"][i], o["f_L_dot"][i])
+        else:
+            v, tp = 0.0, float("nan")
+        res["fL"].append(v), res["t_fL"].append(tp)
     return res
 
 
-def _quantities(tr: _Trajectory, pk: dict) -> np.ndarray:
+def _quantities(tr: _Trajectory, pk: dict, stop: str = "latch1") -> np.ndarray:
     """The quantities the accuracy-driven step controls: t_deploy (if latched), every
-    max |dF| and every max |async|."""
+    max |dF| and every max |async|; with ``stop="settled"`` also every hinge's latch time
+    and peak latch torque."""
     q = list(pk["dF"]) + list(pk["async"])
-    return np.array(([tr.t[-1]] if tr.latched else []) + q)
+    if stop == "settled":
+        fc = getattr(tr, "first_contact", {})
+        q += [fc.get(i, math.nan) for i in range(tr.X.shape[0] // 2)] + list(pk["fL"])
+    return np.array(([tr.t[tr.k_latch1]] if tr.latched else []) + q)
+
+
+def _work(t, P, dP=None) -> np.ndarray:
+    """Cumulative integral of a power: the corrected trapezoidal rule with the node
+    rates dP (error O(h^4)), or the plain one without."""
+    h = np.diff(t)
+    dW = 0.5 * h * (P[1:] + P[:-1])
+    if dP is not None:
+        dW = dW + h**2 / 12.0 * (dP[:-1] - dP[1:])
+    return np.concatenate([[0.0], np.cumsum(dW)])
 
 
 def _energy_error(tr: _Trajectory) -> float:
-    """max |E(t) - E(0) - W_nc(t)| / E(0); W_nc = the work of dampers and RHDA by the
-    corrected trapezoidal rule (node powers and their rates: error O(h^4))."""
+    """max |E(t) - E(0) - W_nc(t)| / E(0); W_nc = the work of every non-conservative force
+    (dampers, RHDA, friction, strand and stop damping) by the corrected trapezoidal rule
+    (node powers and their rates: error O(h^4); every kink and jump of the laws sits at
+    a node pair a hair apart, so no step straddles one)."""
     o = tr.out
-    E, P, dP = o["E"].ravel(), o["P_nc"].ravel(), o["P_nc_dot"].ravel()
-    h = np.diff(tr.t)
-    dW = 0.5 * h * (P[1:] + P[:-1]) + h**2 / 12.0 * (dP[:-1] - dP[1:])
-    W = np.concatenate([[0.0], np.cumsum(dW)])
+    E = o["E"].ravel()
+    W = _work(tr.t, o["P_nc"].ravel(), o["P_nc_dot"].ravel())
     return float(np.max(np.abs(E - E[0] - W)) / abs(E[0]))
+
+
+def _ccl_torque(array: Array, tr: _Trajectory) -> np.ndarray:
+    """tau_ii of every CCL at the nodes: ra (T+ - T-), written as the model writes it
+    (2 ra dF to the last bit while both strands are taut)."""
+    dF = tr.out["dF"]
+    ra = np.array([c.radius_a_m for c in array.ccls])[:, None]
+    if tr.cable_law == "linear":
+        return 2 * ra * dF
+    T0 = np.array([c.pretension_N for c in array.ccls])[:, None]
+    return ra * (2 * dF + np.maximum(0, -(T0 + dF)) - np.maximum(0, -(T0 - dF)))
 
 
 def _history(array: Array, tr: _Trajectory) -> pd.DataFrame:
     n, X, o = array.n, tr.X, tr.out
-    ra = np.array([c.radius_a_m for c in array.ccls])[:, None]
+    m = n - 1
     names = (["t_s"] + [f"theta{i + 1}_deg" for i in range(n)] + [f"dtheta{i + 1}_rad_s" for i in range(n)]
-             + [f"{q}_ccl{i + 1}_{u}" for i in range(n - 1) for q, u in (("dF", "N"), ("tau", "Nm"), ("async", "deg"))]
-             + ["E_J"])
-    ccl = np.stack([o["dF"], 2 * ra * o["dF"], o["async_angle"] / DEG], axis=1).reshape(3 * (n - 1), -1)
-    data = np.vstack([tr.t[None, :], X[:n] / DEG, X[n:], ccl, o["E"].reshape(1, -1)])
+             + [f"{q}_ccl{i + 1}_{u}" for i in range(m) for q, u in (("dF", "N"), ("tau", "Nm"), ("async", "deg"))]
+             + ["E_J"]
+             + [f"T_{s}_ccl{i + 1}_N" for i in range(m) for s in ("plus", "minus")]
+             + [f"{q}{i + 1}_Nm" for i in range(n) for q in ("tau_spring", "F_fric", "tau_fric", "tau_latch")])
+    ccl = np.stack([o["dF"], _ccl_torque(array, tr), o["async_angle"] / DEG], axis=1).reshape(3 * m, -1)
+    strands = np.stack([o["T_plus"], o["T_minus"]], axis=1).reshape(2 * m, -1)
+    hinge = np.stack([o["tau_s"], o["F_fr"], o["tau_f"], o["f_L"]], axis=1).reshape(4 * n, -1)
+    data = np.vstack([tr.t[None, :], X[:n] / DEG, X[n:], ccl, o["E"].reshape(1, -1), strands, hinge])
     return pd.DataFrame(data.T, columns=names)
 
 
-SLACK_COLUMNS = ["ccl", "t_start_s", "t_end_s", "max_excess_N"]
+SLACK_COLUMNS = ["ccl", "strand", "t_start_s", "t_end_s", "max_excess_N", "max_abs_async_deg",
+                 "peak_tension_after_N"]
 
 
 def _slack_intervals(array: Array, tr: _Trajectory) -> pd.DataFrame:
-    """Intervals with |dF_i| > T0_i at the integrator nodes (the linear law is kept)."""
+    """Every interval in which a strand is slack. Tension-only law: from the located
+    transitions (strand '+' carries T0 + dF, '-' T0 - dF); ``peak_tension_after_N`` is
+    that strand's largest tension from its re-tautening to its next slack interval or
+    the end (NaN while still slack at the end). Linear law: the intervals with
+    |dF_i| > T0_i at the integrator nodes (the law is kept, the slack only flagged).
+    ``max_excess_N`` = max |dF_i| - T0_i over the interval, ``max_abs_async_deg`` the
+    largest |async_i| in it."""
     rows = []
-    t = tr.t
-    for i, c in enumerate(array.ccls):
-        a = np.abs(tr.out["dF"][i])
-        over = a > c.pretension_N
-        if over.any():
-            edges = np.diff(np.r_[0, over.astype(int), 0])
-            for s_, e_ in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]):
-                rows.append(dict(ccl=i + 1, t_start_s=float(t[s_]), t_end_s=float(t[e_ - 1]),
-                                 max_excess_N=float(np.max(a[s_:e_]) - c.pretension_N)))
-    return pd.DataFrame(rows, columns=SLACK_COLUMNS)
+    t, o = tr.t, tr.out
+    end = len(t) - 1
+    if tr.cable_law == "tension_only":
+        spans = {}
+        opened = {}
+        for ev in tr.events:
+            if ev["kind"] != "strand":
+                continue
+            key = (ev["index"], ev["strand"])
+            if not ev["rising"]:
+                opened[key] = ev
+            elif key in opened:
+                spans.setdefault(key, []).append((opened.pop(key), ev))
+        for key, ev in opened.items():
+            spans.setdefault(key, []).append((ev, None))
+        for (i, sg), lst in spans.items():
+            lst.sort(key=lambda se: se[0]["t_s"])
+            Tn = o["T_plus"][i] if sg > 0 else o["T_minus"][i]
+            for j, (s_, e_) in enumerate(lst):
+                k0, k1 = s_["node"], (e_["node"] if e_ is not None else end)
+                nxt = lst[j + 1][0]["node"] if j + 1 < len(lst) else end
+                after = float(np.max(Tn[k1 : nxt + 1])) if e_ is not None else float("nan")
+                rows.append(dict(ccl=i + 1, strand="+" if sg > 0 else "-", t_start_s=float(s_["t_s"]),
+                                 t_end_s=float(e_["t_s"]) if e_ is not None else float(t[end]),
+                                 max_excess_N=float(np.max(np.abs(o["dF"][i][k0 : k1 + 1])) - array.ccls[i].pretension_N),
+                                 max_abs_async_deg=float(np.max(np.abs(o["async_angle"][i][k0 : k1 + 1])) / DEG),
+                                 peak_tension_after_N=after))
+    else:
+        for i, c in enumerate(array.ccls):
+            a = np.abs(o["dF"][i])
+            over = a > c.pretension_N
+            if over.any():
+                edges = np.diff(np.r_[0, over.astype(int), 0])
+                for s_, e_ in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]):
+                    sg = "-" if o["dF"][i][s_] > 0 else "+"
+                    rows.append(dict(ccl=i + 1, strand=sg, t_start_s=float(t[s_]), t_end_s=float(t[e_ - 1]),
+                                     max_excess_N=float(np.max(a[s_:e_]) - c.pretension_N),
+                                     max_abs_async_deg=float(np.max(np.abs(o["async_angle"][i][s_:e_])) / DEG),
+                                     peak_tension_after_N=float("nan")))
+    df = pd.DataFrame(rows, columns=SLACK_COLUMNS)
+    return df.sort_values(["ccl", "t_start_s"]).reset_index(drop=True) if len(df) else df
+
+
+LATCH_COLUMNS = ["hinge", "t_latch_s", "latch_speed_rad_s", "contacts", "peak_latch_torque_Nm",
+                 "t_peak_latch_torque_s", "peak_tension_latchup_N"]
+
+
+def _latches(array: Array, tr: _Trajectory, pk: dict) -> pd.DataFrame:
+    """Per hinge: the latch (first contact with its stop at theta_i = 0; hinge 1 also
+    without a stop, at the end of a ``latch1`` run), the latch speed |dtheta_i| there,
+    the contacts with the stop (1 + rebounds), the peak stop torque and the peak strand
+    tension of the CCLs at that hinge from the latch on (the latch-up load)."""
+    n, t, o = array.n, tr.t, tr.out
+    contact = {}
+    for ev in tr.events:
+        if (ev["kind"] == "pen" and ev["rising"]) or ev["kind"] == "end":
+            contact.setdefault(ev["index"], []).append(ev)
+    rows = []
+    for i in range(n):
+        evs = contact.get(i, [])
+        if not evs:
+            continue
+        k = evs[0]["node"] - (1 if evs[0]["kind"] == "pen" else 0)
+        tl = float(evs[0]["t_s"])
+        Tmax = 0.0
+        for j in (i - 1, i):
+            if 0 <= j < n - 1:
+                Tmax = max(Tmax, float(np.max(o["T_plus"][j][k:])), float(np.max(o["T_minus"][j][k:])))
+        has = array.hinges[i].has_stop
+        rows.append(dict(hinge=i + 1, t_latch_s=tl, latch_speed_rad_s=float(abs(tr.X[n + i, k])),
+                         contacts=len(evs), peak_latch_torque_Nm=pk["fL"][i] if has else float("nan"),
+                         t_peak_latch_torque_s=pk["t_fL"][i] if has else float("nan"),
+                         peak_tension_latchup_N=Tmax))
+    return pd.DataFrame(rows, columns=LATCH_COLUMNS)
+
+
+def motorization_margin(dep: "Deployment", array: Array, spring_factor: float = 0.8, margin_factor: float = 2.0,
+                        friction_factor: float = 3.0, T_D_Nm: float = 0.0, T_L_Nm: float = 0.0) -> pd.DataFrame:
+    """The simulated motorization margin per hinge along the deployment, after
+    ECSS-E-ST-33-01C (2009) Sec. 4.7.5.3 (factors as in ``../shared/DOMAIN.md`` and
+    :class:`ccl_opt.sizing.nlp.Motorization`, the static counterpart):
+
+        MoS_i(t) = spring_factor * tau_drive,i(t)
+                   / (margin_factor * friction_factor * F_i(t) + 1.25 T_D + T_L) - 1
+
+    with tau_drive,i = the hinge spring torque in the deploying sense (Eq. 28) and F_i the
+    Coulomb friction capacity at hinge i along the simulated motion (hinge friction plus
+    mu r_bear (T+ + T-) of every pulley there; under the tension-only law a slack CCL
+    loads its bearings with T0 + |dF|, not 2 T0). The minimum over the nodes from
+    release to the hinge's latch (the end of the run for a hinge that did not latch).
+
+    Returns per hinge: ``hinge``, ``mos``, ``t_min_s``, ``theta_at_min_deg``,
+    ``drive_Nm`` and ``resist_Nm`` at the minimum (``mos`` inf without any resistance).
+    """
+    h = dep.history
+    t = h.t_s.to_numpy()
+    lat = dep.latches.set_index("hinge") if len(dep.latches) else None
+    rows = []
+    for i, hg in enumerate(array.hinges):
+        sg = math.copysign(1.0, hg.stowed_angle_rad)
+        t_end = float(lat.t_latch_s[i + 1]) if lat is not None and (i + 1) in lat.index else t[-1]
+        keep = t <= t_end
+        drive = -sg * h[f"tau_spring{i + 1}_Nm"].to_numpy()[keep]
+        resist = margin_factor * friction_factor * h[f"F_fric{i + 1}_Nm"].to_numpy()[keep] + 1.25 * T_D_Nm + T_L_Nm
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mos = np.where(resist > 0, spring_factor * drive / np.where(resist > 0, resist, 1.0) - 1.0, np.inf)
+        k = int(np.argmin(mos))
+        rows.append(dict(hinge=i + 1, mos=float(mos[k]), t_min_s=float(t[keep][k]),
+                         theta_at_min_deg=float(h[f"theta{i + 1}_deg"].to_numpy()[keep][k]),
+                         drive_Nm=float(drive[k]), resist_Nm=float(resist[k])))
+    return pd.DataFrame(rows)
 
 
 def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: pd.DataFrame) -> dict:
     n = array.n
     X, t = tr.X, tr.t
-    summ = {"latched": tr.latched, "t_deploy_s": float(t[-1]) if tr.latched else float("nan")}
+    kl = tr.k_latch1
+    summ = {"latched": tr.latched, "t_deploy_s": float(t[kl]) if tr.latched else float("nan")}
     for i, c in enumerate(array.ccls):
         peak_dF, t_peak, j = pk["dF"][i], pk["t_dF"][i], pk["k_dF"][i]
         summ[f"max_abs_dF_ccl{i + 1}_N"] = peak_dF
@@ -329,18 +693,27 @@ def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: pd.DataFr
         summ[f"theta1_at_max_dF_ccl{i + 1}_deg"] = float(th1 / DEG)
         summ[f"max_abs_tau_ccl{i + 1}_Nm"] = 2 * c.radius_a_m * peak_dF
         summ[f"max_abs_async_ccl{i + 1}_deg"] = pk["async"][i] / DEG
-        summ[f"slack_ccl{i + 1}"] = bool(np.any(np.abs(tr.out["dF"][i]) > c.pretension_N))
+        sl = slack[slack.ccl == i + 1] if len(slack) else slack
+        summ[f"slack_ccl{i + 1}"] = bool(len(sl))
+        summ[f"max_tension_ccl{i + 1}_N"] = pk["T"][i]
+        summ[f"slack_time_ccl{i + 1}_s"] = float((sl.t_end_s - sl.t_start_s).sum()) if len(sl) else 0.0
+        summ[f"max_abs_async_slack_ccl{i + 1}_deg"] = float(sl.max_abs_async_deg.max()) if len(sl) else float("nan")
+        summ[f"peak_tension_retaut_ccl{i + 1}_N"] = (float(np.nanmax(sl.peak_tension_after_N))
+                                                     if len(sl) and sl.peak_tension_after_N.notna().any() else float("nan"))
     for i in range(n):
-        summ[f"dtheta{i + 1}_latch_rad_s"] = float(X[n + i, -1])
-    summ["T_latch_J"] = float(tr.out["T"].ravel()[-1])
+        summ[f"dtheta{i + 1}_latch_rad_s"] = float(X[n + i, kl])
+    summ["T_latch_J"] = float(tr.out["T"].ravel()[kl])
     summ["energy_rel_error"] = _energy_error(tr)
     summ["slack"] = bool(len(slack))
+    P_f = np.sum(tr.out["tau_f"] * X[n:], axis=0)
+    summ["W_friction_J"] = float(_work(t, P_f)[kl if tr.latched else -1])
     return summ
 
 
-def _run(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c) -> _Trajectory:
-    tr = _integrate(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c)
-    tr.out = _eval_outputs(_output_functions(array.n, compile_c), tr.X, p, chunk_steps)
+def _run(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law="linear", stop="latch1",
+         locate=True) -> _Trajectory:
+    tr = _integrate(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law, stop, locate)
+    tr.out = _eval_outputs(_output_functions(array.n, compile_c, cable_law), tr.X, p, chunk_steps)
     return tr
 
 
@@ -370,7 +743,7 @@ def _rel_diff(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b) / scale)) if a.size else 0.0
 
 
-def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c):
+def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law="linear", stop="latch1"):
     """Step-halving probe with a Richardson error estimate (see :func:`simulate`)."""
     order = min(scheme_order(scheme), PEAK_ORDER)
     w = _fastest_mode_rad_s(array)
@@ -379,11 +752,11 @@ def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c):
 
     def attempt(hh):
         try:
-            tr = _run(array, p, scheme, hh, t_max_s, chunk_steps, compile_c)
+            tr = _run(array, p, scheme, hh, t_max_s, chunk_steps, compile_c, cable_law, stop)
         except FloatingPointError:
             return None
         pk = _peaks(tr)
-        return tr, pk, _quantities(tr, pk), _energy_error(tr)
+        return tr, pk, _quantities(tr, pk, stop), _energy_error(tr)
 
     fine = attempt(h)
     coarse = attempt(2 * h) if fine is not None else None
@@ -423,8 +796,11 @@ def simulate(
     chunk_steps: int = 128,
     compile_c: bool = True,
     rtol: float = DEFAULT_RTOL,
+    cable_law: str = DEFAULT_CABLE_LAW,
+    stop: str = "latch1",
 ) -> Deployment:
-    """Deploy ``array`` from its stowed angles at rest to the latch (theta_1 = 0).
+    """Deploy ``array`` from its stowed angles at rest to the latch (theta_1 = 0), or
+    through every hinge's latch-up until the motion has settled.
 
     Args:
         dt_s: fixed step in s (expert override: the run is taken as is, no error
@@ -435,6 +811,27 @@ def simulate(
         chunk_steps: steps per compiled call.
         compile_c: compile to C (cached); False runs on CasADi's VM.
         rtol: relative accuracy of the accuracy-driven step (ignored with ``dt_s``).
+        cable_law: ``"tension_only"`` (the default: a strand never pushes, see
+            :mod:`ccl_opt.model`) or ``"linear"`` (Eq. 29 as the paper writes it, both
+            strands always carrying T0 +- dF; the paper's reproductions use it so that
+            their numbers stay comparable). With ``"linear"`` the slack intervals are
+            only flagged at the nodes.
+        stop: ``"latch1"`` (default): the run ends when theta_1 reaches 0, as in the
+            paper. ``"settled"``: the run goes on through every hinge's latch-up, which
+            needs a latch stop (``Hinge.latch_stiffness_Nm_per_rad > 0``) at every hinge,
+            until every hinge has latched and, for a trailing window of
+            ``SETTLE_PERIODS`` periods of the slowest mode of the latched array, every
+            |dtheta_i| stays below ``SETTLE_RTOL`` x the largest latch speed (or t_max_s).
+
+    **Transitions.** Every kink or jump of the force laws -- a strand going slack or taut
+    again (T0_i +- dF_i = 0), a hinge meeting or leaving its stop (pen_i = 0), the stop
+    force's clamp at 0 -- is a zero of an affine switching function of the state. After
+    each compiled chunk the switching functions are evaluated at the nodes; in the first
+    step where one changes sign the crossing is located (cubic Hermite of g with its
+    rates, then Newton on the step fraction with the run's own integrator), two nodes a
+    hair before and past it are stored, the rest of the chunk is discarded and the
+    integration restarts from the node past it. So no step straddles a transition and the
+    scheme keeps its order (measured in ``tests/test_physics.py``).
 
     **Accuracy-driven step** (no ``dt_s``): a step-halving probe with a Richardson error
     estimate. Trial step h0 = ``AUTO_STEP_RAD[scheme]`` / w_max (w_max the fastest
@@ -483,21 +880,46 @@ def simulate(
     if scheme is None:
         scheme = "rk4" if dt_s is not None else AUTO_SCHEME
     _check_scheme(scheme)
+    check_cable_law(cable_law)
+    if stop not in STOP_MODES:
+        raise ValueError(f"simulate: field 'stop' = {stop!r}; expected one of {list(STOP_MODES)}")
+    if stop == "settled":
+        bad = [i + 1 for i, h in enumerate(array.hinges) if not h.has_stop]
+        if bad:
+            raise ValueError(f"simulate: stop = 'settled' needs a latch stop at every hinge; hinge {bad[0]} has "
+                             f"field 'latch_stiffness_Nm_per_rad' = 0.0, expected > 0")
     t_wall = time.perf_counter()
-    model = build_model(array.n)
+    model = build_model(array.n, cable_law)
     p = model.layout.pack(array)
     if dt_s is None:
-        (tr, pk, _, _), est, probes = _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c)
+        (tr, pk, _, _), est, probes = _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law, stop)
         probe_steps = sum(k for _, k in probes if k is not None)
         rule = "auto"
     else:
-        tr = _run(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c)
+        tr = _run(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law, stop)
         pk = _peaks(tr)
         est, rule, probe_steps = float("nan"), "fixed", tr.steps
     slack = _slack_intervals(array, tr)
     summ = _summary(array, model, p, tr, pk, slack)
+    latches = _latches(array, tr, pk)
+    summ.update(cable_law=cable_law, stop=stop, settled=tr.settled, t_end_s=float(tr.t[-1]),
+                n_transitions=sum(1 for e in tr.events if e["kind"] != "end"))
+    lat = latches.set_index("hinge")
+    for i in range(array.n):
+        r = lat.loc[i + 1] if (i + 1) in lat.index else None
+        summ[f"t_latch_hinge{i + 1}_s"] = float(r.t_latch_s) if r is not None else float("nan")
+        summ[f"latch_speed_hinge{i + 1}_rad_s"] = float(r.latch_speed_rad_s) if r is not None else float("nan")
+        summ[f"peak_latch_torque_hinge{i + 1}_Nm"] = float(r.peak_latch_torque_Nm) if r is not None else float("nan")
+        summ[f"peak_tension_latchup_hinge{i + 1}_N"] = (float(r.peak_tension_latchup_N) if r is not None
+                                                         else float("nan"))
     summ.update(dt_s=tr.dt_s, scheme=scheme, n_steps=tr.steps, step_rule=rule,
                 rtol=rtol if rule == "auto" else float("nan"), est_rel_error=est, n_probe_steps=probe_steps,
                 wall_s=time.perf_counter() - t_wall)
-    return Deployment(_history(array, tr), pd.DataFrame([summ]), slack, tr.latched, tr.dt_s, scheme,
-                      rule, est)
+    dep = Deployment(_history(array, tr), pd.DataFrame([summ]), slack, tr.latched, tr.dt_s, scheme,
+                     rule, est, latches=latches, cable_law=cable_law, stop=stop, settled=tr.settled)
+    mm = motorization_margin(dep, array)
+    for i, v in enumerate(mm.mos):
+        dep.summary[f"mos_sim_hinge{i + 1}"] = v
+    dep.summary["mos_sim_min"] = float(mm.mos.min())
+    dep.summary["wall_s"] = time.perf_counter() - t_wall
+    return dep
