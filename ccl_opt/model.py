@@ -64,7 +64,10 @@ class ParamLayout:
     hinge i+1), ``T0`` N (pretension), ``cc`` N*s/m (cable damping).
     RHDA (1 each): ``tauA`` N*m, ``cA`` N*m*s/rad.
     Issue 10, appended so that the earlier positions are unchanged: per hinge ``tauf``
-    N*m (constant friction), ``kL`` N*m/rad and ``cL`` N*m*s/rad (latch stop); per CCL
+    N*m (constant friction), ``kL`` N*m/rad and ``cL`` N*m*s/rad (latch stop), ``cmode``
+    (the stop's contact mode: -1 decided by the state, pen > 0, the default; 0 out of
+    contact, 1 in contact: set by the simulator between located transitions, so that no
+    integrator stage sees the jump of the damped stop force at contact); per CCL
     ``mu`` (bearing friction coefficient), ``rba``/``rbb`` m (bearing radius of the pulley
     at hinge i / i+1); ``wf`` rad/s (1 each, the friction smoothing width).
     """
@@ -73,7 +76,7 @@ class ParamLayout:
     HINGE = ("ks", "theta0", "theta_stow", "ch")
     CCL = ("kc", "ra", "rb", "T0", "cc")
     RHDA = ("tauA", "cA")
-    HINGE2 = ("tauf", "kL", "cL")
+    HINGE2 = ("tauf", "kL", "cL", "cmode")
     CCL2 = ("mu", "rba", "rbb")
     GLOBAL = ("wf",)
 
@@ -118,6 +121,7 @@ class ParamLayout:
             "tauf": [h.friction_torque_Nm for h in array.hinges],
             "kL": [h.latch_stiffness_Nm_per_rad for h in array.hinges],
             "cL": [h.latch_damping_Nms_per_rad for h in array.hinges],
+            "cmode": [-1.0] * self.n,
             "mu": [c.bearing_friction for c in array.ccls],
             "rba": [c.bearing_radius_a_m for c in array.ccls],
             "rbb": [c.bearing_radius_b_m for c in array.ccls],
@@ -330,11 +334,13 @@ def friction_expr(dtheta, Tp, Tm, P, n):
 
 def latch_expr(theta, dtheta, P):
     """(tau_L, pen, f): the latch-stop torque per hinge (signed, generalized), the
-    penetration past theta_i = 0 and the stop force magnitude f >= 0 (module docstring)."""
+    penetration past theta_i = 0 and the stop force magnitude f >= 0 (module docstring).
+    Contact is pen > 0, or as the mode parameter ``cmode`` fixes it (:class:`ParamLayout`)."""
     sgn = ca.sign(P["theta_stow"])
     pen = -sgn * theta
     dpen = -sgn * dtheta
-    f = ca.if_else(pen > 0, ca.fmax(0, P["kL"] * pen + P["cL"] * dpen), 0)
+    F = ca.fmax(0, P["kL"] * pen + P["cL"] * dpen)
+    f = ca.if_else(P["cmode"] < 0, ca.if_else(pen > 0, F, 0), P["cmode"] * F)
     return sgn * f, pen, f
 
 

@@ -364,6 +364,10 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
         sw = _Switching(sw.A[keep], sw.b[keep], [sw.kind[i] for i in keep], [sw.index[i] for i in keep],
                         [sw.strand[i] for i in keep], {})
     x = np.r_[array.stowed_angles_rad, np.zeros(n)]
+    p = np.array(p, dtype=float)  # the contact modes of the stops are set here, run by run
+    cm = build_model(n).layout.slices["cmode"]
+    for i in sw.pen_row:
+        p[cm.start + i] = 0.0 if -math.copysign(1.0, array.hinges[i].stowed_angle_rad) * x[i] <= 0 else 1.0
     t = 0.0
     Ts, Xs = [np.array([0.0])], [x[:, None]]
     N = 1  # nodes so far
@@ -436,6 +440,8 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
             Ts.append(np.array([ta + lo[0], ta + hi[0]])), Xs.append(np.column_stack([lo[1], hi[1]]))
             N += 2
             events.append(dict(kind=kd, index=i, strand=sw.strand[e], t_s=ta + tau, node=N - 1, rising=rising))
+            if kd == "pen":
+                p[cm.start + i] = 1.0 if rising else 0.0
             if kd == "pen" and rising:
                 if i not in first_contact:
                     first_contact[i] = ta + tau

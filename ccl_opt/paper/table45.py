@@ -360,7 +360,7 @@ def _design(study, ideal: _Ideal, k: float, damped: bool) -> Array:
 def _simulate(study, arr: Array):
     from ccl_opt.simulation import simulate
 
-    return simulate(arr, dt_s=study.dt_s, scheme=study.scheme)
+    return simulate(arr, dt_s=study.dt_s, scheme=study.scheme, cable_law="linear")
 
 
 def _paper45(n: int, async_deg: float) -> dict:
@@ -1019,7 +1019,7 @@ def run_paper_table45(study, rf: ResultsFolder) -> list[str]:
     arr_h = _design(study, ideals[hn], k_hist, damped=False)
     from ccl_opt.simulation import simulate
 
-    half = simulate(arr_h, dt_s=dep.dt_s / 2, scheme=study.scheme).row()
+    half = simulate(arr_h, dt_s=dep.dt_s / 2, scheme=study.scheme, cable_law="linear").row()
     full = dep.row()
     step_change = max(
         abs(half[f"max_abs_tau_ccl{i + 1}_Nm"] - full[f"max_abs_tau_ccl{i + 1}_Nm"]) / full[f"max_abs_tau_ccl{i + 1}_Nm"]
