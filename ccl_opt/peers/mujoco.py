@@ -51,8 +51,23 @@ def _f(x: float) -> str:
     return repr(float(x))
 
 
-def mjcf(array: Array, dt: float = 1e-3, integrator: str = "RK4") -> str:
-    """MJCF XML of the array's planar chain (see the module docstring for the mapping)."""
+#: Impedance of the latch stops' soft joint limits (MuJoCo's minimum): the constraint force
+#: is then f = (aref - a0) / (A + R) with R = (1 - d)/d * invweight >> A, so that with
+#: aref = -B v - K r, K = kL R and B = cL R, f = kL pen + cL dpen/dt to O(d) (see
+#: :func:`latch_solref`).
+LATCH_IMPEDANCE = 1e-4
+
+
+def mjcf(array: Array, dt: float = 1e-3, integrator: str = "RK4", latch_stops: bool = False,
+         solref: dict | None = None) -> str:
+    """MJCF XML of the array's planar chain (see the module docstring for the mapping).
+
+    ``latch_stops``: every hinge with a latch stop (``Hinge.latch_stiffness_Nm_per_rad``)
+    gets a joint range with its limit at theta_i = 0 on the deployed side (the far end at
+    -+4 rad, never reached), soft (``solimplimit`` = constant impedance LATCH_IMPEDANCE,
+    ``solreflimit`` = the negative (-stiffness, -damping) form, values from ``solref``, a
+    dict hinge index -> (solref0, solref1), see :func:`latch_solref`); constraints are
+    then enabled (contacts stay disabled)."""
     if integrator not in _INTEGRATORS:
         raise ValueError(f"mjcf: field 'integrator' = {integrator!r}; expected one of {_INTEGRATORS}")
     if not (dt > 0.0 and math.isfinite(dt)):
@@ -61,8 +76,10 @@ def mjcf(array: Array, dt: float = 1e-3, integrator: str = "RK4") -> str:
     lines = [
         '<mujoco model="ccl_array">',
         '  <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>',
-        f'  <option timestep="{_f(dt)}" integrator="{integrator}" gravity="0 0 0">',
-        '    <flag contact="disable" constraint="disable" gravity="disable"/>',
+        f'  <option timestep="{_f(dt)}" integrator="{integrator}" gravity="0 0 0"'
+        + (' solver="Newton" iterations="200" tolerance="1e-14">' if latch_stops else ">"),
+        ('    <flag contact="disable" gravity="disable"/>' if latch_stops
+         else '    <flag contact="disable" constraint="disable" gravity="disable"/>'),
         "  </option>",
         "  <worldbody>",
     ]
@@ -77,7 +94,7 @@ def mjcf(array: Array, dt: float = 1e-3, integrator: str = "RK4") -> str:
             f'{indent}  <inertial pos="{_f(b.com_m)} 0 0" mass="{_f(b.mass_kg)}" diaginertia="{J} {J} {J}"/>',
             f'{indent}  <joint name="hinge{i + 1}" type="hinge" axis="0 0 1" pos="0 0 0"'
             f' stiffness="{_f(h.stiffness_Nm_per_rad)}" springref="{_f(h.neutral_angle_rad)}"'
-            f' damping="{_f(damping)}" armature="0" frictionloss="0" limited="false"/>',
+            f' damping="{_f(damping)}" armature="0" frictionloss="0" {_limit(array, i, latch_stops, solref)}/>',
         ]
         indent += "  "
     for i in reversed(range(n)):
@@ -100,6 +117,85 @@ def mjcf(array: Array, dt: float = 1e-3, integrator: str = "RK4") -> str:
         "</mujoco>",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _limit(array: Array, i: int, latch_stops: bool, solref) -> str:
+    h = array.hinges[i]
+    if not (latch_stops and h.has_stop):
+        return 'limited="false"'
+    rng = "0 4" if h.stowed_angle_rad > 0 else "-4 0"
+    s0, s1 = (solref or {}).get(i, (-1.0, -1.0))
+    d = _f(LATCH_IMPEDANCE)
+    return (f'limited="true" range="{rng}" margin="0" solreflimit="{_f(s0)} {_f(s1)}" '
+            f'solimplimit="{d} {d} 0.001 0.5 2"')
+
+
+def latch_solref(array: Array, dt: float = 1e-3, integrator: str = "RK4") -> dict:
+    """The ``solreflimit`` pair per hinge that makes MuJoCo's soft limit the stop of
+    :mod:`ccl_opt.model`: K = kL R, B = cL R with R MuJoCo's regularizer of that limit row.
+    MuJoCo's K and B are linear in -solref (the negative form), so one probe forward at
+    solref = (-1, -1) with every hinge 1e-3 rad into its stop reads K1, B1 and R
+    (``efc_KBIP``, ``efc_R``) and the pair is (-kL R / K1, -cL R / B1)."""
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_string(mjcf(array, dt, integrator, latch_stops=True))
+    d = mujoco.MjData(m)
+    d.qpos[:] = [-1e-3 * np.sign(h.stowed_angle_rad) for h in array.hinges]
+    d.qvel[:] = 0.0
+    mujoco.mj_forward(m, d)
+    out = {}
+    for r in range(d.nefc):
+        if d.efc_type[r] != mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT:
+            continue
+        i = int(d.efc_id[r])
+        K1, B1 = d.efc_KBIP[r, 0], d.efc_KBIP[r, 1]
+        R = d.efc_R[r]
+        h = array.hinges[i]
+        out[i] = (-h.latch_stiffness_Nm_per_rad * R / K1,
+                  -(h.latch_damping_Nms_per_rad * R / B1 if h.latch_damping_Nms_per_rad > 0 else 1e-300 * R / B1))
+    return out
+
+
+def latch_up(array: Array, dt: float, t_end_s: float, integrator: str = "RK4") -> dict:
+    """MuJoCo run through the latch-up of every hinge with a latch stop (joint-limit soft
+    constraints, :func:`latch_solref`) until ``t_end_s``. Returns per hinge (index i):
+    ``t_latch_s`` (first crossing of theta_i = 0, cubic Hermite in the crossing step),
+    ``latch_speed_rad_s`` (|dtheta_i| there, linear), ``peak_latch_torque_Nm`` (largest
+    |qfrc_constraint_i| over the steps, from ``mj_forward`` at every stored state after
+    the first crossing) and the wall time."""
+    import time as _time
+
+    import mujoco
+
+    wall0 = _time.perf_counter()
+    n = array.n
+    sr = latch_solref(array, dt, integrator)
+    m = mujoco.MjModel.from_xml_string(mjcf(array, dt, integrator, latch_stops=True, solref=sr))
+    d = mujoco.MjData(m)
+    s0 = _initial_state(m, d, array, None)
+    states = np.vstack([s0[None, :], _run(m, d, s0, array.rhda.torque_Nm, int(math.ceil(t_end_s / dt)))])
+    t, q, v = states[:, 0], states[:, 1 : 1 + n], states[:, 1 + n : 1 + 2 * n]
+    sg = np.sign(array.stowed_angles_rad)
+    res = {"t_latch_s": np.full(n, np.nan), "latch_speed_rad_s": np.full(n, np.nan),
+           "peak_latch_torque_Nm": np.zeros(n)}
+    k_first = len(t)
+    for i in range(n):
+        hit = np.flatnonzero(sg[i] * q[:, i] <= 0.0)
+        if not hit.size:
+            continue
+        k = int(hit[0])
+        k_first = min(k_first, k)
+        res["t_latch_s"][i] = hermite_crossing(t[k - 1], t[k], q[k - 1, i], q[k, i], v[k - 1, i], v[k, i])
+        res["latch_speed_rad_s"][i] = abs(v[k - 1, i] + (v[k, i] - v[k - 1, i]) * (res["t_latch_s"][i] - t[k - 1])
+                                          / (t[k] - t[k - 1]))
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
+    for k in range(max(k_first - 1, 0), len(t)):
+        mujoco.mj_setState(m, d, states[k], spec)
+        mujoco.mj_forward(m, d)
+        res["peak_latch_torque_Nm"] = np.maximum(res["peak_latch_torque_Nm"], np.abs(d.qfrc_constraint))
+    res["solref"] = sr
+    res["wall_time_s"] = _time.perf_counter() - wall0
+    return res
 
 
 def build(array: Array, dt: float = 1e-3, integrator: str = "RK4"):

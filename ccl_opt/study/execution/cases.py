@@ -95,6 +95,26 @@ def deployment_row(array: Array, dep, max_async_rad: float, allowable_load_N: fl
         row[f"slack_margin_ccl{j}_N"] = T0[i] - dF[i]
         row[f"slack_ccl{j}"] = bool(s[f"slack_ccl{j}"])
     row["T_latch_J"] = float(s["T_latch_J"])
+    # issue 10: strand law, slack, friction, motorization and latch-up columns
+    row["cable_law"] = s.get("cable_law", "linear")
+    row["stop"] = s.get("stop", "latch1")
+    for i in range(m):
+        j = i + 1
+        row[f"max_strand_tension_ccl{j}_N"] = float(s.get(f"max_tension_ccl{j}_N", float("nan")))
+        row[f"slack_time_ccl{j}_s"] = float(s.get(f"slack_time_ccl{j}_s", 0.0))
+        row[f"max_abs_async_slack_ccl{j}_deg"] = float(s.get(f"max_abs_async_slack_ccl{j}_deg", float("nan")))
+        row[f"peak_tension_retaut_ccl{j}_N"] = float(s.get(f"peak_tension_retaut_ccl{j}_N", float("nan")))
+    row["max_strand_tension_N"] = max(row[f"max_strand_tension_ccl{i + 1}_N"] for i in range(m))
+    row["W_friction_J"] = float(s.get("W_friction_J", 0.0))
+    row["mos_sim_min"] = float(s.get("mos_sim_min", float("inf")))
+    for i in range(array.n):
+        j = i + 1
+        row[f"mos_sim_hinge{j}"] = float(s.get(f"mos_sim_hinge{j}", float("inf")))
+        for q in ("t_latch_hinge{}_s", "latch_speed_hinge{}_rad_s", "peak_latch_torque_hinge{}_Nm",
+                  "peak_tension_latchup_hinge{}_N"):
+            row[q.format(j)] = float(s.get(q.format(j), float("nan")))
+    row["settled"] = bool(s.get("settled", False))
+    row["t_end_s"] = float(s.get("t_end_s", s["t_deploy_s"]))
     row["energy_rel_error"] = float(s["energy_rel_error"])
     row["dt_s"] = float(s["dt_s"])
     row["n_steps"] = int(s["n_steps"])
@@ -110,6 +130,7 @@ def simulate_case(arg: dict) -> dict:
     t0 = time.perf_counter()
     array, notes = as_array(arg["array"])
     dep = simulate(array, dt_s=arg.get("dt_s"), scheme=arg.get("scheme"), t_max_s=arg.get("t_max_s", 600.0),
+                   cable_law=arg.get("cable_law", "tension_only"), stop=arg.get("stop", "latch1"),
                    **({"rtol": arg["rtol"]} if arg.get("rtol") is not None else {}))
     row = deployment_row(array, dep, arg["max_async_rad"], arg.get("allowable_load_N"))
     frames = {}
@@ -117,6 +138,8 @@ def simulate_case(arg: dict) -> dict:
     if hist is not None:
         frames["history"] = hist
         frames["slack_intervals"] = dep.slack_intervals
+        if len(dep.latches):
+            frames["latches"] = dep.latches
     return {"row": row, "frames": frames, "wall_s": time.perf_counter() - t0, "array": array, "notes": notes}
 
 

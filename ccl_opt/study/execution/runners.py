@@ -71,7 +71,7 @@ def execution_options(study, rf: ResultsFolder) -> dict:
 
 def _sim_arg(case, array: Any, history_rows) -> dict:
     return dict(array=array, dt_s=case.dt, scheme=case.scheme, rtol=case.rtol, t_max_s=case.t_max, max_async_rad=case.max_async,
-                allowable_load_N=case.allowable_load, history_rows=history_rows)
+                allowable_load_N=case.allowable_load, history_rows=history_rows, cable_law=case.cable_law, stop=case.stop)
 
 
 def _write_frames(rf: ResultsFolder, prefix: str, frames: dict) -> list[str]:

@@ -221,6 +221,35 @@ class RHDASpec(_Strict):
     damping: HingeDamping = Field(0.0, validate_default=False, description="Viscous damping; default 0.")
 
 
+TorsionNN = quantity("torsion_stiffness", "nonnegative")
+LengthNN2 = quantity("length", "nonnegative")
+AngVel = quantity("angular_velocity", "positive")
+Fraction01 = Annotated[float, BeforeValidator(_no_bool), Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+
+
+class FrictionSpec(_Strict):
+    """Friction of every hinge and every CCL pulley (issue 10), smoothed Coulomb laws
+    tau = -F w / sqrt(w^2 + width^2). Pulley bearing friction mu * r_bearing * (T+ + T-)
+    at each pulley, so it grows with the pretension."""
+
+    bearing_friction: Fraction01 = Field(0.0, description="mu of every pulley bearing, plain number 0..1; default 0.")
+    bearing_radius: LengthNN2 = Field(0.0, validate_default=False, description=(
+        "Bearing (shaft) radius of every pulley (e.g. '5 mm'), 0..the pulley radius; default 0."))
+    hinge_torque: TorqueNN = Field(0.0, validate_default=False, description=(
+        "Constant Coulomb friction torque of every hinge (e.g. '0.005 N*m'); default 0."))
+    width: AngVel = Field(1e-3, validate_default=False, description=(
+        "Width of the smoothed Coulomb laws (e.g. '1e-3 rad/s'), 1e-6..1 rad/s; default 1e-3 rad/s."))
+
+
+class LatchSpec(_Strict):
+    """The latch of every hinge at theta_i = 0 as a stiff, damped rotational stop (issue 10)."""
+
+    stiffness: TorsionNN = Field(0.0, validate_default=False, description=(
+        "Stop stiffness (e.g. '500 N*m/rad'); 0 (default): no stop modelled, the latch is only located."))
+    damping: HingeDamping = Field(0.0, validate_default=False, description=(
+        "Stop damping (e.g. '20 N*m*s/rad'), needs a stiffness; default 0."))
+
+
 class PaperRef(_Strict):
     """Which of the paper's arrays: n bodies (the yoke and n-1 equal panels)."""
 
@@ -231,6 +260,8 @@ class _ArrayCommon(_Strict):
     pulley_scale: PositiveFactor = Field(1.0, description="Multiplies every pulley radius (the ratios stay as the stowed "
                                          "angles need); plain number > 0, default 1.")
     rhda: Optional[RHDASpec] = Field(None, description="Root hinge drive assembly; default none.")
+    friction: Optional[FrictionSpec] = Field(None, description="Hinge and pulley-bearing friction; default none.")
+    latch: Optional[LatchSpec] = Field(None, description="Latch stop of every hinge; default none.")
 
     # -- building the Array ----------------------------------------------------------------
     def _geometry(self) -> tuple[list[_arr.Body], list[_arr.Hinge], list[tuple[float, float]], list[dict]]:
@@ -250,7 +281,16 @@ class _ArrayCommon(_Strict):
                 damp = cab.damping if cab is not None else 0.0
             ccls.append(_arr.CCL(ra * self.pulley_scale, rb * self.pulley_scale, k[i], T0[i], damp))
         rh = _arr.RHDA(self.rhda.torque, self.rhda.damping) if self.rhda else _arr.RHDA()
-        return _arr.Array(tuple(bodies), tuple(hinges), tuple(ccls), rh)
+        arr = _arr.Array(tuple(bodies), tuple(hinges), tuple(ccls), rh)
+        if self.friction is not None:
+            f = self.friction
+            arr = replace(arr.with_ccls(bearing_friction=f.bearing_friction, bearing_radius_a_m=f.bearing_radius,
+                                        bearing_radius_b_m=f.bearing_radius).with_hinges(friction_torque_Nm=f.hinge_torque),
+                          friction_width_rad_s=f.width)
+        if self.latch is not None:
+            arr = arr.with_hinges(latch_stiffness_Nm_per_rad=self.latch.stiffness,
+                                  latch_damping_Nms_per_rad=self.latch.damping)
+        return arr
 
     @property
     def n_bodies(self) -> int:

@@ -64,6 +64,12 @@ class _Sim(_Strict):
         "max |async| within rtol of the converged values, by a step-halving probe. Ignored with 'dt'."))
     t_max: Annotated[Time, Field(le=3600.0)] = Field(600.0, validate_default=False, description=(
         "Give up after this time of deployment without latching (e.g. '600 s'), at most 1 h. Default 600 s."))
+    cable_law: Literal["tension_only", "linear"] = Field("tension_only", description=(
+        "Strand law: 'tension_only' (default; a strand never pushes, a slack CCL pulls through its taut strand "
+        "alone with T0 + |dF|) or 'linear' (Eq. 29 as the paper writes it)."))
+    stop: Literal["latch1", "settled"] = Field("latch1", description=(
+        "End of the run: 'latch1' (default, theta_1 = 0 as in the paper) or 'settled' (through every hinge's "
+        "latch-up until the motion has decayed; needs array.latch.stiffness > 0)."))
 
 
 class _Limits(_Strict):

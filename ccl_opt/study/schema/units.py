@@ -70,6 +70,7 @@ KINDS: dict[str, Kind] = {
     "hinge_damping": Kind("hinge damping", "N*m*s/rad", "N*m*s/rad", "0.01 N*m*s/rad", angle_power=-1,
                           suffix="Nms_per_rad"),
     "time": Kind("time", "s", "s", "2 ms", suffix="s"),
+    "angular_velocity": Kind("angular velocity", "rad/s", "rad/s", "1e-3 rad/s", angle_power=1, suffix="rad_s"),
 }
 
 
