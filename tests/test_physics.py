@@ -222,3 +222,33 @@ def test_bad_friction_width(w):
 
     with pytest.raises(ValueError, match="array: field 'friction_width_rad_s'"):
         replace(paper_array(3), friction_width_rad_s=w)
+
+
+@pytest.mark.slow
+def test_latch_up_matches_mujoco_soft_joint_limits():
+    """MuJoCo with the latch stops as soft joint limits (negative solref, constant
+    impedance 1e-4, see peers/mujoco.latch_solref), linear cables: latch times and peak
+    latch torques of every hinge (measured at MuJoCo dt = 1e-4 s, RK4: times within 4e-6;
+    hinges 1-2 speeds and torques within 0.1 %, hinge 3 -- the last to latch, after the
+    two contact jumps at hinges 1-2 that MuJoCo's fixed step straddles -- 1.9 % in speed
+    and 1.6 % in torque; ccl_opt's values are converged to 1e-12 in its own step)."""
+    from ccl_opt.peers import mujoco as mujoco_peer
+
+    arr = with_stops(paper_array(3), k=500.0, c=20.0)
+    d = simulate(arr, cable_law="linear", stop="settled")
+    lat = d.latches
+    mj = mujoco_peer.latch_up(arr, 1e-4, float(lat.t_latch_s.max()) + 1.0)
+    np.testing.assert_allclose(mj["t_latch_s"], lat.t_latch_s, rtol=2e-5)
+    np.testing.assert_allclose(mj["latch_speed_rad_s"][:2], lat.latch_speed_rad_s[:2], rtol=2e-3)
+    np.testing.assert_allclose(mj["latch_speed_rad_s"], lat.latch_speed_rad_s, rtol=3e-2)
+    np.testing.assert_allclose(mj["peak_latch_torque_Nm"], lat.peak_latch_torque_Nm, rtol=3e-2)
+
+
+def test_mjcf_latch_stops_are_soft_limits_at_zero():
+    from ccl_opt.peers import mujoco as mujoco_peer
+
+    arr = with_stops(paper_array(3), k=500.0, c=20.0)
+    xml = mujoco_peer.mjcf(arr, latch_stops=True, solref=mujoco_peer.latch_solref(arr))
+    assert xml.count('limited="true"') == 3 and 'range="0 4"' in xml and 'range="-4 0"' in xml
+    assert 'constraint="disable"' not in xml
+    assert 'limited="true"' not in mujoco_peer.mjcf(arr)  # the default chain stays unconstrained
