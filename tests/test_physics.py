@@ -231,7 +231,10 @@ def test_latch_up_matches_mujoco_soft_joint_limits():
     latch torques of every hinge (measured at MuJoCo dt = 1e-4 s, RK4: times within 4e-6;
     hinges 1-2 speeds and torques within 0.1 %, hinge 3 -- the last to latch, after the
     two contact jumps at hinges 1-2 that MuJoCo's fixed step straddles -- 1.9 % in speed
-    and 1.6 % in torque; ccl_opt's values are converged to 1e-12 in its own step)."""
+    and 1.6 % in torque; ccl_opt's values are converged to 1e-12 in its own step and
+    MuJoCo's are the same at dt = 2e-5 s: MuJoCo's hinge 3 touches 47 us earlier while it
+    accelerates at ~650 rad/s^2, pulled by the stops of hinges 1-2 through CCL-2; the
+    O(1e-4) force error of MuJoCo's soft limits is the likely source)."""
     from ccl_opt.peers import mujoco as mujoco_peer
 
     arr = with_stops(paper_array(3), k=500.0, c=20.0)
