@@ -17,7 +17,7 @@ from ccl_opt.study.execution import parallel  # noqa: E402
 from ccl_opt.cli import main  # noqa: E402
 from ccl_opt.study.schema.loader import validate_study  # noqa: E402
 from ccl_opt.study.execution.parallel import ExecutionError, Task, run_tasks  # noqa: E402
-from tests.test_montecarlo import BUILDS_PER_PROCESS  # noqa: E402
+from tests.test_montecarlo import builds_per_process  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -68,8 +68,9 @@ def test_montecarlo_identical_on_dask_local_pool_and_inline(tmp_path, cluster):
     assert len(procs) == 2  # both worker processes took cases
     # the compiled Functions are built once per worker process, not once per case
     # (at least one process ran more cases than it built Functions, so a build per case would show)
-    assert all(p["builds"] <= BUILDS_PER_PROCESS for p in procs), procs
-    assert max(p["cases"] for p in procs) > BUILDS_PER_PROCESS, procs
+    builds = builds_per_process(4)
+    assert all(p["builds"] <= builds for p in procs), (procs, builds)
+    assert max(p["cases"] for p in procs) > builds, (procs, builds)
     assert meta["command_line_execution"]["scheduler"] == cluster.scheduler_address
 
 

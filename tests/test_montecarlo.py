@@ -9,10 +9,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
-#: Compiled Functions one worker process builds for the flexible simulation: the model,
-#: the one-step function, two chunked steppers (the 128-step chunks and the one-step
-#: stepper of the latch) and the output Functions. Built once per process, not per case.
-BUILDS_PER_PROCESS = 5
+def builds_per_process(n: int) -> int:
+    """Compiled Functions a fresh process builds for flexible simulations of n bodies
+    (model, step function, chunked steppers, outputs ...: whatever the simulator needs),
+    measured in a subprocess. A worker that runs many cases must build no more."""
+    import subprocess
+    import sys
+
+    code = ("import ccl_opt; from ccl_opt.study.execution.parallel import _cache_builds; "
+            f"a = ccl_opt.paper_array({n}, cable_stiffness_N_per_m=3e4, pretension_N=1.0); "
+            "ccl_opt.simulate(a); ccl_opt.simulate(a.with_ccls(pretension_N=500.0)); print(_cache_builds())")
+    return int(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                              cwd=str(__import__("pathlib").Path(__file__).resolve().parents[1])).stdout.split()[-1])
 
 from ccl_opt import study as studies
 from ccl_opt.array import paper_array
@@ -122,8 +130,8 @@ def test_run_files_and_identity_across_workers(tmp_path):
     meta = json.loads((two.path / "meta.json").read_text())
     assert meta["execution"]["backend"] == "process-pool" and meta["execution"]["workers"] == 2
     assert meta["sampling"]["seed"] == 7 and meta["summary"]["samples"] == 24
-    # every worker process built the compiled Functions once (4 per-process caches for n = 3)
-    assert all(p["builds"] <= BUILDS_PER_PROCESS for p in meta["execution"]["processes"])
+    # every worker process built the compiled Functions once, as many as one simulation needs
+    assert all(p["builds"] <= builds_per_process(3) for p in meta["execution"]["processes"])
     w = pd.read_csv(one.path / "worst.csv").iloc[0]
     assert w.max_abs_async_deg == pytest.approx(a.max_abs_async_deg.iloc[int(w["sample"]) - 1], rel=1e-12)
 

@@ -13,8 +13,7 @@ from ccl_opt.sizing.robust import _Robust
 from ccl_opt.simulation import simulate
 from ccl_opt.sizing import size_ccl
 from ccl_opt.sizing.nlp import SizingOptions, _Problem, _refs, _warm_start
-from ccl_opt.sizing.tolerances import (Tolerances, cp_upper, factor_names, sample_factors, samples_for_failures,
-                                      samples_needed)
+from ccl_opt.sizing.tolerances import (Tolerances, cp_upper, factor_names, sample_factors, samples_for_failures)
 
 TOL = Tolerances(mass=0.03, inertia=0.05, spring=0.1, cable_stiffness=0.1, pretension=0.1)
 

@@ -101,8 +101,12 @@ def test_monte_carlo_rows_and_probabilities():
     low = arr.with_ccls(pretension_N=1.0)
     mc2 = monte_carlo(low, TOL, 12, 5, 2.5)
     assert mc2.probabilities["P_slack"]["count"] == 12 and mc2.probabilities["P_any"]["p"] == 1.0
-    # the same dynamics: max|dF| does not depend on T0
-    assert np.allclose(mc.samples["max_abs_dF_ccl2_N"], mc2.samples["max_abs_dF_ccl2_N"])
+    # on the linear law the dynamics do not depend on T0; the tension-only law's differ once slack
+    lin = monte_carlo(low, TOL, 12, 5, 2.5, cable_law="linear")
+    assert np.allclose(mc.samples["max_abs_dF_ccl2_N"], lin.samples["max_abs_dF_ccl2_N"], rtol=1e-9)
+    assert not np.allclose(lin.samples["max_abs_dF_ccl2_N"], mc2.samples["max_abs_dF_ccl2_N"], rtol=1e-3)
+    # the failure flags do not depend on the law (slack at the same first crossing)
+    assert (lin.samples["any_failure"] == mc2.samples["any_failure"]).all()
     # a map callable gives the same rows
     mc3 = monte_carlo(low, TOL, 12, 5, 2.5, map=map)
     pd.testing.assert_frame_equal(mc2.samples, mc3.samples)

@@ -508,7 +508,10 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
             # search Monte Carlo of the current design
             sized = _sized(prob, w)
             t0 = time.perf_counter()
-            mc = monte_carlo(sized, tol, r["scenario_samples"], r["scenario_seed"], max_async_deg, loss, map=mapper)
+            # search and pretension Monte Carlos on the linear law: identical while taut, and what a
+            # sample lacks in T0 is read off its taut-strand tension change (max|dF|/T0_installed)
+            mc = monte_carlo(sized, tol, r["scenario_samples"], r["scenario_seed"], max_async_deg, loss, map=mapper,
+                             cable_law="linear")
             timing["scenario_mc_s"] += time.perf_counter() - t0
             if all_factors is None:
                 all_factors = mc.samples[factor_names(array.n)]
@@ -569,7 +572,7 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
         if r["pretension_samples"] and opt.pretension != "fixed" and (solved_any or rounds == 0):
             t0 = time.perf_counter()
             pmc = monte_carlo(_sized(prob, w), tol, r["pretension_samples"], r["pretension_seed"], max_async_deg,
-                              loss, map=mapper)
+                              loss, map=mapper, cable_law="linear")
             T0_new, pre_info = pretension_from_samples(_sized(prob, w), pmc.samples, tol, loss,
                                                        PRETENSION_STAGE_SHARE * pmax)
             w = _with_pretension(prob, w, T0_new, opt.pretension)
@@ -616,6 +619,8 @@ def pretension_from_samples(sized: Array, samples: pd.DataFrame, tol: Tolerances
     """The least pretensions whose estimated probability of a slack strand is at most
     ``target`` (split evenly over the CCLs), from one Monte Carlo of ``sized``.
 
+    ``samples`` come from a Monte Carlo on the linear cable law, whose dynamics do not
+    depend on T0 at all (and equal the tension-only law's while both strands are taut).
     The tension change dF does not depend on T0 while both strands are taut (Eq. 29: T0
     enters neither the model's right-hand side nor its tension change), and the
     pretension factor f_T0 of a sample is drawn independently of its other factors. So for

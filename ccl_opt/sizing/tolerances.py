@@ -222,17 +222,18 @@ def allowed_failures(p_max: float, n: int, level: float = 0.95) -> int:
 
 # -- Monte Carlo of a design -----------------------------------------------------------
 def evaluate_sample(arg: tuple) -> dict:
-    """One sample: ``arg = (array, factors dict, pretension_loss, max_async_deg, dt_s)``.
+    """One sample: ``arg = (array, factors dict, pretension_loss, max_async_deg, dt_s[, cable_law])``.
     Simulated by :func:`ccl_opt.simulation.simulate`; a failed simulation is a row with
     ``error`` set (counted as a failure), never an exception."""
     from ccl_opt.simulation import simulate
 
-    array, f, loss, max_async_deg, dt_s = arg
+    array, f, loss, max_async_deg, dt_s = arg[:5]
+    cable_law = arg[5] if len(arg) > 5 else "tension_only"
     m = array.n - 1
     row: dict = {}
     try:
         arr = perturb(array, f, loss)
-        dep = simulate(arr, dt_s=dt_s)
+        dep = simulate(arr, dt_s=dt_s, cable_law=cable_law)
         s = dep.row()
         row["latched"] = bool(dep.latched)
         row["t_deploy_s"] = float(s["t_deploy_s"])
@@ -290,10 +291,13 @@ def _probability(k: int, n: int) -> dict:
 def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_async_deg: float,
                 pretension_loss: float = 0.0, dt_s: float | None = None,
                 map: Callable[[Callable, Iterable], Iterable] | None = None,
-                workers: int = 1) -> MonteCarloResult:
+                workers: int = 1, cable_law: str = "tension_only") -> MonteCarloResult:
     """Monte Carlo of the design ``array`` (its k, T0 and pulleys fixed) under ``tol``:
     ``samples`` draws of :func:`sample_factors` with ``seed``, each deployed by
-    :func:`ccl_opt.simulation.simulate` (its default step unless ``dt_s``).
+    :func:`ccl_opt.simulation.simulate` (its default step unless ``dt_s``) with
+    ``cable_law``. A sample is slack at its first |dF_i| > installed T0_i under either
+    law, and identical under both until then, so the failure flags (any failure) do not
+    depend on the law; after a strand goes slack only ``tension_only`` is physical.
 
     ``map(fn, iterable)`` runs the samples (e.g. ``executor.map``); else ``workers`` > 1
     starts a local process pool for this call; else the samples run inline."""
@@ -302,7 +306,7 @@ def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_asyn
     check_pretension_loss(pretension_loss, "monte_carlo")
     t0 = time.perf_counter()
     factors = sample_factors(tol, array.n, samples, seed)
-    args = [(array, f, pretension_loss, max_async_deg, dt_s) for f in factors.to_dict("records")]
+    args = [(array, f, pretension_loss, max_async_deg, dt_s, cable_law) for f in factors.to_dict("records")]
     if map is not None:
         rows = list(map(evaluate_sample, args))
     elif workers > 1 and len(args) > 1:

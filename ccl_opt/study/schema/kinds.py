@@ -64,6 +64,12 @@ class _Sim(_Strict):
         "max |async| within rtol of the converged values, by a step-halving probe. Ignored with 'dt'."))
     t_max: Annotated[Time, Field(le=3600.0)] = Field(600.0, validate_default=False, description=(
         "Give up after this time of deployment without latching (e.g. '600 s'), at most 1 h. Default 600 s."))
+    cable_law: Literal["tension_only", "linear"] = Field("tension_only", description=(
+        "Strand law: 'tension_only' (default; a strand never pushes, a slack CCL pulls through its taut strand "
+        "alone with T0 + |dF|) or 'linear' (Eq. 29 as the paper writes it)."))
+    stop: Literal["latch1", "settled"] = Field("latch1", description=(
+        "End of the run: 'latch1' (default, theta_1 = 0 as in the paper) or 'settled' (through every hinge's "
+        "latch-up until the motion has decayed; needs array.latch.stiffness > 0)."))
 
 
 class _Limits(_Strict):
@@ -221,7 +227,7 @@ class RobustFields(HardwareSpread):
     pretension_loss: fraction(0.999999) = Field(0.0, description=(
         "Fraction of the installed pretension lost to creep and thermal change (deterministic, 0 <= value < 1; e.g. "
         "'5 %'): every slack check uses T0 x factor x (1 - loss)."))
-    max_failure_probability: Annotated[Real, Field(gt=0, lt=1)] = Field(0.0027, description=(
+    max_failure_probability: Annotated[fraction(1.0), Field(gt=0, lt=1)] = Field(0.0027, description=(
         "Target probability of any failure (slack, async, no latch), 0 < value < 1; default 0.27 % (two-sided 3 "
         "sigma). Shown when the one-sided 95 % Clopper-Pearson upper bound of the verification is at or below it."))
     verification_samples: Optional[Annotated[StrictInt, Field(ge=1, le=MAX_SAMPLES)]] = Field(None, description=(
