@@ -142,12 +142,12 @@ def test_infeasible_robust_problem_reports_instead_of_raising():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="measured miss (issue 9 part 2, open): the multi-start returns 9.95 N "
-                   "(sim 9.91 N) while the grid's best is 9.18 N at k = (1585, 3162) N/m, at the async limit")
 def test_multistart_no_worse_than_a_dense_stiffness_grid():
     """n = 3, pulleys fixed at 2x the paper's: a 41 x 41 log grid of (k1, k2) in 1e3..1e5,
     each point simulated with T0_i = max|dF_i| and feasible if max|async| <= 2.5 deg; the
-    multi-start NLP (same bounds) must be no worse than the grid's best, and fast."""
+    multi-start NLP (same bounds) must be no worse than the grid's best, and fast. With
+    T0_i = max|dF_i| the strands are taut, so the grid runs on the linear law (exact then).
+    Measured: grid best 9.18 N at k = (1585, 3162); multi-start 7.59 N at (1185, 2319)."""
     import time
 
     arr = ccl_opt.paper_array(3).scaled_pulleys(2.0)
@@ -155,11 +155,11 @@ def test_multistart_no_worse_than_a_dense_stiffness_grid():
     best = np.inf
     for k1 in ks:
         for k2 in ks:
-            s = simulate(arr.with_ccls(stiffness_N_per_m=[k1, k2])).row()
+            s = simulate(arr.with_ccls(stiffness_N_per_m=[k1, k2]), cable_law="linear").row()
             if max(s["max_abs_async_ccl1_deg"], s["max_abs_async_ccl2_deg"]) <= 2.5:
                 best = min(best, s["max_abs_dF_ccl1_N"] + s["max_abs_dF_ccl2_N"])
     t0 = time.perf_counter()
-    d = size_ccl(arr, pulley="fixed", stiffness_bounds_N_per_m=(1e3, 1e5), multistart=32)
+    d = size_ccl(arr, pulley="fixed", stiffness_bounds_N_per_m=(1e3, 1e5), multistart=128, multistart_solves=16)
     wall = time.perf_counter() - t0
     assert d.success and wall < 30
     sim = sum(d.verification.query("constraint == 'max |dF| <= T0 (N)'").value)

@@ -6,7 +6,7 @@ The peak tension is not monotone in the stiffness, so the nominal NLP has many l
 optima (see :mod:`ccl_opt.sizing`). The built-in start scan varies one common
 log-stiffness; :func:`multistart` draws a scrambled Sobol set (seeded) over the
 per-CCL log-stiffnesses (and the free pulley scales), scores each point cheaply (one
-latch-time secant on the compiled trajectory, T0_i = max|dF_i|, infeasible if an async
+latch-time secant on the compiled trajectory, T0_i = max|dF_i|, penalized by (async ratio)^2 where an async
 angle breaks the limit), and solves the ``multistart_solves`` best (plus the start-scan
 point) by IPOPT with node refinement (optionally on a ``multistart_map``).
 ``Design.local_optima`` lists every distinct local optimum found.
@@ -40,8 +40,7 @@ def _start_score(prob: S._Problem, z: np.ndarray):
         if j is not None:
             z[j] = max(T0[i] / prob.ref[1], z[j]) if opt.pretension == "shared" and i else T0[i] / prob.ref[1]
     z = np.clip(z, prob.lbz, prob.ubz)
-    feasible = ratio <= 1.0 and not (opt.allowable_load_N is not None and np.any(2 * T0 > opt.allowable_load_N))
-    return z, (float(S.prob_objective(prob, z)) if feasible else np.inf), ratio
+    return z, float(S.prob_objective(prob, z)), ratio
 
 
 def _solve_start(arg):
@@ -77,7 +76,11 @@ def multistart(prob: S._Problem, z0: np.ndarray, stats: dict, z_scan: np.ndarray
     scored = []
     for z, origin in cands:
         zz, f, ratio = _start_score(prob, z)
-        scored.append((0 if np.isfinite(f) else 1, f if np.isfinite(f) else ratio, origin, zz))
+        # penalized score: a start a little beyond the async limit is as promising as one just
+        # inside it (the optimum sits on the limit), so it is ranked by its objective times
+        # (async ratio)^2 instead of being put behind every feasible start
+        pen = f * max(1.0, ratio) ** 2 if np.isfinite(f) and np.isfinite(ratio) else np.inf
+        scored.append((0 if np.isfinite(pen) else 1, pen, origin, zz))
     scored.sort(key=lambda t: (t[0], t[1]))
     K = max(1, int(opt.multistart_solves))
     chosen = scored[:K]
