@@ -326,6 +326,24 @@ def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA:
     return params_fun, compiled(traj, jacobian=True, jacobian_wrt=(0,))
 
 
+def path_constraints(latch, asyn, dF, T0_slack, T0_load, lim, shrink, Tref, allowable_N, block):
+    """The NLP's constraint rows at a node subset (``block`` = CCLs x nodes entries each):
+    latch theta_1(T_f) = 0; sync |async| <= lim; slack+/- +-dF <= shrink T0_slack (the
+    installed pretension); optional load+/- T0_load +- dF <= shrink allowable. Returns
+    (g list, lbg list, ubg list, family names), all scaled to O(1)."""
+    g = [latch, asyn / lim, (dF - shrink * T0_slack) / Tref, (-dF - shrink * T0_slack) / Tref]
+    lbg = [np.zeros(1), -np.ones(block), np.full(block, -np.inf), np.full(block, -np.inf)]
+    ubg = [np.zeros(1), np.ones(block), np.zeros(block), np.zeros(block)]
+    fams = ["sync", "slack+", "slack-"]
+    if allowable_N is not None:
+        A = allowable_N * shrink
+        g += [(T0_load + dF) / A, (T0_load - dF) / A]
+        lbg += [np.full(block, -np.inf)] * 2
+        ubg += [np.ones(block)] * 2
+        fams += ["load+", "load-"]
+    return g, lbg, ubg, fams
+
+
 class _Problem:
     """The NLP for one array, option set and grid size N.
 
@@ -427,16 +445,7 @@ class _Problem:
         asyn = Y[r["sync"]]
         dF = Y[r["dF"]]
         T0r = ca.vec(ca.repmat(TT.T, nS, 1))  # CCL-major, matches rows()
-        g = [Y[0], asyn / lim, (dF - shrink * T0r) / Tref, (-dF - shrink * T0r) / Tref]
-        lbg = [np.zeros(1), -np.ones(m * nS), np.full(m * nS, -np.inf), np.full(m * nS, -np.inf)]
-        ubg = [np.zeros(1), np.ones(m * nS), np.zeros(m * nS), np.zeros(m * nS)]
-        fams = ["sync", "slack+", "slack-"]
-        if opt.allowable_load_N is not None:
-            A = opt.allowable_load_N * shrink
-            g += [(T0r + dF) / A, (T0r - dF) / A]
-            lbg += [np.full(m * nS, -np.inf)] * 2
-            ubg += [np.ones(m * nS)] * 2
-            fams += ["load+", "load-"]
+        g, lbg, ubg, fams = path_constraints(Y[0], asyn, dF, T0r, T0r, lim, shrink, Tref, opt.allowable_load_N, m * nS)
         motor = None
         if opt.motorization is not None:
             A_, b_, tau_min = opt.motorization.rows(self.array)

@@ -249,17 +249,9 @@ class _Robust:
             r = self.rows(nodes)
             asyn, dF = Y[r["sync"]], Y[r["dF"]]
             Tinst = ca.vec(ca.repmat((TT * ca.DM(self.cT[j])).T, nS, 1))
-            gj = [Y[0], asyn / lim, (dF - shrink * Tinst) / Tref, (-dF - shrink * Tinst) / Tref]
-            lj = [np.zeros(1), -np.ones(m * nS), np.full(m * nS, -np.inf), np.full(m * nS, -np.inf)]
-            uj = [np.zeros(1), np.ones(m * nS), np.zeros(m * nS), np.zeros(m * nS)]
-            fams = ["sync", "slack+", "slack-"]
-            if opt.allowable_load_N is not None:
-                A_ = opt.allowable_load_N * shrink
-                Tf_ = ca.vec(ca.repmat((TT * ca.DM(self.fT[j])).T, nS, 1))
-                gj += [(Tf_ + dF) / A_, (Tf_ - dF) / A_]
-                lj += [np.full(m * nS, -np.inf)] * 2
-                uj += [np.ones(m * nS)] * 2
-                fams += ["load+", "load-"]
+            Tload = ca.vec(ca.repmat((TT * ca.DM(self.fT[j])).T, nS, 1))
+            gj, lj, uj, fams = S.path_constraints(Y[0], asyn, dF, Tinst, Tload, lim, shrink, Tref,
+                                                  opt.allowable_load_N, m * nS)
             lay.append({"scenario": j, "start": pos, "S": np.asarray(nodes), "families": fams, "block": m * nS})
             pos += 1 + len(fams) * m * nS
             g += gj
