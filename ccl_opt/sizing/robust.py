@@ -72,7 +72,7 @@ from ccl_opt.sizing.tolerances import (Tolerances, allowed_failures, check_prete
 
 #: keyword arguments of size_ccl that belong to robust sizing
 ROBUST_KEYS = ("tolerances", "pretension_loss", "max_failure_probability", "verification_samples",
-               "verification_seed", "scenario_seed", "scenario_samples", "pretension_samples", "pretension_seed", "scenarios_per_round", "max_rounds",
+               "verification_seed", "scenario_seed", "scenario_samples", "pretension_samples", "pretension_seed", "checkpoint", "scenarios_per_round", "max_rounds",
                "search_margin", "workers", "map")
 DEFAULT_VERIFICATION_SEED = 20250101
 DEFAULT_SCENARIO_SEED = 1
@@ -456,7 +456,24 @@ def _check_robust(kw: dict, opt) -> dict:
         raise ValueError(f"size_ccl: field 'workers' = {w!r}; expected an integer >= 1")
     out["workers"] = w
     out["map"] = kw.get("map")
+    ck = kw.get("checkpoint")
+    if ck is not None and not callable(ck):
+        raise ValueError(f"size_ccl: field 'checkpoint' = {ck!r}; expected None or a callable name -> store "
+                         "(see ccl_opt.sizing.tolerances.monte_carlo)")
+    out["checkpoint"] = ck
     return out
+
+
+def _store(r: dict, purpose: str, array: Array, seed: int, samples: int, loss: float, law: str):
+    """The checkpoint store of one Monte Carlo of robust sizing (None without a checkpoint):
+    named by what it computes, so a resumed run that reaches the same design reuses it."""
+    if r["checkpoint"] is None:
+        return None
+    import hashlib
+
+    p = build_model(array.n).layout.pack(array)
+    key = hashlib.sha1(repr((p.tobytes(), seed, samples, loss, law, r["tolerances"])).encode()).hexdigest()[:16]
+    return r["checkpoint"](f"robustmc_{purpose}_{key}")
 
 
 def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict, nominal_fn=S.size_nominal):
@@ -503,7 +520,8 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
             # search and pretension Monte Carlos on the linear law: identical while taut, and what a
             # sample lacks in T0 is read off its taut-strand tension change (max|dF|/T0_installed)
             mc = monte_carlo(sized, tol, r["scenario_samples"], r["scenario_seed"], max_async_deg, loss, map=mapper,
-                             cable_law="linear")
+                             cable_law="linear",
+                             store=_store(r, "search", sized, r["scenario_seed"], r["scenario_samples"], loss, "linear"))
             timing["scenario_mc_s"] += time.perf_counter() - t0
             if all_factors is None:
                 all_factors = mc.samples[factor_names(array.n)]
@@ -564,7 +582,9 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
         if r["pretension_samples"] and opt.pretension != "fixed" and (solved_any or rounds == 0):
             t0 = time.perf_counter()
             pmc = monte_carlo(_sized(prob, w), tol, r["pretension_samples"], r["pretension_seed"], max_async_deg,
-                              loss, map=mapper, cable_law="linear")
+                              loss, map=mapper, cable_law="linear",
+                              store=_store(r, "pretension", _sized(prob, w), r["pretension_seed"], r["pretension_samples"],
+                                           loss, "linear"))
             T0_new, pre_info = pretension_from_samples(_sized(prob, w), pmc.samples, tol, loss,
                                                        PRETENSION_STAGE_SHARE * pmax)
             w = _with_pretension(prob, w, T0_new, opt.pretension)
@@ -573,7 +593,8 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
         sized = _sized(prob, w)
         t0 = time.perf_counter()
         ver = monte_carlo(sized, tol, r["verification_samples"], r["verification_seed"], max_async_deg, loss,
-                          map=mapper)
+                          map=mapper, store=_store(r, "verification", sized, r["verification_seed"],
+                                                   r["verification_samples"], loss, "tension_only"))
         timing["final_mc_s"] = time.perf_counter() - t0
     wall = time.perf_counter() - t_start
     timing["wall_s"] = wall

@@ -27,6 +27,7 @@ p_max = 0.27 %, the 3-sigma two-sided normal tail).
 from __future__ import annotations
 
 import math
+from contextlib import ExitStack
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable, Iterable, Literal
@@ -221,6 +222,9 @@ def allowed_failures(p_max: float, n: int, level: float = 0.95) -> int:
 
 
 # -- Monte Carlo of a design -----------------------------------------------------------
+#: samples per saved chunk of a checkpointed Monte Carlo (``monte_carlo(store=...)``)
+STORE_CHUNK = 256
+
 def evaluate_sample(arg: tuple) -> dict:
     """One sample: ``arg = (array, factors dict, pretension_loss, max_async_deg, dt_s[, cable_law])``.
     Simulated by :func:`ccl_opt.simulation.simulate`; a failed simulation is a row with
@@ -291,7 +295,7 @@ def _probability(k: int, n: int) -> dict:
 def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_async_deg: float,
                 pretension_loss: float = 0.0, dt_s: float | None = None,
                 map: Callable[[Callable, Iterable], Iterable] | None = None,
-                workers: int = 1, cable_law: str = "tension_only") -> MonteCarloResult:
+                workers: int = 1, cable_law: str = "tension_only", store=None) -> MonteCarloResult:
     """Monte Carlo of the design ``array`` (its k, T0 and pulleys fixed) under ``tol``:
     ``samples`` draws of :func:`sample_factors` with ``seed``, each deployed by
     :func:`ccl_opt.simulation.simulate` (its default step unless ``dt_s``) with
@@ -300,22 +304,36 @@ def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_asyn
     depend on the law; after a strand goes slack only ``tension_only`` is physical.
 
     ``map(fn, iterable)`` runs the samples (e.g. ``executor.map``); else ``workers`` > 1
-    starts a local process pool for this call; else the samples run inline."""
+    starts a local process pool for this call; else the samples run inline.
+
+    ``store``: an optional checkpoint of this Monte Carlo, any object with ``done`` (a
+    mapping sample index -> row of an earlier, interrupted run) and ``save(pairs)``
+    (records finished (index, row) pairs). Only the missing samples are computed, in
+    chunks of STORE_CHUNK, each saved when done; the rows are the same either way."""
     if not isinstance(tol, Tolerances):
         raise ValueError(f"monte_carlo: field 'tol' = {tol!r}; expected a Tolerances")
     check_pretension_loss(pretension_loss, "monte_carlo")
     t0 = time.perf_counter()
     factors = sample_factors(tol, array.n, samples, seed)
     args = [(array, f, pretension_loss, max_async_deg, dt_s, cable_law) for f in factors.to_dict("records")]
-    if map is not None:
-        rows = list(map(evaluate_sample, args))
-    elif workers > 1 and len(args) > 1:
-        from ccl_opt.processes import process_map
+    done = dict(store.done) if store is not None else {}
+    todo = [j for j in range(samples) if j not in done]
+    with ExitStack() as stack:
+        run = map
+        if run is None and workers > 1 and len(todo) > 1:
+            from ccl_opt.processes import process_map
 
-        with process_map(workers, ["ccl_opt.sizing.tolerances"]) as pmap:
-            rows = pmap(evaluate_sample, args)
-    else:
-        rows = [evaluate_sample(a) for a in args]
+            run = stack.enter_context(process_map(workers, ["ccl_opt.sizing.tolerances"]))
+        if run is None:
+            run = lambda fn, items: [fn(a) for a in items]  # noqa: E731
+        step = STORE_CHUNK if store is not None else max(len(todo), 1)
+        for a in range(0, len(todo), step):
+            idx = todo[a: a + step]
+            new = list(run(evaluate_sample, [args[j] for j in idx]))
+            done.update(zip(idx, new))
+            if store is not None:
+                store.save(list(zip(idx, new)))
+    rows = [done[j] for j in range(samples)]
     res = pd.DataFrame(rows)
     m = array.n - 1
     ratio = np.max(np.stack([res[f"max_abs_dF_ccl{i + 1}_N"] / res[f"T0_installed_ccl{i + 1}_N"].where(

@@ -187,8 +187,11 @@ def run_size(study, rf: ResultsFolder) -> list[str]:
     array.resolved.yaml (the sized array). Criterion: IPOPT solved and the re-simulation
     meets every constraint."""
     arg = _size_arg(study, study.array)
-    reporter = iteration_reporter(f"{study.name}: IPOPT", execution_options(study, rf)["progress"])
+    ex = execution_options(study, rf)
+    reporter = iteration_reporter(f"{study.name}: IPOPT", ex["progress"])
     arg["options"] = {**arg["options"], "progress": reporter}
+    if study.tolerances is not None and ex["checkpoint"] is not None:  # robust sizing's Monte Carlos resume
+        arg["options"]["checkpoint"] = ex["checkpoint"].stage
     try:
         res = C.size_case(arg)
     finally:
