@@ -98,8 +98,12 @@ def torque_curves(curves: pd.DataFrame, maxima: pd.DataFrame, title: str):
     return fig
 
 
-def history_figure(h: pd.DataFrame, T0: list[float] | None, max_async_deg: float | None, title: str):
-    """theta_i(t), dF_i(t) with +-T0_i, async_i(t) with +-the limit."""
+def history_figure(h: pd.DataFrame, T0: list[float] | None, max_async_deg: float | None, title: str,
+                   slack: pd.DataFrame | None = None, latches: pd.DataFrame | None = None):
+    """theta_i(t), dF_i(t) with +-T0_i, async_i(t) with +-the limit; the intervals in
+    which a strand is slack (``slack``: ccl, t_start_s, t_end_s) shaded in the CCL's
+    colour on the dF and async panels, and every hinge's latch (``latches``: hinge,
+    t_latch_s) marked by a dotted line on all panels."""
     fig = figure(figsize=(11, 9))
     ax = fig.subplots(3, 1, sharex=True, squeeze=False)[:, 0]
     t = h["t_s"].to_numpy()
@@ -116,6 +120,19 @@ def history_figure(h: pd.DataFrame, T0: list[float] | None, max_async_deg: float
         for s in (1, -1):
             ax[2].axhline(s * max_async_deg, color="k", lw=0.9, ls="-.")
         ax[2].text(t[0], max_async_deg, f" limit ±{max_async_deg:g}°", va="bottom", fontsize=8)
+    if slack is not None and len(slack):
+        seen = set()
+        for r in slack.itertuples():
+            i = int(r.ccl) - 1
+            for a in ax[1:]:
+                a.axvspan(r.t_start_s, r.t_end_s, color=f"C{i}", alpha=0.18, lw=0,
+                          label=None if i in seen or a is ax[2] else f"CCL-{i + 1} slack")
+            seen.add(i)
+    if latches is not None and len(latches):
+        for r in latches.itertuples():
+            for a in ax:
+                a.axvline(r.t_latch_s, color="0.3", lw=0.8, ls=":")
+            ax[0].text(r.t_latch_s, ax[0].get_ylim()[1], f" latch {int(r.hinge)}", fontsize=7, va="top", rotation=90)
     ax[0].set_ylabel("hinge angle θ_i (deg)")
     ax[1].set_ylabel("tension change ΔF_i (N)" + ("\n(dashed: ±T0_i, slack beyond)" if T0 is not None else ""))
     ax[2].set_ylabel("asynchronous angle (deg)")
@@ -255,7 +272,9 @@ def _plot_history(folder: Path, study, title) -> list[str]:
         return []
     row = pd.read_csv(folder / "summary.csv").iloc[0].to_dict()
     h = pd.read_csv(folder / "history.csv")
-    save(history_figure(h, _T0(row), _limit_deg(study), title(row)), folder / "history.png")
+    extra = {k: pd.read_csv(folder / f"{f}.csv") for k, f in (("slack", "slack_intervals"), ("latches", "latches"))
+             if (folder / f"{f}.csv").exists()}
+    save(history_figure(h, _T0(row), _limit_deg(study), title(row), **extra), folder / "history.png")
     return ["history.png"]
 
 
