@@ -136,3 +136,20 @@ def test_size_failure_is_exit_1(tmp_path, capsys):
     assert meta["criteria"]["passed"] is False
     row = pd.read_csv(tmp_path / "inf" / "summary.csv").iloc[0]
     assert not row.success
+
+
+@pytest.mark.slow
+def test_robust_sizing_reduced(tmp_path):
+    """studies/robust_sizing.yaml for n = 3 at a 5 % target (fewer samples): the three
+    designs, each with its failure probability on the same independent samples; the robust
+    one accepted and cheaper than the paper's rule, the nominal NLP failing."""
+    out = run(tmp_path, "robust_sizing", n_values=[3], max_failure_probability="5 %", pretension_samples=400,
+              execution={"workers": 2})
+    summ = pd.read_csv(out / "summary.csv").set_index("method")
+    assert list(summ.index) == ["paper", "nlp", "nlp_robust"]
+    fp = pd.read_csv(out / "failure_probabilities.csv").set_index("method")
+    assert fp.samples.nunique() == 1 and fp.seed.nunique() == 1  # one shared Monte Carlo
+    assert bool(summ.loc["nlp_robust", "accepted"]) and fp.loc["nlp_robust", "p_any_upper95"] <= 0.05
+    assert fp.loc["nlp", "p_any"] > 0.5  # the nominal optimum fails under the tolerances
+    assert summ.loc["nlp_robust", "sum_T0_N"] < summ.loc["paper", "sum_T0_N"]
+    assert "Under the hardware tolerances" in (out / "findings.md").read_text()

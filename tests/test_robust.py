@@ -24,7 +24,7 @@ TOL = Tolerances(mass=0.03, inertia=0.05, spring=0.1, cable_stiffness=0.1, prete
     (dict(pretension_loss=1.0), "pretension_loss' = 1.0; expected 0 <= value < 1"),
     (dict(pretension_loss=-0.1), "pretension_loss' = -0.1; expected 0 <= value < 1"),
     (dict(verification_samples=500), "verification_samples' = 500; expected an integer >= 1109"),
-    (dict(verification_seed=3, scenario_seed=3), "verification_seed' = 3 equals 'scenario_seed'"),
+    (dict(verification_seed=3, scenario_seed=3), "verification_seed' = 3 is one of the seeds used during the solve"),
     (dict(tolerances="3 %"), "tolerances' = '3 %'; expected a ccl_opt.sizing.tolerances.Tolerances"),
 ])
 def test_bad_robust_inputs(kw, msg):

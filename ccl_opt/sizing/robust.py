@@ -21,7 +21,8 @@ k_i f_k,ij) and its own latch time T_f,j (theta_1(T_f,j) = 0, Eq. 21 integrated 
 RK4); its sync constraint is |async_ij(t)| <= limit and its slack constraint uses its
 installed pretension, |dF_ij(t)| <= T0_i f_T0,ij (1 - pretension_loss). The scenario
 set grows by refinement, the same idea as the node-subset refinement of the nominal
-NLP: after each solve, a Monte Carlo of the design (``scenario_seed``, simulated by
+NLP: after each solve, a Monte Carlo of the design (fresh samples every round: seed
+``scenario_seed`` + 1,000,003 x round, simulated by
 :func:`ccl_opt.simulation.simulate`) finds the samples that fail, and the worst of
 them (per CCL and family the most violating, then the largest score) join the scenario
 set; a sample counts as failing in this search when its score (largest of
@@ -364,6 +365,38 @@ def _z_from_design(prob: S._Problem, design) -> np.ndarray:
     return S._latch_time(prob, z)
 
 
+#: common stiffness factors tried by _lift_stiffness, in order
+LIFT_FACTORS = (1.0, 1.15, 1.3, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0)
+
+
+def _lift_stiffness(rob: _Robust, w: np.ndarray) -> np.ndarray:
+    """A start that meets every scenario's async limit, for IPOPT: the free and shared
+    log-stiffnesses raised by the smallest common factor of LIFT_FACTORS with which the
+    largest |async| over all scenarios (each at its own latch time) is within the
+    tightened limit (a stiffer cable stretches less, Eq. 29). Unchanged if none does or if
+    the stiffness is fixed. New scenarios drawn from the tails of the tolerances otherwise
+    start IPOPT far outside its feasible set, where it may not return (measured: the
+    paper's n = 4 array stalled at the iteration limit in the first round)."""
+    p = rob.prob
+    kidx = sorted({j for j in p.index["k"] if j is not None})
+    if not kidx:
+        return w
+    _, lim = rob._limits()
+    lo, hi = rob.bounds()
+    for c in LIFT_FACTORS:
+        wc = w.copy()
+        wc[kidx] = np.minimum(w[kidx] + math.log10(c), hi[kidx])
+        worst = 0.0
+        for j in range(rob.S):
+            wc = rob.latch_time(wc, j)
+            worst = max(worst, float(np.max(np.abs(rob.evaluate(wc, j)["async"]))) / lim)
+            if worst > 1.0:
+                break
+        if worst <= 1.0:
+            return wc
+    return w
+
+
 def _lift_pretension(rob: _Robust, w: np.ndarray) -> np.ndarray:
     """Raise free/shared T0 entries so that every scenario's slack holds at w."""
     p = rob.prob
@@ -404,6 +437,15 @@ def _select(mc, thr: float, m: int, max_async_deg: float, per_round: int, taken:
     return out[: max(per_round, 1)]
 
 
+#: round r's search Monte Carlo uses the seed scenario_seed + SEARCH_SEED_STRIDE r
+SEARCH_SEED_STRIDE = 1_000_003
+
+
+def search_seed(scenario_seed: int, rnd: int) -> int:
+    """The seed of round ``rnd``'s search Monte Carlo (fresh samples every round)."""
+    return int(scenario_seed) + SEARCH_SEED_STRIDE * int(rnd)
+
+
 def _check_robust(kw: dict, opt) -> dict:
     tol = kw.get("tolerances")
     if not isinstance(tol, Tolerances):
@@ -434,10 +476,15 @@ def _check_robust(kw: dict, opt) -> dict:
     vseed = kw.get("verification_seed", DEFAULT_VERIFICATION_SEED)
     sseed = kw.get("scenario_seed", DEFAULT_SCENARIO_SEED)
     pseed = kw.get("pretension_seed", DEFAULT_PRETENSION_SEED)
-    for name, v in (("scenario_seed", sseed), ("pretension_seed", pseed)):
-        if vseed == v:
-            raise ValueError(f"size_ccl: field 'verification_seed' = {vseed!r} equals '{name}'; expected a seed never "
-                             "used during the solve")
+    mr_ = kw.get("max_rounds", 12)
+    used = {search_seed(sseed, k) for k in range(int(mr_) + 1 if isinstance(mr_, int) else 13)}
+    if vseed in used or vseed == pseed:
+        raise ValueError(f"size_ccl: field 'verification_seed' = {vseed!r} is one of the seeds used during the solve "
+                         f"(pretension_seed {pseed}, search seeds scenario_seed + {SEARCH_SEED_STRIDE} x round); "
+                         "expected a seed never used during the solve")
+    if pseed in used:
+        raise ValueError(f"size_ccl: field 'pretension_seed' = {pseed!r} is one of the search seeds (scenario_seed + "
+                         f"{SEARCH_SEED_STRIDE} x round); expected another seed")
     out["verification_seed"], out["scenario_seed"], out["pretension_seed"] = vseed, sseed, pseed
     sm = kw.get("search_margin", 0.05)
     if not (isinstance(sm, (int, float)) and 0 <= sm < 0.5):
@@ -504,8 +551,7 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
         prob = S._Problem(array, opt, N, dict(refs))
         timing["build_s"] += time.perf_counter() - tb
         z = _z_from_design(prob, nominal)
-        scen_rows: list[int] = []
-        all_factors = None
+        scen_factors: list[dict] = []  # the scenarios' factors, drawn from the rounds' search samples
         w = z.copy()
         rounds, history = 0, []
         status, res, lay, rob = nominal.status, None, None, None
@@ -519,28 +565,28 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
             t0 = time.perf_counter()
             # search and pretension Monte Carlos on the linear law: identical while taut, and what a
             # sample lacks in T0 is read off its taut-strand tension change (max|dF|/T0_installed)
-            mc = monte_carlo(sized, tol, r["scenario_samples"], r["scenario_seed"], max_async_deg, loss, map=mapper,
+            seed = search_seed(r["scenario_seed"], rnd)  # fresh samples every round: the design is never
+            # judged only on the samples its scenarios were drawn from
+            mc = monte_carlo(sized, tol, r["scenario_samples"], seed, max_async_deg, loss, map=mapper,
                              cable_law="linear",
-                             store=_store(r, "search", sized, r["scenario_seed"], r["scenario_samples"], loss, "linear"))
+                             store=_store(r, "search", sized, seed, r["scenario_samples"], loss, "linear"))
             timing["scenario_mc_s"] += time.perf_counter() - t0
-            if all_factors is None:
-                all_factors = mc.samples[factor_names(array.n)]
             k_fail = int((mc.samples["score"] > thr).sum())
             history.append(dict(round=rnd, sum_T0_N=float(np.sum([c.pretension_N for c in sized.ccls])),
-                                status=status, n_scenarios=len(scen_rows), search_failures=k_fail,
+                                status=status, n_scenarios=len(scen_factors), search_failures=k_fail,
                                 search_failures_unmargined=int(mc.samples["any_failure"].sum()),
                                 search_upper95=cp_upper(k_fail, r["scenario_samples"])))
             if cp_upper(k_fail, r["scenario_samples"]) <= pmax or rnd == r["max_rounds"]:
                 break
             if rnd > 0 and status not in S.SUCCESS:
                 break
-            new = _select(mc, thr, m, max_async_deg, per_round, set(scen_rows))
+            new = _select(mc, thr, m, max_async_deg, per_round, set())
             if not new:
                 break
-            scen_rows += new
+            scen_factors += [mc.samples[factor_names(array.n)].iloc[i].to_dict() for i in new]
             rounds += 1
             # the scenario NLP, from the current design (new scenarios' T_f by latch)
-            scen = [all_factors.iloc[i].to_dict() for i in scen_rows]
+            scen = list(scen_factors)
             w_old = w
             tb = time.perf_counter()
             rob = _Robust(prob, scen, loss, r["search_margin"])
@@ -550,6 +596,7 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
                 w[rob.nz : rob.nz + w_old.size - rob.nz] = w_old[rob.nz :]
             for j in range(1 + (w_old.size - rob.nz), rob.S):
                 w = rob.latch_time(w, j)
+            w = _lift_stiffness(rob, w)
             w = _lift_pretension(rob, w)
             w, status, res, lay = rob.solve(w, stats)
             # grid check against the stiffest scenario
@@ -614,10 +661,10 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
         "samples": ver.n_samples, "seed": ver.seed, "accepted": bool(accepted),
         "max_failure_probability": pmax, "pretension_loss": loss, "tolerances": tol,
         "scenario_seed": r["scenario_seed"], "scenario_samples": r["scenario_samples"],
-        "search_margin": r["search_margin"], "n_scenarios": len(scen_rows), "rounds": rounds,
+        "search_margin": r["search_margin"], "n_scenarios": len(scen_factors), "rounds": rounds,
         "pretension_stage": pre_info, "allowed_failures": allowed_failures(pmax, ver.n_samples),
         "round_history": pd.DataFrame(history), "failing_by_ccl": by, "most_frequent_failure": worst,
-        "scenarios": (all_factors.iloc[scen_rows].reset_index(drop=True) if scen_rows else None),
+        "scenarios": pd.DataFrame(scen_factors) if scen_factors else None,
         "verification_mc": ver.samples, "timing": timing, "ipopt_status": final_status,
         "nominal_sum_T0_N": float(nominal.table.T0_N.sum()), "nominal_array": nominal.array,
     }
