@@ -109,17 +109,17 @@ def _check_scheme(scheme: str) -> str:
 
 
 @lru_cache(maxsize=None)
-def step_function(n: int, scheme: str = "rk4", cable_law: str = "linear") -> ca.Function:
+def step_function(n: int, scheme: str = "rk4", cable_law: str = "linear", contact: bool = True) -> ca.Function:
     """``step(x, p, h) -> x_next`` for the n-body model with the named scheme (and cable
-    law, see :func:`ccl_opt.model.build_model`)."""
-    model = build_model(n, cable_law)
+    law and contact flag, see :func:`ccl_opt.model.build_model`)."""
+    model = build_model(n, cable_law, contact)
     stepper, _ = SCHEMES[_check_scheme(scheme)]
     x = ca.SX.sym("x", model.nx)
     p = ca.SX.sym("p", model.layout.size)
     h = ca.SX.sym("h")
     rhs = model.rhs
     xn = stepper(lambda xx, pp: rhs(xx, pp), x, p, h)
-    tag = "" if cable_law == "linear" else f"_{cable_law}"
+    tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("" if contact else "_nocontact")
     return ca.Function(f"step_{scheme}_n{n}{tag}", [x, p, h], [xn], ["x", "p", "h"], ["x_next"])
 
 
@@ -129,10 +129,11 @@ def step_function(n: int, scheme: str = "rk4", cable_law: str = "linear") -> ca.
 ROLLOUT_MAX_NUM_DIR = 1
 
 
-def rollout(n: int, N: int, scheme: str = "rk4") -> ca.Function:
+def rollout(n: int, N: int, scheme: str = "rk4", contact: bool = True) -> ca.Function:
     """Free-final-time form: ``(x0, p, T_f) -> X`` with X the nx-by-(N+1) states at
-    t_k = k T_f / N (column 0 is x0). Differentiable in x0, p and T_f."""
-    step = step_function(n, scheme)
+    t_k = k T_f / N (column 0 is x0). Differentiable in x0, p and T_f. ``contact=False``:
+    without friction and latch stops (the sizing NLP's model)."""
+    step = step_function(n, scheme, "linear", contact)
     nx = 2 * n
     x0 = ca.MX.sym("x0", nx)
     p = ca.MX.sym("p", step.size1_in(1))
@@ -140,7 +141,8 @@ def rollout(n: int, N: int, scheme: str = "rk4") -> ca.Function:
     opts = {"max_num_dir": ROLLOUT_MAX_NUM_DIR}
     acc = step.mapaccum("acc", N, [0], [0], opts)
     X = acc(x0, ca.repmat(p, 1, N), ca.repmat(Tf / N, 1, N))
-    return ca.Function(f"rollout_{scheme}_n{n}_N{N}", [x0, p, Tf], [ca.horzcat(x0, X)], ["x0", "p", "T_f"], ["X"], opts)
+    tag = "" if contact else "_nocontact"
+    return ca.Function(f"rollout_{scheme}_n{n}_N{N}{tag}", [x0, p, Tf], [ca.horzcat(x0, X)], ["x0", "p", "T_f"], ["X"], opts)
 
 
 @dataclass

@@ -369,11 +369,16 @@ class Model:
 
 
 @lru_cache(maxsize=None)
-def build_model(n: int, cable_law: str = "linear") -> Model:
-    """Build (once per n and cable law) the named CasADi Functions of the n-DOF model.
+def build_model(n: int, cable_law: str = "linear", contact: bool = True) -> Model:
+    """Build (once per n, cable law and contact flag) the named CasADi Functions of the
+    n-DOF model.
 
     ``cable_law``: ``"linear"`` (Eq. 29 as written; the default here, so the sizing NLP and
-    every paper reproduction keep it) or ``"tension_only"`` (module docstring)."""
+    every paper reproduction keep it) or ``"tension_only"`` (module docstring).
+    ``contact=False`` leaves the friction and latch-stop torques out of the right-hand side
+    (for a sizing NLP that models neither: they are zero there, but their expressions made
+    each derivative of the NLP's trajectory 5x as expensive); the parameter layout is the
+    same."""
     check_cable_law(cable_law)
     lay = ParamLayout(n)
     th = ca.SX.sym("theta", n)
@@ -390,6 +395,9 @@ def build_model(n: int, cable_law: str = "linear") -> Model:
     # Eq. 26-27 plus the optional dampers: hinge viscous damping and the RHDA at hinge 1
     tau_d = -P["ch"] * dth
     tau_A = P["tauA"] - P["cA"] * dth[0]
+    if not contact:
+        tau_f = ca.SX.zeros(n)
+        tau_L = ca.SX.zeros(n)
     tau = tau_s + tau_c + tau_d + ca.vertcat(tau_A, ca.SX.zeros(n - 1)) + tau_f + tau_L
     ddth = ldl_solve(M, tau - V)  # Eq. 21
     x = ca.vertcat(th, dth)

@@ -309,7 +309,7 @@ def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA:
         for name, sl in lay.slices.items()
     ])
     # dynamics: one rollout, nodes 1..N
-    F = rollout(n, N, "rk4")
+    F = rollout(n, N, "rk4", contact=False)  # the NLP models no friction and no latch stops
     th_stow = P0[lay.slices["theta_stow"]]
     X = F(ca.vertcat(th_stow, ca.MX.zeros(n)), p, Tf)
     th, dth = X[:n, 1:], X[n:, 1:]

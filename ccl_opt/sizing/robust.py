@@ -98,7 +98,7 @@ def _ipopt_options(opt) -> dict:
     d = {"hessian_approximation": "limited-memory", "tol": 1e-8, "acceptable_tol": 1e-6, "max_iter": 300,
          "print_level": 0, "sb": "yes", "nlp_scaling_method": "none", "obj_scaling_factor": 1000.0,
          "limited_memory_max_history": 30}
-    d["max_iter"] = 1000  # the scenario NLP starts infeasible for its new scenarios
+    d["max_iter"] = 500  # each round starts from a feasible point (_lift_stiffness); fail fast otherwise
     d.update(opt.ipopt)
     return d
 
@@ -365,6 +365,10 @@ def _z_from_design(prob: S._Problem, design) -> np.ndarray:
     return S._latch_time(prob, z)
 
 
+#: status of a round whose IPOPT solve failed but whose lifted start is feasible for every
+#: scenario: that start is kept as the round's design (see size_robust)
+FEASIBLE_START = "Feasible_Start_Kept"
+ROUND_OK = (*S.SUCCESS, FEASIBLE_START)
 #: common stiffness factors tried by _lift_stiffness, in order
 LIFT_FACTORS = (1.0, 1.15, 1.3, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0)
 
@@ -578,7 +582,7 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
                                 search_upper95=cp_upper(k_fail, r["scenario_samples"])))
             if cp_upper(k_fail, r["scenario_samples"]) <= pmax or rnd == r["max_rounds"]:
                 break
-            if rnd > 0 and status not in S.SUCCESS:
+            if rnd > 0 and status not in ROUND_OK:
                 break
             new = _select(mc, thr, m, max_async_deg, per_round, set())
             if not new:
@@ -598,9 +602,14 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
                 w = rob.latch_time(w, j)
             w = _lift_stiffness(rob, w)
             w = _lift_pretension(rob, w)
+            w_start = w.copy()
             w, status, res, lay = rob.solve(w, stats)
+            if status not in S.SUCCESS and rob.feasible(w_start, tol=1e-6):
+                # IPOPT did not return: keep the lifted start, feasible for every scenario (not an
+                # optimum of the round, but a valid robust design; the pretension stage then sets T0)
+                w, status, res, lay = w_start, FEASIBLE_START, None, None
             # grid check against the stiffest scenario
-            while status in S.SUCCESS:
+            while status in ROUND_OK:
                 need = 0
                 for j in range(rob.S):
                     arr_j = perturb(_sized(prob, w), rob.scen[j])
@@ -617,7 +626,7 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
                 timing["build_s"] += time.perf_counter() - tb
                 w, status, res, lay = rob.solve(w, stats)
             history[-1]["solve_status"] = status
-            if status in S.SUCCESS:
+            if status in ROUND_OK:
                 solved_any = True
                 best = (w.copy(), rob, res, lay, status)
             elif best is not None:  # keep the last robust-feasible design
@@ -754,11 +763,12 @@ def _robust_design(array, opt, prob, rob, w, res, lay, status, nominal, stats, w
     z = w[: len(prob.names)]
     sized = _sized(prob, w)
     ev = prob.evaluate_all(z)
-    solved = status in S.SUCCESS
+    solved = status in ROUND_OK
     if rob is None:  # the nominal design already met the target on the search MC
         active, n_scen = nominal.active, 0
     else:
-        active = rob.active(res, lay) if solved else pd.DataFrame(columns=["constraint", "ccl", "scenario", "multiplier"])
+        active = (rob.active(res, lay) if solved and res is not None
+                  else pd.DataFrame(columns=["constraint", "ccl", "scenario", "multiplier"]))
         n_scen = rob.S - 1
     rows = []
     for i, c in enumerate(sized.ccls):
