@@ -5,6 +5,18 @@ description: 'The paper''s sizing (Eq. 50 + pretension = largest ideal tension c
   pulley radii, binding constraints, verified margins, IPOPT status, iterations and
   wall time.'
 out: results/paper_sizing
+distribution: normal
+truncate_sigma: 3.0
+tolerances: null
+pretension_loss: 0.0
+max_failure_probability: 0.0027
+verification_samples: null
+verification_seed: 20250101
+scenario_seed: 1
+pretension_seed: 2
+pretension_samples: 4000
+multistart: 0
+workers: null
 max_async: 2.5 deg
 allowable_load: null
 stiffness: free

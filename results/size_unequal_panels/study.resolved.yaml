@@ -3,6 +3,18 @@ kind: size
 description: The NLP's CCL design for the unequal-panel array (outer panel 1.5x longer),
   2.5 deg limit, pulley radius <= 60 mm, verified by re-simulation.
 out: results/size_unequal_panels
+distribution: normal
+truncate_sigma: 3.0
+tolerances: null
+pretension_loss: 0.0
+max_failure_probability: 0.0027
+verification_samples: null
+verification_seed: 20250101
+scenario_seed: 1
+pretension_seed: 2
+pretension_samples: 4000
+multistart: 0
+workers: null
 max_async: 2.5 deg
 allowable_load: null
 stiffness: free
@@ -29,6 +41,8 @@ ipopt: {}
 array:
   pulley_scale: 1.0
   rhda: null
+  friction: null
+  latch: null
   n: 4
   yoke:
     mass: 1.46 kg

@@ -11,10 +11,14 @@ study:
   scheme: null
   rtol: 0.0001
   t_max: 600.0 s
+  cable_law: tension_only
+  stop: latch1
   kind: simulate
   array:
     pulley_scale: 1.0
     rhda: null
+    friction: null
+    latch: null
     paper:
       n: 4
     overrides: []

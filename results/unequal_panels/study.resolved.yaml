@@ -10,9 +10,13 @@ dt: null
 scheme: null
 rtol: 0.0001
 t_max: 600.0 s
+cable_law: tension_only
+stop: latch1
 array:
   pulley_scale: 1.0
   rhda: null
+  friction: null
+  latch: null
   n: 4
   yoke:
     mass: 1.46 kg

@@ -20,9 +20,11 @@ import pandas as pd
 
 def git_revision(where: Path | None = None) -> tuple[str | None, bool | None]:
     """(commit hash, dirty) of the git checkout holding ``where`` (default: this package),
-    or (None, None) when there is none. Dirty means a tracked file is modified or an
-    untracked file lies inside ``where``: the code that ran is not exactly the commit."""
-    where = Path(where) if where is not None else Path(__file__).resolve().parent
+    or (None, None) when there is none. Dirty means that code differs from the commit: a
+    file inside ``where`` (the package) or under ``benchmarks/``, or ``pyproject.toml``, is
+    modified or untracked. Results and documents being rewritten (a run of several
+    studies one after another) do not make the code dirty."""
+    where = Path(where) if where is not None else Path(__file__).resolve().parents[2]  # ccl_opt/
     try:
         rev = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=10
@@ -38,11 +40,8 @@ def git_revision(where: Path | None = None) -> tuple[str | None, bool | None]:
         )
         if st.returncode != 0:
             return rev.stdout.strip() or None, None
-        # dirty: any tracked file modified, or an untracked file inside ``where`` (the package)
-        dirty = any(
-            not line.startswith("??") or line[3:].startswith(prefix)
-            for line in st.stdout.splitlines() if line.strip()
-        )
+        code = (prefix, "benchmarks/", "pyproject.toml")
+        dirty = any(line[3:].strip('"').startswith(code) for line in st.stdout.splitlines() if line.strip())
         return rev.stdout.strip() or None, dirty
     except (OSError, subprocess.SubprocessError):
         return None, None
