@@ -36,20 +36,20 @@ array:
     stowed_angle_deg: -180.0
     damping_Nms_per_rad: 0.0
   ccls:
-  - radius_a_m: 0.06000000059994814
-    radius_b_m: 0.03000000029997407
-    stiffness_N_per_m: 6828.716043676441
-    pretension_N: 8.263932366030998
+  - radius_a_m: 0.0600000005999486
+    radius_b_m: 0.0300000002999743
+    stiffness_N_per_m: 6783.886243373005
+    pretension_N: 8.340369626210972
     damping_Ns_per_m: 0.0
-  - radius_a_m: 0.0500000004999101
-    radius_b_m: 0.0500000004999101
-    stiffness_N_per_m: 28968.937546786383
-    pretension_N: 3.863545242407991
+  - radius_a_m: 0.050000000499920316
+    radius_b_m: 0.050000000499920316
+    stiffness_N_per_m: 34747.75768609281
+    pretension_N: 4.38611116420878
     damping_Ns_per_m: 0.0
-  - radius_a_m: 0.0500000004999917
-    radius_b_m: 0.0500000004999917
-    stiffness_N_per_m: 21969.857887183152
-    pretension_N: 43.880628299312114
+  - radius_a_m: 0.050000000499990864
+    radius_b_m: 0.050000000499990864
+    stiffness_N_per_m: 18291.736466975122
+    pretension_N: 39.90637675042607
     damping_Ns_per_m: 0.0
   rhda:
     torque_Nm: 0.0
