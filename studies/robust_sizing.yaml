@@ -16,7 +16,7 @@ description: >-
   1-sigma tolerances (mass 3 %, inertia 5 %, spring 10 %, cable stiffness 10 %, pretension
   10 %): sum of pretensions and the probability of any failure on one shared independent
   Monte Carlo per n.
-n_values: [3, 4]      # n = 5 and 6: hours on 2 cores with the NLP core of today (issue 11)
+n_values: [3]         # n = 4 and more: see the closing note of issue 9 (the scenario NLP is slow there)
 max_async: 2.5 deg
 stiffness: free
 pretension: free

@@ -33,9 +33,41 @@ def pct_range(x: pd.Series, f: str = ".0f", signed: bool = False) -> tuple[str, 
     return format(float(x.min()), spec), format(float(x.max()), spec)
 
 
+ROBUST_LABEL = {"paper": "paper rule", "nlp": "nominal NLP", "nlp_robust": "robust NLP"}
+
+
+def robust_rows() -> list[str]:
+    """The robust-sizing table: per n and design, sum T0 and P(any failure) on the shared
+    independent samples (results/robust_sizing/summary.csv)."""
+    s = pd.read_csv(RESULTS / "robust_sizing" / "summary.csv")
+    s = s[s.p_any.notna()].copy()
+    s["order"] = s.method.map({"paper": 0, "nlp": 1, "nlp_robust": 2})
+    out = []
+    for r in s.sort_values(["n", "order"]).itertuples():
+        lab = ROBUST_LABEL[r.method]
+        if r.method == "nlp_robust":
+            lab += " (accepted)" if bool(r.accepted) else " (**not accepted**)"
+        out.append(f"| {r.n} | {lab} | {r.sum_T0_N:.2f} | {int(r.mc_failures)} of {int(r.mc_samples)} | "
+                   f"{100 * r.p_any:.2f} % | {100 * r.p_any_ci95_low:.2f}-{100 * r.p_any_ci95_high:.2f} % | "
+                   f"{100 * r.p_any_upper95:.2f} % |")
+    return out
+
+
 def claims() -> list[str]:
     """The strings the README must contain, each computed from the committed results."""
-    out: list[str] = []
+    out: list[str] = robust_rows()
+    rob = yaml.safe_load((ROOT / "studies" / "robust_sizing.yaml").read_text())
+    t = rob["tolerances"]
+    out.append(f"most {rob['max_failure_probability']}.")
+    out.append(f"(mass {t['mass']}, inertia {t['inertia']}, springs {t['spring']},\ncable stiffness "
+               f"{t['cable_stiffness']}, pretension {t['pretension']}, {rob['distribution']}, truncated at "
+               f"{rob['truncate_sigma']} sigma)")
+    assert rob["max_async"] == "2.5 deg"
+    rs = pd.read_csv(RESULTS / "robust_sizing" / "summary.csv").set_index(["n", "method"])
+    for n in sorted({k[0] for k in rs.index}):
+        if (n, "nlp_robust") in rs.index:
+            share = rs.loc[(n, "nlp_robust"), "sum_T0_N"] / rs.loc[(n, "paper"), "sum_T0_N"]
+            out.append(f"n = {n}: {100 * share:.0f} % of the paper rule's pretension")
     # paper_sizing: sum T0 of each n and method, and the paper design's verification
     s = pd.read_csv(RESULTS / "paper_sizing" / "summary.csv")
     for n in sorted(s.n.unique()):
