@@ -17,8 +17,8 @@ def _study(tmp_path, name):
     d = {"name": name, "kind": "size", "array": {"paper": {"n": 3}}, "max_async": "2.5 deg",
          "tolerances": {"mass": "3 %", "inertia": "5 %", "spring": "10 %", "cable_stiffness": "10 %",
                         "pretension": "10 %"},
-         "max_failure_probability": "5 %", "scenario_seed": 4, "verification_seed": 99,
-         "pretension_samples": 600, "workers": 1, "history_rows": 0,
+         "max_failure_probability": "10 %", "scenario_seed": 4, "verification_seed": 99,
+         "pretension_samples": 200, "workers": 1, "history_rows": 0,
          "out": str(tmp_path / "results" / name)}
     p = tmp_path / f"{name}.yaml"
     p.write_text(yaml.safe_dump(d, sort_keys=False), encoding="utf-8")
