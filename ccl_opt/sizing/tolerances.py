@@ -359,12 +359,17 @@ def compare_on_samples(designs: dict, tol: Tolerances, samples: int, seed: int, 
     rows = []
     for name, arr in designs.items():
         mc = monte_carlo(arr, tol, samples, seed, max_async_deg, pretension_loss, map=map, workers=workers)
-        row = {"design": name, "sum_T0_N": float(sum(c.pretension_N for c in arr.ccls)), "samples": samples, "seed": seed}
-        for ev, pr in mc.probabilities.items():
-            key = ev.replace("P_", "")
-            row[f"{key}_count"] = pr["count"]
-            row[f"p_{key}"] = pr["p"]
-            row[f"p_{key}_ci95_low"], row[f"p_{key}_ci95_high"] = pr["ci95"]
-            row[f"p_{key}_upper95"] = pr["upper95"]
-        rows.append(row)
+        rows.append(probability_row(name, arr, mc.probabilities, samples, seed))
     return pd.DataFrame(rows)
+
+
+def probability_row(name: str, arr: Array, probabilities: dict, samples: int, seed: int) -> dict:
+    """One row of :func:`compare_on_samples` from a Monte Carlo's ``probabilities``."""
+    row = {"design": name, "sum_T0_N": float(sum(c.pretension_N for c in arr.ccls)), "samples": samples, "seed": seed}
+    for ev, pr in probabilities.items():
+        key = ev.replace("P_", "")
+        row[f"{key}_count"] = pr["count"]
+        row[f"p_{key}"] = pr["p"]
+        row[f"p_{key}_ci95_low"], row[f"p_{key}_ci95_high"] = pr["ci95"]
+        row[f"p_{key}_upper95"] = pr["upper95"]
+    return row

@@ -227,20 +227,25 @@ def robustness_frames(d, array: Array, max_async_deg: float, options: dict) -> d
     price of robustness: the nominal NLP's, the robust NLP's and the paper rule's designs
     on the *same* verification samples."""
     from ccl_opt.sizing import paper_design
-    from ccl_opt.sizing.tolerances import compare_on_samples
+    from ccl_opt.sizing.tolerances import compare_on_samples, probability_row
 
     rb = d.robustness
     probs = pd.DataFrame([{"event": ev[2:].lower(), "count": pr["count"], "samples": pr["samples"], "probability": pr["p"],
                            "ci95_low": pr["ci95"][0], "ci95_high": pr["ci95"][1], "upper95_one_sided": pr["upper95"]}
                           for ev, pr in ((e, rb[e]) for e in ("P_slack", "P_async", "P_any"))])
-    designs = {"robust_nlp": d.array, "nominal_nlp": rb["nominal_array"]}
+    designs = {"nominal_nlp": rb["nominal_array"]}
     try:
         pdz = paper_design(array, max_async_deg)
         designs["paper_rule"] = array.with_ccls(stiffness_N_per_m=pdz.k_N_per_m.values, pretension_N=pdz.T0_N.values)
     except ValueError:  # the paper's ideal analysis needs an undamped array
         pass
-    price = compare_on_samples(designs, rb["tolerances"], rb["samples"], rb["seed"], max_async_deg,
-                               rb["pretension_loss"], workers=options.get("workers", 1))
+    # the robust design on these samples is its verification Monte Carlo: not simulated again
+    robust_row = probability_row("robust_nlp", d.array, {e: rb[e] for e in ("P_slack", "P_async", "P_any")},
+                                 rb["samples"], rb["seed"])
+    price = pd.concat([pd.DataFrame([robust_row]),
+                       compare_on_samples(designs, rb["tolerances"], rb["samples"], rb["seed"], max_async_deg,
+                                          rb["pretension_loss"], workers=options.get("workers", 1))],
+                      ignore_index=True)
     pre = rb.get("pretension_stage")
     return {"robustness": probs, "verification_mc": rb["verification_mc"], "round_history": rb["round_history"],
             "scenarios": rb["scenarios"], "failing_by_ccl": rb["failing_by_ccl"], "price_of_robustness": price,
