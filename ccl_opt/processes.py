@@ -30,19 +30,27 @@ def mp_context(preload: Sequence[str] = ()):
     return ctx
 
 
-def stop_workers(executor) -> None:
+def stop_workers(executor, grace_s: float = GRACE_S) -> None:
     """Cancel what is pending and stop every worker process of a ProcessPoolExecutor:
-    terminate, then kill those still alive after GRACE_S."""
-    procs = list(getattr(executor, "_processes", {}).values())
+    terminate, then kill those still alive after ``grace_s``, and wait for them."""
+    import time
+
+    procs = list((getattr(executor, "_processes", None) or {}).values())
     executor.shutdown(wait=False, cancel_futures=True)
     for p in procs:
-        if p.is_alive():
+        try:
             p.terminate()
+        except (OSError, ValueError, AttributeError):
+            pass
+    deadline = time.monotonic() + grace_s
     for p in procs:
-        p.join(GRACE_S)
-        if p.is_alive():
-            p.kill()
-            p.join(GRACE_S)
+        try:
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.is_alive():
+                p.kill()
+                p.join(1.0)
+        except (OSError, ValueError, AssertionError, AttributeError):
+            pass
 
 
 @contextmanager

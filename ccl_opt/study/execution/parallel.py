@@ -56,7 +56,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
-from ccl_opt.processes import mp_context
+from ccl_opt.processes import mp_context, stop_workers
 from ccl_opt.study.execution import interrupt
 from ccl_opt.study.execution.progress import CaseProgress
 
@@ -296,24 +296,8 @@ def _run_inline(tasks, chunks, desc, progress, initial=0, save=None):
 
 
 def _stop_pool(ex: ProcessPoolExecutor) -> None:
-    """Stop a pool now: cancel what has not started, terminate the worker processes
-    (SIGKILL after STOP_TIMEOUT_S) and wait for them."""
-    procs = list((getattr(ex, "_processes", None) or {}).values())
-    ex.shutdown(wait=False, cancel_futures=True)
-    for p in procs:
-        try:
-            p.terminate()
-        except (OSError, ValueError, AttributeError):
-            pass
-    deadline = time.monotonic() + STOP_TIMEOUT_S
-    for p in procs:
-        try:
-            p.join(max(0.0, deadline - time.monotonic()))
-            if p.is_alive():
-                p.kill()
-                p.join(1.0)
-        except (OSError, ValueError, AssertionError, AttributeError):
-            pass
+    """Stop a pool now (:func:`ccl_opt.processes.stop_workers`, SIGKILL after STOP_TIMEOUT_S)."""
+    stop_workers(ex, STOP_TIMEOUT_S)
 
 
 def _run_pool(tasks, chunks, workers, desc, progress, initial=0, save=None):
