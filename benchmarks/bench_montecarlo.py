@@ -113,6 +113,7 @@ def run(samples: int) -> dict:
                 identical[f"dask_{w}{suffix}_warm"] = rows2.equals(ref)
             r["modes"][f"dask_{w}{suffix}"] = dict(cold, cluster_start_s=start, warm=warm, dask_config=cfg)
     r["identical_rows"] = identical
+    r["api"] = api_modes(samples)
     r["notes"] = ("dask_*: a LocalCluster with Dask's default worker settings; dask_*_noprofile: the same with the "
                   "worker's statistical profiler off (distributed.worker.profile.enabled: False). busy_s per process "
                   "is the time inside ccl_opt's chunks, so wall_s - busy_s is the backend's overhead.")
@@ -128,6 +129,45 @@ def run(samples: int) -> dict:
     r["target"] = f"efficiency (speedup 1 -> 2 workers / 2) >= {TARGET_EFFICIENCY}"
     r["environment"]["loadavg_end"] = loadavg()
     return r
+
+
+def api_modes(samples: int) -> dict:
+    """``ccl_opt.sizing.tolerances.monte_carlo`` (the API robust sizing and a user call)
+    on the same design, tolerances and seed as the study: engine ``simulate`` (one
+    simulate() per sample, today's rows) against engine ``batch`` (ccl_opt.batch), each on
+    this process and on a fresh 2-worker local pool, in the same run. Rows: the failure
+    flags must be identical, and the largest relative difference of t_deploy, max |dF|
+    and max |async| is reported (both engines are within 1e-4 of the converged values)."""
+    import numpy as np
+
+    from ccl_opt.study.schema.loader import load_study
+    from ccl_opt.sizing.tolerances import monte_carlo
+
+    study = load_study(STUDY)
+    arr, _ = study.nominal()
+    tol = study.tolerance_model()
+    lim = float(study.max_async) / (np.pi / 180)
+    out: dict = {"samples": samples, "design": "the study's nominal array", "seed": study.seed, "modes": {}}
+    monte_carlo(arr, tol, 4, study.seed, lim)  # builds in this process
+    monte_carlo(arr, tol, 4, study.seed, lim, engine="simulate")
+    res = {}
+    for eng in ("simulate", "batch"):
+        for w in (1, 2):
+            t0 = time.perf_counter()
+            mc = monte_carlo(arr, tol, samples, study.seed, lim, workers=w, engine=eng)
+            wall = time.perf_counter() - t0
+            out["modes"][f"{eng}_{w}"] = {"wall_s": wall, "cases_per_s": samples / wall,
+                                          "backend": "this process, warm" if w == 1 else "fresh local pool, 2 workers"}
+            res[eng] = mc.samples
+    a, b = res["simulate"], res["batch"]
+    flags = [c for c in a.columns if a[c].dtype == bool]
+    num = [c for c in a.columns if c.startswith(("max_abs", "t_deploy"))]
+    out["identical_flags"] = bool(all((a[c] == b[c]).all() for c in flags))
+    out["max_rel_diff"] = float(max(np.nanmax(np.abs(b[c] / a[c] - 1)) for c in num))
+    out["batch_share_of_rows"] = float((b["engine"] == "batch").mean())
+    for w in (1, 2):
+        out[f"ratio_batch_vs_simulate_{w}"] = out["modes"][f"simulate_{w}"]["wall_s"] / out["modes"][f"batch_{w}"]["wall_s"]
+    return out
 
 
 def report(r: dict) -> str:
@@ -146,6 +186,15 @@ def report(r: dict) -> str:
         L.append(f"scaling {name:<20}: speedup 1 -> 2 workers {s['speedup_1_to_2']:.2f}, efficiency "
                  f"{100 * s['efficiency']:.0f} % (target >= {100 * TARGET_EFFICIENCY:.0f} %: "
                  f"{'met' if s['meets_target'] else 'MISSED'})")
+    a = r.get("api")
+    if a:
+        L.append(f"monte_carlo() API, {a['samples']} samples of {a['design']}:")
+        for name, m in a["modes"].items():
+            L.append(f"  {name:<24}{m['wall_s']:>10.2f}{m['cases_per_s']:>10.1f}  ({m['backend']})")
+        L.append(f"  batch vs simulate engine: {a['ratio_batch_vs_simulate_1']:.2f}x on 1 worker, "
+                 f"{a['ratio_batch_vs_simulate_2']:.2f}x on 2; flags identical {a['identical_flags']}, largest "
+                 f"relative difference of the values {a['max_rel_diff']:.2e}; rows by the batch engine "
+                 f"{100 * a['batch_share_of_rows']:.1f} %")
     L.append(r["notes"])
     L.append("rows identical to the serial run: " + ", ".join(f"{k} {v}" for k, v in r["identical_rows"].items()))
     return "\n".join(L)
@@ -167,7 +216,7 @@ def main(argv=None) -> int:
         path = Path(out) / "montecarlo.json"
         _atomic_write(path, json.dumps(r, indent=2) + "\n")
         print(f"wrote {path}")
-    return 0 if all(r["identical_rows"].values()) else 1
+    return 0 if all(r["identical_rows"].values()) and r["api"]["identical_flags"] else 1
 
 
 if __name__ == "__main__":

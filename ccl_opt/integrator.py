@@ -270,23 +270,65 @@ def hermite_extrema(h, y0, y1, dy0, dy1):
     return out
 
 
-def hermite_peak(t, y, dy, k=None) -> tuple[float, float, int]:
-    """Peak of |y| over a sampled trajectory with known rates dy: the largest node k
-    (or the given one), refined by the cubic Hermite interpolant on the steps on both
-    sides of it (error O(h^4) in the peak value, against O(h^2) for the node alone).
+def hermite_step_max(h, y0, y1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
+    """Largest |cubic Hermite interpolant| on steps of length h (values y0, y1 and
+    rates d0, d1 at the ends; arrays broadcast): the end values and the interior extrema
+    (the vector form of :func:`hermite_extrema`). Returns (value, s), s in [0, 1] the
+    fraction of the step where it lies."""
+    y0, y1, d0, d1, h = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (y0, y1, d0, d1, h)))
+    best = np.abs(y0)
+    s_best = np.zeros(best.shape)
+    end = np.abs(y1) > best
+    best, s_best = np.where(end, np.abs(y1), best), np.where(end, 1.0, s_best)
+    qa = 6 * y0 + 3 * h * d0 - 6 * y1 + 3 * h * d1
+    qb = -6 * y0 - 4 * h * d0 + 6 * y1 - 2 * h * d1
+    qc = h * d0
+    scale = np.abs(qa) + np.abs(qb) + np.abs(qc)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        quad = np.abs(qa) > 1e-14 * scale
+        disc = qb * qb - 4 * qa * qc
+        r = np.sqrt(np.maximum(disc, 0.0))
+        qq = -0.5 * (qb + np.copysign(r, qb))
+        lin = ~quad & (np.abs(qb) > 0)
+        roots = (np.where(quad, qq / qa, np.where(lin, -qc / qb, np.nan)),
+                 np.where(quad & (qq != 0), qc / qq, np.nan))
+        for s in roots:
+            ok = np.isfinite(s) & (s > 0) & (s < 1) & (scale > 0) & np.where(quad, disc >= 0, True)
+            s = np.where(ok, s, 0.5)
+            h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+            h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+            v = np.abs(h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1)
+            up = ok & (v > best)
+            best, s_best = np.where(up, v, best), np.where(up, s, s_best)
+    return best, s_best
 
-    Returns (peak of |y|, time of the peak, index of the step start it lies in or k)."""
+
+def hermite_peak(t, y, dy, k=None) -> tuple[float, float, int]:
+    """Peak of |y| over a sampled trajectory with known rates dy, refined by the cubic
+    Hermite interpolant of every step (error O(h^4) in the peak value, against O(h^2)
+    for the largest node alone). Every step is searched, not only the two beside the
+    largest node: of two nearly equal peaks the one between the nodes may be the larger
+    (measured: a Monte Carlo sample of the paper's n = 3 array missed its max |dF| by
+    1e-3 with the largest-node rule). With ``k`` given, only the steps beside node k.
+
+    Returns (peak of |y|, time of the peak, index of the step start it lies in)."""
+    t, y, dy = (np.asarray(v, dtype=float) for v in (t, y, dy))
     a = np.abs(y)
-    if k is None:
-        k = int(np.argmax(a))
-    best, tb, kb = float(a[k]), float(t[k]), k
-    for j in (k - 1, k):
-        if j < 0 or j + 1 >= len(y):
-            continue
-        h = t[j + 1] - t[j]
-        if h <= 0:
-            continue
-        for s, v in hermite_extrema(h, y[j], y[j + 1], dy[j], dy[j + 1]):
-            if abs(v) > best:
-                best, tb, kb = abs(float(v)), float(t[j] + s * h), j
-    return best, tb, kb
+    if k is not None or len(y) < 2:
+        if k is None:
+            k = int(np.argmax(a))
+        best, tb, kb = float(a[k]), float(t[k]), k
+        for j in (k - 1, k):
+            if j < 0 or j + 1 >= len(y):
+                continue
+            h = t[j + 1] - t[j]
+            if h <= 0:
+                continue
+            for s, v in hermite_extrema(h, y[j], y[j + 1], dy[j], dy[j + 1]):
+                if abs(v) > best:
+                    best, tb, kb = abs(float(v)), float(t[j] + s * h), j
+        return best, tb, kb
+    h = np.diff(t)
+    v, s = hermite_step_max(np.where(h > 0, h, 0.0), y[:-1], y[1:], dy[:-1], dy[1:])
+    j = int(np.argmax(v))
+    return float(v[j]), float(t[j] + s[j] * h[j]), j

@@ -39,7 +39,18 @@ def damped_unequal() -> Array:
     return unequal_damped_array(damped=True, rhda=True)
 
 
+def two_peak_sample() -> Array:
+    """Sample 17 of seed 1 at montecarlo_paper_n4's tolerances, paper n = 3: its max |dF_1|
+    has two nearly equal peaks, the larger between the nodes (the largest-node rule of
+    the peak refinement missed it by 1e-3 before every step was searched)."""
+    from ccl_opt.sizing.tolerances import Tolerances, perturb, sample_factors
+
+    tol = Tolerances(mass=0.03, inertia=0.05, spring=0.10, cable_stiffness=0.10, pretension=0.10)
+    return perturb(ccl_opt.paper_array(3), sample_factors(tol, 3, 20, 1).to_dict("records")[17])
+
+
 CASES = {
+    "mc-sample-two-peaks-n3": two_peak_sample,
     "paper-n3": lambda: ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e5),
     "paper-n6": lambda: ccl_opt.paper_array(6, cable_stiffness_N_per_m=1e5),
     "unequal-n4": unequal_array,

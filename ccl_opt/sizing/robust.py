@@ -28,8 +28,16 @@ them (per CCL and family the most violating, then the largest score) join the sc
 set; a sample counts as failing in this search when its score (largest of
 max|dF_i|/T0_installed and max|async|/limit) exceeds 1/(1 + search_margin), so the
 design keeps a small margin beyond the search sample's extremes. The loop stops when the
-search MC meets the target (one-sided 95 % Clopper-Pearson bound <= p_max with the
-margin-flagged failures).
+search MC meets its target: a one-sided 95 % Clopper-Pearson bound <= p_search over the
+samples it counts as failing. With the pretension stage below (the default), the
+pretensions of the final design come from that stage's own, larger Monte Carlo, so the
+search counts only the failures no pretension can cure (|async| within the search margin
+of the limit, no latch, an error: :func:`_search_failing`) against p_search =
+(1 - PRETENSION_STAGE_SHARE) p_max, the share of the target left when the pretension
+stage takes PRETENSION_STAGE_SHARE of it for slack; ``scenario_samples`` defaults to
+the samples that can show p_search with zero failures (1,478 at 0.27 %). The slack
+scenarios still enter the scenario NLP, where they trade stiffness against pretension.
+Without a pretension stage every margin-flagged failure counts, against p_max.
 
 Acceptance is independent of the search: one more Monte Carlo with ``verification_seed``
 (never used during the solve) and at least :func:`ccl_opt.sizing.tolerances.samples_needed`
@@ -44,7 +52,10 @@ free per CCL" (the nominal one when every variable is free) and scenario j evalu
 at z_j = A_j w + b_j, an affine map of the robust decision vector w = (nominal z,
 T_f,1..T_f,S): log10 k_ij = log10 k_i + log10 f_k,ij (for a fixed or EA-derived k, the
 constant part moves to b_j), s_i as designed, and T_f from the scenario's own entry.
-No change to the nominal NLP's code path was needed. The path constraints are imposed at
+The scenarios' rollouts are one CasADi ``map`` of that Function over the scenarios,
+run in ``workers`` threads (each IPOPT iteration evaluates every scenario's deployment
+and its Jacobian; measured by ``benchmarks/bench_robust.py``). No change to the nominal
+NLP's code path was needed. The path constraints are imposed at
 node subsets per scenario (every ~N/50-th node and the local peaks), refined until no
 node of any scenario is violated. The grid N is checked against the stiffest scenario.
 
@@ -110,8 +121,8 @@ class _Robust:
     """Nominal problem ``prob`` plus scenarios (factor dicts); scenario 0 is the nominal
     hardware (all factors 1). Decision vector w = (z of prob, T_f of scenarios 1..S-1)."""
 
-    def __init__(self, prob: S._Problem, scenarios: list[dict], loss: float, margin: float = 0.0):
-        self.prob, self.loss, self.margin = prob, loss, margin
+    def __init__(self, prob: S._Problem, scenarios: list[dict], loss: float, margin: float = 0.0, threads: int = 1):
+        self.prob, self.loss, self.margin, self.threads = prob, loss, margin, max(1, int(threads))
         n, m, N = prob.n, prob.m, prob.N
         self.n, self.m, self.N = n, m, N
         self.nz = len(prob.names)
@@ -154,6 +165,13 @@ class _Robust:
             fT = np.array([f[f"f_T0_ccl{i + 1}"] for i in range(m)])
             self.fT.append(fT)
             self.cT.append(fT * (1.0 - loss))  # installed pretension factor
+        # every scenario's rollout in one mapped call (CasADi map; threads > 1: the
+        # scenarios run in parallel threads of this process)
+        par = "thread" if self.threads > 1 and self.S > 1 else "serial"
+        self.traj_all = (self.traj.map(self.S, par, min(self.threads, self.S)) if par == "thread"
+                         else self.traj.map(self.S, "serial"))
+        self.P0 = np.column_stack(self.p0)
+        self.Bz = np.column_stack(self.b)
 
     # -- numeric ------------------------------------------------------------------------
     def z_of(self, w: np.ndarray) -> np.ndarray:
@@ -162,6 +180,16 @@ class _Robust:
     def T0(self, w: np.ndarray) -> np.ndarray:
         p = self.prob
         return np.array(p.params_fun(self.z_of(w), p.p0, p.ref)[1]).ravel()
+
+    def _unpack(self, Y: np.ndarray) -> dict:
+        N, m = self.N, self.m
+        return {"latch": Y[0], "async": Y[1 : 1 + m * N].reshape(m, N), "dF": Y[1 + m * N :].reshape(m, N)}
+
+    def evaluate_all(self, w: np.ndarray) -> list[dict]:
+        """Every scenario's rollout at w, in one mapped call."""
+        Z = np.column_stack([A @ w for A in self.A]) + self.Bz
+        Y = np.array(self.traj_all(Z, self.P0, self.prob.ref))
+        return [self._unpack(Y[:, j]) for j in range(self.S)]
 
     def evaluate(self, w: np.ndarray, j: int) -> dict:
         Y = np.array(self.traj(self.A[j] @ w + self.b[j], self.p0[j], self.prob.ref)).ravel()
@@ -187,8 +215,7 @@ class _Robust:
         return out
 
     def feasible(self, w: np.ndarray, tol: float = 1e-7) -> bool:
-        for j in range(self.S):
-            ev = self.evaluate(w, j)
+        for j, ev in enumerate(self.evaluate_all(w)):
             if abs(ev["latch"]) > 1e-6 or np.max(np.maximum.reduce(list(self.violations(w, j, ev).values()))) > tol:
                 return False
         return True
@@ -243,10 +270,12 @@ class _Robust:
         Tref = float(p.ref[1])
         g, lbg, ubg, lay = [], [], [], []
         pos = 0
+        Z = ca.horzcat(*[ca.mtimes(ca.DM(self.A[j]), w) for j in range(self.S)]) + ca.DM(self.Bz)
+        Yall = self.traj_all(Z, ca.DM(self.P0), ref)
         for j in range(self.S):
             nodes = subsets[j]
             nS = len(nodes)
-            Y = self.traj(ca.mtimes(ca.DM(self.A[j]), w) + ca.DM(self.b[j]), ca.DM(self.p0[j]), ref)
+            Y = Yall[:, j]
             r = self.rows(nodes)
             asyn, dF = Y[r["sync"]], Y[r["dF"]]
             Tinst = ca.vec(ca.repmat((TT * ca.DM(self.cT[j])).T, nS, 1))
@@ -272,8 +301,7 @@ class _Robust:
     def solve(self, w: np.ndarray, stats: dict, tol: float = 1e-7, max_node_rounds: int = 6):
         """Solve with node refinement per scenario; returns (w, status, res, layout)."""
         subsets = []
-        for j in range(self.S):
-            ev = self.evaluate(w, j)
+        for j, ev in enumerate(self.evaluate_all(w)):
             stride = max(1, self.N // 50)
             subsets.append(np.unique(np.r_[np.arange(stride, self.N + 1, stride), self.peak_nodes(ev)]))
         lo, hi = self.bounds()
@@ -300,8 +328,7 @@ class _Robust:
                 else:
                     break
             added = 0
-            for j in range(self.S):
-                ev = self.evaluate(w, j)
+            for j, ev in enumerate(self.evaluate_all(w)):
                 v = np.maximum.reduce(list(self.violations(w, j, ev).values()))
                 bad = np.unique(np.nonzero(v > tol)[1] + 1)
                 if bad.size:
@@ -365,19 +392,24 @@ def _z_from_design(prob: S._Problem, design) -> np.ndarray:
     return S._latch_time(prob, z)
 
 
+#: a grid refined for the stiffest scenario gets this much headroom, so that the
+#: scenarios of later rounds rarely force another rebuild and re-solve
+GRID_HEADROOM = 1.25
 #: status of a round whose IPOPT solve failed but whose lifted start is feasible for every
 #: scenario: that start is kept as the round's design (see size_robust)
 FEASIBLE_START = "Feasible_Start_Kept"
 ROUND_OK = (*S.SUCCESS, FEASIBLE_START)
 #: common stiffness factors tried by _lift_stiffness, in order
-LIFT_FACTORS = (1.0, 1.15, 1.3, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0)
+LIFT_FACTORS = (1.0, 1.15, 1.3, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 13.0, 16.0, 20.0)
 
 
 def _lift_stiffness(rob: _Robust, w: np.ndarray) -> np.ndarray:
     """A start that meets every scenario's async limit, for IPOPT: the free and shared
     log-stiffnesses raised by the smallest common factor of LIFT_FACTORS with which the
     largest |async| over all scenarios (each at its own latch time) is within the
-    tightened limit (a stiffer cable stretches less, Eq. 29). Unchanged if none does or if
+    tightened limit (a stiffer cable stretches less, Eq. 29; not monotonically for soft
+    cables, whose async is a vibration: the paper's n = 5 array needed more than 4x at
+    its first round, hence factors up to 20). Unchanged if none does or if
     the stiffness is fixed. New scenarios drawn from the tails of the tolerances otherwise
     start IPOPT far outside its feasible set, where it may not return (measured: the
     paper's n = 4 array stalled at the iteration limit in the first round)."""
@@ -406,8 +438,7 @@ def _lift_pretension(rob: _Robust, w: np.ndarray) -> np.ndarray:
     p = rob.prob
     shrink, _ = rob._limits()
     need = np.zeros(rob.m)
-    for j in range(rob.S):
-        ev = rob.evaluate(w, j)
+    for j, ev in enumerate(rob.evaluate_all(w)):
         need = np.maximum(need, np.max(np.abs(ev["dF"]), axis=1) / (shrink * rob.cT[j]))
     w = w.copy()
     for i, jT in enumerate(p.index["T0"]):
@@ -441,6 +472,19 @@ def _select(mc, thr: float, m: int, max_async_deg: float, per_round: int, taken:
     return out[: max(per_round, 1)]
 
 
+def _search_failing(df: pd.DataFrame, thr: float, m: int, max_async_deg: float, pre_stage: bool) -> np.ndarray:
+    """The samples a search Monte Carlo counts as failing: score > thr (any constraint
+    within the search margin); with a pretension stage to follow, only the failures that
+    no pretension cures (|async| within the margin of the limit, no latch, an error),
+    since that stage sets T0 from its own, larger Monte Carlo."""
+    if not pre_stage:
+        return (df["score"] > thr).to_numpy()
+    asy = np.max(np.stack([df[f"max_abs_async_ccl{i + 1}_deg"].to_numpy() for i in range(m)]), axis=0)
+    with np.errstate(invalid="ignore"):
+        bad = ~(asy / max_async_deg <= thr)
+    return bad | ~df["latched"].to_numpy().astype(bool) | (df["error"].to_numpy() != "")
+
+
 #: round r's search Monte Carlo uses the seed scenario_seed + SEARCH_SEED_STRIDE r
 SEARCH_SEED_STRIDE = 1_000_003
 
@@ -468,15 +512,18 @@ def _check_robust(kw: dict, opt) -> dict:
         raise ValueError(f"size_ccl: field 'verification_samples' = {vs!r}; expected an integer >= {need} (with fewer, "
                          f"even zero failures cannot show P(failure) <= {p:g} at 95 % confidence)")
     out["verification_samples"] = int(vs)
-    ss = kw.get("scenario_samples")
-    ss = need if ss is None else ss
-    if not (isinstance(ss, (int, np.integer)) and ss >= 1):
-        raise ValueError(f"size_ccl: field 'scenario_samples' = {ss!r}; expected an integer >= 1")
-    out["scenario_samples"] = int(ss)
     ps = kw.get("pretension_samples", DEFAULT_PRETENSION_SAMPLES)
     if not (isinstance(ps, (int, np.integer)) and ps >= 0):
         raise ValueError(f"size_ccl: field 'pretension_samples' = {ps!r}; expected an integer >= 0 (0: no pretension stage)")
     out["pretension_samples"] = int(ps)
+    # with a pretension stage the search judges only the failures T0 cannot cure (see the module docstring)
+    out["pre_stage"] = bool(ps) and opt.pretension != "fixed"
+    out["search_target"] = (1.0 - PRETENSION_STAGE_SHARE) * p if out["pre_stage"] else p
+    ss = kw.get("scenario_samples")
+    ss = samples_needed(out["search_target"]) if ss is None else ss
+    if not (isinstance(ss, (int, np.integer)) and ss >= 1):
+        raise ValueError(f"size_ccl: field 'scenario_samples' = {ss!r}; expected an integer >= 1")
+    out["scenario_samples"] = int(ss)
     vseed = kw.get("verification_seed", DEFAULT_VERIFICATION_SEED)
     sseed = kw.get("scenario_seed", DEFAULT_SCENARIO_SEED)
     pseed = kw.get("pretension_seed", DEFAULT_PRETENSION_SEED)
@@ -561,6 +608,7 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
         status, res, lay, rob = nominal.status, None, None, None
         stats = {"solve_s": 0.0, "iterations": 0, "node_refinements": 0, "grid_refinements": 0, "N_history": [N]}
         thr = 1.0 / (1.0 + r["search_margin"])
+        pre_stage, p_search = r["pre_stage"], r["search_target"]
         solved_any = False
         best = None  # (w, rob, res, lay, status) of the last successful solve
         for rnd in range(r["max_rounds"] + 1):
@@ -575,12 +623,14 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
                              cable_law="linear",
                              store=_store(r, "search", sized, seed, r["scenario_samples"], loss, "linear"))
             timing["scenario_mc_s"] += time.perf_counter() - t0
-            k_fail = int((mc.samples["score"] > thr).sum())
+            k_all = int((mc.samples["score"] > thr).sum())
+            k_fail = int(_search_failing(mc.samples, thr, m, max_async_deg, pre_stage).sum())
             history.append(dict(round=rnd, sum_T0_N=float(np.sum([c.pretension_N for c in sized.ccls])),
-                                status=status, n_scenarios=len(scen_factors), search_failures=k_fail,
+                                status=status, n_scenarios=len(scen_factors), search_failures=k_all,
                                 search_failures_unmargined=int(mc.samples["any_failure"].sum()),
-                                search_upper95=cp_upper(k_fail, r["scenario_samples"])))
-            if cp_upper(k_fail, r["scenario_samples"]) <= pmax or rnd == r["max_rounds"]:
+                                search_failures_counted=k_fail,
+                                search_upper95=cp_upper(k_fail, r["scenario_samples"]), search_target=p_search))
+            if cp_upper(k_fail, r["scenario_samples"]) <= p_search or rnd == r["max_rounds"]:
                 break
             if rnd > 0 and status not in ROUND_OK:
                 break
@@ -593,7 +643,7 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
             scen = list(scen_factors)
             w_old = w
             tb = time.perf_counter()
-            rob = _Robust(prob, scen, loss, r["search_margin"])
+            rob = _Robust(prob, scen, loss, r["search_margin"], r["workers"])
             timing["build_s"] += time.perf_counter() - tb
             w = np.r_[w_old[: rob.nz], np.full(rob.S - 1, w_old[prob.index["Tf"]])]
             if w_old.size > rob.nz:
@@ -617,12 +667,12 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
                     need = max(need, S._required_steps(arr_j, Tf_j))
                 if need <= prob.N:
                     break
-                Nn = int(math.ceil(need * 1.1))
+                Nn = int(math.ceil(need * GRID_HEADROOM))
                 stats["grid_refinements"] += 1
                 stats["N_history"].append(Nn)
                 tb = time.perf_counter()
                 prob = S._Problem(array, opt, Nn, dict(refs))
-                rob = _Robust(prob, scen, loss, r["search_margin"])
+                rob = _Robust(prob, scen, loss, r["search_margin"], r["workers"])
                 timing["build_s"] += time.perf_counter() - tb
                 w, status, res, lay = rob.solve(w, stats)
             history[-1]["solve_status"] = status
@@ -635,7 +685,7 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
         timing["solve_s"] = stats["solve_s"]
         # 2. the pretension stage: T0 from a larger Monte Carlo of the final k and pulleys
         pre_info = None
-        if r["pretension_samples"] and opt.pretension != "fixed" and (solved_any or rounds == 0):
+        if pre_stage and (solved_any or rounds == 0):
             t0 = time.perf_counter()
             pmc = monte_carlo(_sized(prob, w), tol, r["pretension_samples"], r["pretension_seed"], max_async_deg,
                               loss, map=mapper, cable_law="linear",
@@ -670,7 +720,8 @@ def size_robust(array: Array, max_async_deg: float, options: dict, robust: dict,
         "samples": ver.n_samples, "seed": ver.seed, "accepted": bool(accepted),
         "max_failure_probability": pmax, "pretension_loss": loss, "tolerances": tol,
         "scenario_seed": r["scenario_seed"], "scenario_samples": r["scenario_samples"],
-        "search_margin": r["search_margin"], "n_scenarios": len(scen_factors), "rounds": rounds,
+        "search_margin": r["search_margin"], "search_target": r["search_target"],
+        "n_scenarios": len(scen_factors), "rounds": rounds,
         "pretension_stage": pre_info, "allowed_failures": allowed_failures(pmax, ver.n_samples),
         "round_history": pd.DataFrame(history), "failing_by_ccl": by, "most_frequent_failure": worst,
         "scenarios": pd.DataFrame(scen_factors) if scen_factors else None,

@@ -22,8 +22,9 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> nlp.Design:
     tolerance-robust design, those of :data:`ccl_opt.sizing.robust.ROBUST_KEYS`:
     ``tolerances`` (a :class:`ccl_opt.sizing.tolerances.Tolerances`), ``pretension_loss``,
     ``max_failure_probability`` (default 0.27 %), the verification and scenario seeds and
-    sample counts. The robust design is accepted only by an independent Monte Carlo
-    (``Design.robustness``).
+    sample counts, ``workers`` (processes for its Monte Carlos and threads for its
+    scenario rollouts; default 1). The robust design is accepted only by an independent
+    Monte Carlo (``Design.robustness``).
 
     Never raises on a failed solve: the Design carries IPOPT's status, the last iterate
     and the most violated constraints.

@@ -225,6 +225,63 @@ def allowed_failures(p_max: float, n: int, level: float = 0.95) -> int:
 #: samples per saved chunk of a checkpointed Monte Carlo (``monte_carlo(store=...)``)
 STORE_CHUNK = 256
 
+#: samples per task of the batch engine (a pool spreads the tasks over its workers)
+BATCH_TASK = 64
+
+
+def _row_of(arr: Array, max_async_deg: float, latched: bool, t_deploy: float, dF, asy) -> dict:
+    """A Monte Carlo row (the columns of :func:`evaluate_sample`)."""
+    row: dict = {"latched": bool(latched), "t_deploy_s": float(t_deploy)}
+    for i, c in enumerate(arr.ccls):
+        j = i + 1
+        row[f"max_abs_dF_ccl{j}_N"] = float(dF[i])
+        row[f"T0_installed_ccl{j}_N"] = c.pretension_N
+        row[f"max_abs_async_ccl{j}_deg"] = float(asy[i])
+        row[f"slack_ccl{j}"] = bool(dF[i] > c.pretension_N)
+        row[f"async_ccl{j}"] = bool(asy[i] > max_async_deg)
+    row["error"] = ""
+    return row
+
+
+def evaluate_batch(arg: tuple) -> list[dict]:
+    """Many samples of one design at once, ``arg = (array, list of factor dicts,
+    pretension_loss, max_async_deg, cable_law)``, by :func:`ccl_opt.batch.deploy_batch`
+    (linear law, accuracy-driven step per block: every quantity within 1e-4 of its
+    converged value, as :func:`ccl_opt.simulation.simulate`'s default). A sample the
+    batch engine hands back (a contact with a latch stop before hinge 1 latches, a
+    non-finite state, no latch) and, with ``cable_law="tension_only"``, a sample whose
+    strand goes slack (the two laws part there) is run by :func:`evaluate_sample`
+    instead, so every row is the row of its law. Column ``engine``: ``batch`` or
+    ``simulate``."""
+    from ccl_opt.batch import deploy_batch
+
+    array, factors, loss, max_async_deg, cable_law = arg
+    arrs = [perturb(array, f, loss) for f in factors]
+    try:
+        res = deploy_batch(arrs)
+    except (FloatingPointError, ValueError):
+        res = None
+    rows = []
+    for j, (arr, f) in enumerate(zip(arrs, factors)):
+        row = None
+        if res is not None and not res.exact_needed[j]:
+            row = _row_of(arr, max_async_deg, res.latched[j], res.t_deploy_s[j], res.max_abs_dF_N[j],
+                          res.max_abs_async_deg[j])
+            if cable_law == "tension_only" and any(row[f"slack_ccl{i + 1}"] for i in range(arr.n - 1)):
+                row = None
+        if row is None:
+            row = evaluate_sample((array, f, loss, max_async_deg, None, cable_law))
+            row["engine"] = "simulate"
+        else:
+            m = arr.n - 1
+            row["slack"] = any(row[f"slack_ccl{i + 1}"] for i in range(m))
+            row["async"] = any(row[f"async_ccl{i + 1}"] for i in range(m))
+            row["any_failure"] = bool(row["slack"] or row["async"] or not row["latched"])
+            row["engine"] = "batch"
+        rows.append(row)
+    return rows
+
+
 def evaluate_sample(arg: tuple) -> dict:
     """One sample: ``arg = (array, factors dict, pretension_loss, max_async_deg, dt_s[, cable_law])``.
     Simulated by :func:`ccl_opt.simulation.simulate`; a failed simulation is a row with
@@ -295,7 +352,8 @@ def _probability(k: int, n: int) -> dict:
 def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_async_deg: float,
                 pretension_loss: float = 0.0, dt_s: float | None = None,
                 map: Callable[[Callable, Iterable], Iterable] | None = None,
-                workers: int = 1, cable_law: str = "tension_only", store=None) -> MonteCarloResult:
+                workers: int = 1, cable_law: str = "tension_only", store=None,
+                engine: str | None = None) -> MonteCarloResult:
     """Monte Carlo of the design ``array`` (its k, T0 and pulleys fixed) under ``tol``:
     ``samples`` draws of :func:`sample_factors` with ``seed``, each deployed by
     :func:`ccl_opt.simulation.simulate` (its default step unless ``dt_s``) with
@@ -303,7 +361,14 @@ def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_asyn
     law, and identical under both until then, so the failure flags (any failure) do not
     depend on the law; after a strand goes slack only ``tension_only`` is physical.
 
-    ``map(fn, iterable)`` runs the samples (e.g. ``executor.map``); else ``workers`` > 1
+    ``engine``: ``"batch"`` (the default without ``dt_s``): the samples go in tasks of
+    BATCH_TASK to :func:`evaluate_batch` (:mod:`ccl_opt.batch`, 3-4x the samples per
+    second of one :func:`simulate` per sample, measured by
+    ``benchmarks/bench_montecarlo.py``; a sample it cannot decide, and a slack sample
+    under the tension-only law, is run by simulate). ``"simulate"`` (the default with an
+    explicit ``dt_s``): one :func:`simulate` per sample.
+
+    ``map(fn, iterable)`` runs the tasks (e.g. ``executor.map``); else ``workers`` > 1
     starts a local process pool for this call; else the samples run inline.
 
     ``store``: an optional checkpoint of this Monte Carlo, any object with ``done`` (a
@@ -313,9 +378,17 @@ def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_asyn
     if not isinstance(tol, Tolerances):
         raise ValueError(f"monte_carlo: field 'tol' = {tol!r}; expected a Tolerances")
     check_pretension_loss(pretension_loss, "monte_carlo")
+    if engine is None:
+        engine = "batch" if dt_s is None else "simulate"
+    if engine not in ("batch", "simulate"):
+        raise ValueError(f"monte_carlo: field 'engine' = {engine!r}; expected 'batch' or 'simulate'")
+    if engine == "batch" and dt_s is not None:
+        raise ValueError(f"monte_carlo: field 'dt_s' = {dt_s!r} with engine 'batch'; the batch engine chooses its "
+                         "step for accuracy (expected dt_s = None, or engine = 'simulate')")
     t0 = time.perf_counter()
     factors = sample_factors(tol, array.n, samples, seed)
-    args = [(array, f, pretension_loss, max_async_deg, dt_s, cable_law) for f in factors.to_dict("records")]
+    records = factors.to_dict("records")
+    args = [(array, f, pretension_loss, max_async_deg, dt_s, cable_law) for f in records]
     done = dict(store.done) if store is not None else {}
     todo = [j for j in range(samples) if j not in done]
     with ExitStack() as stack:
@@ -329,7 +402,14 @@ def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_asyn
         step = STORE_CHUNK if store is not None else max(len(todo), 1)
         for a in range(0, len(todo), step):
             idx = todo[a: a + step]
-            new = list(run(evaluate_sample, [args[j] for j in idx]))
+            if engine == "batch":
+                tasks = [(array, [records[j] for j in idx[b: b + BATCH_TASK]], pretension_loss, max_async_deg,
+                          cable_law) for b in range(0, len(idx), BATCH_TASK)]
+                new = [row for rows in run(evaluate_batch, tasks) for row in rows]
+            else:
+                new = list(run(evaluate_sample, [args[j] for j in idx]))
+                for row in new:
+                    row["engine"] = "simulate"
             done.update(zip(idx, new))
             if store is not None:
                 store.save(list(zip(idx, new)))
@@ -351,14 +431,23 @@ def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_asyn
 
 
 def compare_on_samples(designs: dict, tol: Tolerances, samples: int, seed: int, max_async_deg: float,
-                       pretension_loss: float = 0.0, map=None, workers: int = 1) -> pd.DataFrame:
+                       pretension_loss: float = 0.0, map=None, workers: int = 1,
+                       cable_law: str = "linear") -> pd.DataFrame:
     """The failure probabilities of several designs (name -> Array) on the *same* Monte
     Carlo samples (same seed, same factors): one row per design with ``sum_T0_N`` and,
     per event (slack, async, any), the count, p, the two-sided 95 % CP interval and the
-    one-sided 95 % upper bound. The price of robustness is read off it."""
+    one-sided 95 % upper bound. The price of robustness is read off it.
+
+    Only the probabilities are kept. P(slack) and P(any failure) do not depend on the
+    cable law (a sample is identical under both laws until its first slack, see
+    :func:`monte_carlo`), so the default is the linear law, which the batch engine
+    decides without re-running the slack samples (most samples of a nominal design go
+    slack); P(async) then counts, for a sample that went slack first, the linear law's
+    async (pass ``cable_law="tension_only"`` for the tension-only law's)."""
     rows = []
     for name, arr in designs.items():
-        mc = monte_carlo(arr, tol, samples, seed, max_async_deg, pretension_loss, map=map, workers=workers)
+        mc = monte_carlo(arr, tol, samples, seed, max_async_deg, pretension_loss, map=map, workers=workers,
+                         cable_law=cable_law)
         rows.append(probability_row(name, arr, mc.probabilities, samples, seed))
     return pd.DataFrame(rows)
 
