@@ -109,17 +109,19 @@ def _check_scheme(scheme: str) -> str:
 
 
 @lru_cache(maxsize=None)
-def step_function(n: int, scheme: str = "rk4", cable_law: str = "linear", contact: bool = True) -> ca.Function:
+def step_function(n: int, scheme: str = "rk4", cable_law: str = "linear", contact: bool = True,
+                  friction: bool | None = None) -> ca.Function:
     """``step(x, p, h) -> x_next`` for the n-body model with the named scheme (and cable
-    law and contact flag, see :func:`ccl_opt.model.build_model`)."""
-    model = build_model(n, cable_law, contact)
+    law, contact and friction flags, see :func:`ccl_opt.model.build_model`)."""
+    model = build_model(n, cable_law, contact, friction)
     stepper, _ = SCHEMES[_check_scheme(scheme)]
     x = ca.SX.sym("x", model.nx)
     p = ca.SX.sym("p", model.layout.size)
     h = ca.SX.sym("h")
     rhs = model.rhs
     xn = stepper(lambda xx, pp: rhs(xx, pp), x, p, h)
-    tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("" if contact else "_nocontact")
+    tag = (("" if cable_law == "linear" else f"_{cable_law}") + ("" if contact else "_nocontact")
+           + ("_friction" if (not contact and friction) else ""))
     return ca.Function(f"step_{scheme}_n{n}{tag}", [x, p, h], [xn], ["x", "p", "h"], ["x_next"])
 
 
@@ -129,11 +131,13 @@ def step_function(n: int, scheme: str = "rk4", cable_law: str = "linear", contac
 ROLLOUT_MAX_NUM_DIR = 1
 
 
-def rollout(n: int, N: int, scheme: str = "rk4", contact: bool = True) -> ca.Function:
+def rollout(n: int, N: int, scheme: str = "rk4", contact: bool = True, friction: bool | None = None,
+            cable_law: str = "linear") -> ca.Function:
     """Free-final-time form: ``(x0, p, T_f) -> X`` with X the nx-by-(N+1) states at
     t_k = k T_f / N (column 0 is x0). Differentiable in x0, p and T_f. ``contact=False``:
-    without friction and latch stops (the sizing NLP's model)."""
-    step = step_function(n, scheme, "linear", contact)
+    without friction and latch stops (the sizing NLP's model); ``friction=True`` keeps
+    the friction (an array with friction); ``cable_law`` as :func:`ccl_opt.model.build_model`."""
+    step = step_function(n, scheme, cable_law, contact, friction)
     nx = 2 * n
     x0 = ca.MX.sym("x0", nx)
     p = ca.MX.sym("p", step.size1_in(1))
@@ -141,7 +145,8 @@ def rollout(n: int, N: int, scheme: str = "rk4", contact: bool = True) -> ca.Fun
     opts = {"max_num_dir": ROLLOUT_MAX_NUM_DIR}
     acc = step.mapaccum("acc", N, [0], [0], opts)
     X = acc(x0, ca.repmat(p, 1, N), ca.repmat(Tf / N, 1, N))
-    tag = "" if contact else "_nocontact"
+    tag = (("" if contact else "_nocontact") + ("_friction" if (not contact and friction) else "")
+           + ("" if cable_law == "linear" else f"_{cable_law}"))
     return ca.Function(f"rollout_{scheme}_n{n}_N{N}{tag}", [x0, p, Tf], [ca.horzcat(x0, X)], ["x0", "p", "T_f"], ["X"], opts)
 
 

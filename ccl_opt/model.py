@@ -27,7 +27,12 @@ Beyond the paper (issue 10), all optional and off for an array that does not set
   torques are ra (T+ - T-) at hinge i and rb (T+ - T-) at hinge i+1, which is Eq. 29's
   2 ra dF while both strands are taut. Cable energy per strand (1/(2k)) max(0, T0 +- k s)^2
   (s = rb a the elastic stretch), less the constant T0^2/k so that both laws read the
-  same energy while taut.
+  same energy while taut. ``"smooth"`` (for the sizing NLP, whose derivatives need a
+  smooth law): the tension-only law with max(0, -T) replaced by the softplus
+  w log(1 + exp(-T/w)) of width w = SMOOTH_WIDTH_REL T0 + SMOOTH_WIDTH_MIN_N; each strand
+  tension is then above the exact one by at most w ln 2 (at T = 0), so the CCL force
+  T+ - T- within w ln 2 of the tension-only law's, and the gap falls as w exp(-|T|/w)
+  away from the kink (``tests/test_physics.py``).
 * **Friction** (smoothed Coulomb, width ``wf`` rad/s): at hinge i the capacity
   F_i = tauf_i + sum over the CCL pulleys at hinge i of mu_j r_bear (T+_j + T-_j) (the
   bearing carries the radial load of its two strands), and the torque
@@ -272,7 +277,20 @@ def spring_torque_expr(theta, P):
     return P["ks"] * (P["theta0"] - theta)
 
 
-CABLE_LAWS = ("linear", "tension_only")
+CABLE_LAWS = ("linear", "tension_only", "smooth")
+#: width of the smooth law's softplus: SMOOTH_WIDTH_REL T0 + SMOOTH_WIDTH_MIN_N (N)
+SMOOTH_WIDTH_REL = 1e-3
+SMOOTH_WIDTH_MIN_N = 1e-6
+
+
+def _clip_part(T, P, cable_law: str):
+    """max(0, -T) (tension-only) or its softplus (smooth); the part that keeps a strand
+    from pushing."""
+    if cable_law == "smooth":
+        w = SMOOTH_WIDTH_REL * P["T0"] + SMOOTH_WIDTH_MIN_N
+        y = -T / w
+        return w * (ca.fmax(y, 0) + ca.log1p(ca.exp(-ca.fabs(y))))
+    return ca.fmax(0, -T)
 
 
 def check_cable_law(cable_law: str) -> str:
@@ -286,9 +304,9 @@ def strand_expr(dF, P, cable_law: str):
     tension-only law. Written as T0 +- dF + max(0, -(T0 +- dF)) so that, with both strands
     taut, T+ - T- is 2 dF to the last bit (the linear law's torques exactly)."""
     Tp, Tm = P["T0"] + dF, P["T0"] - dF
-    if cable_law == "tension_only":
-        Tp = Tp + ca.fmax(0, -Tp)
-        Tm = Tm + ca.fmax(0, -Tm)
+    if cable_law != "linear":
+        Tp = Tp + _clip_part(Tp, P, cable_law)
+        Tm = Tm + _clip_part(Tm, P, cable_law)
     return Tp, Tm
 
 
@@ -314,8 +332,8 @@ def ccl_expr(theta, dtheta, P, n, cable_law: str = "linear"):
     dF = P["kc"] * P["rb"] * asyn + P["cc"] * P["rb"] * dasyn
     if cable_law == "linear":
         net = 2 * dF
-    else:  # tension-only: T+ - T- (see strand_expr); 2 dF exactly while both are taut
-        net = 2 * dF + (ca.fmax(0, -(P["T0"] + dF)) - ca.fmax(0, -(P["T0"] - dF)))
+    else:  # tension-only (or smooth): T+ - T- (see strand_expr); 2 dF exactly while both are taut
+        net = 2 * dF + (_clip_part(P["T0"] + dF, P, cable_law) - _clip_part(P["T0"] - dF, P, cable_law))
     tau = ca.vertcat(P["ra"] * net, 0) + ca.vertcat(0, P["rb"] * net)
     return dF, tau, asyn
 
@@ -369,7 +387,7 @@ class Model:
 
 
 @lru_cache(maxsize=None)
-def build_model(n: int, cable_law: str = "linear", contact: bool = True) -> Model:
+def build_model(n: int, cable_law: str = "linear", contact: bool = True, friction: bool | None = None) -> Model:
     """Build (once per n, cable law and contact flag) the named CasADi Functions of the
     n-DOF model.
 
@@ -378,7 +396,11 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True) -> Mode
     ``contact=False`` leaves the friction and latch-stop torques out of the right-hand side
     (for a sizing NLP that models neither: they are zero there, but their expressions made
     each derivative of the NLP's trajectory 5x as expensive); the parameter layout is the
-    same."""
+    same. ``friction`` (default: as ``contact``) keeps the friction torques on their own:
+    ``contact=False, friction=True`` is the sizing NLP's model of an array with friction
+    (bearing friction grows with the pretension, so T0 enters the deployment)."""
+    if friction is None:
+        friction = contact
     check_cable_law(cable_law)
     lay = ParamLayout(n)
     th = ca.SX.sym("theta", n)
@@ -395,8 +417,9 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True) -> Mode
     # Eq. 26-27 plus the optional dampers: hinge viscous damping and the RHDA at hinge 1
     tau_d = -P["ch"] * dth
     tau_A = P["tauA"] - P["cA"] * dth[0]
-    if not contact:
+    if not friction:
         tau_f = ca.SX.zeros(n)
+    if not contact:
         tau_L = ca.SX.zeros(n)
     tau = tau_s + tau_c + tau_d + ca.vertcat(tau_A, ca.SX.zeros(n - 1)) + tau_f + tau_L
     ddth = ldl_solve(M, tau - V)  # Eq. 21

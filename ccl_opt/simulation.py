@@ -887,6 +887,9 @@ def simulate(
         scheme = "rk4" if dt_s is not None else AUTO_SCHEME
     _check_scheme(scheme)
     check_cable_law(cable_law)
+    if cable_law == "smooth":
+        raise ValueError("simulate: field 'cable_law' = 'smooth' is the sizing NLP's smoothed law; expected "
+                         "'tension_only' (exact, the default) or 'linear'")
     if stop not in STOP_MODES:
         raise ValueError(f"simulate: field 'stop' = {stop!r}; expected one of {list(STOP_MODES)}")
     if stop == "settled":

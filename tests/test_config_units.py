@@ -204,3 +204,25 @@ def test_json_schema_has_every_kind_and_units():
     for kind in ("ideal", "simulate", "size", "montecarlo", "sweep", "paper_sizing", "paper_table3", "paper_table45"):
         assert f'"{kind}"' in text
     assert "2.7 N*mm/deg" in text and "with its unit" in text
+
+
+def test_per_hinge_latch_and_friction_values_from_yaml(tmp_path):
+    """latch.stiffness / latch.damping / friction.hinge_torque: one value for every hinge
+    or a list, one per hinge (issue 10), in SI on the array and back in the resolved YAML."""
+    p = tmp_path / "s.yaml"
+    p.write_text("name: s\nkind: simulate\nstop: settled\narray:\n  paper: {n: 3}\n"
+                 "  cable: {stiffness: 3e4 N/m, pretension: 40 N}\n"
+                 "  latch: {stiffness: [500 N*m/rad, 0.2 kN*m/rad, 300 N*m/rad], damping: 20 N*m*s/rad}\n"
+                 "  friction: {hinge_torque: [1 mN*m, 2 mN*m, 0 N*m]}\n")
+    st = load_study(p)
+    arr, _ = st.array.build()
+    assert [h.latch_stiffness_Nm_per_rad for h in arr.hinges] == pytest.approx([500.0, 200.0, 300.0], rel=1e-12)
+    assert [h.latch_damping_Nms_per_rad for h in arr.hinges] == pytest.approx([20.0] * 3, rel=1e-12)
+    assert [h.friction_torque_Nm for h in arr.hinges] == pytest.approx([1e-3, 2e-3, 0.0], rel=1e-12)
+    res = resolved_dict(st)
+    assert isinstance(res["array"]["latch"]["stiffness"], list) and len(res["array"]["latch"]["stiffness"]) == 3
+    # the resolved YAML loads back to the same array
+    p2 = tmp_path / "r.yaml"
+    p2.write_text(yaml.safe_dump(res))
+    arr2, _ = load_study(p2).array.build()
+    assert [h.latch_stiffness_Nm_per_rad for h in arr2.hinges] == pytest.approx([500.0, 200.0, 300.0], rel=1e-12)

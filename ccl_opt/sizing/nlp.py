@@ -159,6 +159,11 @@ class SizingOptions:
     #: optional motorization-margin constraint at every hinge (ECSS factors)
     motorization: Motorization | None = None
     stiffness_weight: float = 1e-3
+    #: strand law of the NLP's deployment: "linear" (Eq. 29; default) or "smooth" (the
+    #: tension-only law with a softplus of width 1e-3 T0, ccl_opt.model): identical on a
+    #: design that meets the slack constraint, but T0 then enters the deployment (more
+    #: Jacobian directions) and infeasible iterates see strands that do not push
+    cable_law: Literal["linear", "smooth"] = "linear"
     #: the NLP's path constraints are tightened by this fraction (0.5 %) so that the design
     #: still meets the untightened limits when re-simulated at a finer step; the
     #: verification reports the real margins against the untightened limits
@@ -191,6 +196,9 @@ class SizingOptions:
             v = getattr(self, name)
             if v not in ("free", "shared", "fixed"):
                 raise ValueError(f"size_ccl: field '{name}' = {v!r}; expected 'free', 'shared' or 'fixed'")
+        if self.cable_law not in ("linear", "smooth"):
+            raise ValueError(f"size_ccl: field 'cable_law' = {self.cable_law!r}; expected 'linear' or 'smooth' (the "
+                             "NLP needs a smooth law; the exact tension-only law is the verification's)")
         if not (math.isfinite(self.max_async_deg) and 0 < self.max_async_deg < 45):
             raise ValueError(f"size_ccl: field 'max_async_deg' = {self.max_async_deg!r}; expected 0 < value < 45 deg")
         for name, (lo, hi) in (("stiffness_bounds_N_per_m", self.stiffness_bounds_N_per_m),
@@ -277,7 +285,8 @@ def paper_design(array: Array, max_async_deg: float = 2.5, method: str = "exact"
 
 
 @lru_cache(maxsize=32)
-def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA: bool):
+def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA: bool, friction: bool = False,
+                          cable_law: str = "linear"):
     """The NLP's symbolic core, built and compiled once per structure (n, N, which design
     variables are free/shared/fixed) and reused for every array, bound and reference of
     that structure (p0 and ref are inputs): ``params_fun(z, p0, ref) -> k, T0, ra, rb,
@@ -309,7 +318,9 @@ def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA:
         for name, sl in lay.slices.items()
     ])
     # dynamics: one rollout, nodes 1..N
-    F = rollout(n, N, "rk4", contact=False)  # the NLP models no friction and no latch stops
+    # no latch stops (the run ends at theta_1 = 0); the friction torques only for an array
+    # with friction, where T0 then enters the deployment (bearing friction ~ T+ + T-)
+    F = rollout(n, N, "rk4", contact=False, friction=friction, cable_law=cable_law)
     th_stow = P0[lay.slices["theta_stow"]]
     X = F(ca.vertcat(th_stow, ca.MX.zeros(n)), p, Tf)
     th, dth = X[:n, 1:], X[n:, 1:]
@@ -320,7 +331,8 @@ def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA:
     # the same law as model.ccl_expr: elastic plus (optional) cable damping force
     dF = ca.repmat(kk * ss * rb_0, 1, N) * asyn + ca.repmat(cc * ss * rb_0, 1, N) * dasyn
     Y = ca.vertcat(X[0, N] / th_stow[0], ca.vec(asyn.T), ca.vec(dF.T))  # CCL-major
-    tag = hashlib.sha1(repr((key, derive_k_from_EA)).encode()).hexdigest()[:8]
+    extra = ((True,) if friction else ()) + ((cable_law,) if cable_law != "linear" else ())
+    tag = hashlib.sha1(repr((key, derive_k_from_EA) + extra).encode()).hexdigest()[:8]
     traj = ca.Function(f"ccl_traj_n{n}_N{N}_{tag}", [z, P0, R], [Y], ["z", "p0", "ref"], ["Y"])
     # derivatives w.r.t. z only: p0 and ref are NLP parameters, never differentiated
     return params_fun, compiled(traj, jacobian=True, jacobian_wrt=(0,))
@@ -417,7 +429,10 @@ class _Problem:
         self.ref = np.array([kref, Tref, refs["Tf"], refs["EA"]])
 
         key = tuple(tuple(index[k]) for k in ("k", "T0", "s")) + (index["Tf"],)
-        self.params_fun, self.traj = _trajectory_functions(n, N, nz, key, bool(opt.derive_k_from_EA))
+        self.friction = bool(array.has_friction)
+        self.cable_law = opt.cable_law
+        self.params_fun, self.traj = _trajectory_functions(n, N, nz, key, bool(opt.derive_k_from_EA), self.friction,
+                                                           opt.cable_law)
 
     # ---------------------------------------------------------------------------------
     def rows(self, S: np.ndarray) -> dict:
@@ -845,6 +860,16 @@ def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, d
     return v, d
 
 
+def deployment_outcomes(dep) -> dict:
+    """What the pretension buys, read off the verification deployment: t_deploy, the
+    friction work and the simulated motorization margin (the smallest over the hinges of
+    :func:`ccl_opt.simulation.motorization_margin`, ECSS factors). With bearing friction
+    (mu r_bearing (T+ + T-) at each pulley) a lower T0 deploys faster with more margin."""
+    r = dep.row()
+    return {"t_deploy_s": float(r["t_deploy_s"]), "W_friction_J": float(r.get("W_friction_J", 0.0)),
+            "mos_sim_min": float(r.get("mos_sim_min", float("nan")))}
+
+
 def size_nominal(array: Array, max_async_deg: float = 2.5, first_solve=None, **options) -> Design:
     """Size the CCLs of ``array`` on the nominal hardware: minimum total pretension such
     that every asynchronous angle stays within ``max_async_deg`` and no strand goes slack,
@@ -914,6 +939,7 @@ def size_nominal(array: Array, max_async_deg: float = 2.5, first_solve=None, **o
         try:
             verification, dep = verify(sized, opt.max_async_deg, opt.allowable_load_N, dt_s=dt / 2,
                                        motorization=opt.motorization)
+            stats.update(deployment_outcomes(dep))
             history = dep.history
             ok = bool(verification["ok"].all()) and dep.latched
         except (FloatingPointError, ValueError) as exc:  # a wild last iterate: report, don't raise

@@ -132,7 +132,7 @@ class _Robust:
         self.nw = self.nz + self.S - 1
         key = (tuple(range(m)), tuple(range(m, 2 * m)), tuple(range(2 * m, 3 * m)), 3 * m)
         self.nze = 3 * m + 1
-        _, self.traj = S._trajectory_functions(n, N, self.nze, key, False)
+        _, self.traj = S._trajectory_functions(n, N, self.nze, key, False, prob.friction, prob.cable_law)
         lay = build_model(n).layout
         opt = prob.opt
         ref = prob.ref
@@ -153,7 +153,14 @@ class _Robust:
                 else:
                     A[i, jk] = 1.0
                     b[i] = math.log10(fk[i])
-                # T0 does not enter the dynamics (entry stays 0)
+                # the scenario's installed pretension T0_i f_T0 (1 - loss): it enters the
+                # deployment through the bearing friction of an array with friction
+                jT = prob.index["T0"][i]
+                cTi = f[f"f_T0_ccl{i + 1}"] * (1.0 - loss)
+                if jT is None:
+                    b[m + i] = prob.array.ccls[i].pretension_N * cTi / ref[1]
+                else:
+                    A[m + i, jT] = cTi
                 if js is None:
                     b[2 * m + i] = 1.0
                 else:
@@ -742,7 +749,9 @@ def pretension_from_samples(sized: Array, samples: pd.DataFrame, tol: Tolerances
     ``samples`` come from a Monte Carlo on the linear cable law, whose dynamics do not
     depend on T0 at all (and equal the tension-only law's while both strands are taut).
     The tension change dF does not depend on T0 while both strands are taut (Eq. 29: T0
-    enters neither the model's right-hand side nor its tension change), and the
+    enters neither the model's right-hand side nor its tension change; with bearing
+    friction, mu r_bearing (T+ + T-) = 2 mu r_bearing T0 does enter, weakly, and the stage
+    is then an estimate that the verification Monte Carlo of the final T0 judges), and the
     pretension factor f_T0 of a sample is drawn independently of its other factors. So for
     CCL i, with D_ij = max|dF_ij| of sample j, a strand goes slack iff
     T0_i f_T0,ij (1 - loss) < D_ij, and
@@ -841,6 +850,7 @@ def _robust_design(array, opt, prob, rob, w, res, lay, status, nominal, stats, w
         try:
             verification, dep = S.verify(sized, opt.max_async_deg, opt.allowable_load_N, dt_s=dt / 2,
                                          motorization=opt.motorization)
+            stats.update(S.deployment_outcomes(dep))
             history = dep.history
             ok = bool(verification["ok"].all()) and dep.latched
         except (FloatingPointError, ValueError) as exc:

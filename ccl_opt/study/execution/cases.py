@@ -285,6 +285,9 @@ def design_row(d) -> dict:
             row[f"{what}_ccl{int(r.ccl)}_{unit}"] = float(r.margin)
         row["min_async_margin_deg"] = float(v[v.constraint == "max |async| (deg)"].margin.min())
         row["min_slack_margin_N"] = float(v[v.constraint == "max |dF| <= T0 (N)"].margin.min())
+    for k in ("t_deploy_s", "W_friction_J", "mos_sim_min"):  # what the pretension buys (verification run)
+        if k in st:
+            row[k] = float(st[k])
     if "verification_error" in st:
         row["verification_error"] = str(st["verification_error"])
     return row

@@ -34,7 +34,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, StrictInt, Tag, model_validator
 
 from ccl_opt import array as _arr
-from ccl_opt.study.schema.units import fmt, quantity
+from ccl_opt.study.schema.units import fmt, quantity, quantity_per_hinge
 
 #: Largest number of bodies a study may ask for. The model's CasADi expressions grow as
 #: n^2 and its compile time faster; 50 bodies is far beyond any real wing.
@@ -222,6 +222,9 @@ class RHDASpec(_Strict):
 
 
 TorsionNN = quantity("torsion_stiffness", "nonnegative")
+TorsionNNPerHinge = quantity_per_hinge("torsion_stiffness", "nonnegative")
+TorqueNNPerHinge = quantity_per_hinge("torque", "nonnegative")
+HingeDampingPerHinge = quantity_per_hinge("hinge_damping", "nonnegative")
 LengthNN2 = quantity("length", "nonnegative")
 AngVel = quantity("angular_velocity", "positive")
 Fraction01 = Annotated[float, BeforeValidator(_no_bool), Field(ge=0.0, le=1.0, allow_inf_nan=False)]
@@ -235,8 +238,9 @@ class FrictionSpec(_Strict):
     bearing_friction: Fraction01 = Field(0.0, description="mu of every pulley bearing, plain number 0..1; default 0.")
     bearing_radius: LengthNN2 = Field(0.0, validate_default=False, description=(
         "Bearing (shaft) radius of every pulley (e.g. '5 mm'), 0..the pulley radius; default 0."))
-    hinge_torque: TorqueNN = Field(0.0, validate_default=False, description=(
-        "Constant Coulomb friction torque of every hinge (e.g. '0.005 N*m'); default 0."))
+    hinge_torque: TorqueNNPerHinge = Field(0.0, validate_default=False, description=(
+        "Constant Coulomb friction torque of every hinge (e.g. '0.005 N*m'), or a list with one value per hinge "
+        "(hinge 1 first); default 0."))
     width: AngVel = Field(1e-3, validate_default=False, description=(
         "Width of the smoothed Coulomb laws (e.g. '1e-3 rad/s'), 1e-6..1 rad/s; default 1e-3 rad/s."))
 
@@ -244,10 +248,11 @@ class FrictionSpec(_Strict):
 class LatchSpec(_Strict):
     """The latch of every hinge at theta_i = 0 as a stiff, damped rotational stop (issue 10)."""
 
-    stiffness: TorsionNN = Field(0.0, validate_default=False, description=(
-        "Stop stiffness (e.g. '500 N*m/rad'); 0 (default): no stop modelled, the latch is only located."))
-    damping: HingeDamping = Field(0.0, validate_default=False, description=(
-        "Stop damping (e.g. '20 N*m*s/rad'), needs a stiffness; default 0."))
+    stiffness: TorsionNNPerHinge = Field(0.0, validate_default=False, description=(
+        "Stop stiffness (e.g. '500 N*m/rad'), or a list with one value per hinge (hinge 1 first); 0 (default): "
+        "no stop modelled, the latch is only located."))
+    damping: HingeDampingPerHinge = Field(0.0, validate_default=False, description=(
+        "Stop damping (e.g. '20 N*m*s/rad'), needs a stiffness; a value or one per hinge; default 0."))
 
 
 class PaperRef(_Strict):
@@ -282,14 +287,21 @@ class _ArrayCommon(_Strict):
             ccls.append(_arr.CCL(ra * self.pulley_scale, rb * self.pulley_scale, k[i], T0[i], damp))
         rh = _arr.RHDA(self.rhda.torque, self.rhda.damping) if self.rhda else _arr.RHDA()
         arr = _arr.Array(tuple(bodies), tuple(hinges), tuple(ccls), rh)
+        def per_hinge(where: str, v):
+            if isinstance(v, list) and len(v) != arr.n:
+                raise ValueError(f"{where}: {len(v)} values for {arr.n} hinges; expected one value for every hinge "
+                                 f"or a list of {arr.n}")
+            return v
+
         if self.friction is not None:
             f = self.friction
+            per_hinge("friction.hinge_torque", f.hinge_torque)
             arr = replace(arr.with_ccls(bearing_friction=f.bearing_friction, bearing_radius_a_m=f.bearing_radius,
                                         bearing_radius_b_m=f.bearing_radius).with_hinges(friction_torque_Nm=f.hinge_torque),
                           friction_width_rad_s=f.width)
         if self.latch is not None:
-            arr = arr.with_hinges(latch_stiffness_Nm_per_rad=self.latch.stiffness,
-                                  latch_damping_Nms_per_rad=self.latch.damping)
+            arr = arr.with_hinges(latch_stiffness_Nm_per_rad=per_hinge("latch.stiffness", self.latch.stiffness),
+                                  latch_damping_Nms_per_rad=per_hinge("latch.damping", self.latch.damping))
         return arr
 
     @property

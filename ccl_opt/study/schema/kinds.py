@@ -120,7 +120,20 @@ class SimulateCase(_Sim, _Limits):
     def _load_limit(self):
         if "load" in self.criteria and self.allowable_load is None:
             raise ValueError("allowable_load: expected a value (criteria has 'load')")
+        _settled_needs_stops(self)
         return self
+
+
+def _settled_needs_stops(case) -> None:
+    """stop = 'settled' runs through every hinge's latch-up: refused at validation, with
+    the hinge named, when a hinge has no latch stop (simulate() would refuse it later)."""
+    if getattr(case, "stop", "latch1") != "settled" or getattr(case, "array", None) is None:
+        return
+    arr, _ = case.array.build()
+    bad = [i + 1 for i, h in enumerate(arr.hinges) if not h.has_stop]
+    if bad:
+        raise ValueError(f"stop: 'settled' needs a latch stop at every hinge; hinge {bad[0]} has none (expected "
+                         "array.latch.stiffness > 0, a value or one per hinge)")
 
 
 Mode = Literal["free", "shared", "fixed"]

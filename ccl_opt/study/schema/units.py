@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Annotated, Any
+from typing import Annotated, Any, Union
 
 from pydantic import BeforeValidator, PlainSerializer, WithJsonSchema
 
@@ -193,6 +193,38 @@ def quantity(kind: str, sign: str = "any"):
         PlainSerializer(lambda v: fmt(v, kind), return_type=str, when_used="json"),
         WithJsonSchema({"type": "string", "description": f"{k.name} with its unit (SI: {k.si}), e.g. '{k.example}'"
                         + (f"; {sign}" if sign != "any" else "")}),
+    ]
+
+
+def quantity_per_hinge(kind: str, sign: str = "any"):
+    """Like :func:`quantity`, or a list of such values, one per hinge (hinge 1 first;
+    the list's length is checked where the array is built)."""
+    k = KINDS[kind]
+
+    def before(v):
+        if isinstance(v, (list, tuple)):
+            if not v:
+                raise ValueError(f"an empty list; expected one {k.name} or one per hinge")
+            out = []
+            for i, x in enumerate(v):
+                try:
+                    out.append(parse(x, kind, sign))
+                except ValueError as exc:
+                    raise ValueError(f"item {i + 1} ({x!r}): {exc}") from None
+            return out
+        return parse(v, kind, sign)
+
+    def ser(v):
+        return [fmt(x, kind) for x in v] if isinstance(v, list) else fmt(v, kind)
+
+    one = {"type": "string", "description": f"{k.name} with its unit (SI: {k.si}), e.g. '{k.example}'"
+           + (f"; {sign}" if sign != "any" else "")}
+    return Annotated[
+        Union[float, list[float]],
+        QuantityInfo(kind, sign),
+        BeforeValidator(before),
+        PlainSerializer(ser, when_used="json"),
+        WithJsonSchema({"anyOf": [one, {"type": "array", "items": one, "description": "one value per hinge"}]}),
     ]
 
 
