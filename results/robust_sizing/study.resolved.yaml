@@ -1,9 +1,9 @@
 name: robust_sizing
 kind: paper_sizing
 description: 'Nominal NLP, robust NLP and the paper''s rule for the paper''s array,
-  n = 3 and 4, 2.5 deg, under 1-sigma tolerances (mass 3 %, inertia 5 %, spring 10
-  %, cable stiffness 10 %, pretension 10 %): sum of pretensions and the probability
-  of any failure on one shared independent Monte Carlo per n.'
+  n = 3..6, 2.5 deg, under 1-sigma tolerances (mass 3 %, inertia 5 %, spring 10 %,
+  cable stiffness 10 %, pretension 10 %): sum of pretensions and the probability of
+  any failure on one shared independent Monte Carlo per n.'
 out: results/robust_sizing
 distribution: normal
 truncate_sigma: 3.0
@@ -47,6 +47,9 @@ verify: true
 ipopt: {}
 n_values:
 - 3
+- 4
+- 5
+- 6
 compare_paper_pulleys: false
 history_rows: 800
 execution:
