@@ -156,3 +156,29 @@ def test_bad_nlp_cable_law_names_the_field():
         size_ccl(ccl_opt.paper_array(3), 2.5, cable_law="tension_only")
     with pytest.raises(ValueError, match="'cable_law' = 'smooth'"):
         simulate(ccl_opt.paper_array(3), cable_law="smooth")
+
+
+def test_allowable_load_is_checked_through_every_latch_up():
+    """With latch stops at every hinge, the verification of a sized design checks the
+    peak strand tension through every hinge's latch-up against allowable_load (the NLP's
+    deployment ends at the latch of hinge 1)."""
+    from tests.test_physics import with_stops
+
+    arr = with_stops(ccl_opt.paper_array(3), k=1000.0, c=50.0)
+    d = size_ccl(arr, 2.5, allowable_load_N=500.0, pulley="fixed")
+    v = d.verification
+    lat = v[v.constraint.str.startswith("peak tension through latch-up")]
+    assert len(lat) == 3 and (lat.limit == 500.0).all()
+    ref = simulate(d.array, stop="settled").latches.set_index("hinge")
+    for r in lat.itertuples():
+        h = int(r.constraint.rsplit(" ", 1)[1])
+        assert r.value == ref.loc[h, "peak_tension_latchup_N"] and r.ok == (r.value <= 500.0)
+    # the latch-up rows take part in the verdict: a design over the limit there is not a success
+    low = float(lat.value.max()) * 0.999
+    d2 = size_ccl(arr, 2.5, allowable_load_N=low, pulley="fixed")
+    v2 = d2.verification
+    rows2 = v2[v2.constraint.str.startswith("peak tension through latch-up")]
+    assert len(rows2) == 3
+    assert (rows2.ok == (rows2.value <= low * (1 + 1e-9))).all()
+    if not rows2.ok.all():
+        assert not d2.success

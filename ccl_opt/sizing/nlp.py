@@ -840,7 +840,9 @@ def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, d
            motorization: Motorization | None = None):
     """Re-simulate ``array`` (simulator form, latch located in the step) and return the
     margins of every constraint: DataFrame rows (ccl, constraint, value, limit, margin, ok);
-    with ``motorization``, one row per hinge with its margin of safety (limit 0)."""
+    with ``allowable_load_N`` and a latch stop at every hinge, one row per hinge with the
+    peak strand tension through its latch-up (a second run, ``stop="settled"``); with
+    ``motorization``, one row per hinge with its margin of safety (limit 0)."""
     d = simulate(array, dt_s=dt_s)
     r = d.row()
     rows = []
@@ -852,6 +854,15 @@ def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, d
         if allowable_load_N is not None:
             rows.append(dict(ccl=i + 1, constraint="T0 + max |dF| <= allowable (N)", value=c.pretension_N + f,
                              limit=allowable_load_N, margin=allowable_load_N - c.pretension_N - f))
+    if allowable_load_N is not None and all(h.has_stop for h in array.hinges):
+        # the latch-up of every hinge (issue 10): the strand tensions peak after the
+        # latch of hinge 1, where the NLP's deployment ends; checked here on the
+        # simulation through every latch-up (stop="settled"), not constrained in the NLP
+        lat = simulate(array, stop="settled").latches
+        for r_ in lat.itertuples():
+            rows.append(dict(ccl=None, constraint=f"peak tension through latch-up <= allowable (N), hinge {r_.hinge}",
+                             value=r_.peak_tension_latchup_N, limit=allowable_load_N,
+                             margin=allowable_load_N - r_.peak_tension_latchup_N))
     if motorization is not None:
         for i, mos in enumerate(motorization.margins(array)):
             rows.append(dict(ccl=None, constraint=f"motorization MoS, hinge {i + 1}", value=mos, limit=0.0, margin=mos))
