@@ -21,7 +21,7 @@ Levers, each timed against its peer on the final design:
 Targets (issue 9): n = 4 under 300 s and sum T0 <= 40 % of the paper rule's; n = 6 under
 1200 s; every design accepted. Output ``results/benchmarks/robust.json`` (``--out``).
 
-    python benchmarks/bench_robust.py [--n 4 6] [--out DIR]
+    python benchmarks/bench_robust.py [--n 4 6] [--quick] [--out DIR]
 """
 
 from __future__ import annotations
@@ -144,14 +144,18 @@ def report(r: dict) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, nargs="+", default=[4, 6])
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    ap.add_argument("--n", type=int, nargs="+", default=None, help="body counts (default 4 6; quick: 3)")
+    ap.add_argument("--quick", action="store_true", help="n = 3 only; no output file unless --out")
+    ap.add_argument("--out", type=Path, default=None, help=f"results folder (default {DEFAULT_OUT})")
     args = ap.parse_args(argv)
-    r = run(args.n)
+    r = run(args.n or ([3] if args.quick else [4, 6]))
+    r["mode"] = "quick" if args.quick else "full"
     print(report(r))
-    path = Path(args.out) / "robust.json"
-    write_text_atomic(path, json.dumps(r, indent=2, default=float) + "\n")
-    print(f"wrote {path}")
+    out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
+    if out is not None:
+        path = Path(out) / "robust.json"
+        write_text_atomic(path, json.dumps(r, indent=2, default=float) + "\n")
+        print(f"wrote {path}")
     return 0 if all(c["accepted"] for c in r["cases"].values()) else 1
 
 

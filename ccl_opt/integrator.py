@@ -333,7 +333,24 @@ def hermite_peak(t, y, dy, k=None) -> tuple[float, float, int]:
                 if abs(v) > best:
                     best, tb, kb = abs(float(v)), float(t[j] + s * h), j
         return best, tb, kb
-    h = np.diff(t)
-    v, s = hermite_step_max(np.where(h > 0, h, 0.0), y[:-1], y[1:], dy[:-1], dy[1:])
-    j = int(np.argmax(v))
-    return float(v[j]), float(t[j] + s[j] * h[j]), j
+    h = np.where(np.diff(t) > 0, np.diff(t), 0.0)
+    k = int(np.argmax(a))
+    # only steps that can beat the largest node: |p(s)| <= max(|y0|, |y1|) + (4/27) h (|dy0| + |dy1|)
+    # (h00 + h01 = 1 with both in [0, 1]; |h10|, |h11| <= 4/27), a rigorous bound
+    ub = np.maximum(a[:-1], a[1:]) + (4.0 / 27.0) * h * (np.abs(dy[:-1]) + np.abs(dy[1:]))
+    cand = np.nonzero(ub > a[k])[0]
+    if cand.size == 0:
+        return float(a[k]), float(t[k]), min(k, len(y) - 2)
+    if cand.size <= 32:  # the usual case: a few steps around the top nodes, scalar form
+        best, tb, kb = float(a[k]), float(t[k]), min(k, len(y) - 2)
+        for j in cand.tolist():
+            for sj, vj in hermite_extrema(h[j], y[j], y[j + 1], dy[j], dy[j + 1]):
+                if abs(vj) > best:
+                    best, tb, kb = abs(float(vj)), float(t[j] + sj * h[j]), j
+        return best, tb, kb
+    v, s = hermite_step_max(h[cand], y[cand], y[cand + 1], dy[cand], dy[cand + 1])
+    i = int(np.argmax(v))
+    if v[i] <= a[k]:
+        return float(a[k]), float(t[k]), min(k, len(y) - 2)
+    j = int(cand[i])
+    return float(v[i]), float(t[j] + s[i] * h[j]), j
