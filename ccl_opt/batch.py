@@ -150,10 +150,18 @@ def _run_block(n: int, scheme: str, P: np.ndarray, x0: np.ndarray, stops: np.nda
         # per-step peak over the steps before the crossing step
         Y0 = lambda a, p_: np.concatenate([p_[:, :, None], a[:, :, :-1]], axis=2)  # noqa: E731
         valid = (kk[0] < first[:, None])[None]  # (1, B, K): step k ends before the crossing step
+        ok = np.broadcast_to(valid & ~done[None, :, None], (m, B, CHUNK))
         for key_y, key_d, arr, arrd, store in (("dF", "dFd", dF, dFd, "dF"), ("as", "asd", asy, asd, "as")):
             y0, d0 = Y0(arr, prev[key_y]), Y0(arrd, prev[key_d])
-            v = _interval_max(h, y0, arr, d0, arrd)
-            v = np.where(valid & ~done[None, :, None], v, 0.0).max(axis=2)
+            cur = peak_dF if store == "dF" else peak_as
+            node = np.maximum(np.abs(y0), np.abs(arr))
+            vals = np.where(ok, node, 0.0)
+            # the Hermite interior only where its rigorous bound can beat the running peak
+            # (|p| <= max|y| + (4/27) h (|y'0| + |y'1|), see integrator.hermite_peak)
+            cand = np.nonzero(ok & (node + (4.0 / 27.0) * h * (np.abs(d0) + np.abs(arrd)) > cur[:, :, None]))
+            if cand[0].size:
+                vals[cand] = np.maximum(vals[cand], _interval_max(h, y0[cand], arr[cand], d0[cand], arrd[cand]))
+            v = vals.max(axis=2)
             if store == "dF":
                 peak_dF = np.maximum(peak_dF, v)
             else:
