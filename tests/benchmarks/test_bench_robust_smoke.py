@@ -2,8 +2,8 @@
 script sizes the robust design, reports the stage shares that add up to its wall time,
 and derives both lever ratios from the times it measured."""
 
-import importlib.util
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -14,14 +14,14 @@ SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_robust.py"
 
 @pytest.mark.slow
 def test_bench_robust_quick(tmp_path):
-    spec = importlib.util.spec_from_file_location("_bench_robust", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    try:
-        spec.loader.exec_module(mod)
-        assert mod.main(["--quick", "--out", str(tmp_path)]) == 0
-    finally:
-        sys.modules.pop(spec.name, None)
+    # in its own process: robust sizing leaves a forkserver and CasADi threads behind in
+    # the process that ran it, and test_survive's random-moment kills of later ccl-opt
+    # subprocesses lost a SIGINT twice when this ran inside the pytest process before
+    # them (not diagnosed; see issue 12's follow-up)
+    p = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path)], capture_output=True,
+                       text=True, timeout=900, cwd=SCRIPT.parents[1])
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    assert "n = 3:" in p.stdout and "batch engine" in p.stdout
     r = json.loads((tmp_path / "robust.json").read_text())
     assert r["mode"] == "quick" and set(r["cases"]) == {"3"}
     c = r["cases"]["3"]
