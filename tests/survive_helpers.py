@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -36,10 +37,20 @@ def mc_study(tmp_path: Path, samples: int = 1500, name: str = "mc", chunk_size: 
     return p
 
 
+def _default_signals() -> None:
+    # as a command started from a terminal: a shell without job control starts a
+    # background job (``.ci/run &``, ``nohup``) with SIGINT (and SIGHUP) ignored, and the
+    # child would inherit that; a signal before ccl-opt installs its handlers (during
+    # the imports) would then be ignored and the run finish with exit 0
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+        signal.signal(getattr(signal, name), signal.SIG_DFL)
+
+
 def start(args: list[str]) -> subprocess.Popen:
-    """``python -m ccl_opt ARGS`` in a new session (its pid is its process group)."""
+    """``python -m ccl_opt ARGS`` in a new session (its pid is its process group), with
+    the default dispositions of SIGINT, SIGTERM and SIGHUP."""
     return subprocess.Popen([sys.executable, "-m", "ccl_opt", *args], cwd=ROOT, env=env(), start_new_session=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals)
 
 
 def group_members(pgid: int) -> list[tuple[int, str]]:

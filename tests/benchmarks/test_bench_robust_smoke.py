@@ -14,10 +14,7 @@ SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_robust.py"
 
 @pytest.mark.slow
 def test_bench_robust_quick(tmp_path):
-    # in its own process: robust sizing leaves a forkserver and CasADi threads behind in
-    # the process that ran it, and test_survive's random-moment kills of later ccl-opt
-    # subprocesses lost a SIGINT twice when this ran inside the pytest process before
-    # them (not diagnosed; see issue 12's follow-up)
+    # in its own process, so that the robust sizing's pool and threads stay out of pytest's
     p = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path)], capture_output=True,
                        text=True, timeout=900, cwd=SCRIPT.parents[1])
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
