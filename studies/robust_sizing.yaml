@@ -7,7 +7,7 @@
 #               Clopper-Pearson upper bound of P(any failure) is <= 0.27 %.
 # All three are evaluated on the same independent samples (the robust design's
 # verification seed), so each sum T0 comes with its failure probability: the price of
-# robustness. About 20 minutes on 2 cores (the four robust designs run side by side, one process each).
+# robustness. About 22 minutes on 2 cores (the four robust designs run side by side, one process each).
 #   ccl-opt run studies/robust_sizing.yaml    ->  results/robust_sizing/
 name: robust_sizing
 kind: paper_sizing
