@@ -103,11 +103,6 @@ def _node_outputs(n: int, width: int) -> FastCall:
     return FastCall(compiled(f.map(f"batch_outputs_n{n}_W{width}", "serial", width, [], [])))
 
 
-def _interval_max(h, y0, y1, d0, d1):
-    """Largest |cubic Hermite| over steps of length h (see :func:`hermite_step_max`)."""
-    return hermite_step_max(h, y0, y1, d0, d1)[0]
-
-
 def _run_block(n: int, scheme: str, P: np.ndarray, x0: np.ndarray, stops: np.ndarray, h: float,
                t_max_s: float) -> dict:
     """Integrate one block (BLOCK columns) at step h to each sample's latch; returns the
@@ -160,7 +155,7 @@ def _run_block(n: int, scheme: str, P: np.ndarray, x0: np.ndarray, stops: np.nda
             # (|p| <= max|y| + (4/27) h (|y'0| + |y'1|), see integrator.hermite_peak)
             cand = np.nonzero(ok & (node + (4.0 / 27.0) * h * (np.abs(d0) + np.abs(arrd)) > cur[:, :, None]))
             if cand[0].size:
-                vals[cand] = np.maximum(vals[cand], _interval_max(h, y0[cand], arr[cand], d0[cand], arrd[cand]))
+                vals[cand] = np.maximum(vals[cand], hermite_step_max(h, y0[cand], arr[cand], d0[cand], arrd[cand])[0])
             v = vals.max(axis=2)
             if store == "dF":
                 peak_dF = np.maximum(peak_dF, v)
@@ -180,7 +175,6 @@ def _run_block(n: int, scheme: str, P: np.ndarray, x0: np.ndarray, stops: np.nda
             hh = np.where(any_c, tau, h)
             xl = one(xa, P, hh[None, :])[0].T
             # one Newton correction of tau on theta_1 with the integrator itself
-            ol = outs_one(xl, P)
             g = s0 * xl[0]
             dg = s0 * xl[n]
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -193,7 +187,7 @@ def _run_block(n: int, scheme: str, P: np.ndarray, x0: np.ndarray, stops: np.nda
                 arrD = np.concatenate([prev[key_d][:, :, None], ya[key_d]], axis=2)
                 y0 = arrY[:, np.arange(B), first.clip(0, CHUNK)]
                 d0 = arrD[:, np.arange(B), first.clip(0, CHUNK)]
-                v = _interval_max(tau2[None, :], y0, ol[oi].T, d0, ol[oid].T)
+                v = hermite_step_max(tau2[None, :], y0, ol[oi].T, d0, ol[oid].T)[0]
                 v = np.where(any_c[None, :] & ~done[None, :], v, 0.0)
                 if key_y == "dF":
                     peak_dF = np.maximum(peak_dF, v)

@@ -243,6 +243,14 @@ def _row_of(arr: Array, max_async_deg: float, latched: bool, t_deploy: float, dF
     return row
 
 
+def _with_flags(row: dict, m: int) -> dict:
+    """``row`` with its summary flags: slack, async (any CCL) and any_failure."""
+    row["slack"] = any(row[f"slack_ccl{j}"] for j in range(1, m + 1))
+    row["async"] = any(row[f"async_ccl{j}"] for j in range(1, m + 1))
+    row["any_failure"] = bool(row["slack"] or row["async"] or not row["latched"] or row["error"] != "")
+    return row
+
+
 def evaluate_batch(arg: tuple) -> list[dict]:
     """Many samples of one design at once, ``arg = (array, list of factor dicts,
     pretension_loss, max_async_deg, cable_law)``, by :func:`ccl_opt.batch.deploy_batch`
@@ -273,10 +281,7 @@ def evaluate_batch(arg: tuple) -> list[dict]:
             row = evaluate_sample((array, f, loss, max_async_deg, None, cable_law))
             row["engine"] = "simulate"
         else:
-            m = arr.n - 1
-            row["slack"] = any(row[f"slack_ccl{i + 1}"] for i in range(m))
-            row["async"] = any(row[f"async_ccl{i + 1}"] for i in range(m))
-            row["any_failure"] = bool(row["slack"] or row["async"] or not row["latched"])
+            row = _with_flags(row, arr.n - 1)
             row["engine"] = "batch"
         rows.append(row)
     return rows
@@ -296,27 +301,15 @@ def evaluate_sample(arg: tuple) -> dict:
         arr = perturb(array, f, loss)
         dep = simulate(arr, dt_s=dt_s, cable_law=cable_law)
         s = dep.row()
-        row["latched"] = bool(dep.latched)
-        row["t_deploy_s"] = float(s["t_deploy_s"])
-        for i, c in enumerate(arr.ccls):
-            j = i + 1
-            dF = float(s[f"max_abs_dF_ccl{j}_N"])
-            a = float(s[f"max_abs_async_ccl{j}_deg"])
-            row[f"max_abs_dF_ccl{j}_N"] = dF
-            row[f"T0_installed_ccl{j}_N"] = c.pretension_N
-            row[f"max_abs_async_ccl{j}_deg"] = a
-            row[f"slack_ccl{j}"] = bool(dF > c.pretension_N)
-            row[f"async_ccl{j}"] = bool(a > max_async_deg)
-        row["error"] = ""
+        row = _row_of(arr, max_async_deg, dep.latched, s["t_deploy_s"],
+                      [s[f"max_abs_dF_ccl{i + 1}_N"] for i in range(m)],
+                      [s[f"max_abs_async_ccl{i + 1}_deg"] for i in range(m)])
     except (FloatingPointError, ValueError) as exc:
         row = {"latched": False, "t_deploy_s": float("nan"), "error": str(exc)}
         for j in range(1, m + 1):
             row.update({f"max_abs_dF_ccl{j}_N": float("nan"), f"T0_installed_ccl{j}_N": float("nan"),
                         f"max_abs_async_ccl{j}_deg": float("nan"), f"slack_ccl{j}": False, f"async_ccl{j}": False})
-    row["slack"] = any(row[f"slack_ccl{j}"] for j in range(1, m + 1))
-    row["async"] = any(row[f"async_ccl{j}"] for j in range(1, m + 1))
-    row["any_failure"] = bool(row["slack"] or row["async"] or not row["latched"] or row["error"] != "")
-    return row
+    return _with_flags(row, m)
 
 
 @dataclass
