@@ -199,9 +199,7 @@ class _Robust:
         return [self._unpack(Y[:, j]) for j in range(self.S)]
 
     def evaluate(self, w: np.ndarray, j: int) -> dict:
-        Y = np.array(self.traj(self.A[j] @ w + self.b[j], self.p0[j], self.prob.ref)).ravel()
-        N, m = self.N, self.m
-        return {"latch": Y[0], "async": Y[1 : 1 + m * N].reshape(m, N), "dF": Y[1 + m * N :].reshape(m, N)}
+        return self._unpack(np.array(self.traj(self.A[j] @ w + self.b[j], self.p0[j], self.prob.ref)).ravel())
 
     def _limits(self):
         # the scenario constraints hold with the search margin on top of the grid's margin,
