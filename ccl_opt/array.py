@@ -99,6 +99,10 @@ class Hinge:
         latch_stiffness_Nm_per_rad: stiffness of the latch stop at theta_i = 0 (>= 0;
             0: no stop modelled, the latch is only located).
         latch_damping_Nms_per_rad: damping of the latch stop (>= 0; needs a stiffness).
+        latch_lock: the latch as a perfect lock (issue 10): at theta_i = 0 the hinge
+            locks with a plastic impact (the generalized velocities jump to the
+            kinetic-energy-minimizing ones with dtheta_i = 0, :mod:`ccl_opt.simulation`)
+            and is held there. Excludes a latch stop (stiffness 0).
     """
 
     stiffness_Nm_per_rad: float
@@ -108,6 +112,7 @@ class Hinge:
     friction_torque_Nm: float = 0.0
     latch_stiffness_Nm_per_rad: float = 0.0
     latch_damping_Nms_per_rad: float = 0.0
+    latch_lock: bool = False
 
     @property
     def neutral_angle_rad(self) -> float:
@@ -127,11 +132,23 @@ class Hinge:
         if cl > 0 and kl == 0:
             raise ValueError(f"{where}: field 'latch_damping_Nms_per_rad' = {cl!r} needs a latch stop; "
                              f"expected latch_stiffness_Nm_per_rad > 0 (got 0.0)")
-        return Hinge(k, t, a, c, tf, kl, cl)
+        if not isinstance(self.latch_lock, (bool, np.bool_)):
+            raise ValueError(f"{where}: field 'latch_lock' = {self.latch_lock!r}; expected True or False")
+        lock = bool(self.latch_lock)
+        if lock and kl > 0:
+            raise ValueError(f"{where}: field 'latch_lock' = True excludes a latch stop; expected "
+                             f"latch_stiffness_Nm_per_rad = 0 (got {kl!r})")
+        return Hinge(k, t, a, c, tf, kl, cl, lock)
 
     @property
     def has_stop(self) -> bool:
+        """A stiff, damped latch stop at theta_i = 0."""
         return self.latch_stiffness_Nm_per_rad > 0.0
+
+    @property
+    def has_latch(self) -> bool:
+        """A modelled latch-up: a latch stop or a perfect lock."""
+        return self.has_stop or self.latch_lock
 
 
 @dataclass(frozen=True)
@@ -293,8 +310,9 @@ class Array:
         """Copy with hinge fields changed, each a scalar (all hinges) or a sequence."""
         new = list(self.hinges)
         for name, val in changes.items():
-            vals = list(np.broadcast_to(np.asarray(val, dtype=float), (self.n,)))
-            new = [replace(h, **{name: float(v)}) for h, v in zip(new, vals)]
+            kind = bool if name == "latch_lock" else float
+            vals = list(np.broadcast_to(np.asarray(val, dtype=kind), (self.n,)))
+            new = [replace(h, **{name: kind(v)}) for h, v in zip(new, vals)]
         return replace(self, hinges=tuple(new))
 
     # -- convenient copies ----------------------------------------------------------

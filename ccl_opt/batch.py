@@ -139,7 +139,7 @@ def _run_block(n: int, scheme: str, P: np.ndarray, x0: np.ndarray, stops: np.nda
         any_c = cross.any(axis=1)
         first = np.where(any_c, np.argmax(cross, axis=1), CHUNK)  # step index of the crossing
         # hinges with a stop that reach theta_i = 0 before hinge 1 latches: not modelled here
-        pen = (X[1:n] * sg[1:n, :, None] <= 0) & stops[1:, None, None]
+        pen = (X[1:n] * sg[1:n, :, None] <= 0) & stops[1:, :, None]
         kk = np.arange(CHUNK)[None, None, :]
         contact |= (pen & (kk < first[None, :, None])).any(axis=(0, 2)) & ~done
         # per-step peak over the steps before the crossing step
@@ -180,6 +180,8 @@ def _run_block(n: int, scheme: str, P: np.ndarray, x0: np.ndarray, stops: np.nda
             with np.errstate(divide="ignore", invalid="ignore"):
                 tau2 = np.clip(hh - np.where(dg != 0, g / dg, 0.0), 0.0, h)
             xl = one(xa, P, tau2[None, :])[0].T
+            # a stop or lock reached inside the latch step, before hinge 1: handed back as well
+            contact |= ((xl[1:n] * sg[1:n] <= 0) & stops[1:]).any(axis=0) & any_c & ~done
             ol = outs_one(xl, P)
             ya = {"dF": dF, "dFd": dFd, "as": asy, "asd": asd}
             for key_y, key_d, oi, oid in (("dF", "dFd", 0, 1), ("as", "asd", 2, 3)):
@@ -218,7 +220,7 @@ def _run_all(n, scheme, P, X0, stops, h, t_max_s):
     for a in range(0, B, BLOCK):
         cols = np.arange(a, min(a + BLOCK, B))
         pad = np.r_[cols, np.full(BLOCK - cols.size, cols[-1])]
-        r = _run_block(n, scheme, P[:, pad], X0[:, pad], stops, h, t_max_s)
+        r = _run_block(n, scheme, P[:, pad], X0[:, pad], stops[:, pad], h, t_max_s)
         for k in res:
             res[k].append(r[k][..., : cols.size])
         steps.append(np.full(cols.size, r["steps"]))
@@ -243,7 +245,8 @@ def deploy_batch(arrays: list[Array], rtol: float = 1e-4, scheme: str = "rk6", t
     cm = lay.slices["cmode"]
     P[cm, :] = 0.0  # no stop engaged at release (a contact is handed to simulate)
     X0 = np.vstack([np.column_stack([a.stowed_angles_rad for a in arrays]), np.zeros((n, len(arrays)))])
-    stops = np.array([h.has_stop for h in arrays[0].hinges])
+    # per hinge and sample: a stop or a lock, handed back when reached before hinge 1 latches
+    stops = np.array([[h.has_latch for h in a.hinges] for a in arrays]).T
     B = len(arrays)
     h0 = float(np.min(_trial_step(arrays, scheme, rtol)))
 
@@ -293,7 +296,7 @@ def deploy_batch(arrays: list[Array], rtol: float = 1e-4, scheme: str = "rk6", t
         coarse = {k: (v[..., sel] if k != "steps" else v[sel]) for k, v in fine.items()}
         ratio = 1.0 / f
         h = h * f
-        fine = _run_all(n, scheme, P[:, todo], X0[:, todo], stops, h, t_max_s)
+        fine = _run_all(n, scheme, P[:, todo], X0[:, todo], stops[:, todo], h, t_max_s)
         total_steps = fine["steps"]
     for gi in todo:  # no step met rtol
         exact[gi] = True

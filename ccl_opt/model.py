@@ -42,6 +42,13 @@ Beyond the paper (issue 10), all optional and off for an array that does not set
   with kL = 0): with the penetration pen_i = -sign(theta_i(0)) theta_i past the deployed
   angle, the stop pushes back with f_i = max(0, kL pen_i + cL dpen_i/dt) while pen_i > 0
   (a Kelvin-Voigt stop that never pulls, as MuJoCo's soft joint limits); energy (kL/2) pen_i^2.
+* **Perfect lock** (parameter ``lock``, per hinge 0 or 1, set by the simulator when the
+  hinge locks at theta_i = 0): a locked hinge is held, ddtheta_i = 0. With the lock mask
+  L = diag(lock) and F = I - L, Eq. 21 becomes (F M F + L) ddtheta = F (tau - V), i.e.
+  M_ff ddtheta_f = (tau - V)_f for the free hinges, and the holding torque is
+  lambda = L (M ddtheta - (tau - V)) (the ``latch`` Function adds it to tau_L and reports
+  it, oriented as the stop force, in f_L: > 0 against overtravel, < 0 when the lock pulls).
+  It does no work (dtheta_i = 0 while locked). The impact at the lock is the simulator's.
 
 ``power_nc`` is the power of every force that is not the gradient of U (dampers, RHDA,
 friction, the strand damping, the stop damping and clamp): tau . dtheta + dU/dt. The
@@ -74,7 +81,9 @@ class ParamLayout:
     contact, 1 in contact: set by the simulator between located transitions, so that no
     integrator stage sees the jump of the damped stop force at contact); per CCL
     ``mu`` (bearing friction coefficient), ``rba``/``rbb`` m (bearing radius of the pulley
-    at hinge i / i+1); ``wf`` rad/s (1 each, the friction smoothing width).
+    at hinge i / i+1); ``wf`` rad/s (1 each, the friction smoothing width); per hinge
+    ``lock`` (1: the hinge is held by its perfect lock, 0: free; set by the simulator at
+    each lock event, 0 at release).
     """
 
     BODY = ("m", "J", "l", "e")
@@ -84,6 +93,7 @@ class ParamLayout:
     HINGE2 = ("tauf", "kL", "cL", "cmode")
     CCL2 = ("mu", "rba", "rbb")
     GLOBAL = ("wf",)
+    HINGE3 = ("lock",)
 
     def __init__(self, n: int):
         if n < 2:
@@ -92,7 +102,8 @@ class ParamLayout:
         self.slices: dict[str, slice] = {}
         pos = 0
         for names, size in ((self.BODY, n), (self.HINGE, n), (self.CCL, n - 1), (self.RHDA, 1),
-                            (self.HINGE2, n), (self.CCL2, n - 1), (self.GLOBAL, 1)):
+                            (self.HINGE2, n), (self.CCL2, n - 1), (self.GLOBAL, 1),
+                            (self.HINGE3, n)):
             for name in names:
                 self.slices[name] = slice(pos, pos + size)
                 pos += size
@@ -131,6 +142,7 @@ class ParamLayout:
             "rba": [c.bearing_radius_a_m for c in array.ccls],
             "rbb": [c.bearing_radius_b_m for c in array.ccls],
             "wf": [array.friction_width_rad_s],
+            "lock": [0.0] * self.n,
         }
         for k, v in vals.items():
             p[self.slices[k]] = v
@@ -422,7 +434,17 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True, frictio
     if not contact:
         tau_L = ca.SX.zeros(n)
     tau = tau_s + tau_c + tau_d + ca.vertcat(tau_A, ca.SX.zeros(n - 1)) + tau_f + tau_L
-    ddth = ldl_solve(M, tau - V)  # Eq. 21
+    if contact:  # perfect locks (module docstring): rows and columns of locked hinges out
+        Lk = P["lock"]
+        Fr = 1 - Lk
+        M_lock = ca.diag(Fr) @ M @ ca.diag(Fr) + ca.diag(Lk)
+        ddth = ldl_solve(M_lock, Fr * (tau - V))  # Eq. 21 for the free hinges
+        lam = Lk * (ca.mtimes(M, ddth) - (tau - V))  # holding torque of the locks
+        sgn = ca.sign(P["theta_stow"])
+        tau_L = tau_L + lam
+        f_L = f_L + sgn * lam
+    else:
+        ddth = ldl_solve(M, tau - V)  # Eq. 21
     x = ca.vertcat(th, dth)
     T = 0.5 * ca.dot(dth, ca.mtimes(M, dth))
     U_s = 0.5 * ca.sum1(P["ks"] * (P["theta0"] - th) ** 2)  # Eq. 18

@@ -233,7 +233,8 @@ class _Switching:
     """The switching functions of the run, all affine in the state: g = A x + b. Rows:
     ``end`` (s0 theta_1, the latch of hinge 1 that ends a ``latch1`` run), ``strand``
     (T0_i +- dF_i, tension-only law), ``pen`` (the penetration past theta_i = 0 of a
-    hinge with a latch stop: contact and separation) and ``force`` (kL pen + cL dpen/dt,
+    hinge with a latch stop: contact and separation), ``lock`` (the same for a hinge
+    with a perfect lock: the lock engages) and ``force`` (kL pen + cL dpen/dt,
     where the stop force's clamp at 0 switches, only counted while pen > 0)."""
 
     A: np.ndarray
@@ -262,6 +263,11 @@ def _switching(array: Array, cable_law: str, stop: str) -> _Switching:
                 rows.append(sg * g), b.append(c.pretension_N), kind.append("strand"), idx.append(i), strand.append(sg)
     pen_row = {}
     for i, h in enumerate(array.hinges):
+        if h.latch_lock:  # the lock engages where pen = -sg theta_i crosses 0 upward
+            r = np.zeros(2 * n)
+            r[i] = -math.copysign(1.0, h.stowed_angle_rad)
+            rows.append(r), b.append(0.0), kind.append("lock"), idx.append(i), strand.append(0)
+            continue
         if not h.has_stop:
             continue
         sg = math.copysign(1.0, h.stowed_angle_rad)
@@ -289,7 +295,8 @@ SETTLE_PERIODS = 2.0
 
 def _settle_window_s(array: Array, p: np.ndarray) -> float:
     """SETTLE_PERIODS periods of the slowest mode of the array latched at theta = 0
-    (hinge springs, cables and latch stops, M(0) of Eq. 22)."""
+    (hinge springs, cables and latch stops, M(0) of Eq. 22; hinges with a perfect lock
+    held, so they are left out; 0 when every hinge locks)."""
     n = array.n
     K = np.diag([h.stiffness_Nm_per_rad + h.latch_stiffness_Nm_per_rad for h in array.hinges])
     for i, c in enumerate(array.ccls):
@@ -297,6 +304,10 @@ def _settle_window_s(array: Array, p: np.ndarray) -> float:
         g[i], g[i + 1] = c.radius_a_m, c.radius_b_m
         K += 2 * c.stiffness_N_per_m * np.outer(g, g)
     M = np.array(build_model(n).mass_matrix(np.zeros(n), p))
+    free = [i for i, h in enumerate(array.hinges) if not h.latch_lock]  # locked hinges are held
+    if not free:
+        return 0.0
+    M, K = M[np.ix_(free, free)], K[np.ix_(free, free)]
     w2 = np.linalg.eigvals(np.linalg.solve(M, K)).real
     return SETTLE_PERIODS * 2 * math.pi / math.sqrt(max(w2.min(), 1e-300))
 
@@ -345,6 +356,31 @@ def _locate(one, rhs, p, sw: _Switching, e: int, xa, xb, ta, h):
     return tau, x, lo, hi
 
 
+def lock_impact(M: np.ndarray, dtheta: np.ndarray, locked) -> tuple[np.ndarray, np.ndarray, float]:
+    """The plastic impact of perfect locks: the generalized velocities just after hinges
+    ``locked`` (indices) are held, from those just before (positions unchanged).
+
+    With E the columns of the identity at the locked hinges, the impulsive torques iota
+    at the locks make M (dtheta+ - dtheta-) = E iota with E^T dtheta+ = 0 (Eq. 21
+    integrated over the impact; the smooth torques give no impulse), so
+
+        iota = -(E^T M^-1 E)^-1 E^T dtheta-,   dtheta+ = dtheta- + M^-1 E iota,
+
+    the velocities with the locks held that are closest to dtheta- in the kinetic-energy
+    metric (Gauss's principle of least constraint). The
+    kinetic energy lost is dE = (1/2) dtheta-^T E (E^T M^-1 E)^-1 E^T dtheta- >= 0.
+
+    Returns (dtheta+, iota per locked hinge in N*m*s, in the order of ``locked``, dE in J)."""
+    L = list(locked)
+    Minv_E = np.linalg.solve(M, np.eye(M.shape[0])[:, L])
+    S = Minv_E[L, :]  # E^T M^-1 E
+    iota = -np.linalg.solve(S, dtheta[L])
+    plus = dtheta + Minv_E @ iota
+    plus[L] = 0.0  # exactly held (the solve leaves ~1e-16)
+    dE = float(0.5 * dtheta @ M @ dtheta - 0.5 * plus @ M @ plus)
+    return plus, iota, dE
+
+
 def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: float, chunk_steps: int,
                compile_c: bool, cable_law: str = "linear", stop: str = "latch1", locate: bool = True) -> _Trajectory:
     """Fixed-step integration in compiled chunks, every transition located inside its
@@ -366,6 +402,9 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
     x = np.r_[array.stowed_angles_rad, np.zeros(n)]
     p = np.array(p, dtype=float)  # the contact modes of the stops are set here, run by run
     cm = build_model(n).layout.slices["cmode"]
+    lk = build_model(n).layout.slices["lock"]
+    p[lk] = 0.0
+    locked: list[int] = []
     for i in sw.pen_row:
         p[cm.start + i] = 0.0 if -math.copysign(1.0, array.hinges[i].stowed_angle_rad) * x[i] <= 0 else 1.0
     t = 0.0
@@ -436,23 +475,56 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
                 events.append(dict(kind="end", index=0, strand=0, t_s=ta + tau, node=N - 1, rising=False))
                 t = ta + tau
                 break
-            rising = bool(sw.A[e] @ xb + sw.b[e] > 0)
-            Ts.append(np.array([ta + lo[0], ta + hi[0]])), Xs.append(np.column_stack([lo[1], hi[1]]))
-            N += 2
-            events.append(dict(kind=kd, index=i, strand=sw.strand[e], t_s=ta + tau, node=N - 1, rising=rising))
-            if kd == "pen":
-                p[cm.start + i] = 1.0 if rising else 0.0
-            if kd == "pen" and rising:
-                if i not in first_contact:
-                    first_contact[i] = ta + tau
-                    v_ref = max(v_ref, abs(x_at[n + i]))
+            if kd == "lock":
+                t_ev = ta + tau
+                x_pre = x_at.copy()
+                x_pre[i] = 0.0
+                M = np.array(build_model(n).mass_matrix(x_pre[:n], p))
+                locked.append(i)
+                plus, iota, dE = lock_impact(M, x_pre[n:], locked)
+                x_post = np.r_[x_pre[:n], plus]
+                p[lk.start + i] = 1.0
+                Ts.append(np.array([t_ev, t_ev])), Xs.append(np.column_stack([x_pre, x_post]))
+                N += 2
+                events.append(dict(kind="lock", index=i, strand=0, t_s=t_ev, node=N - 1, rising=True,
+                                   impulse_Nms=float(abs(iota[-1])), dE_J=dE,
+                                   impulses_Nms={j: float(v) for j, v in zip(locked, iota)}))
+                # strands that the velocity jump slackens or re-tautens (their damping term jumps)
+                g0, g1 = sw.A @ x_pre + sw.b, sw.A @ x_post + sw.b
+                for e2 in np.nonzero((g0 > 0) != (g1 > 0))[0]:
+                    if sw.kind[e2] == "strand":
+                        events.append(dict(kind="strand", index=sw.index[e2], strand=sw.strand[e2], t_s=t_ev,
+                                           node=N - 1, rising=bool(g1[e2] > 0)))
+                first_contact[i] = t_ev
+                v_ref = max(v_ref, abs(x_pre[n + i]))
                 if i == 0 and k_latch1 < 0:
-                    k_latch1 = N - 2  # the node just before contact: theta_1 = 0 to rounding
+                    k_latch1 = N - 2  # the node just before the impact: theta_1 = 0
                     latched = True
-            x, t = hi[1], ta + hi[0]
-            quick = 2
-            tk = np.r_[tk[:j_ev], ta + lo[0], t]
-            X = np.column_stack([X[:, :j_ev], lo[1], hi[1]])
+                x, t = x_post, t_ev
+                quick = 2
+                tk = np.r_[tk[:j_ev], t_ev, t_ev]
+                X = np.column_stack([X[:, :j_ev], x_pre, x_post])
+                if stop == "settled" and len(locked) == n:  # every hinge held: no motion is left
+                    settled, tt = True, t_ev
+                    break
+            else:
+                rising = bool(sw.A[e] @ xb + sw.b[e] > 0)
+                Ts.append(np.array([ta + lo[0], ta + hi[0]])), Xs.append(np.column_stack([lo[1], hi[1]]))
+                N += 2
+                events.append(dict(kind=kd, index=i, strand=sw.strand[e], t_s=ta + tau, node=N - 1, rising=rising))
+                if kd == "pen":
+                    p[cm.start + i] = 1.0 if rising else 0.0
+                if kd == "pen" and rising:
+                    if i not in first_contact:
+                        first_contact[i] = ta + tau
+                        v_ref = max(v_ref, abs(x_at[n + i]))
+                    if i == 0 and k_latch1 < 0:
+                        k_latch1 = N - 2  # the node just before contact: theta_1 = 0 to rounding
+                        latched = True
+                x, t = hi[1], ta + hi[0]
+                quick = 2
+                tk = np.r_[tk[:j_ev], ta + lo[0], t]
+                X = np.column_stack([X[:, :j_ev], lo[1], hi[1]])
         if stop == "settled" and len(first_contact) == n:
             # every hinge has latched: the trailing-window test on the new nodes
             vm = np.max(np.abs(X[n:]), axis=0)
@@ -490,7 +562,7 @@ def _peaks(tr: _Trajectory) -> dict:
         res["T"].append(max(hermite_peak(tr.t, o["T_plus"][i], o["T_plus_dot"][i])[0],
                             hermite_peak(tr.t, o["T_minus"][i], o["T_minus_dot"][i])[0]))
     for i in range(o["f_L"].shape[0]):
-        if np.any(o["f_L"][i] > 0):
+        if np.any(o["f_L"][i] != 0):
             v, tp, _ = hermite_peak(tr.t, o["f_L"][i], o["f_L_dot"][i])
         else:
             v, tp = 0.0, float("nan")
@@ -500,12 +572,14 @@ def _peaks(tr: _Trajectory) -> dict:
 
 def _quantities(tr: _Trajectory, pk: dict, stop: str = "latch1") -> np.ndarray:
     """The quantities the accuracy-driven step controls: t_deploy (if latched), every
-    max |dF| and every max |async|; with ``stop="settled"`` also every hinge's latch time
-    and peak latch torque."""
+    max |dF| and every max |async|; with ``stop="settled"`` also every hinge's latch time,
+    peak latch torque and lock impulse (NaN without a lock)."""
     q = list(pk["dF"]) + list(pk["async"])
     if stop == "settled":
         fc = getattr(tr, "first_contact", {})
         q += [fc.get(i, math.nan) for i in range(tr.X.shape[0] // 2)] + list(pk["fL"])
+        imp = {ev["index"]: ev["impulse_Nms"] for ev in tr.events if ev["kind"] == "lock"}
+        q += [imp.get(i, math.nan) for i in range(tr.X.shape[0] // 2)]
     return np.array(([tr.t[tr.k_latch1]] if tr.latched else []) + q)
 
 
@@ -523,11 +597,17 @@ def _energy_error(tr: _Trajectory) -> float:
     """max |E(t) - E(0) - W_nc(t)| / E(0); W_nc = the work of every non-conservative force
     (dampers, RHDA, friction, strand and stop damping) by the corrected trapezoidal rule
     (node powers and their rates: error O(h^4); every kink and jump of the laws sits at
-    a node pair a hair apart, so no step straddles one)."""
+    a node pair a hair apart, so no step straddles one), and the kinetic energy lost in
+    the plastic impacts of perfect locks (:func:`lock_impact`), counted from their
+    post-impact node on."""
     o = tr.out
     E = o["E"].ravel()
     W = _work(tr.t, o["P_nc"].ravel(), o["P_nc_dot"].ravel())
-    return float(np.max(np.abs(E - E[0] - W)) / abs(E[0]))
+    lost = np.zeros_like(E)
+    for ev in tr.events:
+        if ev["kind"] == "lock" and ev["node"] < len(E):
+            lost[ev["node"]:] += ev["dE_J"]
+    return float(np.max(np.abs(E - E[0] - W + lost)) / abs(E[0]))
 
 
 def _ccl_torque(array: Array, tr: _Trajectory) -> np.ndarray:
@@ -613,35 +693,39 @@ def _slack_intervals(array: Array, tr: _Trajectory) -> pd.DataFrame:
 
 
 LATCH_COLUMNS = ["hinge", "t_latch_s", "latch_speed_rad_s", "contacts", "peak_latch_torque_Nm",
-                 "t_peak_latch_torque_s", "peak_tension_latchup_N"]
+                 "t_peak_latch_torque_s", "peak_tension_latchup_N", "latch_impulse_Nms"]
 
 
 def _latches(array: Array, tr: _Trajectory, pk: dict) -> pd.DataFrame:
     """Per hinge: the latch (first contact with its stop at theta_i = 0; hinge 1 also
     without a stop, at the end of a ``latch1`` run), the latch speed |dtheta_i| there,
     the contacts with the stop (1 + rebounds), the peak stop torque and the peak strand
-    tension of the CCLs at that hinge from the latch on (the latch-up load)."""
+    tension of the CCLs at that hinge from the latch on (the latch-up load). A perfect
+    lock: one contact, the latch speed just before the impact, its angular impulse
+    ``latch_impulse_Nms`` (:func:`lock_impact`; NaN for a stop) and, as the peak latch
+    torque, the largest |holding torque| after it (the impulse itself is not a torque)."""
     n, o = array.n, tr.out
     contact = {}
     for ev in tr.events:
-        if (ev["kind"] == "pen" and ev["rising"]) or ev["kind"] == "end":
+        if (ev["kind"] in ("pen", "lock") and ev["rising"]) or ev["kind"] == "end":
             contact.setdefault(ev["index"], []).append(ev)
     rows = []
     for i in range(n):
         evs = contact.get(i, [])
         if not evs:
             continue
-        k = evs[0]["node"] - (1 if evs[0]["kind"] == "pen" else 0)
+        k = evs[0]["node"] - (1 if evs[0]["kind"] in ("pen", "lock") else 0)
         tl = float(evs[0]["t_s"])
         Tmax = 0.0
         for j in (i - 1, i):
             if 0 <= j < n - 1:
                 Tmax = max(Tmax, float(np.max(o["T_plus"][j][k:])), float(np.max(o["T_minus"][j][k:])))
-        has = array.hinges[i].has_stop
+        has = array.hinges[i].has_latch
         rows.append(dict(hinge=i + 1, t_latch_s=tl, latch_speed_rad_s=float(abs(tr.X[n + i, k])),
                          contacts=len(evs), peak_latch_torque_Nm=pk["fL"][i] if has else float("nan"),
                          t_peak_latch_torque_s=pk["t_fL"][i] if has else float("nan"),
-                         peak_tension_latchup_N=Tmax))
+                         peak_tension_latchup_N=Tmax,
+                         latch_impulse_Nms=evs[0].get("impulse_Nms", float("nan"))))
     return pd.DataFrame(rows, columns=LATCH_COLUMNS)
 
 
@@ -719,7 +803,24 @@ def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: pd.DataFr
 def _run(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law="linear", stop="latch1",
          locate=True) -> _Trajectory:
     tr = _integrate(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law, stop, locate)
-    tr.out = _eval_outputs(_output_functions(array.n, compile_c, cable_law), tr.X, p, chunk_steps)
+    outs = _output_functions(array.n, compile_c, cable_law)
+    locks = [ev for ev in tr.events if ev["kind"] == "lock" and ev["node"] < tr.X.shape[1]]
+    if not locks:
+        tr.out = _eval_outputs(outs, tr.X, p, chunk_steps)
+        return tr
+    # the nodes between two lock events see the locks engaged so far (the pre-impact node
+    # still the old set, the post-impact node the new one)
+    lk = build_model(array.n).layout.slices["lock"]
+    pj = np.array(p, dtype=float)
+    parts, start = [], 0
+    for ev in locks + [None]:
+        stop_node = ev["node"] if ev is not None else tr.X.shape[1]
+        parts.append(_eval_outputs(outs, tr.X[:, start:stop_node], pj, chunk_steps))
+        if ev is not None:
+            pj = pj.copy()
+            pj[lk.start + ev["index"]] = 1.0
+            start = stop_node
+    tr.out = {k: np.hstack([q[k] for q in parts]) for k in parts[0]}
     return tr
 
 
@@ -743,8 +844,10 @@ AUTO_DT_MAX_S = 0.05
 
 
 def _rel_diff(a: np.ndarray, b: np.ndarray) -> float:
-    if a.shape != b.shape:
-        return math.inf
+    if a.shape != b.shape or not np.array_equal(np.isnan(a), np.isnan(b)):
+        return math.inf  # a latch or lock in one run and not in the other
+    keep = ~np.isnan(a)
+    a, b = a[keep], b[keep]
     scale = np.maximum(np.abs(b), 1e-300)
     return float(np.max(np.abs(a - b) / scale)) if a.size else 0.0
 
@@ -893,10 +996,11 @@ def simulate(
     if stop not in STOP_MODES:
         raise ValueError(f"simulate: field 'stop' = {stop!r}; expected one of {list(STOP_MODES)}")
     if stop == "settled":
-        bad = [i + 1 for i, h in enumerate(array.hinges) if not h.has_stop]
+        bad = [i + 1 for i, h in enumerate(array.hinges) if not h.has_latch]
         if bad:
-            raise ValueError(f"simulate: stop = 'settled' needs a latch stop at every hinge; hinge {bad[0]} has "
-                             f"field 'latch_stiffness_Nm_per_rad' = 0.0, expected > 0")
+            raise ValueError(f"simulate: stop = 'settled' needs a latch model at every hinge; hinge {bad[0]} has "
+                             f"field 'latch_stiffness_Nm_per_rad' = 0.0 and 'latch_lock' = False, expected a "
+                             f"stiffness > 0 or the lock")
     t_wall = time.perf_counter()
     model = build_model(array.n, cable_law)
     p = model.layout.pack(array)
@@ -921,6 +1025,7 @@ def simulate(
         summ[f"peak_latch_torque_hinge{i + 1}_Nm"] = float(r.peak_latch_torque_Nm) if r is not None else float("nan")
         summ[f"peak_tension_latchup_hinge{i + 1}_N"] = (float(r.peak_tension_latchup_N) if r is not None
                                                          else float("nan"))
+        summ[f"latch_impulse_hinge{i + 1}_Nms"] = float(r.latch_impulse_Nms) if r is not None else float("nan")
     summ.update(dt_s=tr.dt_s, scheme=scheme, n_steps=tr.steps, step_rule=rule,
                 rtol=rtol if rule == "auto" else float("nan"), est_rel_error=est, n_probe_steps=probe_steps,
                 wall_s=time.perf_counter() - t_wall)

@@ -142,7 +142,10 @@ CASES = [
      "array.friction.hinge_torque", ["1 values for 4 hinges"]),
     ("per-hinge item", sub(SIM, "  cable:", "  latch: {stiffness: [500 N*m/rad, -1 N*m/rad, 5 N*m/rad, 5 N*m/rad]}\n"
                            "  cable:"), "array.latch.stiffness", ["item 2", ">= 0"]),
-    ("settled without stops", SIM + "stop: settled\n", "stop", ["latch stop", "hinge 1"]),
+    ("settled without stops", SIM + "stop: settled\n", "stop", ["latch model", "hinge 1", "latch.lock"]),
+    ("lock with a stop", sub(SIM, "  cable:", "  latch: {lock: true, stiffness: 500 N*m/rad}\n  cable:"),
+     "array.latch", ["latch.stiffness", "lock"]),
+    ("lock word", sub(SIM, "  cable:", "  latch: {lock: sometimes}\n  cable:"), "array.latch.lock", ["bool"]),
     # duplicate and unknown keys
     ("duplicate top key", SIM + "array: {paper: {n: 3}}\n", "array", ["duplicate key", "line 3"]),
     ("duplicate nested key", sub(REP, "mass: 11.95 kg,", "mass: 11.95 kg, mass: 12 kg,"), "array.panel.mass",

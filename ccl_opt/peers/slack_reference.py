@@ -21,6 +21,16 @@ Integration: DOP853 at tight tolerances. The tension-only law has a kink where a
 goes slack or taut again; each such crossing (T_i^+ = 0 or T_i^- = 0) is located as a
 ``solve_ivp`` event and the integration restarted there, so no step straddles a kink.
 The run ends at the latch, theta_1 = 0 (an event as well).
+
+Perfect locks (``locks=True``, issue 10): every hinge locks where theta_i crosses 0 (an
+event). The impact is solved here as the KKT system of the plastic impact with MuJoCo's
+mass matrix (``mj_fullM``),
+
+    [ M   E ] [ dtheta+ ]   [ M dtheta- ]
+    [ E^T 0 ] [ -iota   ] = [ 0         ],     E = identity columns of the locked hinges,
+
+and the held hinges' accelerations are removed from MuJoCo's unconstrained ones
+(qacc_f = M_ff^-1 (M qacc)_f, qacc_l = 0). The run ends when every hinge is locked.
 """
 
 from __future__ import annotations
@@ -45,6 +55,8 @@ class SlackReference:
             in which a strand carried no tension.
         events: number of slack/re-taut transitions located.
         t, x: the dense samples used for the maxima.
+        t_lock_s, impulse_Nms, lock_speed_rad_s: with ``locks=True``, per hinge its lock
+            time, the |angular impulse| of its own lock and |dtheta_i| just before it.
     """
 
     t_latch_s: float
@@ -55,6 +67,9 @@ class SlackReference:
     events: int
     t: np.ndarray
     x: np.ndarray
+    t_lock_s: np.ndarray | None = None
+    impulse_Nms: np.ndarray | None = None
+    lock_speed_rad_s: np.ndarray | None = None
 
 
 def _cables(array: Array):
@@ -82,8 +97,9 @@ def strand_tensions(array: Array, theta, dtheta, law: str = "tension_only"):
 
 
 def deploy(array: Array, law: str = "tension_only", rtol: float = 1e-11, atol: float = 1e-12,
-           t_max_s: float = 600.0, samples_per_s: float = 20000.0) -> SlackReference:
-    """Deploy ``array`` from its stowed angles at rest to the latch (theta_1 = 0)."""
+           t_max_s: float = 600.0, samples_per_s: float = 20000.0, locks: bool = False) -> SlackReference:
+    """Deploy ``array`` from its stowed angles at rest to the latch (theta_1 = 0), or with
+    ``locks`` until every hinge is locked."""
     import mujoco
     from scipy.integrate import solve_ivp
 
@@ -94,6 +110,14 @@ def deploy(array: Array, law: str = "tension_only", rtol: float = 1e-11, atol: f
     m.tendon_damping[:] = 0.0
     n = array.n
     ra, rb, k, c, T0 = _cables(array)
+    held = np.zeros(n, bool)
+    M_full = np.zeros((n, n))
+
+    def mass(th):
+        d.qpos[:] = th
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M_full)  # MuJoCo 4 signature: (m, d, dst)
+        return M_full.copy()
 
     def rhs(t, x, active_plus, active_minus):
         th, dth = x[:n], x[n:]
@@ -108,13 +132,22 @@ def deploy(array: Array, law: str = "tension_only", rtol: float = 1e-11, atol: f
         d.qvel[:] = dth
         d.qfrc_applied[:] = tau
         mujoco.mj_forward(m, d)
-        return np.concatenate([dth, d.qacc.copy()])
+        qacc = d.qacc.copy()
+        if held.any():
+            mujoco.mj_fullM(m, d, M_full)  # MuJoCo 4 signature: (m, d, dst)
+            f = M_full @ qacc
+            fr = ~held
+            qacc = np.zeros(n)
+            qacc[fr] = np.linalg.solve(M_full[np.ix_(fr, fr)], f[fr])
+        return np.concatenate([dth, qacc])
 
     x = np.concatenate([array.stowed_angles_rad, np.zeros(n)])
     t = 0.0
     ts, xs = [np.array([t])], [x[:, None]]
     intervals, open_slack, n_events = [], {}, 0
     sign1 = np.sign(array.stowed_angles_rad[0])
+    signs = np.sign(array.stowed_angles_rad)
+    t_lock, imp, v_lock = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
     while True:
         dF, _, _ = strand_tensions(array, x[:n], x[n:], "linear")
         if law == "linear":
@@ -135,7 +168,7 @@ def deploy(array: Array, law: str = "tension_only", rtol: float = 1e-11, atol: f
                 elif act and key in open_slack:
                     intervals.append((i + 1, s, open_slack.pop(key), t))
 
-        events = [_latch_event(sign1)]
+        events = [_latch_event(sign1)] if not locks else [_lock_event(i, signs[i]) for i in range(n) if not held[i]]
         if law != "linear":
             for i in range(n - 1):  # a taut strand may go slack (falling), a slack one taut (rising)
                 events.append(_strand_event(array, i, +1, n, -1 if ap[i] else +1))
@@ -151,8 +184,29 @@ def deploy(array: Array, law: str = "tension_only", rtol: float = 1e-11, atol: f
             raise RuntimeError(f"slack_reference.deploy: no latch within t_max_s = {t_max_s} s")
         if sol.status < 0:
             raise RuntimeError(f"slack_reference.deploy: solve_ivp failed: {sol.message}")
-        if len(sol.t_events[0]):  # the latch
+        if not locks and len(sol.t_events[0]):  # the latch
             break
+        hit = [i for i, te in zip([i for i in range(n) if not held[i]], sol.t_events[: n - held.sum()])
+               if len(te)] if locks else []
+        if hit:
+            i = hit[0]
+            x = x.copy()
+            x[i] = 0.0
+            v_lock[i], t_lock[i] = abs(x[n + i]), t
+            held[i] = True
+            L = np.nonzero(held)[0]
+            M = mass(x[:n])
+            E = np.eye(n)[:, L]
+            K = np.block([[M, E], [E.T, np.zeros((len(L), len(L)))]])
+            sol_kkt = np.linalg.solve(K, np.concatenate([M @ x[n:], np.zeros(len(L))]))
+            x[n:] = sol_kkt[:n]
+            x[n:][held] = 0.0
+            imp[i] = abs(sol_kkt[n + list(L).index(i)])
+            ts.append(np.array([t]))
+            xs.append(x[:, None])
+            if held.all():
+                break
+            continue
         n_events += 1
     for (ccl, s), t0 in open_slack.items():
         intervals.append((ccl, s, t0, t))
@@ -165,7 +219,9 @@ def deploy(array: Array, law: str = "tension_only", rtol: float = 1e-11, atol: f
     a = -(ra / rb)[:, None] * X[: n - 1] - X[1:n]
     return SlackReference(t_latch_s=float(t), max_tension_N=np.maximum(Tp, Tm).max(axis=1),
                           max_abs_dF_N=np.abs(dF).max(axis=1), max_abs_async_rad=np.abs(a).max(axis=1),
-                          slack_intervals=sorted(intervals), events=n_events, t=T, x=X)
+                          slack_intervals=sorted(intervals), events=n_events, t=T, x=X,
+                          t_lock_s=t_lock if locks else None, impulse_Nms=imp if locks else None,
+                          lock_speed_rad_s=v_lock if locks else None)
 
 
 def _dF_rate(array: Array, x, rhs, ap, am) -> np.ndarray:
@@ -181,6 +237,15 @@ def _dF_rate(array: Array, x, rhs, ap, am) -> np.ndarray:
 def _latch_event(sign1: float):
     def ev(t, x, *args):
         return x[0] * sign1
+
+    ev.terminal, ev.direction = True, -1
+    return ev
+
+
+def _lock_event(i: int, sign: float):
+    """theta_i reaching its deployed angle 0 from the stowed side."""
+    def ev(t, x, *args):
+        return x[i] * sign
 
     ev.terminal, ev.direction = True, -1
     return ev

@@ -246,13 +246,27 @@ class FrictionSpec(_Strict):
 
 
 class LatchSpec(_Strict):
-    """The latch of every hinge at theta_i = 0 as a stiff, damped rotational stop (issue 10)."""
+    """The latch of every hinge at theta_i = 0 (issue 10): a stiff, damped rotational stop, or
+    a perfect lock (plastic impact, then held)."""
 
     stiffness: TorsionNNPerHinge = Field(0.0, validate_default=False, description=(
         "Stop stiffness (e.g. '500 N*m/rad'), or a list with one value per hinge (hinge 1 first); 0 (default): "
         "no stop modelled, the latch is only located."))
     damping: HingeDampingPerHinge = Field(0.0, validate_default=False, description=(
         "Stop damping (e.g. '20 N*m*s/rad'), needs a stiffness; a value or one per hinge; default 0."))
+    lock: bool = Field(False, description=(
+        "true: every hinge latches as a perfect lock (a plastic impact at theta_i = 0, then held; reports the "
+        "latch impulse in N*m*s); excludes stiffness and damping. Default false."))
+
+    @model_validator(mode="after")
+    def _lock_excludes_stop(self):
+        if self.lock:
+            for name in ("stiffness", "damping"):
+                v = getattr(self, name)
+                if any(x != 0 for x in (v if isinstance(v, list) else [v])):
+                    raise ValueError(f"latch.{name} = {v!r} with latch.lock = true; expected no {name} "
+                                     f"(a perfect lock has no stop stiffness or damping) or lock: false")
+        return self
 
 
 class PaperRef(_Strict):
@@ -301,7 +315,8 @@ class _ArrayCommon(_Strict):
                           friction_width_rad_s=f.width)
         if self.latch is not None:
             arr = arr.with_hinges(latch_stiffness_Nm_per_rad=per_hinge("latch.stiffness", self.latch.stiffness),
-                                  latch_damping_Nms_per_rad=per_hinge("latch.damping", self.latch.damping))
+                                  latch_damping_Nms_per_rad=per_hinge("latch.damping", self.latch.damping),
+                                  latch_lock=self.latch.lock)
         return arr
 
     @property

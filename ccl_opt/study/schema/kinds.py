@@ -126,14 +126,14 @@ class SimulateCase(_Sim, _Limits):
 
 def _settled_needs_stops(case) -> None:
     """stop = 'settled' runs through every hinge's latch-up: refused at validation, with
-    the hinge named, when a hinge has no latch stop (simulate() would refuse it later)."""
+    the hinge named, when a hinge has no latch model (simulate() would refuse it later)."""
     if getattr(case, "stop", "latch1") != "settled" or getattr(case, "array", None) is None:
         return
     arr, _ = case.array.build()
-    bad = [i + 1 for i, h in enumerate(arr.hinges) if not h.has_stop]
+    bad = [i + 1 for i, h in enumerate(arr.hinges) if not h.has_latch]
     if bad:
-        raise ValueError(f"stop: 'settled' needs a latch stop at every hinge; hinge {bad[0]} has none (expected "
-                         "array.latch.stiffness > 0, a value or one per hinge)")
+        raise ValueError(f"stop: 'settled' needs a latch model at every hinge; hinge {bad[0]} has none (expected "
+                         "array.latch.stiffness > 0, a value or one per hinge, or array.latch.lock: true)")
 
 
 Mode = Literal["free", "shared", "fixed"]
