@@ -1,18 +1,24 @@
 """Cost of the issue-10 physics: simulate() on the paper's n = 6 array with tension-only
-strands, pretension-dependent friction and stop="settled", against today's default
-simulate() (linear law, no friction, run to the latch of hinge 1), both at the default
-accuracy (rtol 1e-4, energy 1e-6), measured in the same run.
+strands, pretension-dependent friction and stop="settled" (through the latch-up of every
+hinge), against today's default simulate() (linear law, no friction, run to the latch of
+hinge 1), both at the default accuracy (rtol 1e-4, energy 1e-6), measured in the same run.
 
-    PYTHONPATH=. python benchmarks/bench_physics.py [--out results/benchmarks] [--repeat 3]
+Two latch models, each its own row: ``stop`` (a stiff, damped stop at every hinge, 2000
+N*m/rad and 50 N*m*s/rad, run until the motion has settled) and ``lock`` (a perfect lock
+at every hinge: plastic impact, then held; the run ends when every hinge is held).
 
-Prints the ratio and writes ``physics.json`` with the git revision
+    PYTHONPATH=. python benchmarks/bench_physics.py [--out results/benchmarks] [--repeat 5] [--quick]
+
+Prints the ratios and writes ``physics.json`` with the git revision
 (:func:`ccl_opt.study.output.provenance.environment`). Target (issue 10): ratio <= 2.
+``--quick`` (smoke test): the k = 1e5 array, the lock model only, one repeat, no file.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 from pathlib import Path
 
@@ -21,55 +27,76 @@ from ccl_opt.simulation import simulate
 from ccl_opt.sizing import paper_design
 from ccl_opt.study.output.provenance import environment
 
+FRICTION = dict(bearing_friction=0.003, bearing_radius_a_m=0.004, bearing_radius_b_m=0.004)
+LATCHES = {"stop": dict(friction_torque_Nm=0.002, latch_stiffness_Nm_per_rad=2000.0, latch_damping_Nms_per_rad=50.0),
+           "lock": dict(friction_torque_Nm=0.002, latch_lock=True)}
 
-def arrays():
+
+def arrays(quick: bool = False):
     base = ccl_opt.paper_array(6)
-    pdz = paper_design(base, 2.5)
-    design = base.with_ccls(stiffness_N_per_m=list(pdz.k_N_per_m), pretension_N=list(pdz.T0_N))
     out = {}
-    for name, arr in (("paper-n6-k1e5", base), ("paper-n6-design", design)):
-        phys = arr.with_ccls(bearing_friction=0.003, bearing_radius_a_m=0.004, bearing_radius_b_m=0.004).with_hinges(
-            friction_torque_Nm=0.002, latch_stiffness_Nm_per_rad=2000.0, latch_damping_Nms_per_rad=50.0)
-        out[name] = (arr, phys)
+    cases = [("paper-n6-k1e5", base)]
+    if not quick:
+        pdz = paper_design(base, 2.5)
+        cases.append(("paper-n6-design", base.with_ccls(stiffness_N_per_m=list(pdz.k_N_per_m),
+                                                        pretension_N=list(pdz.T0_N))))
+    for name, arr in cases:
+        for latch, kw in LATCHES.items():
+            if quick and latch != "lock":
+                continue
+            out[(name, latch)] = (arr, arr.with_ccls(**FRICTION).with_hinges(**kw))
     return out
 
 
 def timed(f, repeat):
+    """(median, min) wall time of ``repeat`` calls after one warm call, and the last result."""
     f()  # warm: compile and caches
-    best = float("inf")
+    ts = []
     for _ in range(repeat):
         t = time.perf_counter()
         d = f()
-        best = min(best, time.perf_counter() - t)
-    return best, d
+        ts.append(time.perf_counter() - t)
+    return statistics.median(ts), min(ts), d
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/benchmarks")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--quick", action="store_true")
     a = ap.parse_args(argv)
+    repeat = 1 if a.quick else a.repeat
     env = environment("mujoco")
     rows = []
-    for name, (arr, phys) in arrays().items():
-        t0, d0 = timed(lambda: simulate(arr, cable_law="linear"), a.repeat)
-        t1, d1 = timed(lambda: simulate(phys, cable_law="tension_only", stop="settled"), a.repeat)
+    for (name, latch), (arr, phys) in arrays(a.quick).items():
+        t0, t0min, d0 = timed(lambda: simulate(arr, cable_law="linear"), repeat)
+        t1, t1min, d1 = timed(lambda: simulate(phys, cable_law="tension_only", stop="settled"), repeat)
         r0, r1 = d0.row(), d1.row()
-        row = dict(case=name, today_s=t0, physics_s=t1, ratio=t1 / t0, target_ratio=2.0, met=t1 / t0 <= 2.0,
+        row = dict(case=name, latch=latch, today_s=t0, physics_s=t1, today_min_s=t0min, physics_min_s=t1min,
+                   ratio=t1 / t0, ratio_min=t1min / t0min, target_ratio=2.0, met=t1 / t0 <= 2.0, repeat=repeat,
                    today_steps=int(r0["n_probe_steps"]), physics_steps=int(r1["n_probe_steps"]),
                    today_dt_s=r0["dt_s"], physics_dt_s=r1["dt_s"], physics_t_end_s=r1["t_end_s"],
                    physics_settled=bool(r1["settled"]), physics_transitions=int(r1["n_transitions"]),
                    today_energy_rel_error=r0["energy_rel_error"], physics_energy_rel_error=r1["energy_rel_error"],
-                   today_t_deploy_s=r0["t_deploy_s"], physics_t_deploy_s=r1["t_deploy_s"])
+                   today_est_rel_error=r0["est_rel_error"], physics_est_rel_error=r1["est_rel_error"],
+                   today_t_deploy_s=r0["t_deploy_s"], physics_t_deploy_s=r1["t_deploy_s"],
+                   physics_last_latch_s=float(d1.latches.t_latch_s.max()),
+                   physics_max_latch_impulse_Nms=float(d1.latches.latch_impulse_Nms.max()),
+                   physics_max_peak_tension_latchup_N=float(d1.latches.peak_tension_latchup_N.max()))
         rows.append(row)
-        print(f"{name}: today {t0:.3f} s ({row['today_steps']} steps), physics {t1:.3f} s "
+        print(f"{name} [{latch}]: today {t0 * 1e3:.1f} ms ({row['today_steps']} steps), physics {t1 * 1e3:.1f} ms "
               f"({row['physics_steps']} steps, to t = {row['physics_t_end_s']:.2f} s, settled {row['physics_settled']}, "
-              f"{row['physics_transitions']} transitions): ratio {t1 / t0:.1f} (target <= 2)", flush=True)
+              f"{row['physics_transitions']} transitions): ratio {t1 / t0:.2f} median, {t1min / t0min:.2f} min "
+              f"(target <= 2)", flush=True)
     env["loadavg_end"] = environment()["loadavg_start"]
+    if a.quick:
+        print(json.dumps(rows, default=float))
+        return rows
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "physics.json").write_text(json.dumps({"environment": env, "cases": rows}, indent=2, default=float))
     print(f"wrote {out / 'physics.json'}")
+    return rows
 
 
 if __name__ == "__main__":
