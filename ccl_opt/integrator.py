@@ -206,29 +206,48 @@ def hermite_crossing(t0, t1, y0, y1, dy0, dy1) -> float:
     """Time in [t0, t1] where the cubic Hermite interpolant of y (values y0, y1 and
     slopes dy0, dy1) crosses zero; y0 and y1 must have opposite signs (or y1 == 0).
 
-    Bisection on the cubic to machine precision (the one crossing helper of the package:
-    the simulator, the MuJoCo peer and the benchmarks all locate the latch with it)."""
+    Newton on the cubic inside a shrinking sign-change bracket (a step that leaves the
+    bracket is replaced by bisection), to machine precision: quadratic convergence,
+    typically 5-8 evaluations instead of bisection's 53 (the one crossing helper of the
+    package: the simulator, the MuJoCo peer and the benchmarks all locate with it)."""
     if y1 == 0.0:
         return float(t1)
+    t0, t1, y0, y1, dy0, dy1 = (float(v) for v in (t0, t1, y0, y1, dy0, dy1))  # Python floats: ~10x numpy scalars
     h = t1 - t0
+    m0, m1 = h * dy0, h * dy1
 
     def H(s):
         h00, h10, h01, h11 = _hermite_basis(s)
-        return h00 * y0 + h10 * h * dy0 + h01 * y1 + h11 * h * dy1
+        return h00 * y0 + h10 * m0 + h01 * y1 + h11 * m1
+
+    def dH(s):
+        return (6 * s * s - 6 * s) * (y0 - y1) + (3 * s * s - 4 * s + 1) * m0 + (3 * s * s - 2 * s) * m1
 
     a, b = 0.0, 1.0
-    fa = H(a)
+    fa = y0
+    if fa == 0.0:
+        return float(t0)
+    s = y0 / (y0 - y1)  # the secant's zero: a start inside the bracket
     for _ in range(200):
-        m = 0.5 * (a + b)
-        fm = H(m)
-        if fm == 0.0 or b - a < 1e-16:
-            a = b = m
+        fs = H(s)
+        if fs == 0.0:
             break
-        if (fm > 0) == (fa > 0):
-            a, fa = m, fm
+        if (fs > 0) == (fa > 0):
+            a, fa = s, fs
         else:
-            b = m
-    return float(t0 + 0.5 * (a + b) * h)
+            b = s
+        if b - a <= 2.3e-16:  # bracket at machine precision
+            s = 0.5 * (a + b)
+            break
+        d = dH(s)
+        new = s - fs / d if d != 0.0 else -1.0
+        if not (a < new < b):
+            new = 0.5 * (a + b)
+        if abs(new - s) <= 1e-16 * max(1.0, abs(s)):
+            s = new
+            break
+        s = new
+    return float(t0 + s * h)
 
 
 def hermite_state(t0, t1, x0, x1, dx0, dx1, t) -> np.ndarray:

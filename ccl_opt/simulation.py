@@ -191,14 +191,17 @@ def _eval_outputs(outs: ca.Function, X: np.ndarray, p: np.ndarray, width: int) -
     (rows, N) arrays keyed by the output names of :func:`_output_functions`."""
     N = X.shape[1]
     F = _fast(_mapped(outs, width))
+    small = min(SMALL_CHUNK, width)
+    F_small = _fast(_mapped(outs, small))  # short blocks (the nodes between close events) padded less
     no = outs.n_out()
     parts = []
     for s in range(0, N, width):
         blk = X[:, s : s + width]
         m = blk.shape[1]
-        if m < width:
-            blk = np.hstack([blk, np.repeat(blk[:, -1:], width - m, axis=1)])
-        parts.append([v[:m].T for v in F(blk, p)[:no]])
+        f, w = (F_small, small) if m <= small else (F, width)
+        if m < w:
+            blk = np.hstack([blk, np.repeat(blk[:, -1:], w - m, axis=1)])
+        parts.append([v[:m].T for v in f(blk, p)[:no]])
     return {outs.name_out(i): np.hstack([q[i] for q in parts]) for i in range(no)}
 
 
@@ -312,17 +315,25 @@ def _settle_window_s(array: Array, p: np.ndarray) -> float:
     return SETTLE_PERIODS * 2 * math.pi / math.sqrt(max(w2.min(), 1e-300))
 
 
-def _locate(one, rhs, p, sw: _Switching, e: int, xa, xb, ta, h):
+def _locate(one, rhs, p, sw: _Switching, e: int, xa, xb, ta, h, bracket: bool = True):
     """Crossing of switching function e inside the step [ta, ta + h] from xa to xb: the
     time first by the cubic Hermite of g (values and rates g' = A_e xdot at both ends,
     :func:`ccl_opt.integrator.hermite_crossing`), then Newton on the step fraction with
     the run's own integrator (x(tau) = one step of length tau from xa; g' from the rhs),
     so the location has the integrator's accuracy. Returns (tau, x) of the located
     crossing and (tau-, x-), (tau+, x+): two states a hair (<= 1e-9 h) before and past
-    it, on the sides of xa and xb."""
+    it, on the sides of xa and xb (``bracket=False``: not searched, both None; a lock
+    restarts from the located state itself)."""
     a, b0 = sw.A[e], sw.b[e]
+    n = a.size // 2
+    if not a[n:].any():  # a function of the angles alone: its rate is a . dtheta, no rhs call
+        def rate(x):
+            return a[:n] @ x[n:]
+    else:
+        def rate(x):
+            return a @ rhs(x, p)[0].ravel()
     ga, gb = a @ xa + b0, a @ xb + b0
-    da, db = a @ rhs(xa, p)[0].ravel(), a @ rhs(xb, p)[0].ravel()
+    da, db = rate(xa), rate(xb)
     tau = hermite_crossing(0.0, h, ga, gb, da, db)
 
     def at(tt):
@@ -331,7 +342,7 @@ def _locate(one, rhs, p, sw: _Switching, e: int, xa, xb, ta, h):
 
     x, g = at(tau)
     for _ in range(4):
-        dg = a @ rhs(x, p)[0].ravel()
+        dg = rate(x)
         if dg == 0.0 or g == 0.0:
             break
         new = min(max(tau - g / dg, 0.0), h)
@@ -340,6 +351,8 @@ def _locate(one, rhs, p, sw: _Switching, e: int, xa, xb, ta, h):
             break
         tau = new
         x, g = at(tau)
+    if not bracket:
+        return tau, x, None, None
     side_a, side_b = ga > 0, gb > 0
     d = 1e-11 * h
     lo = hi = None
@@ -462,7 +475,8 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
             steps += j_ev + 1
             cands = []
             for e in np.nonzero(ch[:, j_ev])[0]:
-                cands.append((_locate(one, rhs, p, sw, int(e), xa, xb, ta, dt_s), int(e)))
+                cands.append((_locate(one, rhs, p, sw, int(e), xa, xb, ta, dt_s, bracket=sw.kind[e] != "lock"),
+                              int(e)))
             (tau, x_at, lo, hi), e = min(cands, key=lambda c: c[0][0])
             kd, i = sw.kind[e], sw.index[e]
             if kd == "end":
