@@ -226,3 +226,21 @@ def test_per_hinge_latch_and_friction_values_from_yaml(tmp_path):
     p2.write_text(yaml.safe_dump(res))
     arr2, _ = load_study(p2).array.build()
     assert [h.latch_stiffness_Nm_per_rad for h in arr2.hinges] == pytest.approx([500.0, 200.0, 300.0], rel=1e-12)
+
+
+def test_latch_lock_from_yaml(tmp_path):
+    """latch.lock: true makes every hinge a perfect lock (issue 10); stop: settled then
+    runs through every lock, and the resolved YAML keeps it."""
+    p = tmp_path / "s.yaml"
+    p.write_text("name: s\nkind: simulate\nstop: settled\narray:\n  paper: {n: 3}\n"
+                 "  cable: {stiffness: 3e4 N/m, pretension: 40 N}\n"
+                 "  latch: {lock: true}\n")
+    st = load_study(p)
+    arr, _ = st.array.build()
+    assert all(h.latch_lock and not h.has_stop for h in arr.hinges)
+    res = resolved_dict(st)
+    assert res["array"]["latch"]["lock"] is True
+    p2 = tmp_path / "r.yaml"
+    p2.write_text(yaml.safe_dump(res))
+    arr2, _ = load_study(p2).array.build()
+    assert all(h.latch_lock for h in arr2.hinges)

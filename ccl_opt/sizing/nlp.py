@@ -854,7 +854,7 @@ def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, d
         if allowable_load_N is not None:
             rows.append(dict(ccl=i + 1, constraint="T0 + max |dF| <= allowable (N)", value=c.pretension_N + f,
                              limit=allowable_load_N, margin=allowable_load_N - c.pretension_N - f))
-    if allowable_load_N is not None and all(h.has_stop for h in array.hinges):
+    if allowable_load_N is not None and all(h.has_latch for h in array.hinges):
         # the latch-up of every hinge (issue 10): the strand tensions peak after the
         # latch of hinge 1, where the NLP's deployment ends; checked here on the
         # simulation through every latch-up (stop="settled"), not constrained in the NLP
