@@ -44,7 +44,12 @@ Case: the paper's array ``paper_array(n)``, n = 3 and n = 6, asynchronous-angle 
      twice as fine as the NLP's grid (1/30 of the period); the ``accuracy`` block checks
      both against a fine rk6 reference at ccl_opt's optimum;
    * FD step eps = 1e-4 in the scaled variables, chosen a priori as about the square
-     root of the evaluator's relative accuracy (rtol 1e-8); ftol 1e-8. The full mode also
+     root of the evaluator's relative accuracy (rtol 1e-8); ftol 1e-6. SLSQP stops when
+     the objective change *and the sum of the constraint violations* are below ftol, so
+     ftol must lie above the evaluator's noise: at ftol 1e-8 (the earlier setting) SLSQP
+     reached the n = 3 optimum from the scan's start in 6 iterations and then never
+     stopped (each constraint's violation jittered at about 3.5e-8; the secondary run
+     ``scan_start_ftol_1e-8`` shows it within a 60 s budget). The full mode also
      runs SLSQP with scipy's default eps (1.5e-8) for n = 3 (``slsqp_default_eps``) and
      compares forward-difference Jacobians for several steps at the start
      (``fd_probe``), so the choice can be judged;
@@ -124,7 +129,7 @@ class Config:
     default_eps_ns: tuple[int, ...] = ()
     variant_ns: tuple[int, ...] = ()  # secondary SLSQP runs (paper start; old VM configuration)
     child_timeout_s: float = 1800.0
-    slsqp: dict = field(default_factory=lambda: dict(eps=1e-4, ftol=1e-8, maxiter=500))
+    slsqp: dict = field(default_factory=lambda: dict(eps=1e-4, ftol=1e-6, maxiter=500))
     rtol: float = 1e-8
     atol: float = 1e-11
     rhs: str = "compiled"  # "compiled" (C, buffer API) or "vm" (CasADi's VM)
@@ -134,8 +139,11 @@ class Config:
 FULL = Config("full", (3, 6), {3: 1200.0, 6: 600.0, "other": 600.0}, True, 11, 10, default_eps_ns=(3,),
               variant_ns=(3,))
 QUICK = Config("quick", (2,), {"other": 5.0}, False, 5, 4, variant_ns=(2,))
-VARIANTS = {"paper_start_compiled_rhs": dict(start="paper", rhs="compiled"),
-            "paper_start_vm_rhs (old configuration)": dict(start="paper", rhs="vm")}
+#: secondary SLSQP runs: (config changes, wall budget in s or None for the case's budget)
+VARIANTS = {"paper_start_compiled_rhs": (dict(start="paper", rhs="compiled"), None),
+            "scan_start_ftol_1e-8": (dict(start="scan", rhs="compiled", slsqp={"ftol": 1e-8}), 60.0),
+            "paper_start_vm_rhs_ftol_1e-8 (old configuration)": (dict(start="paper", rhs="vm", slsqp={"ftol": 1e-8}),
+                                                                 None)}
 
 
 # -- ccl_opt in a fresh process -----------------------------------------------------------------------
@@ -670,11 +678,15 @@ def run_case(n: int, cfg: Config, log=print) -> dict:
     # secondary SLSQP runs (labelled, not used for the ratios)
     if n in cfg.variant_ns:
         case["slsqp_variants"] = {}
-        for name, kw in VARIANTS.items():
+        for name, (kw, b2) in VARIANTS.items():
             log(f"n = {n}: secondary SLSQP run '{name}' ...")
+            kw = dict(kw)
+            kw["slsqp"] = {**cfg.slsqp, **kw.get("slsqp", {})}
             c2 = replace(cfg, **kw)
-            p2 = ScipyProblem(base, c2)
-            s2, x2 = _slsqp_case(p2, c2, base, budget, "paper_design", log)
+            by_scan = c2.start == "scan" and x_scan is not None
+            p2 = ScipyProblem(base, c2, x0=x_scan if by_scan else None)
+            b2 = budget if b2 is None else min(b2, budget)
+            s2, x2 = _slsqp_case(p2, c2, base, b2, start if by_scan else "paper_design", log)
             s2.pop("history")
             s2["max_abs_dx_vs_headline_run"] = float(np.max(np.abs(x2 - xs)))
             case["slsqp_variants"][name] = s2

@@ -81,8 +81,14 @@ def test_bench_sizing_quick(tmp_path, capsys):
     var = case["slsqp_variants"]
     assert set(var) == set(mod.VARIANTS)
     for name, s3 in var.items():
-        assert s3["settings"]["start"] == "paper_design" and s3["settings"]["rhs_kind"] == mod.VARIANTS[name]["rhs"]
-        assert s3["x0"] != approx(sl["x0"], rel=0, abs=1e-9)  # really another start
+        kw, _ = mod.VARIANTS[name]
+        assert s3["settings"]["rhs_kind"] == kw["rhs"]
+        assert s3["settings"]["ftol"] == kw.get("slsqp", {}).get("ftol", r["config"]["slsqp"]["ftol"])
+        if kw["start"] == "paper":
+            assert s3["settings"]["start"] == "paper_design"
+            assert s3["x0"] != approx(sl["x0"], rel=0, abs=1e-9)  # really another start
+        else:
+            assert s3["x0"] == approx(sl["x0"], rel=0, abs=1e-12)
     rows = list(csv.DictReader((tmp_path / "sizing.csv").open()))
     assert [row["method"] for row in rows][:2] == ["ccl_opt", "scipy_slsqp"]
     assert all(row["method"].startswith("scipy_slsqp_secondary:") for row in rows[2:]) and len(rows) == 2 + len(var)
