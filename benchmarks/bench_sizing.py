@@ -44,12 +44,15 @@ Case: the paper's array ``paper_array(n)``, n = 3 and n = 6, asynchronous-angle 
      twice as fine as the NLP's grid (1/30 of the period); the ``accuracy`` block checks
      both against a fine rk6 reference at ccl_opt's optimum;
    * FD step eps = 1e-4 in the scaled variables, chosen a priori as about the square
-     root of the evaluator's relative accuracy (rtol 1e-8); ftol 1e-6. SLSQP stops when
-     the objective change *and the sum of the constraint violations* are below ftol, so
-     ftol must lie above the evaluator's noise: at ftol 1e-8 (the earlier setting) SLSQP
-     reached the n = 3 optimum from the scan's start in 6 iterations and then never
-     stopped (each constraint's violation jittered at about 3.5e-8; the secondary run
-     ``scan_start_ftol_1e-8`` shows it within a 60 s budget). The full mode also
+     root of the evaluator's relative accuracy (rtol 1e-8); ftol 1e-5. SLSQP stops when
+     the objective change *and the sum of the constraint violations* are below ftol.
+     ftol 1e-5 was chosen after ftol 1e-8 (the earlier setting) and 1e-6 stalled at n = 3
+     from the scan's start: SLSQP came within 4e-6 of the optimum in 6 iterations, then
+     its L1-merit line search rejected every step to the nearly feasible neighbour and
+     it repeated the same iterate (sum of violations 4.07e-6 > ftol) until maxiter. The
+     violation ftol 1e-5 lets through is 500 times below the 0.5 % discretization margin
+     both methods add; the stall is kept as the secondary run ``scan_start_ftol_1e-6``
+     (30 s budget). The full mode also
      runs SLSQP with scipy's default eps (1.5e-8) for n = 3 (``slsqp_default_eps``) and
      compares forward-difference Jacobians for several steps at the start
      (``fd_probe``), so the choice can be judged;
@@ -129,7 +132,7 @@ class Config:
     default_eps_ns: tuple[int, ...] = ()
     variant_ns: tuple[int, ...] = ()  # secondary SLSQP runs (paper start; old VM configuration)
     child_timeout_s: float = 1800.0
-    slsqp: dict = field(default_factory=lambda: dict(eps=1e-4, ftol=1e-6, maxiter=500))
+    slsqp: dict = field(default_factory=lambda: dict(eps=1e-4, ftol=1e-5, maxiter=500))
     rtol: float = 1e-8
     atol: float = 1e-11
     rhs: str = "compiled"  # "compiled" (C, buffer API) or "vm" (CasADi's VM)
@@ -141,7 +144,7 @@ FULL = Config("full", (3, 6), {3: 1200.0, 6: 600.0, "other": 600.0}, True, 11, 1
 QUICK = Config("quick", (2,), {"other": 5.0}, False, 5, 4, variant_ns=(2,))
 #: secondary SLSQP runs: (config changes, wall budget in s or None for the case's budget)
 VARIANTS = {"paper_start_compiled_rhs": (dict(start="paper", rhs="compiled"), None),
-            "scan_start_ftol_1e-8": (dict(start="scan", rhs="compiled", slsqp={"ftol": 1e-8}), 60.0),
+            "scan_start_ftol_1e-6": (dict(start="scan", rhs="compiled", slsqp={"ftol": 1e-6}), 30.0),
             "paper_start_vm_rhs_ftol_1e-8 (old configuration)": (dict(start="paper", rhs="vm", slsqp={"ftol": 1e-8}),
                                                                  None)}
 
