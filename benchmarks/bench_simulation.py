@@ -11,11 +11,21 @@ angles and run until theta_1 = 0 (the latch), undamped, no RHDA.
    the deployment time within 0.1 % of the reference (the "monotone" rule: node sampling
    makes the error non-monotone in dt, and a step that passes by luck between failing
    ones is not a step one would choose). The largest rung that passed at all is reported
-   too.
+   too. **scipy's rtol** gets the same kind of ladder: rtol_k = 1e-10 * 10^(k/2) (atol =
+   1e-3 rtol, the ratio of the old fixed 1e-9/1e-12), the chosen rtol the loosest rung
+   such that it and every tighter rung meet the criterion. ``simulate(array)`` picks
+   its scheme and step itself (no ladder; its measured error is checked).
 3. **Timing** at the chosen step: warm-up first (code generation, compilation and model
-   building excluded and reported separately), then ``--repeats`` runs of every
-   contender interleaved round-robin (the load of the shared 2-core machine drifts;
-   interleaving spreads it over all contenders alike); median wall time.
+   building excluded from the wall time and reported beside it as ``compile_s``: the
+   cold compile in a fresh process with an empty cache; MuJoCo: the model build), then
+   ``--repeats`` runs of every contender interleaved round-robin (the load of the shared
+   2-core machine drifts; interleaving spreads it over all contenders alike); median
+   wall time.
+   **Headline ratios** put the library call a user makes on ccl_opt's side:
+   ``ccl_opt.simulate(array)`` with every default (``simulate_default``), against MuJoCo's
+   rollout at its ladder step and scipy at its ladder rtol; also for one cold call
+   (wall + compile on each side). The lean ``own_*`` loops below are kept as secondary
+   rows, labelled *tuned* (a loop of this script, not a library API).
 4. **Batch throughput**: many designs (cable stiffness and pulley scale varied) in one
    call of a CasADi ``map`` over the compiled chunk, B = 1, 16, 64, against ``simulate``
    in a loop.
@@ -28,8 +38,12 @@ MuJoCo's independent multibody model of the same chain, ``ccl_opt.peers.mujoco``
   (``ccl_opt.compile.FastCall``) until the latch, dF computed from the states in numpy,
   latch located as in ``simulate``. This is the engine of ``simulate`` without its
   extra outputs (history DataFrame, energy balance, slack intervals).
+* ``simulate_default``: ``ccl_opt.simulate(array)`` with every default, the headline
+  contender (scheme and step by its accuracy probe, probe runs in its time; its own
+  max |dF|, history and energy outputs).
 * ``simulate_rk4`` / ``simulate_rk6``: the library API ``ccl_opt.simulation.simulate``
-  as it is (its own node-sampled max |dF|, its own history and energy outputs).
+  at a fixed step (the expert override), as it is (its own node-sampled max |dF|, its
+  own history and energy outputs).
   ``simulate_rk6@own_dt`` is a probe, not a contender: simulate at own_rk6's step, to
   separate simulate's per-step overhead from its smaller, node-sampling-limited, step.
 * ``mujoco_rk4``: MuJoCo's ``mujoco.rollout`` with the RK4 integrator, lean: one
@@ -39,14 +53,15 @@ MuJoCo's independent multibody model of the same chain, ``ccl_opt.peers.mujoco``
   step of the right length, ``mj_step`` with a temporary ``opt.timestep``).
 * ``mujoco_peer``: the library peer ``ccl_opt.peers.mujoco.simulate_to_latch`` as it is
   (builds the MjModel per call; node-sampled max |dF|).
-* ``scipy_dop853``: ``scipy.integrate.solve_ivp`` DOP853, rtol 1e-9, atol 1e-12, a
-  terminal event at theta_1 = 0, with the fastest right-hand side we could give it: the
+* ``scipy_dop853``: ``scipy.integrate.solve_ivp`` DOP853 at its ladder rtol (atol 1e-3
+  rtol), a terminal event at theta_1 = 0, with the fastest right-hand side we could give it: the
   model's ``rhs`` compiled to C (``ccl_opt.compile.compiled``) called through CasADi's
   buffer API in a 3-line wrapper (about 1 us per call, most of it Python). Two ways of
   getting max |dF|: ``scipy_dop853`` (the step nodes, refined by the same cubic Hermite
   as the fixed-step contenders) and ``scipy_dop853_dense`` (``dense_output=True``,
   refined on DOP853's own 7th-order interpolant). The faster one that meets 0.1 % is
-  the scipy peer for the ratio.
+  the scipy peer for the ratio. ``scipy_dop853@rtol1e-9`` (the old fixed setting) is a
+  labelled probe, not the peer.
 
 max |dF|: dF_i = k_i rb_i (rho_i theta_i - theta_{i+1}) (Eq. 29, no cable damping in this
 case) is linear in the state and its rate is linear in the velocities, so on every step
@@ -379,18 +394,46 @@ class SimulateLib:
                    int(math.ceil(steps / self.K) * self.K), None)
 
 
+class SimulateDefault:
+    """``ccl_opt.simulate(array)`` with every default: the call a user makes (the library
+    picks scheme and step by its accuracy probe; the probe runs are in its time)."""
+
+    kind = "library_default"
+
+    def __init__(self, arr: Array):
+        self.arr = arr
+        self.name = "simulate_default"
+        self.dt = None
+        self.K = None
+        self.setup_s = None  # the first call of the process, measured in _ladders
+
+    def set_dt(self, dt) -> None:  # the library chooses its step
+        pass
+
+    def run(self, t_max: float = T_MAX_S) -> Run:
+        d = simulate(self.arr, t_max_s=t_max)
+        r = d.row()
+        m = self.arr.n - 1
+        self.dt = float(r["dt_s"])
+        self.scheme = r["scheme"]
+        return Run(bool(r["latched"]), float(r["t_deploy_s"]),
+                   np.array([r[f"max_abs_dF_ccl{i + 1}_N"] for i in range(m)]), int(r["n_steps"]),
+                   int(r["n_probe_steps"]), None, {"scheme": r["scheme"], "est_rel_error": r.get("est_rel_error")})
+
+
 class ScipyDOP853:
-    """solve_ivp DOP853 (rtol 1e-9, atol 1e-12) on the compiled CasADi rhs."""
+    """solve_ivp DOP853 on the compiled CasADi rhs, at rtol (atol = ATOL_OVER_RTOL * rtol)."""
 
     kind = "adaptive"
-    RTOL, ATOL = 1e-9, 1e-12
+    ATOL_OVER_RTOL = 1e-3  # the old fixed setting: rtol 1e-9, atol 1e-12
 
-    def __init__(self, arr: Array, dense: bool):
+    def __init__(self, arr: Array, dense: bool, rtol: float = 1e-9, name: str | None = None):
         from scipy.integrate import solve_ivp
 
         self.solve_ivp = solve_ivp
         self.dense = dense
-        self.name = "scipy_dop853_dense" if dense else "scipy_dop853"
+        self.name = name or ("scipy_dop853_dense" if dense else "scipy_dop853")
+        self.set_rtol(rtol)
         n = arr.n
         self.n = n
         t0 = time.perf_counter()
@@ -427,8 +470,12 @@ class ScipyDOP853:
     def set_dt(self, dt) -> None:  # adaptive: no step to set
         self.dt = None
 
+    def set_rtol(self, rtol: float) -> None:
+        self.rtol = float(rtol)
+        self.atol = self.ATOL_OVER_RTOL * self.rtol
+
     def run(self, t_max: float = T_MAX_S) -> Run:
-        sol = self.solve_ivp(self.fun, (0.0, t_max), self.x0, method="DOP853", rtol=self.RTOL, atol=self.ATOL,
+        sol = self.solve_ivp(self.fun, (0.0, t_max), self.x0, method="DOP853", rtol=self.rtol, atol=self.atol,
                              events=self.event, dense_output=self.dense)
         latched = sol.status == 1
         t, S = sol.t, sol.y.T  # the step nodes; with a terminal event the last one is the event
@@ -488,6 +535,40 @@ def ladder(contender, ref: Run, dt0: float, max_rungs: int, log) -> dict:
     return {"rungs": rungs, "dt_chosen_s": chosen, "dt_largest_pass_s": max(passing) if passing else None}
 
 
+def rtol_ladder(contender, ref: Run, rtol0: float, ratio: float, max_rungs: int, log) -> dict:
+    """The adaptive contenders' ladder: rtol_k = rtol0 * ratio^k, from tight to loose; the
+    chosen rtol is the loosest rung such that it and every tighter rung meet the criterion
+    (the monotone rule of the step ladder)."""
+    rungs = []
+    fails_in_row = 0
+    for k in range(max_rungs):
+        rtol = rtol0 * ratio**k
+        contender.set_rtol(rtol)
+        try:
+            r = contender.run()
+            e = rel_errors(r, ref)
+            ok = bool(r.latched and e["max_rel"] <= REL_TOL)
+            rung = {"rtol": rtol, "atol": contender.atol, "pass": ok, "steps": r.steps_to_latch,
+                    "nfev": r.extra.get("nfev"), **e}
+        except (FloatingPointError, ValueError, RuntimeError) as exc:
+            ok = False
+            rung = {"rtol": rtol, "pass": False, "error": str(exc)[:200], "max_rel": float("inf")}
+        rungs.append(rung)
+        log(f"  {contender.name:<20} rtol {rtol:9.2e}  max rel err {rung['max_rel']:.3e}  {'pass' if ok else 'FAIL'}"
+            + (f"  ({rung['steps']} steps, {rung['nfev']} rhs calls)" if "steps" in rung else ""))
+        fails_in_row = 0 if ok else fails_in_row + 1
+        if fails_in_row >= 2 or "error" in rung:
+            break
+    chosen = None
+    for rung in rungs:
+        if not rung["pass"]:
+            break
+        chosen = rung["rtol"]
+    passing = [r["rtol"] for r in rungs if r["pass"]]
+    return {"rungs": rungs, "rtol_chosen": chosen, "rtol_largest_pass": max(passing) if passing else None,
+            "rtol0": rtol0, "ratio": ratio, "atol_over_rtol": contender.ATOL_OVER_RTOL, "dt_chosen_s": None}
+
+
 def time_round_robin(contenders: list, repeats: int, warmup: int = 1) -> dict[str, list[float]]:
     for c in contenders:
         for _ in range(warmup):
@@ -507,15 +588,56 @@ def cold_compile_s(scheme: str, K: int, timeout: float = 900.0) -> dict:
     root = Path(ccl_opt.__file__).resolve().parents[1]
     code = ("import time; from ccl_opt.integrator import chunked_stepper; from ccl_opt.compile import is_compiled; "
             f"t=time.perf_counter(); s=chunked_stepper({N_BODIES}, {scheme!r}, {K}); "
+            f"s1=chunked_stepper({N_BODIES}, {scheme!r}, 1); "
             "print(time.perf_counter()-t, is_compiled(s.chunk))")
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, CCL_OPT_CACHE=cache, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
         try:
             p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=timeout)
             wall, ok = p.stdout.split()
-            return {"scheme": scheme, "K": K, "seconds": float(wall), "compiled": ok == "True"}
+            return {"scheme": scheme, "K": K, "seconds": float(wall), "compiled": ok == "True",
+                    "what": f"chunked_stepper({N_BODIES}, {scheme!r}, {K}) and its 1-step twin (latch landing)"}
         except (subprocess.SubprocessError, ValueError, OSError) as exc:
             return {"scheme": scheme, "K": K, "seconds": None, "error": str(exc)[:200]}
+
+
+def _fresh_process(code: str, timeout: float = 900.0) -> list[str]:
+    root = Path(ccl_opt.__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, CCL_OPT_CACHE=cache, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        env.pop("CCL_OPT_NO_COMPILE", None)
+        p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=timeout)
+        if p.returncode:
+            raise RuntimeError(p.stderr[-300:])
+        return p.stdout.split()
+
+
+def cold_compile_simulate_s(call: str) -> dict:
+    """A library simulate() call in a fresh process with an empty cache: first call minus
+    second call (the C code it generates and compiles), e.g. ``call = "simulate(a)"``."""
+    code = ("import time, ccl_opt; from ccl_opt.simulation import simulate; "
+            f"a = ccl_opt.paper_array({N_BODIES}, cable_stiffness_N_per_m={CASE_K_N_PER_M!r}); "
+            f"t0 = time.perf_counter(); {call}; t1 = time.perf_counter(); {call}; t2 = time.perf_counter(); "
+            "print(t1 - t0, t2 - t1)")
+    try:
+        first, second = map(float, _fresh_process(code))
+    except (subprocess.SubprocessError, ValueError, OSError, RuntimeError) as exc:
+        return {"call": call, "seconds": None, "error": str(exc)[:200]}
+    return {"call": call, "seconds": first - second, "first_call_s": first, "second_call_s": second,
+            "what": "fresh process, empty cache: first call minus second call"}
+
+
+def cold_compile_rhs_s() -> dict:
+    """The scipy peer's compile: build_model + compiled(rhs) in a fresh process, empty cache."""
+    code = ("import time; from ccl_opt.model import build_model; from ccl_opt.compile import compiled, is_compiled; "
+            f"t0 = time.perf_counter(); f = compiled(build_model({N_BODIES}).rhs); "
+            "print(time.perf_counter() - t0, is_compiled(f))")
+    try:
+        wall, ok = _fresh_process(code)
+    except (subprocess.SubprocessError, ValueError, OSError, RuntimeError) as exc:
+        return {"seconds": None, "error": str(exc)[:200]}
+    return {"seconds": float(wall), "compiled": ok == "True",
+            "what": "fresh process, empty cache: build_model(6) + C generation and compilation of its rhs"}
 
 
 # -- batch throughput ------------------------------------------------------------------------------
@@ -670,11 +792,17 @@ class Config:
     batch_repeats: int
     batch_accuracy: bool
     ref_batch_dt: float = 2.5e-4
+    rtol0: float = 1e-10  # scipy's rtol ladder: rtol0 * rtol_ratio^k, tight to loose
+    rtol_ratio: float = 10.0 ** 0.5
+    max_rtol_rungs: int = 16
+    #: cold compiles (fresh process, empty cache) of the headline contenders only (quick mode)
+    cold_compile_headline: bool = True
 
 
 FULL = Config(False, 1e-4, 5e-5, 1e-3, 40, 15, (64, 128, 256, 512, 1024, 2048), True, True, (8, 8),
               (1, 16, 64), 7, True)
-QUICK = Config(True, 2e-3, 1e-3, 8e-3, 3, 1, (), False, False, (2, 2), (1, 4), 1, False)
+QUICK = Config(True, 2e-3, 1e-3, 8e-3, 3, 1, (), False, False, (2, 2), (1, 4), 1, False,
+               rtol0=1e-8, rtol_ratio=10.0, max_rtol_rungs=3)
 
 
 def _reference(arr, cfg: Config, out: dict, log):
@@ -707,18 +835,27 @@ def _ladders(arr, ref, cfg: Config, out: dict, log):
         t0 = time.perf_counter()
         contenders.append(OwnLean(arr, "gl4", 256))
         log(f"  gl4 chunk ready in {time.perf_counter() - t0:.1f} s")
-    contenders += [SimulateLib(arr, "rk4"), SimulateLib(arr, "rk6"), MujocoLean(arr, 512), MujocoPeerLib(arr),
-                   ScipyDOP853(arr, dense=False), ScipyDOP853(arr, dense=True)]
-    log("step ladders ...")
+    t0 = time.perf_counter()
+    sim_default = SimulateDefault(arr)
+    r0 = sim_default.run()  # the first call of this process: loads (or compiles) its C functions
+    sim_default.setup_s = time.perf_counter() - t0
+    contenders += [sim_default, SimulateLib(arr, "rk4"), SimulateLib(arr, "rk6"), MujocoLean(arr, 512),
+                   MujocoPeerLib(arr), ScipyDOP853(arr, dense=False), ScipyDOP853(arr, dense=True)]
+    # the old, fixed scipy setting: a labelled probe, not the scipy peer
+    old_scipy = ScipyDOP853(arr, dense=False, rtol=1e-9, name="scipy_dop853@rtol1e-9")
+    log("step ladders (fixed-step contenders), rtol ladders (scipy) ...")
     ladders = {}
     for c in contenders:
-        if c.kind == "adaptive":
-            r = c.run()
+        if c.kind == "library_default":
+            r = r0
             e = rel_errors(r, ref)
             ladders[c.name] = {"rungs": [], "dt_chosen_s": None, "pass": bool(r.latched and e["max_rel"] <= REL_TOL),
-                               "errors": e, "steps": r.steps_to_latch, "nfev": r.extra["nfev"]}
-            log(f"  {c.name:<20} adaptive        max rel err {e['max_rel']:.3e}  "
-                f"{'pass' if ladders[c.name]['pass'] else 'FAIL'}  ({r.steps_to_latch} steps, {r.extra['nfev']} rhs calls)")
+                               "errors": e, "steps": r.steps_to_latch, "dt_s": c.dt, "scheme": r.extra["scheme"],
+                               "note": "simulate(array) picks scheme and step itself: no ladder"}
+            log(f"  {c.name:<20} {r.extra['scheme']} dt {c.dt:.5f} s (its own choice)  max rel err {e['max_rel']:.3e}  "
+                f"{'pass' if ladders[c.name]['pass'] else 'FAIL'}")
+        elif c.kind == "adaptive":
+            ladders[c.name] = rtol_ladder(c, ref, cfg.rtol0, cfg.rtol_ratio, cfg.max_rtol_rungs, log)
         else:
             ladders[c.name] = ladder(c, ref, cfg.dt0, cfg.max_rungs, log)
     out["ladders"] = ladders
@@ -726,11 +863,15 @@ def _ladders(arr, ref, cfg: Config, out: dict, log):
     timed = []
     for c in contenders:
         L = ladders[c.name]
-        if c.kind == "adaptive":
+        if c.kind == "library_default":
+            timed.append(c)
+        elif c.kind == "adaptive":
+            c.set_rtol(L["rtol_chosen"] if L["rtol_chosen"] is not None else cfg.rtol0)
             timed.append(c)
         elif L["dt_chosen_s"] is not None:
             c.set_dt(L["dt_chosen_s"])
             timed.append(c)
+    timed.append(old_scipy)
 
     return contenders, ladders, timed
 
@@ -790,61 +931,121 @@ def _timing(timed: list, ref, cfg: Config, out: dict, log):
                "wall_min_ms": float(ts.min()) * 1e3, "repeats": int(ts.size), "max_dF_err_pct": e["max_dF_rel"] * 100,
                "t_deploy_err_pct": e["t_rel"] * 100, "meets_0p1pct": bool(r.latched and e["max_rel"] <= REL_TOL),
                "us_per_step": med * 1e6 / max(r.steps_computed, 1), "setup_s": getattr(c, "setup_s", None)}
+        if hasattr(c, "rtol"):
+            row["rtol"], row["atol"] = c.rtol, c.atol
+        if c.name == "simulate_default":
+            row["scheme"] = r.extra["scheme"]
         if "nfev" in r.extra:
             row["nfev"] = r.extra["nfev"]
             row["us_per_rhs_call"] = med * 1e6 / r.extra["nfev"]
         rows.append(row)
+    out["table"] = rows
     own_rows = [r for r in rows if r["contender"].startswith("own_") and r["meets_0p1pct"]]
     best = min(own_rows, key=lambda r: r["wall_ms"]) if own_rows else None
-    for r in rows:
-        r["x_vs_own_best"] = r["wall_ms"] / best["wall_ms"] if best else None
-    out["table"] = rows
     out["own_best"] = best["contender"] if best else None
-
-    def _ratio(names):
-        cand = [r for r in rows if r["contender"] in names and r["meets_0p1pct"]]
-        if not cand or best is None:
-            return None, None
-        peer = min(cand, key=lambda r: r["wall_ms"])
-        return peer["contender"], peer["wall_ms"] / best["wall_ms"]
-
-    mj_name, mj_ratio = _ratio({"mujoco_rk4"})
-    sp_name, sp_ratio = _ratio({"scipy_dop853", "scipy_dop853_dense"})
-    lib_rows = {r["contender"]: r for r in rows}
-    sim_best = min((r for r in rows if r["contender"] in ("simulate_rk4", "simulate_rk6") and r["meets_0p1pct"]),
-                   key=lambda r: r["wall_ms"], default=None)
-    out["ratios"] = {
-        "vs_mujoco_rollout": mj_ratio, "mujoco_contender": mj_name,
-        "target_vs_mujoco": TARGET_VS_MUJOCO, "aim_vs_mujoco": AIM_VS_MUJOCO,
-        "met_vs_mujoco": bool(mj_ratio is not None and mj_ratio >= TARGET_VS_MUJOCO),
-        "met_aim_vs_mujoco": bool(mj_ratio is not None and mj_ratio >= AIM_VS_MUJOCO),
-        "vs_scipy": sp_ratio, "scipy_contender": sp_name, "target_vs_scipy": TARGET_VS_SCIPY,
-        "met_vs_scipy": bool(sp_ratio is not None and sp_ratio >= TARGET_VS_SCIPY),
-        "library_simulate_best": sim_best["contender"] if sim_best else None,
-        "library_simulate_vs_mujoco_rollout": (lib_rows["mujoco_rk4"]["wall_ms"] / sim_best["wall_ms"]
-                                               if sim_best and "mujoco_rk4" in lib_rows else None),
-        "library_simulate_vs_scipy": (lib_rows[sp_name]["wall_ms"] / sim_best["wall_ms"]
-                                      if sim_best and sp_name else None),
-    }
-
     return best
 
 
+ROLES = {
+    "simulate_default": "HEADLINE: ccl_opt.simulate(array), every default (library API)",
+    "own_rk4": "tuned: lean loop of this script over the compiled chunk (not a library API)",
+    "own_rk6": "tuned: lean loop of this script over the compiled chunk (not a library API)",
+    "own_gl4": "tuned: lean loop of this script over the compiled chunk (not a library API)",
+    "simulate_rk4": "library simulate() at a fixed step (expert override), its ladder step",
+    "simulate_rk6": "library simulate() at a fixed step (expert override), its ladder step",
+    "simulate_rk6@own_dt": "probe: simulate() at own_rk6's step",
+    "mujoco_rk4": "peer: MuJoCo rollout RK4, lean, its ladder step",
+    "mujoco_peer": "ccl_opt.peers.mujoco wrapper (model built per call), its ladder step",
+    "scipy_dop853": "peer: solve_ivp DOP853 on the compiled rhs, its ladder rtol",
+    "scipy_dop853_dense": "peer: solve_ivp DOP853 on the compiled rhs, dense output, its ladder rtol",
+    "scipy_dop853@rtol1e-9": "probe: the old fixed scipy setting (rtol 1e-9)",
+}
+
+
 def _compile_costs(timed: list, cfg: Config, out: dict, log) -> None:
-    """In-process setup and cold (fresh process, empty cache) compile times."""
+    """Compile time beside every time: each contender's cold compile (fresh process, empty
+    cache) of the C code it needs; MuJoCo: the MJCF -> MjModel build (no cache)."""
     comp = {"in_process_setup_s": {c.name: getattr(c, "setup_s", None) for c in timed}}
-    if cfg.cold_compile:
+    cold: dict[str, dict] = {}
+    full = cfg.cold_compile
+    if full or cfg.cold_compile_headline:
         log("cold compiles (fresh process, empty cache) ...")
-        cc = []
+        cold["simulate_default"] = cold_compile_simulate_s(f"simulate(a, t_max_s={T_MAX_S!r})")
+        rhs = cold_compile_rhs_s()
+        for c in timed:
+            if c.name.startswith("scipy_"):
+                cold[c.name] = rhs
+    if full:
         for c in timed:
             if c.name.startswith("own_"):
-                cc.append(cold_compile_s(c.scheme, c.K))
-                log(f"  {c.name} K={c.K}: {cc[-1].get('seconds')} s")
-        comp["cold_compile"] = cc
-    comp["note"] = ("in-process setup loads the compiled chunk from the on-disk cache (or compiles it if absent); "
-                    "MuJoCo: MJCF -> MjModel build; scipy: compiling the rhs")
+                cold[c.name] = cold_compile_s(c.scheme, c.K)
+            elif c.name.startswith("simulate_rk"):
+                cold[c.name] = cold_compile_simulate_s(
+                    f"simulate(a, {c.dt!r}, {c.scheme!r}, t_max_s={T_MAX_S!r}, chunk_steps={c.K})")
+    for c in timed:
+        if c.name == "mujoco_rk4":
+            cold[c.name] = {"seconds": c.setup_s, "what": "MJCF -> MjModel build at the chosen step (in process; no cache)"}
+        elif c.name == "mujoco_peer":
+            cold[c.name] = {"seconds": 0.0, "what": "builds its MjModel inside every call (in the wall time)"}
+    for k, v in cold.items():
+        log(f"  {k}: {v.get('seconds')} s")
+    comp["cold_compile"] = cold
+    comp["note"] = ("cold_compile: fresh process with an empty CCL_OPT_CACHE (own chunks: the chunk and its 1-step "
+                    "twin; simulate(): first call minus second call; scipy: build_model + compiled(rhs)); in-process "
+                    "setup loads the compiled code from the on-disk cache (or compiles it if absent)")
+    for row in out["table"]:
+        row["compile_s"] = cold.get(row["contender"], {}).get("seconds")
+        row["role"] = ROLES.get(row["contender"], "")
     out["compile"] = comp
 
+
+def _ratios(out: dict) -> None:
+    """The headline ratios (library API on ccl_opt's side) and the tuned (lean loop) ones."""
+    rows = {r["contender"]: r for r in out["table"]}
+    ok = {k: r for k, r in rows.items() if r["meets_0p1pct"]}
+
+    def best_of(names):
+        cand = [ok[n] for n in names if n in ok]
+        return min(cand, key=lambda r: r["wall_ms"]) if cand else None
+
+    def ratio(peer, base, cold=False):
+        if peer is None or base is None:
+            return None
+        if not cold:
+            return peer["wall_ms"] / base["wall_ms"]
+        if peer.get("compile_s") is None or base.get("compile_s") is None:
+            return None
+        return (peer["wall_ms"] / 1e3 + peer["compile_s"]) / (base["wall_ms"] / 1e3 + base["compile_s"])
+
+    mj = ok.get("mujoco_rk4")
+    sp = best_of(["scipy_dop853", "scipy_dop853_dense"])
+    sim = ok.get("simulate_default")
+    head = {
+        "ccl_opt": "simulate_default", "ccl_opt_meets_0p1pct": bool(sim is not None),
+        "mujoco_contender": "mujoco_rk4" if mj else None, "scipy_contender": sp["contender"] if sp else None,
+        "scipy_rtol": sp["rtol"] if sp else None,
+        "vs_mujoco_rollout": ratio(mj, sim), "vs_scipy": ratio(sp, sim),
+        "vs_mujoco_rollout_cold_one_call": ratio(mj, sim, cold=True), "vs_scipy_cold_one_call": ratio(sp, sim, cold=True),
+        "target_vs_mujoco": TARGET_VS_MUJOCO, "aim_vs_mujoco": AIM_VS_MUJOCO, "target_vs_scipy": TARGET_VS_SCIPY,
+        "definition": "peer median wall / simulate(array) median wall, each peer at its best setting meeting 0.1 %; "
+                      "cold_one_call: (wall + cold compile) of one call on each side",
+    }
+    head["met_vs_mujoco"] = bool(head["vs_mujoco_rollout"] is not None and head["vs_mujoco_rollout"] >= TARGET_VS_MUJOCO)
+    head["met_aim_vs_mujoco"] = bool(head["vs_mujoco_rollout"] is not None and head["vs_mujoco_rollout"] >= AIM_VS_MUJOCO)
+    head["met_vs_scipy"] = bool(head["vs_scipy"] is not None and head["vs_scipy"] >= TARGET_VS_SCIPY)
+    own = ok.get(out["own_best"]) if out.get("own_best") else None
+    tuned = {"ccl_opt": out.get("own_best"), "label": "tuned: a lean loop of this benchmark script, not a library API",
+             "vs_mujoco_rollout": ratio(mj, own), "vs_scipy": ratio(sp, own),
+             "vs_mujoco_rollout_cold_one_call": ratio(mj, own, cold=True), "vs_scipy_cold_one_call": ratio(sp, own, cold=True)}
+    for r in out["table"]:
+        r["x_vs_simulate_default"] = r["wall_ms"] / sim["wall_ms"] if sim else None
+        r["x_vs_own_best"] = r["wall_ms"] / own["wall_ms"] if own else None
+    sim_fixed = best_of(["simulate_rk4", "simulate_rk6"])
+    out["ratios"] = {"headline": head, "tuned_lean_loop": tuned,
+                     "library_simulate_fixed_step_best": sim_fixed["contender"] if sim_fixed else None,
+                     "library_simulate_fixed_step_vs_mujoco_rollout": ratio(mj, sim_fixed),
+                     "library_simulate_fixed_step_vs_scipy": ratio(sp, sim_fixed),
+                     "old_scipy_rtol1e-9_vs_simulate_default": ratio(rows.get("scipy_dop853@rtol1e-9"), sim)}
 
 
 def _batch(best, ladders: dict, sweep: dict, cfg: Config, out: dict, log) -> None:
@@ -914,6 +1115,7 @@ def run(cfg: Config, log=print) -> dict:
     sweep = _chunk_sweep(arr, timed, ladders, cfg, out, log)
     best = _timing(timed, ref, cfg, out, log)
     _compile_costs(timed, cfg, out, log)
+    _ratios(out)
     _batch(best, ladders, sweep, cfg, out, log)
     out["total_wall_s"] = time.perf_counter() - t_start
     out["environment"]["loadavg_end"] = loadavg()
@@ -939,52 +1141,69 @@ def report(r: dict) -> str:
          "step ladders (dt0 {0:g} s, ratio 2^(1/4)); chosen = largest rung with every smaller rung passing:".format(
              r["case"]["ladder_dt0_s"])]
     for name, lad in r["ladders"].items():
-        if lad.get("rungs"):
+        if "rtol_chosen" in lad:
+            first_fail = next((x for x in lad["rungs"] if not x["pass"]), None)
+            L.append(f"  {name:<20} rtol ladder (rtol0 {lad['rtol0']:g}, ratio {lad['ratio']:.4g}, atol = "
+                     f"{lad['atol_over_rtol']:g} rtol): chosen rtol {_f(lad['rtol_chosen'], '.3g')}, largest passing "
+                     f"{_f(lad['rtol_largest_pass'], '.3g')}, first failure "
+                     + (f"{first_fail['rtol']:.3g} (err {first_fail['max_rel']:.2e})" if first_fail else "-"))
+        elif lad.get("rungs"):
             L.append(f"  {name:<20} chosen {_f(lad['dt_chosen_s'], '.5f')} s, largest passing rung "
                      f"{_f(lad['dt_largest_pass_s'], '.5f')} s, first failure "
                      + next((f"{x['dt_s']:.5f} s (err {x['max_rel']:.2e})" for x in lad["rungs"] if not x["pass"]), "-"))
         else:
-            L.append(f"  {name:<20} adaptive: max rel err {lad['errors']['max_rel']:.2e} "
-                     f"({'meets' if lad['pass'] else 'DOES NOT MEET'} 0.1 %)")
+            L.append(f"  {name:<20} {lad.get('scheme', '')} dt {_f(lad.get('dt_s'), '.5f')} s, its own choice: max rel err "
+                     f"{lad['errors']['max_rel']:.2e} ({'meets' if lad['pass'] else 'DOES NOT MEET'} 0.1 %)")
     if r["chunk_sweep"]:
         L.append("")
         L.append("chunk-size sweep at the chosen step (median ms):")
         for name, s in r["chunk_sweep"].items():
             L.append(f"  {name:<12} " + "  ".join(f"K={K}: {ms:.2f}" for K, ms in s["median_ms_by_K"].items())
                      + f"  -> K={s['best_K']}")
-    L += ["", f"{'contender':<20}{'dt s':>9}{'K':>6}{'steps':>8}{'wall ms':>10}{'min ms':>9}{'us/step':>9}"
-              f"{'dF err %':>10}{'t err %':>10}{'ok':>4}{'x own best':>11}"]
+    L += ["", f"{'contender':<22}{'dt s':>9}{'rtol':>9}{'K':>6}{'steps':>8}{'wall ms':>10}{'min ms':>9}{'compile s':>10}"
+              f"{'us/step':>9}{'dF err %':>10}{'t err %':>10}{'ok':>4}{'x simulate()':>13}{'x own best':>11}  role"]
     for row in r["table"]:
-        L.append(f"{row['contender']:<20}{_f(row['dt_s'], '9.5f')}{_f(row['K'], '6d')}{row['steps']:>8d}"
-                 f"{row['wall_ms']:>10.3f}{row['wall_min_ms']:>9.3f}{row['us_per_step']:>9.3f}"
-                 f"{row['max_dF_err_pct']:>10.2e}{row['t_deploy_err_pct']:>10.2e}{'y' if row['meets_0p1pct'] else 'N':>4}"
-                 f"{_f(row['x_vs_own_best'], '11.2f')}")
+        L.append(f"{row['contender']:<22}{_f(row['dt_s'], '9.5f')}{_f(row.get('rtol'), '9.2e')}{_f(row['K'], '6d')}"
+                 f"{row['steps']:>8d}{row['wall_ms']:>10.3f}{row['wall_min_ms']:>9.3f}{_f(row.get('compile_s'), '10.3f')}"
+                 f"{row['us_per_step']:>9.3f}{row['max_dF_err_pct']:>10.2e}{row['t_deploy_err_pct']:>10.2e}"
+                 f"{'y' if row['meets_0p1pct'] else 'N':>4}{_f(row.get('x_vs_simulate_default'), '13.2f')}"
+                 f"{_f(row['x_vs_own_best'], '11.2f')}  {row.get('role', '')}")
+    L.append("  (wall: median of the round-robin repeats; compile s: cold compile in a fresh process with an empty "
+             "cache, MuJoCo: its model build; '-' = not measured in this mode)")
     for row in r["table"]:
         if "nfev" in row:
             L.append(f"  {row['contender']}: {row['nfev']} rhs calls, {row['us_per_rhs_call']:.2f} us per rhs call "
                      f"(all of solve_ivp's time / rhs calls)")
     ra = r["ratios"]
-    L += ["", f"own best: {r['own_best']}"]
-    if ra["vs_mujoco_rollout"] is not None:
-        L.append(f"vs MuJoCo rollout ({ra['mujoco_contender']}): {ra['vs_mujoco_rollout']:.2f}x faster; target >= "
-                 f"{ra['target_vs_mujoco']:g}x: {'MET' if ra['met_vs_mujoco'] else 'NOT MET'}; aim {ra['aim_vs_mujoco']:g}x: "
-                 f"{'MET' if ra['met_aim_vs_mujoco'] else 'NOT MET'}")
+    h, tu = ra["headline"], ra["tuned_lean_loop"]
+    L += ["", "HEADLINE (ccl_opt side = simulate(array) with every default, the library call; each peer at its best "
+              "setting meeting 0.1 %):"]
+    if h["vs_mujoco_rollout"] is not None:
+        L.append(f"  vs MuJoCo rollout ({h['mujoco_contender']}): {h['vs_mujoco_rollout']:.2f}x; target >= "
+                 f"{h['target_vs_mujoco']:g}x: {'MET' if h['met_vs_mujoco'] else 'NOT MET'}; aim {h['aim_vs_mujoco']:g}x: "
+                 f"{'MET' if h['met_aim_vs_mujoco'] else 'NOT MET'}; one cold call incl. compile: "
+                 f"{_f(h['vs_mujoco_rollout_cold_one_call'], '.3g')}x")
     else:
-        L.append("vs MuJoCo rollout: no accurate MuJoCo run; ratio NOT AVAILABLE")
-    if ra["vs_scipy"] is not None:
-        L.append(f"vs scipy ({ra['scipy_contender']}): {ra['vs_scipy']:.1f}x faster; target >= {ra['target_vs_scipy']:g}x: "
-                 f"{'MET' if ra['met_vs_scipy'] else 'NOT MET'}")
+        L.append("  vs MuJoCo rollout: NOT AVAILABLE (simulate() or MuJoCo missed 0.1 %)")
+    if h["vs_scipy"] is not None:
+        L.append(f"  vs scipy ({h['scipy_contender']}, rtol {h['scipy_rtol']:.3g} from its ladder): {h['vs_scipy']:.2f}x; "
+                 f"target >= {h['target_vs_scipy']:g}x: {'MET' if h['met_vs_scipy'] else 'NOT MET'}; one cold call incl. "
+                 f"compile: {_f(h['vs_scipy_cold_one_call'], '.3g')}x")
     else:
-        L.append("vs scipy: no scipy run met 0.1 %; ratio NOT AVAILABLE")
-    if ra["library_simulate_best"]:
-        L.append(f"library simulate() ({ra['library_simulate_best']}, its node-sampled max|dF|): "
-                 f"{_f(ra['library_simulate_vs_mujoco_rollout'], '.2f')}x vs MuJoCo rollout, "
-                 f"{_f(ra['library_simulate_vs_scipy'], '.1f')}x vs scipy")
+        L.append("  vs scipy: NOT AVAILABLE (simulate() or every scipy run missed 0.1 %)")
+    L.append(f"  old scipy setting (rtol 1e-9) / simulate(): {_f(ra['old_scipy_rtol1e-9_vs_simulate_default'], '.2f')}x (probe)")
+    L.append(f"tuned ({tu['label']}; {tu['ccl_opt']}): {_f(tu['vs_mujoco_rollout'], '.2f')}x vs MuJoCo rollout, "
+             f"{_f(tu['vs_scipy'], '.2f')}x vs scipy; one cold call incl. compile: "
+             f"{_f(tu['vs_mujoco_rollout_cold_one_call'], '.3g')}x, {_f(tu['vs_scipy_cold_one_call'], '.3g')}x")
+    if ra["library_simulate_fixed_step_best"]:
+        L.append(f"library simulate() at a fixed step ({ra['library_simulate_fixed_step_best']}, node-sampled max|dF|): "
+                 f"{_f(ra['library_simulate_fixed_step_vs_mujoco_rollout'], '.2f')}x vs MuJoCo rollout, "
+                 f"{_f(ra['library_simulate_fixed_step_vs_scipy'], '.2f')}x vs scipy")
     comp = r["compile"]
     L += ["", "setup (excluded from the timings), in process: "
           + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in comp["in_process_setup_s"].items() if v is not None)]
-    for c in comp.get("cold_compile", []):
-        L.append(f"  cold compile (fresh process, empty cache) chunk {c['scheme']} K={c['K']}: {_f(c.get('seconds'), '.2f')} s")
+    for k, c in comp.get("cold_compile", {}).items():
+        L.append(f"  cold compile {k}: {_f(c.get('seconds'), '.3f')} s ({c.get('what', c.get('error', ''))})")
     b = r["batch"]
     L += ["", f"batch throughput: {b['n_designs']} designs (k in {b['designs']['k_N_per_m'][0]:g}..{b['designs']['k_N_per_m'][-1]:g} N/m, "
           f"pulley scale {b['designs']['pulley_scale'][0]:.3g}..{b['designs']['pulley_scale'][-1]:.3g}), {b['scheme']} "
@@ -1005,8 +1224,9 @@ def report(r: dict) -> str:
     return "\n".join(L)
 
 
-CSV_COLUMNS = ["contender", "dt_s", "K", "steps", "steps_computed", "wall_ms", "wall_min_ms", "repeats", "us_per_step",
-               "max_dF_err_pct", "t_deploy_err_pct", "meets_0p1pct", "x_vs_own_best", "nfev", "us_per_rhs_call", "setup_s"]
+CSV_COLUMNS = ["contender", "role", "dt_s", "rtol", "K", "steps", "steps_computed", "wall_ms", "wall_min_ms", "repeats",
+               "compile_s", "us_per_step", "max_dF_err_pct", "t_deploy_err_pct", "meets_0p1pct", "x_vs_simulate_default",
+               "x_vs_own_best", "nfev", "us_per_rhs_call", "setup_s"]
 
 
 
