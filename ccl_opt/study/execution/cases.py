@@ -143,6 +143,63 @@ def simulate_case(arg: dict) -> dict:
     return {"row": row, "frames": frames, "wall_s": time.perf_counter() - t0, "array": array, "notes": notes}
 
 
+class _Row:
+    """A summary row in the place of a Deployment (what :func:`deployment_row` reads)."""
+
+    def __init__(self, s: dict):
+        self._s = s
+
+    def row(self) -> dict:
+        return self._s
+
+
+def deployment_case(arg: dict) -> dict:
+    """One deployment's summary row, no history (a Monte Carlo sample): the row of
+    :func:`simulate_case`, ``frames`` empty. Consecutive cases of one chunk are run
+    together by :func:`deployment_batch` (the ``batch`` attribute, see
+    :func:`ccl_opt.study.execution.parallel._run_chunk`)."""
+    res = simulate_case({**arg, "history_rows": 0})
+    return {"row": res["row"], "frames": {}, "wall_s": res["wall_s"]}
+
+
+def _batchable(arg: dict) -> bool:
+    return (arg.get("dt_s") is None and arg.get("stop", "latch1") == "latch1"
+            and arg.get("cable_law", "tension_only") in ("linear", "tension_only")
+            and arg.get("scheme") in (None, "rk6") and isinstance(arg.get("array"), Array))
+
+
+def deployment_batch(args: list) -> list:
+    """:func:`deployment_case` of many cases at once: the cases that
+    :func:`ccl_opt.batch_rows.simulate_rows` decides (accuracy-driven step, latch of
+    hinge 1, linear or tension-only law, no strand at slack, see that module) get their
+    rows from it, in groups of one n, latch-stop layout and settings; the others get
+    None and are run one by one by :func:`deployment_case` (the caller's job)."""
+    from ccl_opt.batch_rows import simulate_rows
+
+    out: list = [None] * len(args)
+    groups: dict = {}
+    for j, a in enumerate(args):
+        if _batchable(a):
+            arr = a["array"]
+            key = (arr.n, tuple(h.has_stop for h in arr.hinges), a.get("cable_law", "tension_only"),
+                   a.get("rtol"), float(a.get("t_max_s", 600.0)))
+            groups.setdefault(key, []).append(j)
+    for (n, _, law, rtol, t_max), idx in groups.items():
+        t0 = time.perf_counter()
+        kw = {"rtol": rtol} if rtol is not None else {}
+        rows = simulate_rows([args[j]["array"] for j in idx], cable_law=law, t_max_s=t_max, **kw)
+        share = (time.perf_counter() - t0) / len(idx)
+        for j, s in zip(idx, rows):
+            if s is not None:
+                a = args[j]
+                row = deployment_row(a["array"], _Row(s), a["max_async_rad"], a.get("allowable_load_N"))
+                out[j] = {"row": row, "frames": {}, "wall_s": share}
+    return out
+
+
+deployment_case.batch = deployment_batch
+
+
 def ideal_case(arg: dict) -> dict:
     """The ideal analysis: curves, exact and cubic maxima per CCL, Eq. 50's k.
     ``arg``: array, theta1_points, max_async_rad."""

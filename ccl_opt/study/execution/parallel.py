@@ -62,6 +62,8 @@ from ccl_opt.study.execution.progress import CaseProgress
 
 #: Chunks per worker by default: small enough to balance, large enough to amortize.
 CHUNKS_PER_WORKER = 8
+#: Smallest default chunk of tasks that a worker runs as one batch (``fn.batch``).
+BATCH_CHUNK_MIN = 128
 #: Seconds to wait for a Dask scheduler before giving up.
 CONNECT_TIMEOUT_S = 10
 
@@ -147,11 +149,15 @@ def _run_chunk(items: Sequence[tuple[int, Task]], expect: dict | None = None) ->
         out = []
         cancelled = _dask_cancel_check() if expect is not None else None
         last = time.perf_counter()
+        batched = _run_batched(items)
         for idx, task in items:
             if cancelled is not None and time.perf_counter() - last >= CANCEL_POLL_S:
                 last = time.perf_counter()
                 if cancelled():
                     break  # the client is gone or cancelled us: nobody reads the rest
+            if batched.get(idx) is not None:
+                out.append((idx, batched[idx]))
+                continue
             try:
                 out.append((idx, task.fn(task.arg)))
                 interrupt.check()  # a signal swallowed by a C library during the case (CasADi)
@@ -160,6 +166,34 @@ def _run_chunk(items: Sequence[tuple[int, Task]], expect: dict | None = None) ->
                 out.append((idx, TaskFailure(idx, type(exc).__name__, str(exc), traceback.format_exc())))
         return {"results": out, "pid": os.getpid(), "host": socket.gethostname(),
                 "builds": _cache_builds() - b0, "busy_s": time.perf_counter() - t0}
+
+
+def _run_batched(items: Sequence[tuple[int, Task]]) -> dict:
+    """{index: result} of the tasks of a chunk whose function has a ``batch`` attribute
+    (``fn.batch(list of args)`` -> a result or None per arg): consecutive tasks of one such
+    function are handed to it together. A None, or a batch that raises, leaves the task to
+    the one-by-one loop of :func:`_run_chunk` (so a case that fails is a TaskFailure in its
+    place, as ever). Results are those of ``fn`` on each arg (the batch's contract), so
+    they do not depend on how the tasks are chunked."""
+    out: dict = {}
+    i = 0
+    while i < len(items):
+        fn = items[i][1].fn
+        j = i + 1
+        while j < len(items) and items[j][1].fn is fn:
+            j += 1
+        batch = getattr(fn, "batch", None)
+        if batch is not None and j - i > 1:
+            group = items[i:j]
+            try:
+                res = batch([t.arg for _, t in group])
+                interrupt.check()
+            except Exception:  # noqa: BLE001 - the cases are run one by one instead
+                interrupt.check()
+                res = [None] * len(group)
+            out.update({idx: r for (idx, _), r in zip(group, res) if r is not None})
+        i = j
+    return out
 
 
 def _dask_cancel_check():
@@ -246,7 +280,7 @@ def run_tasks(
         reports, ex = _run_dask(tasks, todo, scheduler, chunk_size, desc, progress, len(done), save)
     else:
         w = default_workers() if workers is None else int(workers)
-        size = chunk_size or max(1, math.ceil(len(todo) / (w * CHUNKS_PER_WORKER)))
+        size = chunk_size or _default_size(tasks, len(todo), w)
         chunks = _chunks(todo, size)
         if (w == 1 or len(chunks) == 1) and not force_pool:
             reports, ex = _run_inline(tasks, chunks, desc, progress, len(done), save)
@@ -257,6 +291,15 @@ def run_tasks(
     info["processes"] = _summarize(reports)
     info["wall_s"] = time.perf_counter() - t0
     return _collect(n, reports + [{"results": list(done.items())}]), info
+
+
+def _default_size(tasks, todo: int, workers: int) -> int:
+    """About CHUNKS_PER_WORKER chunks per worker; at least BATCH_CHUNK_MIN tasks per chunk
+    when every task can be batched (fewer, larger chunks: the batch engine's blocks fill)."""
+    size = max(1, math.ceil(todo / (workers * CHUNKS_PER_WORKER)))
+    if tasks and all(getattr(t.fn, "batch", None) is not None for t in tasks):
+        size = max(size, min(BATCH_CHUNK_MIN, math.ceil(todo / workers)))
+    return size
 
 
 def _summarize(reports: list[dict]) -> list[dict]:
@@ -347,7 +390,7 @@ def _run_dask(tasks, todo, scheduler, chunk_size, desc, progress, initial=0, sav
     try:
         winfo = client.scheduler_info().get("workers", {})
         nthreads = sum(int(w.get("nthreads", 1)) for w in winfo.values()) or 1
-        size = chunk_size or max(1, math.ceil(len(todo) / (nthreads * CHUNKS_PER_WORKER)))
+        size = chunk_size or _default_size(tasks, len(todo), nthreads)
         chunks = _chunks(todo, size)
         expect = _expected_versions()
         # retries: a chunk whose worker died (or lost its connection) is run again elsewhere

@@ -223,9 +223,11 @@ def mc_plan(case) -> dict:
     """Nominal array, factors and the tasks (nominal first, then the samples)."""
     nominal, notes = case.nominal()
     factors = mc_factors(case, nominal.n)
-    tasks = [Task(C.simulate_case, _sim_arg(case, nominal, 0))]
+    # deployment_case: simulate_case's row without history; a worker runs a chunk of them
+    # together through the batch engine (ccl_opt.batch_rows), the same rows to rounding
+    tasks = [Task(C.deployment_case, _sim_arg(case, nominal, 0))]
     for f in factors.to_dict("records"):
-        tasks.append(Task(C.simulate_case, _sim_arg(case, perturb(nominal, f), 0)))
+        tasks.append(Task(C.deployment_case, _sim_arg(case, perturb(nominal, f), 0)))
     return {"nominal": nominal, "notes": notes, "factors": factors, "tasks": tasks}
 
 

@@ -1,0 +1,448 @@
+"""simulate's summary rows for many arrays at once: the Monte Carlo study's engine.
+
+:func:`simulate_rows` deploys a list of arrays of the same n from release to the latch of
+hinge 1 and returns, per array, the summary values that
+:func:`ccl_opt.study.execution.cases.deployment_row` reads from
+:func:`ccl_opt.simulation.simulate` (peaks and their times, latch speed and kinetic
+energy, energy error, friction work, motorization margins, step and steps), or None for an
+array it hands back to simulate. The arrays are integrated in lockstep, ``BLOCK`` per
+compiled call, each with **its own step**: the step rule is simulate's own
+(:func:`ccl_opt.simulation._auto`: trial step from the array's fastest linearized mode,
+runs at h and 2h, Richardson estimate with q = 4 and the energy criterion, the same
+acceptance of the coarse or the fine run and the same refinement factor), applied per
+array, so an array's row depends on that array alone (not on the other arrays of its
+block, nor on the chunking of a study) and equals simulate's row to rounding:
+
+* the same compiled step (the same cable law), so the same states at the same nodes;
+* node times as simulate forms them (chunks of 128 steps), the latch located the same
+  way (cubic Hermite of theta_1 by bisection, then simulate's Newton loop on the step
+  fraction with the run's own integrator, theta_1 set to 0 at the latch node);
+* peaks by the cubic Hermite interpolant of every step (values and exact rates at the
+  nodes), the energy error by the corrected trapezoidal rule, the friction work by the
+  plain one, the motorization margin at every node, as simulate computes them.
+
+What differs is the evaluation order of some sums and roots (vector against scalar
+forms): the rows agree with simulate's to about 1e-12 relative, measured in
+``tests/test_batch_rows.py``.
+
+Handed back (None) -- the case is then run by simulate, which models it:
+
+* a strand within 1e-9 T0 of slack at any node of any of the sample's runs (under the
+  tension-only law simulate would locate a transition there; under the linear law its
+  slack-interval columns come from the nodes);
+* a hinge other than hinge 1 reaching its latch stop before hinge 1 latches;
+* a non-finite state, no latch by ``t_max_s``, or no step meeting rtol after
+  simulate's MAX_HALVINGS refinements (simulate then raises, as it does for that case).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from ccl_opt.array import DEG, Array
+from ccl_opt.compile import FastCall, compiled
+from ccl_opt.integrator import chunked_stepper, hermite_step_max, scheme_order
+from ccl_opt.model import build_model
+
+#: arrays per compiled call (a partial block is padded with copies of its last array)
+BLOCK = 32
+#: steps per compiled call; divides simulate's default chunk of 128 steps (node times)
+CHUNK = 32
+#: simulate's default chunk_steps: its node times restart from the chunk's last node
+SIM_CHUNK = 128
+#: a strand is treated as slack (hand-back) once min(T0 +- dF) <= SLACK_MARGIN * T0
+SLACK_MARGIN = 1e-9
+#: motorization-margin factors of simulate's default call (ECSS, see motorization_margin)
+_SPRING_FACTOR, _MARGIN_FACTOR, _FRICTION_FACTOR = 0.8, 2.0, 3.0
+
+
+@lru_cache(maxsize=None)
+def _chunk(n: int, scheme: str, law: str) -> FastCall:
+    """CHUNK steps of BLOCK arrays, each with its own step: (x (2n,B), p (np,B), h (1,B))."""
+    f = chunked_stepper(n, scheme, CHUNK, False, law).chunk
+    return FastCall(compiled(f.map(f"rows_chunk_{scheme}_n{n}_K{CHUNK}_B{BLOCK}_{law}", "serial", BLOCK, [], [])))
+
+
+@lru_cache(maxsize=None)
+def _one(n: int, scheme: str, law: str) -> FastCall:
+    f = chunked_stepper(n, scheme, 1, False, law).chunk
+    return FastCall(compiled(f.map(f"rows_one_{scheme}_n{n}_B{BLOCK}_{law}", "serial", BLOCK, [], [])))
+
+
+OUT_NAMES = ("dF", "async", "E", "P_nc", "dF_dot", "async_dot", "P_nc_dot", "tau_s", "F_fr", "tau_f", "T",
+             "T_plus", "T_minus")
+
+
+@lru_cache(maxsize=None)
+def _outputs(n: int, law: str, width: int) -> FastCall:
+    """The node outputs simulate uses for the summary (the same expressions as
+    ``simulation._output_functions``), mapped over ``width`` columns of x and p."""
+    model = build_model(n, law)
+    x = ca.SX.sym("x", 2 * n)
+    p = ca.SX.sym("p", model.layout.size)
+    dF, _, asyn = model.ccl(x[:n], x[n:], p)
+    T, U = model.energy(x, p)
+    power = model.power_nc(x, p)
+    Tp, Tm = model.strands(x, p)
+    F_fr, tau_f = model.friction(x, p)
+    tau_s = model.spring_torque(x[:n], p)
+    xdot = model.rhs(x, p)
+    f = ca.Function(f"rows_outputs_n{n}_{law}", [x, p],
+                    [dF, asyn, T + U, power, ca.jtimes(dF, x, xdot), ca.jtimes(asyn, x, xdot),
+                     ca.jtimes(power, x, xdot), tau_s, F_fr, tau_f, T, Tp, Tm])
+    return FastCall(compiled(f.map(f"rows_outputs_n{n}_{law}_W{width}", "serial", width, [], [])))
+
+
+def _eval(fc: FastCall, X: np.ndarray, P: np.ndarray, shape: tuple) -> dict:
+    """Outputs at the columns of X (reshaped to (rows,) + shape)."""
+    return {k: v.T.reshape((-1,) + shape) for k, v in zip(OUT_NAMES, fc(X, P))}
+
+
+def _hermite_basis(s):
+    return 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+
+
+def hermite_crossing_vec(h, y0, y1, dy0, dy1) -> np.ndarray:
+    """:func:`ccl_opt.integrator.hermite_crossing` (t0 = 0) elementwise: the same
+    bisection, the same arithmetic."""
+    h, y0, y1, dy0, dy1 = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (h, y0, y1, dy0, dy1)))
+
+    def H(s):
+        h00, h10, h01, h11 = _hermite_basis(s)
+        return h00 * y0 + h10 * h * dy0 + h01 * y1 + h11 * h * dy1
+
+    a, b = np.zeros(h.shape), np.ones(h.shape)
+    fa = H(a)
+    act = y1 != 0.0
+    for _ in range(200):
+        if not act.any():
+            break
+        m = 0.5 * (a + b)
+        fm = H(m)
+        stop = act & ((fm == 0.0) | (b - a < 1e-16))
+        a, b = np.where(stop, m, a), np.where(stop, m, b)
+        act = act & ~stop
+        same = (fm > 0) == (fa > 0)
+        ua, ub = act & same, act & ~same
+        a, fa, b = np.where(ua, m, a), np.where(ua, fm, fa), np.where(ub, m, b)
+    return np.where(y1 == 0.0, h, 0.0 + 0.5 * (a + b) * h)
+
+
+class _Peak:
+    """Running max |y| over the steps (cubic Hermite with the node rates), with its time."""
+
+    def __init__(self, y0: np.ndarray, t0: np.ndarray, timed: bool):
+        self.v = np.abs(y0)
+        self.t = np.broadcast_to(t0, y0.shape).copy() if timed else None
+
+    def add(self, hs, ta, y0, y1, d0, d1, ok):
+        """Steps (..., K): length hs, start time ta, end values and rates; ok: steps to count."""
+        hs, ta, ok = (np.broadcast_to(v, y0.shape) for v in (hs, ta, ok))
+        node = np.maximum(np.abs(y0), np.abs(y1))
+        vals = np.where(ok, node, -np.inf)
+        s = np.where(np.abs(y1) > np.abs(y0), 1.0, 0.0)
+        cur = self.v[..., None]
+        cand = np.nonzero(ok & (node + (4.0 / 27.0) * hs * (np.abs(d0) + np.abs(d1)) > cur))
+        if cand[0].size:
+            v, sv = hermite_step_max(hs[cand], y0[cand], y1[cand], d0[cand], d1[cand])
+            vals[cand], s[cand] = v, sv
+        k = np.argmax(vals, axis=-1)
+        best = np.take_along_axis(vals, k[..., None], -1)[..., 0]
+        up = best > self.v
+        self.v = np.where(up, best, self.v)
+        if self.t is not None:
+            sk = np.take_along_axis(s, k[..., None], -1)[..., 0]
+            hk = np.take_along_axis(hs, k[..., None], -1)[..., 0]
+            tk = np.take_along_axis(ta, k[..., None], -1)[..., 0]
+            self.t = np.where(up, tk + sk * hk, self.t)
+
+
+def _run_block(n, scheme, law, P, h, t_max_s, stops) -> dict:
+    """Integrate BLOCK arrays (columns of P), array j at step h[j], to the latch of hinge 1."""
+    B, K = BLOCK, CHUNK
+    chunk, one = _chunk(n, scheme, law), _one(n, scheme, law)
+    outK, out1 = _outputs(n, law, K * B), _outputs(n, law, B)
+    lay = build_model(n).layout
+    x = np.vstack([P[lay.slices["theta_stow"]], np.zeros((n, B))])  # released at rest from the stowed angles
+    s0 = np.sign(x[0])
+    sg = np.where(x[:n] < 0, -1.0, 1.0)  # math.copysign(1, stowed angle)
+    T0 = P[lay.slices["T0"]]
+    PK = np.repeat(P, K, axis=1)
+    o = _eval(out1, x, P, (B,))
+    prev = {"x": x.copy(), "t": np.zeros(B), **o}
+    E0 = o["E"][0].copy()
+    pk_dF = _Peak(o["dF"], np.zeros(B), True)
+    pk_as = _Peak(o["async"], np.zeros(B), False)
+    W = np.zeros(B)
+    eerr = np.abs(o["E"][0] - E0 - W)
+    Wf = np.zeros(B)
+
+    def mos_of(oo):
+        drive = -sg.reshape(sg.shape + (1,) * (oo["tau_s"].ndim - 2)) * oo["tau_s"]
+        resist = _MARGIN_FACTOR * _FRICTION_FACTOR * oo["F_fr"] + 1.25 * 0.0 + 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(resist > 0, _SPRING_FACTOR * drive / np.where(resist > 0, resist, 1.0) - 1.0, np.inf)
+
+    mos = mos_of(o)
+    margin = SLACK_MARGIN * T0
+    slack = np.any(T0 - np.abs(o["dF"]) <= margin, axis=0)
+    done = np.zeros(B, bool)
+    hand = np.zeros(B, bool)
+    t_lat = np.full(B, np.nan)
+    xl = np.full((2 * n, B), np.nan)
+    lat_o = {k: np.full(v.shape, np.nan) for k, v in o.items()}
+    steps = np.zeros(B, int)
+    base = np.zeros(B)
+    g = 0
+    r = np.arange(1, SIM_CHUNK + 1, dtype=float)
+    while not (done | hand).all():
+        X = chunk(x, P, h[None, :])[0].T.reshape(2 * n, B, K)
+        fin = np.isfinite(X).all(axis=(0, 2))
+        hand |= ~fin & ~done
+        X = np.where(fin[None, :, None], X, x[:, :, None])
+        tk = base[:, None] + h[:, None] * r[None, g % SIM_CHUNK: g % SIM_CHUNK + K]  # simulate's node times
+        oK = _eval(outK, X.reshape(2 * n, B * K), PK, (B, K))
+        th1 = np.concatenate([prev["x"][0][:, None], X[0]], axis=1) * s0[:, None]
+        cross = (th1[:, 1:] <= 0) & ~done[:, None] & ~hand[:, None]
+        any_c = cross.any(axis=1)
+        first = np.where(any_c, np.argmax(cross, axis=1), K)
+        kk = np.arange(K)[None, :]
+        upto = kk <= first[:, None]  # nodes up to the crossing step's end node
+        # a hinge with a stop other than hinge 1 at theta_i = 0: contact (simulate locates it)
+        pen = (X[1:n] * sg[1:n, :, None] <= 0) & stops[1:, None, None]
+        hand |= (pen & upto[None]).any(axis=(0, 2)) & ~done
+        # strands: at the nodes before the crossing step (in that step: at the latch node, below)
+        slack |= (np.any(T0[:, :, None] - np.abs(oK["dF"]) <= margin[:, :, None], axis=0)
+                  & (kk < first[:, None])).any(axis=1) & ~done
+        hand |= (tk[:, -1] > t_max_s * (1 - 1e-12)) & ~any_c & ~done
+        live = ~done & ~hand
+        ok = (kk < first[:, None]) & live[:, None]  # full steps before the crossing step
+        ta = np.concatenate([prev["t"][:, None], tk[:, :-1]], axis=1)
+        hs = tk - ta
+
+        def y0(key):
+            return np.concatenate([prev[key][:, :, None], oK[key][:, :, :-1]], axis=2)
+
+        pk_dF.add(hs[None], ta[None], y0("dF"), oK["dF"], y0("dF_dot"), oK["dF_dot"], ok[None])
+        pk_as.add(hs[None], ta[None], y0("async"), oK["async"], y0("async_dot"), oK["async_dot"], ok[None])
+        Pn, dPn = oK["P_nc"][0], oK["P_nc_dot"][0]
+        P0, dP0 = y0("P_nc")[0], y0("P_nc_dot")[0]
+        dW = np.where(ok, 0.5 * hs * (Pn + P0) + hs**2 / 12.0 * (dP0 - dPn), 0.0)
+        Wn = np.cumsum(np.concatenate([W[:, None], dW], axis=1), axis=1)[:, 1:]
+        eerr = np.maximum(eerr, np.max(np.where(ok, np.abs(oK["E"][0] - E0[:, None] - Wn), 0.0), axis=1))
+        Pf = np.sum(oK["tau_f"] * X[n:], axis=0)
+        Pf0 = np.concatenate([np.sum(prev["tau_f"] * prev["x"][n:], axis=0)[:, None], Pf[:, :-1]], axis=1)
+        Wfn = np.cumsum(np.concatenate([Wf[:, None], np.where(ok, 0.5 * hs * (Pf + Pf0), 0.0)], axis=1), axis=1)[:, 1:]
+        mos = np.minimum(mos, np.min(np.where(ok[None], mos_of(oK), np.inf), axis=2))
+        # the latch step of the arrays that cross here
+        cidx = np.nonzero(any_c & live)[0]
+        if cidx.size:
+            XX = np.concatenate([prev["x"][:, :, None], X], axis=2)
+            TT = np.concatenate([prev["t"][:, None], tk], axis=1)
+            f_ = np.minimum(first, K - 1)
+            cols = np.arange(B)
+            xa, xb, t_a = XX[:, cols, f_], XX[:, cols, f_ + 1], TT[cols, f_]
+            tau = h.copy()
+            tau[cidx] = hermite_crossing_vec(h[cidx], s0[cidx] * xa[0, cidx], s0[cidx] * xb[0, cidx],
+                                             s0[cidx] * xa[n, cidx], s0[cidx] * xb[n, cidx])
+            xx = one(xa, P, tau[None, :])[0].T
+            gg = s0 * xx[0] + 0.0
+            act = any_c & live
+            for _ in range(4):  # simulate's Newton loop (simulation._locate)
+                dg = s0 * xx[n]
+                act = act & ~((dg == 0.0) | (gg == 0.0))
+                if not act.any():
+                    break
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    new = np.minimum(np.maximum(tau - gg / dg, 0.0), h)
+                conv = act & (np.abs(new - tau) <= 1e-15 * np.maximum(h, 1.0))
+                tau = np.where(act, new, tau)
+                act = act & ~conv
+                if act.any():
+                    x2 = one(xa, P, tau[None, :])[0].T
+                    xx = np.where(act[None], x2, xx)
+                    gg = np.where(act, s0 * x2[0] + 0.0, gg)
+            xL = xx.copy()
+            xL[0] = 0.0
+            tL = t_a + tau
+            oL = _eval(out1, xL, P, (B,))
+            oA = {k: np.take_along_axis(np.concatenate([prev[k][:, :, None], oK[k]], axis=2),
+                                        f_[None, :, None], 2)[:, :, 0] for k in OUT_NAMES}
+            sel = np.zeros(B, bool)
+            sel[cidx] = True
+            hl = tL - t_a
+            okl = sel[None, :, None]
+            pk_dF.add(hl[None, :, None], t_a[None, :, None], oA["dF"][..., None], oL["dF"][..., None],
+                      oA["dF_dot"][..., None], oL["dF_dot"][..., None], okl)
+            pk_as.add(hl[None, :, None], t_a[None, :, None], oA["async"][..., None], oL["async"][..., None],
+                      oA["async_dot"][..., None], oL["async_dot"][..., None], okl)
+            Wa = np.where(f_ > 0, np.take_along_axis(Wn, np.maximum(f_ - 1, 0)[:, None], 1)[:, 0], W)
+            WL = Wa + (0.5 * hl * (oL["P_nc"][0] + oA["P_nc"][0]) + hl**2 / 12.0 * (oA["P_nc_dot"][0] - oL["P_nc_dot"][0]))
+            eerr = np.where(sel, np.maximum(eerr, np.abs(oL["E"][0] - E0 - WL)), eerr)
+            Wfa = np.where(f_ > 0, np.take_along_axis(Wfn, np.maximum(f_ - 1, 0)[:, None], 1)[:, 0], Wf)
+            PfL = np.sum(oL["tau_f"] * xL[n:], axis=0)
+            PfA = np.sum(oA["tau_f"] * xa[n:], axis=0)
+            WfL = Wfa + 0.5 * hl * (PfL + PfA)
+            mos = np.where(sel[None], np.minimum(mos, mos_of(oL)), mos)
+            slack |= sel & np.any(T0 - np.abs(oL["dF"]) <= margin, axis=0)
+            t_lat[sel] = tL[sel]
+            xl[:, sel] = xL[:, sel]
+            for k in OUT_NAMES:
+                lat_o[k][:, sel] = oL[k][:, sel]
+            steps[sel] = g + first[sel] + 1
+            Wf = np.where(sel, WfL, Wf)
+            done |= sel
+        W = np.where(done, W, Wn[:, -1])
+        Wf = np.where(done, Wf, Wfn[:, -1])
+        x = X[:, :, -1].copy()
+        prev = {"x": x.copy(), "t": tk[:, -1].copy(), **{k: v[:, :, -1] for k, v in oK.items()}}
+        g += K
+        if g % SIM_CHUNK == 0:
+            base = tk[:, -1].copy()
+    return {"t": t_lat, "dF": pk_dF.v, "t_dF": pk_dF.t, "as": pk_as.v, "E_err": eerr / np.abs(E0), "Wf": Wf,
+            "mos": mos, "x": xl, "o": lat_o, "steps": steps, "hand": hand | ~done, "slack": slack}
+
+
+def _run_all(n, scheme, law, P, h, t_max_s, stops, key) -> dict:
+    """Every column of P at its step h, in blocks of arrays of similar step counts
+    (sorted by ``key``, the expected steps: a block runs until its last array latches;
+    an array's result does not depend on its block)."""
+    B = P.shape[1]
+    order = np.argsort(key, kind="stable")
+    parts, where = [], []
+    for a in range(0, B, BLOCK):
+        cols = order[a: a + BLOCK]
+        pad = np.r_[cols, np.full(BLOCK - cols.size, cols[-1])]
+        r = _run_block(n, scheme, law, P[:, pad], h[pad], t_max_s, stops)
+        parts.append(_take(r, slice(0, cols.size)))
+        where.append(cols)
+    inv = np.argsort(np.concatenate(where))
+    return _take({k: (np.concatenate([p[k] for p in parts], axis=-1) if k != "o" else
+                      {q: np.concatenate([p["o"][q] for p in parts], axis=-1) for q in parts[0]["o"]})
+                  for k in parts[0]}, inv)
+
+
+def _take(r: dict, idx) -> dict:
+    return {k: ({q: w[..., idx] for q, w in v.items()} if k == "o" else v[..., idx]) for k, v in r.items()}
+
+
+def _t_ideal(a: Array) -> float:
+    """A rough deployment time for sorting only: the stowed angle over a nominal speed."""
+    return abs(float(a.stowed_angles_rad[0])) or 1.0
+
+
+def _quantities(r: dict) -> np.ndarray:
+    """simulate's controlled quantities per array: (t_deploy, max |dF_i|, max |async_i|) x B."""
+    return np.vstack([r["t"][None], r["dF"], r["as"]])
+
+
+def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: float = 1e-4, scheme: str = "rk6",
+                  t_max_s: float = 600.0) -> list[dict | None]:
+    """Per array, simulate's summary values (the keys of ``Deployment.row()`` that
+    :func:`ccl_opt.study.execution.cases.deployment_row` reads), or None where the array
+    is handed back to simulate (module docstring). Same arguments as :func:`simulate`
+    with ``dt_s=None`` and ``stop="latch1"``."""
+    from ccl_opt.simulation import (AUTO_DT_MAX_S, AUTO_STEP_RAD, ENERGY_TOL_PER_RTOL, MAX_HALVINGS, PEAK_ORDER,
+                                    _fastest_mode_rad_s)
+
+    if not arrays:
+        return []
+    n = arrays[0].n
+    if any(a.n != n for a in arrays):
+        raise ValueError("simulate_rows: field 'arrays' mixes body counts; expected one n for all")
+    if cable_law not in ("linear", "tension_only"):
+        raise ValueError(f"simulate_rows: field 'cable_law' = {cable_law!r}; expected 'linear' or 'tension_only'")
+    stops = np.array([hg.has_stop for hg in arrays[0].hinges])
+    if any(np.any(np.array([hg.has_stop for hg in a.hinges]) != stops) for a in arrays):
+        raise ValueError("simulate_rows: field 'arrays' mixes latch stops; expected the same hinges with stops")
+    m = n - 1
+    lay = build_model(n, cable_law).layout
+    P = np.column_stack([lay.pack(a) for a in arrays])
+    cm = lay.slices["cmode"]
+    for i in np.nonzero(stops)[0]:  # simulate: no stop engaged at release (stowed side)
+        P[cm.start + i, :] = 0.0
+    B = len(arrays)
+    order = min(scheme_order(scheme), PEAK_ORDER)
+    e_tol = ENERGY_TOL_PER_RTOL * rtol
+    w = np.array([_fastest_mode_rad_s(a) for a in arrays])
+    h = np.minimum(AUTO_DT_MAX_S, AUTO_STEP_RAD[scheme] / w * (rtol / 1e-4) ** (1.0 / scheme_order(scheme)))
+    # the probe runs use the linear law: identical to the tension-only law (to the last bit of
+    # the torques) while both strands are taut; a run with a strand at slack is never returned
+    law = "linear"
+    t_est = np.array([_t_ideal(a) for a in arrays])  # sort key: expected steps t / h
+    fine = _run_all(n, scheme, law, P, h, t_max_s, stops, t_est / h)
+    coarse = _run_all(n, scheme, law, P, 2 * h, t_max_s, stops, t_est / h)
+    h_coarse = 2 * h
+    result: list = [None] * B
+    chosen: dict = {}
+    todo = np.arange(B)
+    fine_l, coarse_l = fine, coarse  # local (over todo) results
+    hh, hc = h.copy(), h_coarse.copy()
+    for _ in range(MAX_HALVINGS):
+        hand = fine_l["hand"] | coarse_l["hand"]
+        qf, qc = _quantities(fine_l), _quantities(coarse_l)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d = np.max(np.abs(qc - qf) / np.maximum(np.abs(qf), 1e-300), axis=0)
+        rr = hc / hh
+        est_f = d / (rr**order - 1)
+        est_c = d * rr**order / (rr**order - 1)
+        take_c = ~hand & (est_c <= rtol) & (coarse_l["E_err"] <= e_tol) & ~coarse_l["slack"]
+        take_f = ~hand & ~take_c & (est_f <= rtol) & (fine_l["E_err"] <= e_tol)
+        hand |= take_f & fine_l["slack"]  # the run to return has a strand at slack: simulate's case
+        take_f &= ~fine_l["slack"]
+        for loc in np.nonzero(take_c)[0]:
+            chosen[todo[loc]] = (_take(coarse_l, loc), hc[loc])
+        for loc in np.nonzero(take_f)[0]:
+            chosen[todo[loc]] = (_take(fine_l, loc), hh[loc])
+        keep = ~hand & ~take_c & ~take_f
+        if not keep.any():
+            todo = todo[:0]
+            break
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = np.where(np.isfinite(est_f), 0.9 * (rtol / np.maximum(est_f, 1e-300)) ** (1.0 / order), 0.5)
+            fe = 0.9 * (e_tol / fine_l["E_err"]) ** (1.0 / scheme_order(scheme))
+        f = np.where(fine_l["E_err"] > e_tol, np.minimum(f, fe), f)
+        f = np.minimum(np.maximum(f, 0.25), 0.75)
+        sel = np.nonzero(keep)[0]
+        todo = todo[sel]
+        coarse_l, hc = _take(fine_l, sel), hh[sel]
+        hh = hh[sel] * f[sel]
+        fine_l = _run_all(n, scheme, law, P[:, todo], hh, t_max_s, stops, t_est[todo] / hh)
+    # todo non-empty here: no step met rtol after MAX_HALVINGS refinements -> simulate (it raises)
+    for j, (r, dt) in chosen.items():
+        arr = arrays[j]
+        o = r["o"]
+        s: dict = {"latched": True, "t_deploy_s": float(r["t"])}
+        T0 = [c.pretension_N for c in arr.ccls]
+        for i, c in enumerate(arr.ccls):
+            jj = i + 1
+            s[f"max_abs_dF_ccl{jj}_N"] = float(r["dF"][i])
+            s[f"t_max_dF_ccl{jj}_s"] = float(r["t_dF"][i])
+            s[f"max_abs_tau_ccl{jj}_Nm"] = 2 * c.radius_a_m * float(r["dF"][i])
+            s[f"max_abs_async_ccl{jj}_deg"] = float(r["as"][i]) / DEG
+            s[f"slack_ccl{jj}"] = False
+            s[f"max_tension_ccl{jj}_N"] = T0[i] + float(r["dF"][i])
+            s[f"slack_time_ccl{jj}_s"] = 0.0
+            s[f"max_abs_async_slack_ccl{jj}_deg"] = float("nan")
+            s[f"peak_tension_retaut_ccl{jj}_N"] = float("nan")
+        s["T_latch_J"] = float(o["T"][0])
+        s["energy_rel_error"] = float(r["E_err"])
+        s["slack"] = False
+        s["W_friction_J"] = float(r["Wf"])
+        s.update(cable_law=cable_law, stop="latch1", settled=False, t_end_s=float(r["t"]))
+        for i in range(n):
+            first = i == 0
+            s[f"t_latch_hinge{i + 1}_s"] = float(r["t"]) if first else float("nan")
+            s[f"latch_speed_hinge{i + 1}_rad_s"] = float(abs(r["x"][n])) if first else float("nan")
+            s[f"peak_latch_torque_hinge{i + 1}_Nm"] = (0.0 if stops[0] else float("nan")) if first else float("nan")
+            s[f"peak_tension_latchup_hinge{i + 1}_N"] = (
+                max(0.0, float(o["T_plus"][0]), float(o["T_minus"][0])) if first and m > 0 else
+                (0.0 if first else float("nan")))
+            s[f"mos_sim_hinge{i + 1}"] = float(r["mos"][i])
+        s["mos_sim_min"] = float(np.min(r["mos"]))
+        s.update(dt_s=float(dt), scheme=scheme, n_steps=int(r["steps"]), step_rule="auto", rtol=rtol)
+        result[j] = s
+    return result
