@@ -2,11 +2,16 @@
 (issue 5, Performance).
 
 Cases: the 1,000 samples of ``studies/montecarlo_paper_n4.yaml`` (the paper's design, Eq.
-50 k at 2.5 deg and T0 = ideal max |dF|, with its tolerances and seed), each one
-``ccl_opt.simulate`` run from release to latch (RK4, default step), summary row only.
-The same task list is run by :func:`ccl_opt.study.execution.parallel.run_tasks` on:
+50 k at 2.5 deg and T0 = ideal max |dF|, with its tolerances and seed), the study's own
+tasks (``cases.deployment_case``: a worker runs its chunk through the batch engine
+:mod:`ccl_opt.batch_rows`, slack samples by simulate), summary row only. The same task
+list is run by :func:`ccl_opt.study.execution.parallel.run_tasks` on:
 
 * ``serial``: this process alone, compiled Functions already built (the per-case cost);
+* ``per_case_serial``, ``per_case_local_pool_1/2``: the same cases as one
+  ``simulate()`` per case (``cases.simulate_case``, the study path before the batch
+  engine), measured in the same run: the ratio is ``study_path_speedup`` and the rows'
+  largest relative difference per column ``batched_vs_per_case``;
 * ``local_pool_1`` / ``local_pool_2``: the local process pool with 1 and 2 worker
   processes (a fresh pool per run: process start, imports and the once-per-process
   Function build are inside the wall time, as in a study);
@@ -60,6 +65,33 @@ def _plan(samples: int):
     return plan["tasks"][1:]  # the samples (the nominal is not a Monte Carlo case)
 
 
+def _per_case(tasks):
+    """The same cases as one simulate() per case (the study path before the batch engine)."""
+    from ccl_opt.study.execution.cases import simulate_case
+    from ccl_opt.study.execution.parallel import Task
+
+    return [Task(simulate_case, t.arg) for t in tasks]
+
+
+def _max_rel_diff(a: pd.DataFrame, b: pd.DataFrame) -> dict:
+    """Per numeric column, max |a - b| / |b| (0 where equal, NaN = NaN); bool/str columns: 0 or 1
+    (any row different)."""
+    import numpy as np
+
+    out = {}
+    for c in b.columns:
+        x, y = a[c], b[c]
+        if not (pd.api.types.is_numeric_dtype(x) and pd.api.types.is_numeric_dtype(y)) or x.dtype == bool:
+            out[c] = float((x.astype(str) != y.astype(str)).any())
+            continue
+        x, y = x.to_numpy(float), y.to_numpy(float)
+        same = (x == y) | (np.isnan(x) & np.isnan(y))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d = np.where(same, 0.0, np.abs(x - y) / np.maximum(np.abs(y), 1e-300))
+        out[c] = float(np.max(d)) if d.size else 0.0
+    return out
+
+
 def _rows(results) -> pd.DataFrame:
     from ccl_opt.study.execution.parallel import TaskFailure
 
@@ -86,15 +118,35 @@ def run(samples: int) -> dict:
 
     from ccl_opt.study.execution.cases import simulate_case
 
+    from ccl_opt.study.execution.parallel import run_tasks
+
     tasks = _plan(samples)
     r: dict = {"benchmark": "montecarlo", "cases": len(tasks), "study": str(STUDY.relative_to(ROOT)),
                "environment": environment(), "modes": {}}
     simulate_case(tasks[0].arg)  # build the compiled Functions in this process first
+    run_tasks(tasks[:40], workers=1, progress=False)
     t0 = time.perf_counter()
-    ref = _rows([t.fn(t.arg) for t in tasks])
+    ref = _rows(run_tasks(tasks, workers=1, progress=False)[0])
     wall = time.perf_counter() - t0
     r["modes"]["serial"] = {"wall_s": wall, "cases_per_s": len(tasks) / wall, "backend": "this process, warm",
                             "ms_per_case": 1e3 * wall / len(tasks)}
+    # the study path before the batch engine: one simulate() per case, measured in this run
+    old = _per_case(tasks)
+    t0 = time.perf_counter()
+    ref_old = _rows([t.fn(t.arg) for t in old])
+    wall = time.perf_counter() - t0
+    r["modes"]["per_case_serial"] = {"wall_s": wall, "cases_per_s": len(tasks) / wall,
+                                     "backend": "this process, warm", "ms_per_case": 1e3 * wall / len(tasks)}
+    for w in (1, 2):
+        m, rows = _timed(old, workers=w, force_pool=True)
+        r["modes"][f"per_case_local_pool_{w}"] = m
+    diff = _max_rel_diff(ref, ref_old)
+    r["batched_vs_per_case"] = {
+        "max_rel_diff_per_column": diff,
+        "largest": max(((k, v) for k, v in diff.items() if k not in ("dt_s", "n_steps")), key=lambda kv: kv[1]),
+        "cases_by_simulate": int(ref["slack"].sum()),
+        "note": "batched rows (ccl_opt.batch_rows, simulate's step rule per sample) against one simulate() per case; "
+                "slack samples are run by simulate in both"}
     identical = {}
     for w in (1, 2):
         m, rows = _timed(tasks, workers=w, force_pool=True)
@@ -117,6 +169,9 @@ def run(samples: int) -> dict:
     r["notes"] = ("dask_*: a LocalCluster with Dask's default worker settings; dask_*_noprofile: the same with the "
                   "worker's statistical profiler off (distributed.worker.profile.enabled: False). busy_s per process "
                   "is the time inside ccl_opt's chunks, so wall_s - busy_s is the backend's overhead.")
+    r["study_path_speedup"] = {f"{w}_workers": r["modes"][f"per_case_local_pool_{w}"]["wall_s"]
+                               / r["modes"][f"local_pool_{w}"]["wall_s"] for w in (1, 2)}
+    r["study_path_speedup"]["target"] = ">= 3x the cases/s of the per-case path, 2 workers"
     sc = {}
     for name, a, b in (("local_pool", r["modes"]["local_pool_1"], r["modes"]["local_pool_2"]),
                        ("dask_cold", r["modes"]["dask_1"], r["modes"]["dask_2"]),
@@ -181,7 +236,14 @@ def report(r: dict) -> str:
         if "warm" in m:
             L.append(f"{name + ' (warm)':<26}{m['warm']['wall_s']:>10.2f}{m['warm']['cases_per_s']:>10.1f}")
             L.append(f"{'  cluster start':<26}{m['cluster_start_s']:>10.2f}")
-    L.append(f"serial cost per case: {r['modes']['serial']['ms_per_case']:.2f} ms")
+    L.append(f"serial cost per case: {r['modes']['serial']['ms_per_case']:.2f} ms batched, "
+             f"{r['modes']['per_case_serial']['ms_per_case']:.2f} ms one simulate() per case")
+    sp = r["study_path_speedup"]
+    L.append(f"study path, batched vs one simulate() per case: {sp['1_workers']:.2f}x on 1 worker, "
+             f"{sp['2_workers']:.2f}x on 2 (target >= 3x on 2)")
+    bd = r["batched_vs_per_case"]
+    L.append(f"batched vs per-case rows: largest relative difference {bd['largest'][1]:.2e} ({bd['largest'][0]}); "
+             f"dt_s {bd['max_rel_diff_per_column'].get('dt_s', 0):.2e}, n_steps {bd['max_rel_diff_per_column'].get('n_steps', 0):.2e}")
     for name, s in r["scaling"].items():
         L.append(f"scaling {name:<20}: speedup 1 -> 2 workers {s['speedup_1_to_2']:.2f}, efficiency "
                  f"{100 * s['efficiency']:.0f} % (target >= {100 * TARGET_EFFICIENCY:.0f} %: "

@@ -107,7 +107,8 @@ def _hermite_basis(s):
 
 def hermite_crossing_vec(h, y0, y1, dy0, dy1) -> np.ndarray:
     """:func:`ccl_opt.integrator.hermite_crossing` (t0 = 0) elementwise: the same
-    bisection, the same arithmetic."""
+    bisection (numpy's s**3 may round apart from Python's: the crossings agree to about
+    1e-16 of the step)."""
     h, y0, y1, dy0, dy1 = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (h, y0, y1, dy0, dy1)))
 
     def H(s):
@@ -127,7 +128,11 @@ def hermite_crossing_vec(h, y0, y1, dy0, dy1) -> np.ndarray:
         act = act & ~stop
         same = (fm > 0) == (fa > 0)
         ua, ub = act & same, act & ~same
-        a, fa, b = np.where(ua, m, a), np.where(ua, fm, fa), np.where(ub, m, b)
+        a2, fa2, b2 = np.where(ua, m, a), np.where(ua, fm, fa), np.where(ub, m, b)
+        # a bracket of adjacent floats no longer changes (the scalar loop runs on to its 200
+        # iterations without changing it): stop there, the same result
+        act = act & ~((a2 == a) & (b2 == b))
+        a, fa, b = a2, fa2, b2
     return np.where(y1 == 0.0, h, 0.0 + 0.5 * (a + b) * h)
 
 
