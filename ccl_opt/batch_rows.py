@@ -273,6 +273,8 @@ def _run_block(n, scheme, law, P, h, t_max_s, stops) -> dict:
             xL = xx.copy()
             xL[0] = 0.0
             tL = t_a + tau
+            # a stop or lock reached inside the latch step, before hinge 1: handed back as well
+            hand |= (any_c & live) & ((xx[1:n] * sg[1:n] <= 0) & stops[1:, None]).any(axis=0)
             oL = _eval(out1, xL, P, (B,))
             oA = {k: np.take_along_axis(np.concatenate([prev[k][:, :, None], oK[k]], axis=2),
                                         f_[None, :, None], 2)[:, :, 0] for k in OUT_NAMES}
@@ -360,9 +362,11 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
         raise ValueError("simulate_rows: field 'arrays' mixes body counts; expected one n for all")
     if cable_law not in ("linear", "tension_only"):
         raise ValueError(f"simulate_rows: field 'cable_law' = {cable_law!r}; expected 'linear' or 'tension_only'")
-    stops = np.array([hg.has_stop for hg in arrays[0].hinges])
-    if any(np.any(np.array([hg.has_stop for hg in a.hinges]) != stops) for a in arrays):
-        raise ValueError("simulate_rows: field 'arrays' mixes latch stops; expected the same hinges with stops")
+    # a stop or a perfect lock at a hinge: handed back when reached before hinge 1 latches
+    stops = np.array([hg.has_latch for hg in arrays[0].hinges])
+    if any(np.any(np.array([hg.has_latch for hg in a.hinges]) != stops) for a in arrays):
+        raise ValueError("simulate_rows: field 'arrays' mixes latch models; expected the same hinges with a stop "
+                         "or lock")
     m = n - 1
     lay = build_model(n, cable_law).layout
     P = np.column_stack([lay.pack(a) for a in arrays])
@@ -446,6 +450,7 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
             s[f"peak_tension_latchup_hinge{i + 1}_N"] = (
                 max(0.0, float(o["T_plus"][0]), float(o["T_minus"][0])) if first and m > 0 else
                 (0.0 if first else float("nan")))
+            s[f"latch_impulse_hinge{i + 1}_Nms"] = float("nan")  # no lock impact before hinge 1's latch
             s[f"mos_sim_hinge{i + 1}"] = float(r["mos"][i])
         s["mos_sim_min"] = float(np.min(r["mos"]))
         s.update(dt_s=float(dt), scheme=scheme, n_steps=int(r["steps"]), step_rule="auto", rtol=rtol)

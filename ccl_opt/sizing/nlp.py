@@ -48,6 +48,12 @@ with the pulleys as given and at their upper bounds) picks the start for IPOPT.
 Optional: an allowable cable load, and an ECSS motorization margin at every hinge with
 pretension-dependent pulley bearing friction (:class:`Motorization`).
 
+Latch-up (issue 10). The NLP's deployment ends at theta_1 = 0; with an allowable load and
+a latch model (stop or perfect lock) at every hinge, the load through every hinge's
+latch-up is constrained by successive linearization (:func:`_latchup_rounds`): the
+simulated latch-up peaks and their central-difference gradients give linear rows
+L_i(z0) + dL_i/dz (z - z0) <= allowable / (1 + eps), re-linearized after each solve.
+
 Verification. Every optimum is re-simulated by :func:`ccl_opt.simulation.simulate` (the
 simulator form: latch located inside the step) at a finer step; the margins of every
 constraint there are reported in ``Design.verification``.
@@ -164,6 +170,10 @@ class SizingOptions:
     #: design that meets the slack constraint, but T0 then enters the deployment (more
     #: Jacobian directions) and infeasible iterates see strands that do not push
     cable_law: Literal["linear", "smooth"] = "linear"
+    #: with allowable_load_N and a latch model (stop or lock) at every hinge: rounds of the
+    #: latch-up load constraint (successive linearization, see _latchup_rounds; 0: only
+    #: verified, never constrained)
+    latchup_rounds: int = 6
     #: the NLP's path constraints are tightened by this fraction (0.5 %) so that the design
     #: still meets the untightened limits when re-simulated at a finer step; the
     #: verification reports the real margins against the untightened limits
@@ -216,6 +226,9 @@ class SizingOptions:
             raise ValueError(f"size_ccl: field 'discretization_margin' = {self.discretization_margin!r}; expected 0 <= value < 0.5")
         if self.derive_k_from_EA and self.stiffness != "shared":
             raise ValueError("size_ccl: field 'derive_k_from_EA' = True needs stiffness = 'shared'")
+        if not (isinstance(self.latchup_rounds, int) and not isinstance(self.latchup_rounds, bool)
+                and 0 <= self.latchup_rounds <= 50):
+            raise ValueError(f"size_ccl: field 'latchup_rounds' = {self.latchup_rounds!r}; expected an integer 0..50")
         for name in ("multistart", "multistart_solves"):  # issue 9
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= (0 if name == "multistart" else 1)):
@@ -433,6 +446,9 @@ class _Problem:
         self.cable_law = opt.cable_law
         self.params_fun, self.traj = _trajectory_functions(n, N, nz, key, bool(opt.derive_k_from_EA), self.friction,
                                                            opt.cable_law)
+        #: linearized latch-up load rows (_latchup_rounds): (gradient in z, constant, hinge),
+        #: meaning gradient . z + constant <= shrink * allowable
+        self.cuts: list[tuple[np.ndarray, float, int]] = []
 
     # ---------------------------------------------------------------------------------
     def rows(self, S: np.ndarray) -> dict:
@@ -469,6 +485,15 @@ class _Problem:
             lbg.append(np.full(self.n, -np.inf))
             ubg.append(np.zeros(self.n))
             motor = (1 + len(fams) * m * nS, self.n)
+        cuts = None
+        if self.cuts:
+            A_load = opt.allowable_load_N * shrink
+            Gc = np.array([c[0] for c in self.cuts]) / A_load
+            bc = np.array([c[1] for c in self.cuts]) / A_load
+            cuts = (1 + len(fams) * m * nS + (self.n if motor is not None else 0), [c[2] for c in self.cuts])
+            g.append(ca.mtimes(ca.DM(Gc), z) + bc)
+            lbg.append(np.full(len(self.cuts), -np.inf))
+            ubg.append(np.ones(len(self.cuts)))
         f = ca.sum1(TT) / Tref / m
         if opt.stiffness != "fixed" and opt.stiffness_weight > 0:
             f = f + opt.stiffness_weight * ca.sum1(ca.log10(kk / R[0])) / m
@@ -496,7 +521,7 @@ class _Problem:
             nlp_opts["iteration_callback"] = self._callback
         # --- end progress ---------------------------------------------------------------
         solver = ca.nlpsol("ccl_sizing", "ipopt", {"x": z, "p": P, "f": f, "g": gv}, nlp_opts)
-        layout = {"S": np.asarray(S), "families": fams, "block": m * nS, "motor": motor,
+        layout = {"S": np.asarray(S), "families": fams, "block": m * nS, "motor": motor, "cuts": cuts,
                   "g_fun": ca.Function("g", [z, P], [gv]), "f_fun": ca.Function("f", [z, P], [f])}
         return solver, np.concatenate(lbg), np.concatenate(ubg), layout
 
@@ -707,6 +732,13 @@ def _active_table(prob: _Problem, lay: dict, res, lbg, ubg, dt: float, tol=1e-6)
             if -gg <= tol or abs(ll) > tol:
                 rows.append(dict(constraint=f"motorization margin, hinge {i + 1}", ccl=None, t_s=None,
                                  multiplier=float(ll), scaled_slack=float(-gg), n_active_nodes=None))
+    if lay.get("cuts") is not None:
+        start, hinges = lay["cuts"]
+        for j, hg in enumerate(hinges):
+            gg, ll = g[start + j], lam[start + j]
+            if 1.0 - gg <= tol or abs(ll) > tol:
+                rows.append(dict(constraint=f"latch-up load <= allowable (linearized), hinge {hg}", ccl=None,
+                                 t_s=None, multiplier=float(ll), scaled_slack=float(1.0 - gg), n_active_nodes=None))
     lamx = np.array(res["lam_x"]).ravel()
     zz = np.array(res["x"]).ravel()
     for j, nm in enumerate(prob.names):
@@ -840,7 +872,7 @@ def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, d
            motorization: Motorization | None = None):
     """Re-simulate ``array`` (simulator form, latch located in the step) and return the
     margins of every constraint: DataFrame rows (ccl, constraint, value, limit, margin, ok);
-    with ``allowable_load_N`` and a latch stop at every hinge, one row per hinge with the
+    with ``allowable_load_N`` and a latch model (stop or lock) at every hinge, one row per hinge with the
     peak strand tension through its latch-up (a second run, ``stop="settled"``); with
     ``motorization``, one row per hinge with its margin of safety (limit 0)."""
     d = simulate(array, dt_s=dt_s)
@@ -855,9 +887,9 @@ def verify(array: Array, max_async_deg: float, allowable_load_N: float | None, d
             rows.append(dict(ccl=i + 1, constraint="T0 + max |dF| <= allowable (N)", value=c.pretension_N + f,
                              limit=allowable_load_N, margin=allowable_load_N - c.pretension_N - f))
     if allowable_load_N is not None and all(h.has_latch for h in array.hinges):
-        # the latch-up of every hinge (issue 10): the strand tensions peak after the
+        # the latch-up of every hinge (issue 10): the strand tensions may peak after the
         # latch of hinge 1, where the NLP's deployment ends; checked here on the
-        # simulation through every latch-up (stop="settled"), not constrained in the NLP
+        # simulation through every latch-up (stop="settled"; constrained by _latchup_rounds)
         lat = simulate(array, stop="settled").latches
         for r_ in lat.itertuples():
             rows.append(dict(ccl=None, constraint=f"peak tension through latch-up <= allowable (N), hinge {r_.hinge}",
@@ -879,6 +911,113 @@ def deployment_outcomes(dep) -> dict:
     r = dep.row()
     return {"t_deploy_s": float(r["t_deploy_s"]), "W_friction_J": float(r.get("W_friction_J", 0.0)),
             "mos_sim_min": float(r.get("mos_sim_min", float("nan")))}
+
+
+# --- latch-up load (issue 10) -----------------------------------------------------------------
+#: Central-difference step of the latch-up gradients in the NLP's scaled variables
+#: (log10 k/k_ref, T0/T_ref, pulley scale); the peaks come from simulate at LATCHUP_RTOL,
+#: so the noise (~ LATCHUP_RTOL / step) stays ~2e-4 of the peak per unit of z. Measured on
+#: the paper's n = 3 array with stops (tests/test_latchup_nlp.py): steps 1e-2 and 5e-3
+#: differ by 2.6 % of the largest entry (the log10 k columns are curved), 5e-3 and 2.5e-3 by
+#: 0.7 %: the truncation error at 5e-3 is about 1 %, enough for a linearization that the
+#: next round corrects and the verification checks.
+LATCHUP_FD_STEP = 5e-3
+LATCHUP_RTOL = 1e-6
+#: A hinge whose latch-up peak is above this fraction of the tightened allowable gets a row.
+LATCHUP_NEAR = 0.9
+#: The rounds stop once every peak is within the tightened allowable to this relative
+#: tolerance (the linearization converges onto its bound from either side; the verification
+#: still holds the design to the untightened allowable, 0.5 % above).
+LATCHUP_TOL = 1e-4
+
+
+def latchup_peaks(array: Array, rtol: float = 1e-4, t_max_s: float = 600.0) -> tuple[np.ndarray, float]:
+    """Per hinge, the peak strand tension of the CCLs at that hinge from its latch on
+    (``simulate(stop="settled")``, the latch-up load of :func:`verify`), NaN for a hinge
+    that did not latch; and the latest time of those peaks (s)."""
+    d = simulate(array, stop="settled", rtol=rtol, t_max_s=t_max_s)
+    lat = d.latches.set_index("hinge")
+    h = d.history
+    t = h.t_s.to_numpy()
+    peaks = np.full(array.n, np.nan)
+    t_last = 0.0
+    for i in range(array.n):
+        if (i + 1) not in lat.index:
+            continue
+        after = t >= float(lat.t_latch_s[i + 1])
+        T = np.zeros(int(after.sum()))
+        for j in (i - 1, i):
+            if 0 <= j < array.n - 1:
+                T = np.maximum.reduce([T, h[f"T_plus_ccl{j + 1}_N"].to_numpy()[after],
+                                       h[f"T_minus_ccl{j + 1}_N"].to_numpy()[after]])
+        peaks[i] = float(lat.peak_tension_latchup_N[i + 1])
+        t_last = max(t_last, float(t[after][int(np.argmax(T))]))
+    return peaks, t_last
+
+
+def _latchup_gradient(prob: "_Problem", z: np.ndarray, t_peak_s: float) -> np.ndarray:
+    """(n, nz) central differences of :func:`latchup_peaks` in z (T_f excluded: the
+    simulation does not see it; one-sided at a bound), each run to a little past the
+    latest peak (the peak is decided by then)."""
+    t_max = t_peak_s + max(2.0, 0.1 * t_peak_s)
+    G = np.zeros((prob.n, len(z)))
+    for j in range(len(z)):
+        if j == prob.index["Tf"]:
+            continue
+        hp = min(LATCHUP_FD_STEP, prob.ubz[j] - z[j])
+        hm = min(LATCHUP_FD_STEP, z[j] - prob.lbz[j])
+        zp, zm = z.copy(), z.copy()
+        zp[j] += hp
+        zm[j] -= hm
+        Lp, _ = latchup_peaks(_sized_array(prob, zp), LATCHUP_RTOL, t_max)
+        Lm, _ = latchup_peaks(_sized_array(prob, zm), LATCHUP_RTOL, t_max)
+        G[:, j] = (Lp - Lm) / (hp + hm)
+    return G
+
+
+def _latchup_rounds(prob: "_Problem", z: np.ndarray, solved: tuple, stats: dict) -> tuple:
+    """The allowable load through the latch-up of every hinge as an NLP constraint, by
+    successive linearization: the NLP's deployment ends at theta_1 = 0, so the latch-up
+    peaks L_i(z) (:func:`latchup_peaks`) come from the simulator, and each round adds to
+    the NLP, for every hinge with L_i > LATCHUP_NEAR of the tightened allowable A, the row
+
+        L_i(z0) + dL_i/dz (z - z0) <= A        (dL/dz by central differences)
+
+    linearized at the last solution z0, re-solves from z0 and re-evaluates, until every
+    peak is within A or ``latchup_rounds`` rounds are spent (the verification then
+    decides: it re-simulates every latch-up against the untightened allowable). Returns
+    the solve tuple (res, z, status, layout, lbg, ubg) of the last solve."""
+    opt = prob.opt
+    A = opt.allowable_load_N / (1.0 + opt.discretization_margin)
+    hist = []
+    stats["latchup_rounds"] = 0
+    exit_ = "rounds spent"
+    for r in range(opt.latchup_rounds + 1):
+        L0, t_pk = latchup_peaks(_sized_array(prob, z))
+        hist.append(float(np.nanmax(L0)) if np.isfinite(L0).any() else float("nan"))
+        if not np.isfinite(L0).all():
+            exit_ = "a hinge did not latch"
+            break
+        if np.nanmax(L0) <= A * (1 + LATCHUP_TOL):
+            exit_ = "within the allowable"
+            break
+        if r == opt.latchup_rounds:
+            break
+        G = _latchup_gradient(prob, z, t_pk)
+        near = [i for i in range(prob.n) if L0[i] > LATCHUP_NEAR * A and np.all(np.isfinite(G[i]))]
+        if not near:
+            exit_ = "no finite gradient"
+            break
+        prob.cuts = [(G[i], float(L0[i] - G[i] @ z), i + 1) for i in near]
+        solved = _solve_with_refinement(prob, z, stats)
+        z = solved[1]
+        stats["latchup_rounds"] += 1
+        if solved[2] not in SUCCESS:
+            exit_ = f"IPOPT: {solved[2]}"
+            break
+    stats["latchup_peak_N_history"] = hist
+    stats["latchup_exit"] = exit_
+    return solved
 
 
 def size_nominal(array: Array, max_async_deg: float = 2.5, first_solve=None, **options) -> Design:
@@ -924,6 +1063,9 @@ def size_nominal(array: Array, max_async_deg: float = 2.5, first_solve=None, **o
             break
         N = int(math.ceil(need * 1.1))
         stats["grid_refinements"] += 1
+    if (status in SUCCESS and opt.allowable_load_N is not None and opt.latchup_rounds > 0
+            and all(h.has_latch for h in array.hinges)):
+        res, z, status, lay, lbg, ubg = _latchup_rounds(prob, z, (res, z, status, lay, lbg, ubg), stats)
     dt = float(prob.params_fun(z, prob.p0, prob.ref)[4]) / prob.N
     stats.update(N=prob.N, status=status, wall_s=time.perf_counter() - t_start,
                  s_per_iteration=stats["solve_s"] / max(stats["iterations"], 1),

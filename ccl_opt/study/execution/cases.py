@@ -181,7 +181,7 @@ def deployment_batch(args: list) -> list:
     for j, a in enumerate(args):
         if _batchable(a):
             arr = a["array"]
-            key = (arr.n, tuple(h.has_stop for h in arr.hinges), a.get("cable_law", "tension_only"),
+            key = (arr.n, tuple(h.has_latch for h in arr.hinges), a.get("cable_law", "tension_only"),
                    a.get("rtol"), float(a.get("t_max_s", 600.0)))
             groups.setdefault(key, []).append(j)
     for (n, _, law, rtol, t_max), idx in groups.items():
