@@ -107,7 +107,7 @@ import numpy as np
 import ccl_opt
 from ccl_opt.array import Array
 from ccl_opt.compile import FastCall, compiled, is_compiled
-from ccl_opt.integrator import chunked_stepper, hermite_crossing, hermite_extrema, hermite_position_velocity
+from ccl_opt.integrator import chunked_stepper, hermite_crossing, hermite_peak, hermite_position_velocity
 from ccl_opt.model import build_model
 from ccl_opt.simulation import simulate
 
@@ -181,23 +181,17 @@ class CablePost:
         return np.r_[t[:-1], tl], np.vstack([S[:-1], xl[None, :]])
 
     def peak(self, t: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(refined max |dF_i|, node max |dF_i|) over the rows (the latch row included)."""
+        """(refined max |dF_i|, node max |dF_i|) over the rows (the latch row included):
+        the cubic Hermite of dF_i with its exact rates, searched over *every* step whose
+        rigorous bound can beat the largest node (:func:`ccl_opt.integrator.hermite_peak`,
+        the library's own search), the same for every contender. (Searching only beside
+        the node maximum, as this benchmark did before, missed peaks between the nodes of
+        an adaptive solver's long steps.)"""
         F = self.dF(S)
         A = np.abs(F)
-        kk = np.argmax(A, axis=0)
-        node = A[kk, np.arange(A.shape[1])]
-        ref = node.copy()
-        N = S.shape[0]
-        for i, k in enumerate(kk):
-            for a in (k - 1, k):
-                if a < 0 or a + 1 >= N:
-                    continue
-                rows = S[a : a + 2]
-                ya, yb = F[a, i], F[a + 1, i]
-                ma, mb = self.dF_rate(rows)[:, i]
-                h = t[a + 1] - t[a]
-                for _, p in hermite_extrema(h, ya, yb, ma, mb):
-                    ref[i] = max(ref[i], abs(p))
+        node = A.max(axis=0)
+        R = self.dF_rate(S)
+        ref = np.array([hermite_peak(t, F[:, i], R[:, i])[0] for i in range(F.shape[1])])
         return ref, node
 
 
