@@ -26,8 +26,17 @@ def test_bench_montecarlo_quick(tmp_path, capsys):
     r = json.loads((tmp_path / "montecarlo.json").read_text())
     assert r["mode"] == "quick" and r["cases"] == 24
     assert set(r["modes"]) == {"serial", "local_pool_1", "local_pool_2", "dask_1", "dask_2", "dask_1_noprofile",
-                               "dask_2_noprofile"}
+                               "dask_2_noprofile", "per_case_serial", "per_case_local_pool_1",
+                               "per_case_local_pool_2"}
     assert all(r["identical_rows"].values())
+    # the study path, batched against one simulate() per case, measured in the same run
+    for w in (1, 2):
+        assert r["study_path_speedup"][f"{w}_workers"] == pytest.approx(
+            r["modes"][f"per_case_local_pool_{w}"]["wall_s"] / r["modes"][f"local_pool_{w}"]["wall_s"], rel=1e-12)
+    bv = r["batched_vs_per_case"]
+    _, largest = bv["largest"]
+    assert 0 <= largest <= 1e-6  # rows equal to rounding (energy_rel_error: 1e-12 absolute)
+    assert bv["max_rel_diff_per_column"]["n_steps"] == 0.0 and bv["max_rel_diff_per_column"]["dt_s"] <= 1e-10
     modes = r["modes"]
     for name, m in modes.items():
         assert m["wall_s"] > 0 and m["cases_per_s"] == pytest.approx(r["cases"] / m["wall_s"], rel=1e-9), name
