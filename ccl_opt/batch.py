@@ -22,7 +22,8 @@ RHDA included), with two differences that are stated, not hidden:
   values, the same guarantee as simulate's default, with a step that may differ from the
   one simulate would pick (simulate also checks the energy drift; the batch does not).
 * **What it does not model** it does not guess: a sample in which a hinge other than
-  hinge 1 reaches its latch stop before hinge 1 latches (a contact transition), a
+  hinge 1 reaches its latch stop or perfect lock before hinge 1 latches (a contact
+  transition or a lock impact; also inside hinge 1's latch step), a
   non-finite state, no latch by ``t_max_s`` or no step meeting rtol is returned with
   ``exact_needed`` set, and the caller runs it through :func:`simulate`
   (:func:`ccl_opt.sizing.tolerances.monte_carlo` does).
@@ -279,7 +280,7 @@ def deploy_batch(arrays: list[Array], rtol: float = 1e-4, scheme: str = "rk6", t
                 out["dt"][gi], out["est"][gi] = h, est[loc]
             elif hand[loc]:
                 exact[gi] = True
-                reason[gi] = ("a hinge reached its latch stop before hinge 1" if fine["contact"][loc] else
+                reason[gi] = ("a hinge reached its latch stop or lock before hinge 1" if fine["contact"][loc] else
                               "non-finite state" if fine["bad"][loc] else f"no latch by t_max_s = {t_max_s:g} s")
             out["steps"][gi] += total_steps[loc]
         keep = ~passed & ~hand

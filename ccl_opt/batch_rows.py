@@ -30,7 +30,8 @@ Handed back (None) -- the case is then run by simulate, which models it:
 * a strand within 1e-9 T0 of slack at any node of any of the sample's runs (under the
   tension-only law simulate would locate a transition there; under the linear law its
   slack-interval columns come from the nodes);
-* a hinge other than hinge 1 reaching its latch stop before hinge 1 latches;
+* a hinge other than hinge 1 reaching its latch stop or perfect lock before hinge 1
+  latches (also inside hinge 1's latch step);
 * a non-finite state, no latch by ``t_max_s``, or no step meeting rtol after
   simulate's MAX_HALVINGS refinements (simulate then raises, as it does for that case).
 """
