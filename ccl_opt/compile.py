@@ -65,8 +65,42 @@ def _partial_jacobian(f: ca.Function, wrt: tuple[int, ...]) -> ca.Function:
                        [f.name_in(i) for i in range(f.n_in())] + ["out_" + f.name_out(i) for i in range(f.n_out())], names)
 
 
+def source_fingerprint(*paths: str | Path) -> str:
+    """Hash of source files (the code that writes a Function's expressions), CasADi's
+    version and the compiler flags: part of a structure key for :func:`load_alias`."""
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(Path(p).read_bytes())
+    h.update(ca.__version__.encode() + " ".join(CFLAGS).encode())
+    return h.hexdigest()[:20]
+
+
+def _alias_path(name: str, alias: str) -> Path:
+    return cache_dir() / f"{name}_alias_{alias}.so"
+
+
+def load_alias(name: str, alias: str) -> ca.Function | None:
+    """The compiled Function ``name`` saved under a structure key by
+    ``compiled(..., alias=alias)``, or None. Loading it skips generating the C source (and
+    building the symbolic Function and its Jacobian), which for the sizing NLP's trajectory
+    of n = 6 costs seconds even when the library is already compiled. The key must cover
+    everything the expressions depend on (see :func:`source_fingerprint`)."""
+    if compiler() is None:
+        return None
+    lib = _alias_path(name, alias)
+    with _LOCK:
+        memo = _MEMO.get("alias:" + str(lib))
+        if memo is not None:
+            return memo
+        if not lib.exists():
+            return None
+        g = ca.external(name, str(lib))
+        _MEMO["alias:" + str(lib)] = g
+        return g
+
+
 def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | None = None,
-             jacobian_wrt: tuple[int, ...] | None = None) -> ca.Function:
+             jacobian_wrt: tuple[int, ...] | None = None, alias: str | None = None) -> ca.Function:
     """C-compiled twin of ``f`` (same name, inputs, outputs), or ``f`` itself as fallback.
 
     With ``jacobian=True`` the library also holds ``jac_<name>`` (CasADi's
@@ -74,6 +108,7 @@ def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | No
     differentiated once (e.g. inside an NLP with a quasi-Newton Hessian).
     ``jacobian_wrt`` restricts that Jacobian to the listed inputs (see
     :func:`_partial_jacobian`): derivatives with respect to the others then read as zero.
+    ``alias``: also save the library under this structure key, for :func:`load_alias`.
     """
     cc = compiler()
     if cc is None:
@@ -107,6 +142,11 @@ def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | No
                                   f"{msg.decode(errors='replace')[:500]}", RuntimeWarning, stacklevel=2)
                     return f
                 os.replace(out, lib)  # atomic: concurrent builders never see half a library
+        if alias is not None and not _alias_path(f.name(), alias).exists():
+            with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
+                part = Path(tmp) / "alias.so"
+                shutil.copyfile(lib, part)
+                os.replace(part, _alias_path(f.name(), alias))  # atomic as well
         g = ca.external(f.name(), str(lib))
         _MEMO[key] = g
         return g

@@ -73,7 +73,10 @@ import numpy as np
 import pandas as pd
 
 from ccl_opt.array import DEG, Array
-from ccl_opt.compile import compiled
+from ccl_opt import compile as _compile_module
+from ccl_opt import integrator as _integrator_module
+from ccl_opt import model as _model_module
+from ccl_opt.compile import compiled, load_alias, source_fingerprint
 from ccl_opt.ideal import eq50_stiffness, max_sync_torque
 from ccl_opt.integrator import rollout
 from ccl_opt.model import build_model
@@ -297,6 +300,10 @@ def paper_design(array: Array, max_async_deg: float = 2.5, method: str = "exact"
     return pd.DataFrame(rows)
 
 
+#: The code that writes the trajectory's expressions: its fingerprint keys the library alias.
+_TRAJECTORY_SOURCES = (_model_module.__file__, _integrator_module.__file__, _compile_module.__file__, __file__)
+
+
 @lru_cache(maxsize=32)
 def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA: bool, friction: bool = False,
                           cable_law: str = "linear"):
@@ -307,6 +314,13 @@ def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA:
     lay = build_model(n).layout
     m = n - 1
     idx_k, idx_T, idx_s, idx_Tf = key
+    extra = ((True,) if friction else ()) + ((cable_law,) if cable_law != "linear" else ())
+    tag = hashlib.sha1(repr((key, derive_k_from_EA) + extra).encode()).hexdigest()[:8]
+    fname = f"ccl_traj_n{n}_N{N}_{tag}"
+    # a compiled library of this structure (and of this code) is loaded without generating
+    # its C source or building its symbolic Jacobian again (seconds for n = 6)
+    alias = source_fingerprint(*_TRAJECTORY_SOURCES) + "_" + hashlib.sha1(repr(
+        (n, N, nz, key, derive_k_from_EA, friction, cable_law)).encode()).hexdigest()[:12]
     z = ca.MX.sym("z", nz)
     P0 = ca.MX.sym("p0", lay.size)
     R = ca.MX.sym("ref", 4)
@@ -326,6 +340,9 @@ def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA:
     Tf = R[2] * z[idx_Tf]
     params_fun = ca.Function("design_params", [z, P0, R], [kk, TT, ss * ra_0, ss * rb_0, Tf],
                              ["z", "p0", "ref"], ["k", "T0", "ra", "rb", "T_f"])
+    hit = load_alias(fname, alias)
+    if hit is not None:
+        return params_fun, hit
     p = ca.vertcat(*[
         {"kc": kk, "T0": TT, "ra": ss * ra_0, "rb": ss * rb_0}.get(name, P0[sl])
         for name, sl in lay.slices.items()
@@ -344,11 +361,9 @@ def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA:
     # the same law as model.ccl_expr: elastic plus (optional) cable damping force
     dF = ca.repmat(kk * ss * rb_0, 1, N) * asyn + ca.repmat(cc * ss * rb_0, 1, N) * dasyn
     Y = ca.vertcat(X[0, N] / th_stow[0], ca.vec(asyn.T), ca.vec(dF.T))  # CCL-major
-    extra = ((True,) if friction else ()) + ((cable_law,) if cable_law != "linear" else ())
-    tag = hashlib.sha1(repr((key, derive_k_from_EA) + extra).encode()).hexdigest()[:8]
-    traj = ca.Function(f"ccl_traj_n{n}_N{N}_{tag}", [z, P0, R], [Y], ["z", "p0", "ref"], ["Y"])
+    traj = ca.Function(fname, [z, P0, R], [Y], ["z", "p0", "ref"], ["Y"])
     # derivatives w.r.t. z only: p0 and ref are NLP parameters, never differentiated
-    return params_fun, compiled(traj, jacobian=True, jacobian_wrt=(0,))
+    return params_fun, compiled(traj, jacobian=True, jacobian_wrt=(0,), alias=alias)
 
 
 def path_constraints(latch, asyn, dF, T0_slack, T0_load, lim, shrink, Tref, allowable_N, block):

@@ -1,0 +1,58 @@
+"""The compile cache's structure-keyed alias (issue 11, part 3): a library saved under a
+key loads without generating its C source again, computes what the compiled Function
+computes (values and Jacobian), and a change of the code behind it changes the key."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from ccl_opt import compile as cmod
+
+
+@pytest.fixture
+def cache(monkeypatch, tmp_path):
+    monkeypatch.setenv("CCL_OPT_CACHE", str(tmp_path))
+    monkeypatch.setattr(cmod, "_MEMO", {})
+    return tmp_path
+
+
+def _f(name="alias_probe"):
+    x = ca.SX.sym("x", 3)
+    p = ca.SX.sym("p", 2)
+    return ca.Function(name, [x, p], [ca.vertcat(ca.sin(x[0]) * p[0], x[1] * x[2] + p[1] ** 2)], ["x", "p"], ["y"])
+
+
+def test_alias_loads_the_same_function_and_jacobian(cache):
+    if cmod.compiler() is None:
+        pytest.skip("no C compiler")
+    assert cmod.load_alias("alias_probe", "k1") is None
+    f = _f()
+    g = cmod.compiled(f, jacobian=True, jacobian_wrt=(0,), alias="k1")
+    assert (cache / "alias_probe_alias_k1.so").exists()
+    cmod._MEMO.clear()
+    h = cmod.load_alias("alias_probe", "k1")
+    assert h is not None and cmod.is_compiled(h)
+    x, p = np.array([0.3, -1.2, 2.0]), np.array([1.5, 0.7])
+    np.testing.assert_array_equal(np.array(h(x, p)), np.array(g(x, p)))
+    np.testing.assert_allclose(np.array(h(x, p)), np.array(f(x, p)), rtol=1e-15)
+    Jh = h.jacobian()(x, p, h(x, p))
+    Jf = f.jacobian()(x, p, f(x, p))
+    np.testing.assert_allclose(np.array(Jh[0]), np.array(Jf[0]), rtol=1e-15)  # d y / d x
+    assert cmod.load_alias("alias_probe", "another key") is None
+
+
+def test_source_fingerprint_follows_the_code(tmp_path):
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("x = 1\n")
+    b.write_text("y = 2\n")
+    k0 = cmod.source_fingerprint(a, b)
+    assert cmod.source_fingerprint(a, b) == k0
+    a.write_text("x = 2\n")
+    assert cmod.source_fingerprint(a, b) != k0
+
+
+def test_no_alias_without_a_compiler(cache, monkeypatch):
+    monkeypatch.setenv("CCL_OPT_NO_COMPILE", "1")
+    assert cmod.load_alias("alias_probe", "k1") is None
+    f = _f("alias_probe_vm")
+    assert cmod.compiled(f, alias="k2") is f and not list(cache.glob("*alias*"))
