@@ -267,6 +267,8 @@ def _switching(array: Array, cable_law: str, stop: str) -> _Switching:
     pen_row = {}
     for i, h in enumerate(array.hinges):
         if h.latch_lock:  # the lock engages where pen = -sg theta_i crosses 0 upward
+            if i == 0 and stop == "latch1":
+                continue  # hinge 1's latch ends a latch1 run (the "end" row)
             r = np.zeros(2 * n)
             r[i] = -math.copysign(1.0, h.stowed_angle_rad)
             rows.append(r), b.append(0.0), kind.append("lock"), idx.append(i), strand.append(0)
