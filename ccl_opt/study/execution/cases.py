@@ -111,7 +111,7 @@ def deployment_row(array: Array, dep, max_async_rad: float, allowable_load_N: fl
         j = i + 1
         row[f"mos_sim_hinge{j}"] = float(s.get(f"mos_sim_hinge{j}", float("inf")))
         for q in ("t_latch_hinge{}_s", "latch_speed_hinge{}_rad_s", "peak_latch_torque_hinge{}_Nm",
-                  "peak_tension_latchup_hinge{}_N"):
+                  "peak_tension_latchup_hinge{}_N", "latch_impulse_hinge{}_Nms"):
             row[q.format(j)] = float(s.get(q.format(j), float("nan")))
     row["settled"] = bool(s.get("settled", False))
     row["t_end_s"] = float(s.get("t_end_s", s["t_deploy_s"]))
