@@ -71,7 +71,7 @@ def test_latch_up_gradient_against_a_second_step_and_a_direction(monkeypatch):
 
 @pytest.mark.slow
 def test_an_infeasible_latch_up_allowable_fails_with_its_status():
-    """38 N is below what the async limit leaves reachable (the peak falls only as the
+    """38 N is below what the async limit leaves reachable (the peak falls mainly as the
     stiffness falls, and CCL-2's async limit is already active): the design reports
     failure, why the rounds stopped and the violated latch-up rows."""
     d = size_ccl(stop_array(), 2.5, allowable_load_N=38.0)
