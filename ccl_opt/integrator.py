@@ -110,10 +110,10 @@ def _check_scheme(scheme: str) -> str:
 
 @lru_cache(maxsize=None)
 def step_function(n: int, scheme: str = "rk4", cable_law: str = "linear", contact: bool = True,
-                  friction: bool | None = None) -> ca.Function:
+                  friction: bool | None = None, lock: bool = False) -> ca.Function:
     """``step(x, p, h) -> x_next`` for the n-body model with the named scheme (and cable
-    law, contact and friction flags, see :func:`ccl_opt.model.build_model`)."""
-    model = build_model(n, cable_law, contact, friction)
+    law, contact, friction and lock flags, see :func:`ccl_opt.model.build_model`)."""
+    model = build_model(n, cable_law, contact, friction, lock)
     stepper, _ = SCHEMES[_check_scheme(scheme)]
     x = ca.SX.sym("x", model.nx)
     p = ca.SX.sym("p", model.layout.size)
@@ -121,7 +121,7 @@ def step_function(n: int, scheme: str = "rk4", cable_law: str = "linear", contac
     rhs = model.rhs
     xn = stepper(lambda xx, pp: rhs(xx, pp), x, p, h)
     tag = (("" if cable_law == "linear" else f"_{cable_law}") + ("" if contact else "_nocontact")
-           + ("_friction" if (not contact and friction) else ""))
+           + ("_friction" if (not contact and friction) else "") + ("_lock" if (contact and lock) else ""))
     return ca.Function(f"step_{scheme}_n{n}{tag}", [x, p, h], [xn], ["x", "p", "h"], ["x_next"])
 
 
@@ -174,15 +174,15 @@ class ChunkedStepper:
 
 @lru_cache(maxsize=None)
 def chunked_stepper(n: int, scheme: str = "rk4", K: int = 256, compile_c: bool = True,
-                    cable_law: str = "linear") -> ChunkedStepper:
-    step = step_function(n, scheme, cable_law)
+                    cable_law: str = "linear", lock: bool = False) -> ChunkedStepper:
+    step = step_function(n, scheme, cable_law, lock=lock)
     # MX wrapper: the K steps stay a loop over one step Function in the generated C
     x0 = ca.MX.sym("x0", 2 * n)
     p = ca.MX.sym("p", step.size1_in(1))
     h = ca.MX.sym("h")
     acc = step.mapaccum("acc", K, [0], [0])
     X = acc(x0, ca.repmat(p, 1, K), ca.repmat(h, 1, K))
-    tag = "" if cable_law == "linear" else f"_{cable_law}"
+    tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("_lock" if lock else "")
     f = ca.Function(f"chunk_{scheme}_n{n}_K{K}{tag}", [x0, p, h], [X], ["x0", "p", "h"], ["X"])
     if compile_c:
         f = compiled(f)

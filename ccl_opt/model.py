@@ -399,7 +399,8 @@ class Model:
 
 
 @lru_cache(maxsize=None)
-def build_model(n: int, cable_law: str = "linear", contact: bool = True, friction: bool | None = None) -> Model:
+def build_model(n: int, cable_law: str = "linear", contact: bool = True, friction: bool | None = None,
+                lock: bool = False) -> Model:
     """Build (once per n, cable law and contact flag) the named CasADi Functions of the
     n-DOF model.
 
@@ -410,7 +411,9 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True, frictio
     each derivative of the NLP's trajectory 5x as expensive); the parameter layout is the
     same. ``friction`` (default: as ``contact``) keeps the friction torques on their own:
     ``contact=False, friction=True`` is the sizing NLP's model of an array with friction
-    (bearing friction grows with the pretension, so T0 enters the deployment)."""
+    (bearing friction grows with the pretension, so T0 enters the deployment). ``lock``
+    (with ``contact``): the perfect locks' mask in Eq. 21 (module docstring); without it
+    the ``lock`` parameters are ignored, and the default path pays nothing for them."""
     if friction is None:
         friction = contact
     check_cable_law(cable_law)
@@ -434,7 +437,7 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True, frictio
     if not contact:
         tau_L = ca.SX.zeros(n)
     tau = tau_s + tau_c + tau_d + ca.vertcat(tau_A, ca.SX.zeros(n - 1)) + tau_f + tau_L
-    if contact:  # perfect locks (module docstring): rows and columns of locked hinges out
+    if contact and lock:  # perfect locks (module docstring): rows and columns of locked hinges out
         Lk = P["lock"]
         Fr = 1 - Lk
         M_lock = ca.diag(Fr) @ M @ ca.diag(Fr) + ca.diag(Lk)

@@ -127,13 +127,13 @@ def default_step(array: Array) -> float:
 
 
 @lru_cache(maxsize=None)
-def _output_functions(n: int, compile_c: bool, cable_law: str = "linear"):
+def _output_functions(n: int, compile_c: bool, cable_law: str = "linear", lock: bool = False):
     """Per-node outputs, mapped over columns: dF, tau_c, async, E, P_nc, xdot, the time
     derivatives of dF, async and P_nc along the motion (for the cubic Hermite peak
     refinement and the corrected-trapezoid work integral), the strand tensions and their
     rates, the spring torque, the friction capacity and torque, the latch-stop force and
     its rate (see :mod:`ccl_opt.model`)."""
-    model = build_model(n, cable_law)
+    model = build_model(n, cable_law, lock=lock)
     x = ca.SX.sym("x", 2 * n)
     p = ca.SX.sym("p", model.layout.size)
     dF, tau_c, asyn = model.ccl(x[:n], x[n:], p)
@@ -146,7 +146,8 @@ def _output_functions(n: int, compile_c: bool, cable_law: str = "linear"):
     xdot = model.rhs(x, p)
     names = ["dF", "tau_c", "async_angle", "E", "P_nc", "xdot", "dF_dot", "async_dot", "P_nc_dot", "T",
              "T_plus", "T_minus", "T_plus_dot", "T_minus_dot", "tau_s", "F_fr", "tau_f", "f_L", "f_L_dot"]
-    f = ca.Function("node_outputs" + ("" if cable_law == "linear" else "_" + cable_law), [x, p],
+    f = ca.Function("node_outputs" + ("" if cable_law == "linear" else "_" + cable_law) + ("_lock" if lock else ""),
+                    [x, p],
                     [dF, tau_c, asyn, T + U, power, xdot,
                      ca.jtimes(dF, x, xdot), ca.jtimes(asyn, x, xdot), ca.jtimes(power, x, xdot), T,
                      Tp, Tm, ca.jtimes(Tp, x, xdot), ca.jtimes(Tm, x, xdot), tau_s, F_fr, tau_f,
@@ -158,8 +159,8 @@ def _output_functions(n: int, compile_c: bool, cable_law: str = "linear"):
 
 
 @lru_cache(maxsize=None)
-def _rhs_function(n: int, compile_c: bool, cable_law: str) -> FastCall:
-    rhs = build_model(n, cable_law).rhs
+def _rhs_function(n: int, compile_c: bool, cable_law: str, lock: bool = False) -> FastCall:
+    rhs = build_model(n, cable_law, lock=lock).rhs
     return FastCall(compiled(rhs) if compile_c else rhs)
 
 
@@ -405,10 +406,11 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
     ``locate=False`` (for the convergence-order measurements only) steps straight over
     the transitions."""
     n = array.n
-    big = _fast(chunked_stepper(n, scheme, chunk_steps, compile_c, cable_law).chunk)
-    small = _fast(chunked_stepper(n, scheme, min(SMALL_CHUNK, chunk_steps), compile_c, cable_law).chunk)
-    one = _fast(chunked_stepper(n, scheme, 1, compile_c, cable_law).chunk)
-    rhs = _rhs_function(n, compile_c, cable_law)
+    lock = any(h.latch_lock for h in array.hinges)  # the lock mask is compiled only where needed
+    big = _fast(chunked_stepper(n, scheme, chunk_steps, compile_c, cable_law, lock).chunk)
+    small = _fast(chunked_stepper(n, scheme, min(SMALL_CHUNK, chunk_steps), compile_c, cable_law, lock).chunk)
+    one = _fast(chunked_stepper(n, scheme, 1, compile_c, cable_law, lock).chunk)
+    rhs = _rhs_function(n, compile_c, cable_law, lock)
     sw = _switching(array, cable_law, stop)
     if not locate:
         keep = [i for i, k in enumerate(sw.kind) if k == "end"]
@@ -819,7 +821,7 @@ def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: pd.DataFr
 def _run(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law="linear", stop="latch1",
          locate=True) -> _Trajectory:
     tr = _integrate(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law, stop, locate)
-    outs = _output_functions(array.n, compile_c, cable_law)
+    outs = _output_functions(array.n, compile_c, cable_law, any(h.latch_lock for h in array.hinges))
     locks = [ev for ev in tr.events if ev["kind"] == "lock" and ev["node"] < tr.X.shape[1]]
     if not locks:
         tr.out = _eval_outputs(outs, tr.X, p, chunk_steps)
