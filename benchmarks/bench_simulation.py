@@ -501,22 +501,25 @@ def rel_errors(run: Run, ref: Run) -> dict:
                                 if run.max_dF_node_N is not None else None)}
 
 
-def ladder(contender, ref: Run, dt0: float, max_rungs: int, log) -> dict:
+def _climb(contender, ref: Run, values, apply, key: str, extra, fmt, log) -> tuple[list, object, object]:
+    """Run ``contender`` at each setting of ``values`` (``apply(v)`` sets it), from the
+    safest to the most aggressive, until two rungs in a row fail or one raises. Returns
+    the rungs, the chosen setting (the last of the unbroken run of passing rungs from the
+    first: the monotone rule) and the most aggressive passing one."""
     rungs = []
     fails_in_row = 0
-    for k in range(max_rungs):
-        dt = dt0 * LADDER_RATIO**k
-        contender.set_dt(dt)
+    for v in values:
+        apply(v)
         try:
             r = contender.run()
             e = rel_errors(r, ref)
             ok = bool(r.latched and e["max_rel"] <= REL_TOL)
-            rung = {"dt_s": dt, "pass": ok, "steps": r.steps_to_latch, **e}
+            rung = {key: v, **extra(), "pass": ok, "steps": r.steps_to_latch, **extra(r), **e}
         except (FloatingPointError, ValueError, RuntimeError) as exc:
             ok = False
-            rung = {"dt_s": dt, "pass": False, "error": str(exc)[:200], "max_rel": float("inf")}
+            rung = {key: v, "pass": False, "error": str(exc)[:200], "max_rel": float("inf")}
         rungs.append(rung)
-        log(f"  {contender.name:<20} dt {dt:9.5f} s  max rel err {rung['max_rel']:.3e}  {'pass' if ok else 'FAIL'}")
+        log(fmt(v, rung, ok))
         fails_in_row = 0 if ok else fails_in_row + 1
         if fails_in_row >= 2 or "error" in rung:
             break
@@ -524,42 +527,35 @@ def ladder(contender, ref: Run, dt0: float, max_rungs: int, log) -> dict:
     for rung in rungs:
         if not rung["pass"]:
             break
-        chosen = rung["dt_s"]
-    passing = [r["dt_s"] for r in rungs if r["pass"]]
-    return {"rungs": rungs, "dt_chosen_s": chosen, "dt_largest_pass_s": max(passing) if passing else None}
+        chosen = rung[key]
+    passing = [r[key] for r in rungs if r["pass"]]
+    return rungs, chosen, (passing[-1] if passing else None)
+
+
+def ladder(contender, ref: Run, dt0: float, max_rungs: int, log) -> dict:
+    """The fixed-step contenders' ladder: dt_k = dt0 * LADDER_RATIO^k, from small to large."""
+    rungs, chosen, largest = _climb(
+        contender, ref, [dt0 * LADDER_RATIO**k for k in range(max_rungs)], contender.set_dt, "dt_s",
+        lambda r=None: {},
+        lambda dt, rung, ok: f"  {contender.name:<20} dt {dt:9.5f} s  max rel err {rung['max_rel']:.3e}  "
+                             f"{'pass' if ok else 'FAIL'}", log)
+    return {"rungs": rungs, "dt_chosen_s": chosen, "dt_largest_pass_s": largest}
 
 
 def rtol_ladder(contender, ref: Run, rtol0: float, ratio: float, max_rungs: int, log) -> dict:
     """The adaptive contenders' ladder: rtol_k = rtol0 * ratio^k, from tight to loose; the
     chosen rtol is the loosest rung such that it and every tighter rung meet the criterion
     (the monotone rule of the step ladder)."""
-    rungs = []
-    fails_in_row = 0
-    for k in range(max_rungs):
-        rtol = rtol0 * ratio**k
-        contender.set_rtol(rtol)
-        try:
-            r = contender.run()
-            e = rel_errors(r, ref)
-            ok = bool(r.latched and e["max_rel"] <= REL_TOL)
-            rung = {"rtol": rtol, "atol": contender.atol, "pass": ok, "steps": r.steps_to_latch,
-                    "nfev": r.extra.get("nfev"), **e}
-        except (FloatingPointError, ValueError, RuntimeError) as exc:
-            ok = False
-            rung = {"rtol": rtol, "pass": False, "error": str(exc)[:200], "max_rel": float("inf")}
-        rungs.append(rung)
-        log(f"  {contender.name:<20} rtol {rtol:9.2e}  max rel err {rung['max_rel']:.3e}  {'pass' if ok else 'FAIL'}"
-            + (f"  ({rung['steps']} steps, {rung['nfev']} rhs calls)" if "steps" in rung else ""))
-        fails_in_row = 0 if ok else fails_in_row + 1
-        if fails_in_row >= 2 or "error" in rung:
-            break
-    chosen = None
-    for rung in rungs:
-        if not rung["pass"]:
-            break
-        chosen = rung["rtol"]
-    passing = [r["rtol"] for r in rungs if r["pass"]]
-    return {"rungs": rungs, "rtol_chosen": chosen, "rtol_largest_pass": max(passing) if passing else None,
+    def extra(r=None):
+        return {"atol": contender.atol} if r is None else {"nfev": r.extra.get("nfev")}
+
+    def fmt(rtol, rung, ok):
+        return (f"  {contender.name:<20} rtol {rtol:9.2e}  max rel err {rung['max_rel']:.3e}  {'pass' if ok else 'FAIL'}"
+                + (f"  ({rung['steps']} steps, {rung['nfev']} rhs calls)" if "steps" in rung else ""))
+
+    rungs, chosen, largest = _climb(contender, ref, [rtol0 * ratio**k for k in range(max_rungs)],
+                                    contender.set_rtol, "rtol", extra, fmt, log)
+    return {"rungs": rungs, "rtol_chosen": chosen, "rtol_largest_pass": largest,
             "rtol0": rtol0, "ratio": ratio, "atol_over_rtol": contender.ATOL_OVER_RTOL, "dt_chosen_s": None}
 
 

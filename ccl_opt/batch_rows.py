@@ -79,21 +79,13 @@ OUT_NAMES = ("dF", "async", "E", "P_nc", "dF_dot", "async_dot", "P_nc_dot", "tau
 
 @lru_cache(maxsize=None)
 def _outputs(n: int, law: str, width: int) -> FastCall:
-    """The node outputs simulate uses for the summary (the same expressions as
-    ``simulation._output_functions``), mapped over ``width`` columns of x and p."""
-    model = build_model(n, law)
-    x = ca.SX.sym("x", 2 * n)
-    p = ca.SX.sym("p", model.layout.size)
-    dF, _, asyn = model.ccl(x[:n], x[n:], p)
-    T, U = model.energy(x, p)
-    power = model.power_nc(x, p)
-    Tp, Tm = model.strands(x, p)
-    F_fr, tau_f = model.friction(x, p)
-    tau_s = model.spring_torque(x[:n], p)
-    xdot = model.rhs(x, p)
-    f = ca.Function(f"rows_outputs_n{n}_{law}", [x, p],
-                    [dF, asyn, T + U, power, ca.jtimes(dF, x, xdot), ca.jtimes(asyn, x, xdot),
-                     ca.jtimes(power, x, xdot), tau_s, F_fr, tau_f, T, Tp, Tm])
+    """The node outputs simulate uses for the summary (``OUT_NAMES`` of
+    :func:`ccl_opt.simulation.node_expressions`), mapped over ``width`` columns of x and p."""
+    from ccl_opt.simulation import node_expressions
+
+    x, p, e = node_expressions(n, law)
+    e = {**e, "async": e["async_angle"]}
+    f = ca.Function(f"rows_outputs_n{n}_{law}", [x, p], [e[k] for k in OUT_NAMES])
     return FastCall(compiled(f.map(f"rows_outputs_n{n}_{law}_W{width}", "serial", width, [], [])))
 
 

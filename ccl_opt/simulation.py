@@ -126,13 +126,14 @@ def default_step(array: Array) -> float:
     return min(DT_MAX_S, 2 * math.pi / w / STEPS_PER_FASTEST_PERIOD)
 
 
-@lru_cache(maxsize=None)
-def _output_functions(n: int, compile_c: bool, cable_law: str = "linear", lock: bool = False):
-    """Per-node outputs, mapped over columns: dF, tau_c, async, E, P_nc, xdot, the time
-    derivatives of dF, async and P_nc along the motion (for the cubic Hermite peak
-    refinement and the corrected-trapezoid work integral), the strand tensions and their
-    rates, the spring torque, the friction capacity and torque, the latch-stop force and
-    its rate (see :mod:`ccl_opt.model`)."""
+def node_expressions(n: int, cable_law: str = "linear", lock: bool = False) -> tuple:
+    """(x, p, expressions): the symbolic per-node quantities of a deployment, by name: dF,
+    tau_c, async_angle, E, P_nc, xdot, the time derivatives dF_dot, async_dot and P_nc_dot
+    along the motion (for the cubic Hermite peak refinement and the corrected-trapezoid work
+    integral), T (kinetic energy), the strand tensions T_plus, T_minus and their rates, the
+    spring torque tau_s, the friction capacity F_fr and torque tau_f, the latch-stop force
+    f_L and its rate (see :mod:`ccl_opt.model`). Shared by simulate's node outputs and the
+    Monte Carlo study's batch engine (:mod:`ccl_opt.batch_rows`), which picks a subset."""
     model = build_model(n, cable_law, lock=lock)
     x = ca.SX.sym("x", 2 * n)
     p = ca.SX.sym("p", model.layout.size)
@@ -142,17 +143,24 @@ def _output_functions(n: int, compile_c: bool, cable_law: str = "linear", lock: 
     Tp, Tm = model.strands(x, p)
     F_fr, tau_f = model.friction(x, p)
     _, _, f_L = model.latch(x, p)
-    tau_s = model.spring_torque(x[:n], p)
     xdot = model.rhs(x, p)
+    e = {"dF": dF, "tau_c": tau_c, "async_angle": asyn, "E": T + U, "P_nc": power, "xdot": xdot,
+         "dF_dot": ca.jtimes(dF, x, xdot), "async_dot": ca.jtimes(asyn, x, xdot),
+         "P_nc_dot": ca.jtimes(power, x, xdot), "T": T, "T_plus": Tp, "T_minus": Tm,
+         "T_plus_dot": ca.jtimes(Tp, x, xdot), "T_minus_dot": ca.jtimes(Tm, x, xdot),
+         "tau_s": model.spring_torque(x[:n], p), "F_fr": F_fr, "tau_f": tau_f,
+         "f_L": f_L, "f_L_dot": ca.jtimes(f_L, x, xdot)}
+    return x, p, e
+
+
+@lru_cache(maxsize=None)
+def _output_functions(n: int, compile_c: bool, cable_law: str = "linear", lock: bool = False):
+    """Per-node outputs (:func:`node_expressions`, all of them), mapped over columns."""
+    x, p, e = node_expressions(n, cable_law, lock)
     names = ["dF", "tau_c", "async_angle", "E", "P_nc", "xdot", "dF_dot", "async_dot", "P_nc_dot", "T",
              "T_plus", "T_minus", "T_plus_dot", "T_minus_dot", "tau_s", "F_fr", "tau_f", "f_L", "f_L_dot"]
     f = ca.Function("node_outputs" + ("" if cable_law == "linear" else "_" + cable_law) + ("_lock" if lock else ""),
-                    [x, p],
-                    [dF, tau_c, asyn, T + U, power, xdot,
-                     ca.jtimes(dF, x, xdot), ca.jtimes(asyn, x, xdot), ca.jtimes(power, x, xdot), T,
-                     Tp, Tm, ca.jtimes(Tp, x, xdot), ca.jtimes(Tm, x, xdot), tau_s, F_fr, tau_f,
-                     f_L, ca.jtimes(f_L, x, xdot)],
-                    ["x", "p"], names)
+                    [x, p], [e[k] for k in names], ["x", "p"], names)
     if compile_c:
         f = compiled(f)
     return f
