@@ -17,6 +17,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
+import time
 import warnings
 from pathlib import Path
 
@@ -75,6 +76,21 @@ def source_fingerprint(*paths: str | Path) -> str:
     return h.hexdigest()[:20]
 
 
+#: A build folder in the cache older than this (s) belongs to a build that was killed
+#: (SIGKILL, or SIGTERM of a plain script: no finally runs): removed by the next build.
+STALE_BUILD_S = 3600.0
+
+
+def _prune_stale_builds() -> None:
+    now = time.time()
+    for d in cache_dir().glob("tmp*"):
+        try:
+            if d.is_dir() and now - d.stat().st_mtime > STALE_BUILD_S:
+                shutil.rmtree(d, ignore_errors=True)
+        except OSError:  # another process removed it first
+            pass
+
+
 def _alias_path(name: str, alias: str) -> Path:
     return cache_dir() / f"{name}_alias_{alias}.so"
 
@@ -129,6 +145,7 @@ def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | No
             return _MEMO[key]
         lib = cache_dir() / f"{f.name()}_{key}.so"
         if not lib.exists():
+            _prune_stale_builds()
             with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
                 c_file = Path(tmp) / cname
                 c_file.write_bytes(src)

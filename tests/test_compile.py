@@ -56,3 +56,21 @@ def test_no_alias_without_a_compiler(cache, monkeypatch):
     assert cmod.load_alias("alias_probe", "k1") is None
     f = _f("alias_probe_vm")
     assert cmod.compiled(f, alias="k2") is f and not list(cache.glob("*alias*"))
+
+
+def test_a_killed_build_folder_is_removed_by_the_next_build(cache):
+    """A build killed mid-way (no finally ran) leaves its temporary folder in the cache;
+    the next build removes it once it is older than STALE_BUILD_S, and leaves a young one."""
+    import os
+    import time
+
+    if cmod.compiler() is None:
+        pytest.skip("no C compiler")
+    old, young = cache / "tmp_killed_build", cache / "tmp_running_build"
+    for d in (old, young):
+        d.mkdir()
+        (d / "half.c").write_text("int x;\n")
+    t = time.time() - 2 * cmod.STALE_BUILD_S
+    os.utime(old, (t, t))
+    cmod.compiled(_f("prune_probe"))
+    assert not old.exists() and young.exists()
