@@ -116,7 +116,8 @@ def load_alias(name: str, alias: str) -> ca.Function | None:
 
 
 def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | None = None,
-             jacobian_wrt: tuple[int, ...] | None = None, alias: str | None = None) -> ca.Function:
+             jacobian_wrt: tuple[int, ...] | None = None, alias: str | None = None,
+             jacobian_fun: ca.Function | None = None) -> ca.Function:
     """C-compiled twin of ``f`` (same name, inputs, outputs), or ``f`` itself as fallback.
 
     With ``jacobian=True`` the library also holds ``jac_<name>`` (CasADi's
@@ -125,6 +126,8 @@ def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | No
     ``jacobian_wrt`` restricts that Jacobian to the listed inputs (see
     :func:`_partial_jacobian`): derivatives with respect to the others then read as zero.
     ``alias``: also save the library under this structure key, for :func:`load_alias`.
+    ``jacobian_fun``: a hand-built ``jac_<name>`` in CasADi's Jacobian signature (inputs,
+    then the nominal outputs; one block per output and input), compiled in its place.
     """
     cc = compiler()
     if cc is None:
@@ -133,7 +136,11 @@ def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | No
         cname = f"{f.name()}.c"
         cg = ca.CodeGenerator(cname, {"with_header": False})
         cg.add(f)
-        if jacobian:
+        if jacobian_fun is not None:
+            if jacobian_fun.name() != "jac_" + f.name():
+                raise ValueError(f"compiled: jacobian_fun is named {jacobian_fun.name()!r}; expected 'jac_{f.name()}'")
+            cg.add(jacobian_fun)
+        elif jacobian:
             cg.add(f.jacobian() if jacobian_wrt is None else _partial_jacobian(f, tuple(jacobian_wrt)))
         src_path = Path(tmp) / cname
         cg.generate(tmp + os.sep)

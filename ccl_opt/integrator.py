@@ -150,6 +150,48 @@ def rollout(n: int, N: int, scheme: str = "rk4", contact: bool = True, friction:
     return ca.Function(f"rollout_{scheme}_n{n}_N{N}{tag}", [x0, p, Tf], [ca.horzcat(x0, X)], ["x0", "p", "T_f"], ["X"], opts)
 
 
+def rollout_sensitivity(n: int, N: int, seed: ca.Sparsity, scheme: str = "rk4", contact: bool = False,
+                        friction: bool | None = None, cable_law: str = "linear") -> ca.Function:
+    """:func:`rollout` with its forward sensitivities in d = ``seed.size2()`` directions:
+    ``(x0, p, T_f, dp, dT_f) -> XA``, with ``dp`` (parameters x d, of sparsity ``seed``)
+    and ``dT_f`` (1 x d) the derivatives of p and T_f along each direction (x0 held fixed).
+    XA has nx (1 + d) rows and N+1 columns: rows 0..nx-1 the states X, rows nx (1 + j) to
+    nx (2 + j) - 1 their derivatives along direction j.
+
+    The sensitivities S_k = dx_k/dq are propagated with the states through the discrete
+    map, S_{k+1} = (d step/dx) S_k + (d step/dp) dp + (d step/dh) dT_f / N (the forward
+    derivative of the step in all d directions at once, one symbolic step function): the
+    exact derivative of the discrete rollout, as CasADi's AD of :func:`rollout` gives it,
+    in one sweep instead of one sweep (each re-running the states) per direction. The
+    structural zeros of ``seed`` are zeros of the generated code."""
+    step = step_function(n, scheme, cable_law, contact, friction)
+    nx = 2 * n
+    npar = step.size1_in(1)
+    if seed.size1() != npar:
+        raise ValueError(f"rollout_sensitivity: seed has {seed.size1()} rows; expected {npar} (the parameters)")
+    nd = seed.size2()
+    x = ca.SX.sym("x", nx)
+    S = ca.SX.sym("S", nx, nd)
+    p = ca.SX.sym("p", npar)
+    h = ca.SX.sym("h")
+    dp = ca.SX.sym("dp", seed)
+    dh = ca.SX.sym("dh", 1, nd)  # dT_f / N
+    xn = step(x, p, h)
+    Sn = ca.jtimes(xn, ca.vertcat(x, p, h), ca.vertcat(S, dp, dh))
+    xa = ca.vertcat(x, ca.vec(S))
+    sens = ca.Function(f"{step.name()}_sens{nd}", [xa, p, h, dp, dh], [ca.vertcat(xn, ca.vec(Sn))])
+    x0 = ca.MX.sym("x0", nx)
+    pm = ca.MX.sym("p", npar)
+    Tf = ca.MX.sym("T_f")
+    dpm = ca.MX.sym("dp", seed)
+    dTf = ca.MX.sym("dT_f", 1, nd)
+    acc = sens.mapaccum("acc", N, [0], [0])
+    start = ca.vertcat(x0, ca.MX.zeros(nx * nd))
+    XA = acc(start, ca.repmat(pm, 1, N), ca.repmat(Tf / N, 1, N), ca.repmat(dpm, 1, N), ca.repmat(dTf / N, 1, N))
+    return ca.Function(f"rollout_sens_{scheme}_n{n}_N{N}_d{nd}", [x0, pm, Tf, dpm, dTf], [ca.horzcat(start, XA)],
+                       ["x0", "p", "T_f", "dp", "dT_f"], ["XA"])
+
+
 @dataclass
 class ChunkedStepper:
     """Compiled chunks of ``K`` fixed steps: ``chunk(x0, p, h) -> X`` (nx-by-K).

@@ -78,7 +78,7 @@ from ccl_opt import integrator as _integrator_module
 from ccl_opt import model as _model_module
 from ccl_opt.compile import compiled, load_alias, source_fingerprint
 from ccl_opt.ideal import eq50_stiffness, max_sync_torque
-from ccl_opt.integrator import rollout
+from ccl_opt.integrator import rollout, rollout_sensitivity
 from ccl_opt.model import build_model
 from ccl_opt.simulation import _fastest_mode_rad_s, simulate
 
@@ -306,21 +306,36 @@ _TRAJECTORY_SOURCES = (_model_module.__file__, _integrator_module.__file__, _com
 
 @lru_cache(maxsize=32)
 def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA: bool, friction: bool = False,
-                          cable_law: str = "linear"):
+                          cable_law: str = "linear", damped: bool = True):
     """The NLP's symbolic core, built and compiled once per structure (n, N, which design
     variables are free/shared/fixed) and reused for every array, bound and reference of
     that structure (p0 and ref are inputs): ``params_fun(z, p0, ref) -> k, T0, ra, rb,
-    T_f`` and the compiled ``traj(z, p0, ref) -> Y`` with its z-only Jacobian."""
+    T_f`` and the compiled ``traj(z, p0, ref) -> Y`` with its z-only Jacobian.
+
+    Jacobian by the dynamic parameters (linear cable law, no friction): with both radii of
+    CCL i scaled by s_i, Eq. 29's joint torques 2 ra_i dF_i and 2 rb_i dF_i are
+    s_i^2 (k_i, c_i) times those of the base radii, so the motion depends on the design only
+    through q = (k_i s_i^2, [c_i s_i^2 if ``damped``], T_f) (m + 1 directions for undamped
+    cables against 2m + 1 for the k, s and T_f columns; with friction or another cable law
+    the directions are z's entries). The Jacobian is the states' forward sensitivities along
+    q, propagated with the states in one sweep (:func:`ccl_opt.integrator.rollout_sensitivity`:
+    n = 6, N = 3700: 40 ms against 219 ms for CasADi's AD of the rollout, one sweep per
+    column, same values to 5e-14), chained by hand with dq/dz and with the node outputs'
+    own dependence on z (Y = G(z, X), linear in X). ``damped=False`` asserts that the
+    array's cable damping is zero (part of the structure key)."""
     lay = build_model(n).layout
     m = n - 1
     idx_k, idx_T, idx_s, idx_Tf = key
     extra = ((True,) if friction else ()) + ((cable_law,) if cable_law != "linear" else ())
-    tag = hashlib.sha1(repr((key, derive_k_from_EA) + extra).encode()).hexdigest()[:8]
-    fname = f"ccl_traj_n{n}_N{N}_{tag}"
     # a compiled library of this structure (and of this code) is loaded without generating
     # its C source or building its symbolic Jacobian again (seconds for n = 6)
+    reduced = not friction and cable_law == "linear"
+    if reduced and not damped:
+        extra = extra + ("undamped",)
+    tag = hashlib.sha1(repr((key, derive_k_from_EA) + extra).encode()).hexdigest()[:8]
+    fname = f"ccl_traj_n{n}_N{N}_{tag}"
     alias = source_fingerprint(*_TRAJECTORY_SOURCES) + "_" + hashlib.sha1(repr(
-        (n, N, nz, key, derive_k_from_EA, friction, cable_law)).encode()).hexdigest()[:12]
+        (n, N, nz, key, derive_k_from_EA, friction, cable_law, reduced and not damped)).encode()).hexdigest()[:12]
     z = ca.MX.sym("z", nz)
     P0 = ca.MX.sym("p0", lay.size)
     R = ca.MX.sym("ref", 4)
@@ -352,18 +367,52 @@ def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA:
     # with friction, where T0 then enters the deployment (bearing friction ~ T+ + T-)
     F = rollout(n, N, "rk4", contact=False, friction=friction, cable_law=cable_law)
     th_stow = P0[lay.slices["theta_stow"]]
-    X = F(ca.vertcat(th_stow, ca.MX.zeros(n)), p, Tf)
-    th, dth = X[:n, 1:], X[n:, 1:]
-    rho = -ra_0 / rb_0
-    asyn = ca.repmat(rho, 1, N) * th[: n - 1, :] - th[1:, :]  # Eq. 29, (m, N)
-    dasyn = ca.repmat(rho, 1, N) * dth[: n - 1, :] - dth[1:, :]
+    x0 = ca.vertcat(th_stow, ca.MX.zeros(n))
     cc = P0[lay.slices["cc"]]
-    # the same law as model.ccl_expr: elastic plus (optional) cable damping force
-    dF = ca.repmat(kk * ss * rb_0, 1, N) * asyn + ca.repmat(cc * ss * rb_0, 1, N) * dasyn
-    Y = ca.vertcat(X[0, N] / th_stow[0], ca.vec(asyn.T), ca.vec(dF.T))  # CCL-major
-    traj = ca.Function(fname, [z, P0, R], [Y], ["z", "p0", "ref"], ["Y"])
-    # derivatives w.r.t. z only: p0 and ref are NLP parameters, never differentiated
-    return params_fun, compiled(traj, jacobian=True, jacobian_wrt=(0,), alias=alias)
+
+    def outputs(X):
+        """Node outputs Y of the states X (nx, N+1) and z: latch, async, dF (Eq. 29)."""
+        th, dth = X[:n, 1:], X[n:, 1:]
+        rho = -ra_0 / rb_0
+        asyn = ca.repmat(rho, 1, N) * th[: n - 1, :] - th[1:, :]  # Eq. 29, (m, N)
+        dasyn = ca.repmat(rho, 1, N) * dth[: n - 1, :] - dth[1:, :]
+        # the same law as model.ccl_expr: elastic plus (optional) cable damping force
+        dF = ca.repmat(kk * ss * rb_0, 1, N) * asyn + ca.repmat(cc * ss * rb_0, 1, N) * dasyn
+        return ca.vertcat(X[0, N] / th_stow[0], ca.vec(asyn.T), ca.vec(dF.T))  # CCL-major
+
+    if reduced:
+        # the motion depends on z only through the dynamic parameters q (see the
+        # docstring): the rollout with base radii and (k s^2, c s^2) in place of (k, c) is
+        # the same motion
+        q = ca.vertcat(kk * ss**2, *([cc * ss**2] if damped else []), Tf)
+        qs = ca.MX.sym("q", q.numel())
+        p_qs = ca.vertcat(*[
+            {"kc": qs[:m], "ra": ra_0, "rb": rb_0, "cc": qs[m : 2 * m] if damped else cc}.get(name, P0[sl])
+            for name, sl in lay.slices.items()
+        ])
+        dp, dTf = ca.jacobian(p_qs, qs), ca.jacobian(qs[-1], qs)  # constant, structurally sparse
+        p_dyn = ca.substitute(p_qs, qs, q)
+    else:  # the design enters through p (k, T0, radii) and T_f: directions are z's entries
+        q, p_dyn = z, p
+        dp, dTf = ca.jacobian(p, z), ca.jacobian(Tf, z)
+    nq = q.numel()
+    traj = ca.Function(fname, [z, P0, R], [outputs(F(x0, p_dyn, Tf))], ["z", "p0", "ref"], ["Y"])
+    # the Jacobian in CasADi's signature for jac_<name> (see compile._partial_jacobian):
+    # states and dX/dq in one sweep; Y is linear in the states, so dY/dq_j = outputs(dX/dq_j)
+    sens = rollout_sensitivity(n, N, dp.sparsity(), "rk4", contact=False, friction=friction, cable_law=cable_law)
+    XA = sens(x0, p_dyn, Tf, dp, ca.densify(dTf))
+    nx = 2 * n
+    X_nom = XA[:nx, :]
+    Xs = ca.MX.sym("X", nx, N + 1)
+    dYdz_direct = ca.substitute(ca.jacobian(outputs(Xs), z), Xs, X_nom)  # Y's own dependence on z
+    dYdq = ca.horzcat(*[outputs(XA[nx * (1 + j) : nx * (2 + j), :]) for j in range(nq)])
+    J = dYdz_direct + (ca.mtimes(dYdq, ca.jacobian(q, z)) if reduced else dYdq)
+    nom = ca.MX.sym("out_Y", ca.Sparsity(traj.numel_out(0), 1))
+    ny = traj.numel_out(0)
+    jac = ca.Function("jac_" + fname, [z, P0, R, nom],
+                      [J, ca.MX(ca.Sparsity(ny, P0.numel())), ca.MX(ca.Sparsity(ny, R.numel()))],
+                      ["z", "p0", "ref", "out_Y"], ["jac_Y_z", "jac_Y_p0", "jac_Y_ref"])
+    return params_fun, compiled(traj, jacobian_fun=jac, alias=alias)
 
 
 def path_constraints(latch, asyn, dF, T0_slack, T0_load, lim, shrink, Tref, allowable_N, block):
@@ -459,8 +508,10 @@ class _Problem:
         key = tuple(tuple(index[k]) for k in ("k", "T0", "s")) + (index["Tf"],)
         self.friction = bool(array.has_friction)
         self.cable_law = opt.cable_law
+        #: cable damping present (the structure key of the trajectory's Jacobian)
+        self.damped = bool(np.any(self.p0[lay.slices["cc"]] != 0.0))
         self.params_fun, self.traj = _trajectory_functions(n, N, nz, key, bool(opt.derive_k_from_EA), self.friction,
-                                                           opt.cable_law)
+                                                           opt.cable_law, self.damped)
         #: linearized latch-up load rows (_latchup_rounds): (gradient in z, constant, hinge),
         #: meaning gradient . z + constant <= shrink * allowable
         self.cuts: list[tuple[np.ndarray, float, int]] = []

@@ -132,7 +132,8 @@ class _Robust:
         self.nw = self.nz + self.S - 1
         key = (tuple(range(m)), tuple(range(m, 2 * m)), tuple(range(2 * m, 3 * m)), 3 * m)
         self.nze = 3 * m + 1
-        _, self.traj = S._trajectory_functions(n, N, self.nze, key, False, prob.friction, prob.cable_law)
+        _, self.traj = S._trajectory_functions(n, N, self.nze, key, False, prob.friction, prob.cable_law,
+                                                prob.damped)
         lay = build_model(n).layout
         opt = prob.opt
         ref = prob.ref
