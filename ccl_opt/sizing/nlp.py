@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -76,7 +77,7 @@ from ccl_opt.array import DEG, Array
 from ccl_opt import compile as _compile_module
 from ccl_opt import integrator as _integrator_module
 from ccl_opt import model as _model_module
-from ccl_opt.compile import compiled, load_alias, source_fingerprint
+from ccl_opt.compile import FastCall, compiled, load_alias, source_fingerprint
 from ccl_opt.ideal import eq50_stiffness, max_sync_torque
 from ccl_opt.integrator import rollout, rollout_sensitivity
 from ccl_opt.model import build_model
@@ -89,6 +90,10 @@ SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: mode at nodes h apart can miss it by at most 1 - cos(w h / 2) ~ (w h)^2 / 8 = 0.31 %,
 #: inside the default discretization_margin of 0.5 %.
 NLP_STEPS_PER_FASTEST_PERIOD = 40.0
+#: threads of the start scan's batched rollouts (:meth:`_Problem.evaluate_many`): the
+#: candidates are independent, their values do not depend on the thread count
+SCAN_THREADS = max(1, min(2, os.cpu_count() or 1))
+SCAN_CHUNK = 16
 
 
 @dataclass(frozen=True)
@@ -515,6 +520,7 @@ class _Problem:
         #: linearized latch-up load rows (_latchup_rounds): (gradient in z, constant, hinge),
         #: meaning gradient . z + constant <= shrink * allowable
         self.cuts: list[tuple[np.ndarray, float, int]] = []
+        self._map = None  # evaluate_many's mapped trajectory (built on first use)
 
     # ---------------------------------------------------------------------------------
     def rows(self, S: np.ndarray) -> dict:
@@ -596,9 +602,30 @@ class _Problem:
 
     def evaluate_all(self, z: np.ndarray) -> dict:
         """Every node's constraint values for z: latch, async (m, N), dF (m, N)."""
-        Y = np.array(self.traj(z, self.p0, self.ref)).ravel()
+        return self._unpack(np.array(self.traj(z, self.p0, self.ref)).ravel())
+
+    def _unpack(self, Y: np.ndarray) -> dict:
         N, m = self.N, self.m
         return {"latch": Y[0], "async": Y[1 : 1 + m * N].reshape(m, N), "dF": Y[1 + m * N :].reshape(m, N)}
+
+    def evaluate_many(self, Z: np.ndarray) -> np.ndarray:
+        """Y (one column per row of Z) for several z at once: the trajectory mapped over
+        chunks of SCAN_CHUNK rows (the last one padded), in SCAN_THREADS threads, through
+        the buffer API (the same values as one call each)."""
+        if self._map is None:
+            threads = SCAN_THREADS
+            f = self.traj.map(SCAN_CHUNK, "thread", threads) if threads > 1 else self.traj.map(SCAN_CHUNK, "serial")
+            self._map = FastCall(f)
+        B = Z.shape[0]
+        out = np.empty((self.traj.numel_out(0), B))
+        for a in range(0, B, SCAN_CHUNK):
+            part = Z[a : a + SCAN_CHUNK]
+            if part.shape[0] < SCAN_CHUNK:
+                part = np.vstack([part, np.repeat(part[-1:], SCAN_CHUNK - part.shape[0], axis=0)])
+            Y = self._map(part.T, np.tile(self.p0[:, None], SCAN_CHUNK),
+                          np.tile(self.ref[:, None], SCAN_CHUNK))[0]  # (chunk, ny): FastCall's transpose
+            out[:, a : a + SCAN_CHUNK] = Y[: min(SCAN_CHUNK, B - a)].T
+        return out
 
     def violations_by_family(self, z: np.ndarray) -> dict[str, np.ndarray]:
         """(m, N) scaled violation of each tightened path constraint at every node:
@@ -680,23 +707,34 @@ def _cold_start(prob: _Problem) -> np.ndarray:
 
 def _latch_time(prob: _Problem, z: np.ndarray, iters: int = 30) -> np.ndarray:
     """z with its T_f entry set so that theta_1(T_f) = 0 on the NLP grid (secant steps)."""
-    z = z.copy()
+    return _latch_times(prob, z[None, :], iters)[0][0]
+
+
+def _latch_times(prob: _Problem, Z: np.ndarray, iters: int = 30) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_latch_time` for every row of Z at once (the secant steps of the rows still
+    iterating evaluated in one mapped call, :meth:`_Problem.evaluate_many`; each row's
+    iterates are those of its own secant). Returns (Z with T_f set, Y at those rows)."""
     j = prob.index["Tf"]
-    f0 = prob.evaluate_all(z)["latch"]
-    z1 = z.copy()
-    z1[j] *= 1.01
-    f1 = prob.evaluate_all(z1)["latch"]
+    B = Z.shape[0]
+    za = Z.copy()  # the older iterate of each secant
+    f0 = prob.evaluate_many(za)[0]
+    zb = za.copy()
+    zb[:, j] *= 1.01
+    Yb = prob.evaluate_many(zb)
+    f1 = Yb[0].copy()
+    live = np.ones(B, dtype=bool)
     for _ in range(iters):
-        if not (np.isfinite(f0) and np.isfinite(f1)) or f1 == f0:
+        live &= np.isfinite(f0) & np.isfinite(f1) & (f1 != f0)
+        idx = np.nonzero(live)[0]
+        if idx.size == 0:
             break
-        nxt = z1[j] - f1 * (z1[j] - z[j]) / (f1 - f0)
-        z, f0 = z1, f1
-        z1 = z.copy()
-        z1[j] = float(np.clip(nxt, prob.lbz[j], prob.ubz[j]))
-        f1 = prob.evaluate_all(z1)["latch"]
-        if abs(f1) < 1e-12:
-            break
-    return z1
+        nxt = zb[idx, j] - f1[idx] * (zb[idx, j] - za[idx, j]) / (f1[idx] - f0[idx])
+        za[idx], f0[idx] = zb[idx], f1[idx]
+        zb[idx, j] = np.clip(nxt, prob.lbz[j], prob.ubz[j])
+        Yb[:, idx] = prob.evaluate_many(zb[idx])
+        f1[idx] = Yb[0, idx]
+        live[idx[np.abs(f1[idx]) < 1e-12]] = False
+    return zb, Yb
 
 
 def _scan_start(prob: _Problem, z0: np.ndarray, npts: int):
@@ -714,9 +752,8 @@ def _scan_start(prob: _Problem, z0: np.ndarray, npts: int):
     kidx = sorted({j for j in prob.index["k"] if j is not None})
     Tidx = prob.index["T0"]
 
-    def score(z):
-        z = _latch_time(prob, z)
-        ev = prob.evaluate_all(z)
+    def score(z, Y):
+        ev = prob._unpack(Y)
         if not (np.all(np.isfinite(ev["async"])) and abs(ev["latch"]) < 1e-9):
             return None, np.inf
         if np.max(np.abs(ev["async"])) > lim:
@@ -730,19 +767,24 @@ def _scan_start(prob: _Problem, z0: np.ndarray, npts: int):
         z = np.clip(z, prob.lbz, prob.ubz)
         return z, float(prob_objective(prob, z))
 
-    best_z, best_f = score(z0.copy())
     sidx = sorted({j for j in prob.index["s"] if j is not None})
     # pulley scales: as given, and at their upper bounds (bigger pulleys, smaller tensions)
     s_options = [z0[sidx]] + ([prob.ubz[sidx]] if sidx else [])
+    cands = [z0.copy()]
     if kidx:
         for sv in s_options:
             for v in np.linspace(prob.lbz[kidx[0]], prob.ubz[kidx[0]], npts):
                 z = z0.copy()
                 z[kidx] = v
                 z[sidx] = sv
-                zz, f = score(z)
-                if f < best_f:
-                    best_z, best_f = zz, f
+                cands.append(z)
+    # every candidate's latch time at once (the scan's cost: secant steps of the rollout)
+    Z, Y = _latch_times(prob, np.array(cands))
+    best_z, best_f = score(Z[0], Y[:, 0])
+    for c in range(1, Z.shape[0]):
+        zz, f = score(Z[c], Y[:, c])
+        if f < best_f:
+            best_z, best_f = zz, f
     if best_z is None:
         return z0, None
     return best_z, best_f
