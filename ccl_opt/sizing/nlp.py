@@ -94,6 +94,8 @@ NLP_STEPS_PER_FASTEST_PERIOD = 40.0
 #: candidates are independent, their values do not depend on the thread count
 SCAN_THREADS = max(1, min(2, os.cpu_count() or 1))
 SCAN_CHUNK = 16
+#: compiler flags of the NLP's trajectory library (see _trajectory_functions)
+TRAJECTORY_CFLAGS = ("-O1",)
 
 
 @dataclass(frozen=True)
@@ -417,7 +419,9 @@ def _trajectory_functions(n: int, N: int, nz: int, key: tuple, derive_k_from_EA:
     jac = ca.Function("jac_" + fname, [z, P0, R, nom],
                       [J, ca.MX(ca.Sparsity(ny, P0.numel())), ca.MX(ca.Sparsity(ny, R.numel()))],
                       ["z", "p0", "ref", "out_Y"], ["jac_Y_z", "jac_Y_p0", "jac_Y_ref"])
-    return params_fun, compiled(traj, jacobian_fun=jac, alias=alias)
+    # -O1: gcc 6.4 s instead of 9.2 s for n = 6 (N = 3700), bit-identical values, the
+    # Jacobian 4 % slower (39.8 against 38.1 ms): the cold build is what a user waits for
+    return params_fun, compiled(traj, jacobian_fun=jac, alias=alias, flags=TRAJECTORY_CFLAGS)
 
 
 def path_constraints(latch, asyn, dF, T0_slack, T0_load, lim, shrink, Tref, allowable_N, block):
