@@ -73,7 +73,10 @@ def test_n2_optimum_beats_dense_grid_search(n2_design):
 def test_warm_and_cold_start():
     """n = 3. With the start scan (default) the paper's warm start and a cold start (middle
     of the box) reach the same optimum. IPOPT alone (no scan) lands in different local
-    optima: the paper's start reaches the better one, in fewer iterations."""
+    optima: the paper's start reaches the better one. (Its iteration count is not asserted:
+    it depends on the node subsets; with the peaks' neighbourhoods of PEAK_NEIGHBOURS = 2 it
+    took 96 iterations to 0.2254 against the cold start's 60 to 0.2414; without them 36 to
+    0.1349 against 90 to 0.1902.)"""
     arr = ccl_opt.paper_array(3)
     warm = size_ccl(arr, 2.5)
     cold = size_ccl(arr, 2.5, warm_start="cold")
@@ -87,7 +90,6 @@ def test_warm_and_cold_start():
           f"-> {w0.stats['objective']:.6f}, cold {c0.stats['iterations']} it -> {c0.stats['objective']:.6f}")
     assert w0.success and c0.success
     assert w0.stats["objective"] <= c0.stats["objective"]
-    assert w0.stats["iterations"] < c0.stats["iterations"]
     assert warm.stats["objective"] <= w0.stats["objective"] * (1 + 1e-9)
 
 

@@ -94,6 +94,12 @@ NLP_STEPS_PER_FASTEST_PERIOD = 40.0
 #: candidates are independent, their values do not depend on the thread count
 SCAN_THREADS = max(1, min(2, os.cpu_count() or 1))
 SCAN_CHUNK = 16
+#: the node subsets of the NLP take every peak (and every violated node) with this many
+#: neighbours on either side: the peaks move with the design, and a neighbourhood spares
+#: refinement rounds, each a new IPOPT solve of 30-35 iterations (measured on the paper's
+#: arrays n = 3, 4, 5, 6: 43, 24, 54, 63 iterations against 43, 43, 59, 111 without, the
+#: same optima)
+PEAK_NEIGHBOURS = 2
 #: compiler flags of the NLP's trajectory library (see _trajectory_functions)
 TRAJECTORY_CFLAGS = ("-O1",)
 
@@ -939,9 +945,18 @@ def _set_round(prob: "_Problem", stats: dict) -> None:
 # --- end progress ---------------------------------------------------------------------
 
 
+def _widen(nodes: np.ndarray, k: int, N: int) -> np.ndarray:
+    """``nodes`` (1..N) with their k neighbours on either side."""
+    if k <= 0:
+        return np.asarray(nodes)
+    w = np.unique((np.asarray(nodes)[:, None] + np.arange(-k, k + 1)[None, :]).ravel())
+    return w[(w >= 1) & (w <= N)]
+
+
 def _initial_nodes(prob: _Problem, z: np.ndarray, target: int = 200) -> np.ndarray:
+    """Every (N / target)-th node and the peaks at z with PEAK_NEIGHBOURS on either side."""
     stride = max(1, prob.N // target)
-    return np.unique(np.r_[np.arange(stride, prob.N + 1, stride), prob.peak_nodes(z)])
+    return np.unique(np.r_[np.arange(stride, prob.N + 1, stride), _widen(prob.peak_nodes(z), PEAK_NEIGHBOURS, prob.N)])
 
 
 def _solve_with_refinement(prob: _Problem, z: np.ndarray, stats: dict, tol: float = 1e-7):
@@ -976,7 +991,7 @@ def _solve_with_refinement(prob: _Problem, z: np.ndarray, stats: dict, tol: floa
         bad = np.unique(np.nonzero(v > tol)[1] + 1)
         if bad.size == 0:
             return res, z, status, lay, lbg, ubg
-        S = np.unique(np.r_[S, bad, prob.peak_nodes(z)])
+        S = np.unique(np.r_[S, _widen(bad, PEAK_NEIGHBOURS, prob.N), _widen(prob.peak_nodes(z), PEAK_NEIGHBOURS, prob.N)])
         stats["node_refinements"] += 1
 
 
