@@ -276,23 +276,29 @@ class _Robust:
         Tref = float(p.ref[1])
         g, lbg, ubg, lay = [], [], [], []
         pos = 0
-        Z = ca.horzcat(*[ca.mtimes(ca.DM(self.A[j]), w) for j in range(self.S)]) + ca.DM(self.Bz)
-        Yall = self.traj_all(Z, ca.DM(self.P0), ref)
+        # the path rows as functions of w and of the scenarios' selected outputs Ysel_j (latch,
+        # sync rows, dF rows of Y_j = traj(A_j w + b_j)); their Jacobian is assembled by hand
+        # (see _path_function), not by CasADi's AD of the mapped rollouts
+        ysyms, sel = [], []
         for j in range(self.S):
             nodes = subsets[j]
             nS = len(nodes)
-            Y = Yall[:, j]
             r = self.rows(nodes)
-            asyn, dF = Y[r["sync"]], Y[r["dF"]]
+            idx = np.r_[0, r["sync"], r["dF"]]
+            ys = ca.MX.sym(f"Y{j}", idx.size)
+            ysyms.append(ys)
+            sel.append(idx)
+            asyn, dF = ys[1 : 1 + m * nS], ys[1 + m * nS :]
             Tinst = ca.vec(ca.repmat((TT * ca.DM(self.cT[j])).T, nS, 1))
             Tload = ca.vec(ca.repmat((TT * ca.DM(self.fT[j])).T, nS, 1))
-            gj, lj, uj, fams = S.path_constraints(Y[0], asyn, dF, Tinst, Tload, lim, shrink, Tref,
+            gj, lj, uj, fams = S.path_constraints(ys[0], asyn, dF, Tinst, Tload, lim, shrink, Tref,
                                                   opt.allowable_load_N, m * nS)
             lay.append({"scenario": j, "start": pos, "S": np.asarray(nodes), "families": fams, "block": m * nS})
             pos += 1 + len(fams) * m * nS
             g += gj
             lbg += lj
             ubg += uj
+        g = [self._path_function(w, ca.vertcat(*g), ysyms, sel)(w)]
         if opt.motorization is not None:
             A_, b_, tau_min = opt.motorization.rows(p.array)
             scale = np.maximum(opt.motorization.spring_factor * tau_min, 1e-12)
@@ -303,6 +309,39 @@ class _Robust:
         if opt.stiffness != "fixed" and opt.stiffness_weight > 0:
             f = f + opt.stiffness_weight * ca.sum1(ca.log10(kk / ref[0])) / m
         return ca.vertcat(*g), np.concatenate(lbg), np.concatenate(ubg), lay, f
+
+    def _path_function(self, w: ca.MX, gexpr: ca.MX, ysyms: list, sel: list) -> ca.Function:
+        """``G(w)``: the path rows ``gexpr(w, Ysel_0..Ysel_S-1)`` at Ysel_j = Y_j[sel_j],
+        Y_j = traj(z_j), z_j = A_j w + b_j, with a hand-assembled Jacobian
+        dG/dw = dgexpr/dw + sum_j dgexpr/dYsel_j J_j[sel_j, :] A_j (J_j the trajectory's
+        compiled Jacobian in z, :func:`ccl_opt.sizing.nlp._trajectory_functions`). CasADi's
+        AD of the mapped rollouts formed every scenario's full Jacobian times the seeds
+        (n = 6, 10 scenarios: 650 ms a Jacobian against 10 x 38 ms for the trajectories')."""
+        if not w.is_symbolic():
+            raise ValueError("_Robust.constraints: w must be a plain MX symbol of the decision vector")
+        # G's own input (called on the caller's w, a call node: CasADi then uses jac_robust_g)
+        wi = ca.MX.sym("w", self.nw)
+        gexpr = ca.substitute([gexpr], [w], [wi])[0]
+        w = wi
+        ref = ca.DM(self.prob.ref)
+        Z = ca.horzcat(*[ca.mtimes(ca.DM(self.A[j]), w) for j in range(self.S)]) + ca.DM(self.Bz)
+        Yall = self.traj_all(Z, ca.DM(self.P0), ref)
+        Ysel = [Yall[sel[j], j] for j in range(self.S)]
+        gw = gexpr
+        val = ca.substitute([gw], ysyms, Ysel)[0]
+        jtraj = self.traj.jacobian()
+        # every scenario's trajectory Jacobian in one mapped call (threads as the rollouts)
+        jmap = (jtraj.map(self.S, "thread", min(self.threads, self.S)) if self.threads > 1 and self.S > 1
+                else jtraj.map(self.S, "serial"))
+        Jall = jmap(Z, ca.DM(self.P0), ca.repmat(ref, 1, self.S), Yall)[0]  # (ny, nze * S)
+        J = ca.jacobian(gw, w)
+        for j in range(self.S):
+            Jz = Jall[:, j * self.nze : (j + 1) * self.nze]
+            J = J + ca.mtimes(ca.jacobian(gw, ysyms[j]), ca.mtimes(Jz[sel[j], :], ca.DM(self.A[j])))
+        J = ca.substitute([J], ysyms, Ysel)[0]
+        out = ca.MX.sym("out_g", ca.Sparsity(gw.numel(), 1))
+        jac = ca.Function("jac_robust_g", [w, out], [J], ["w", "out_g"], ["jac_g_w"])
+        return ca.Function("robust_g", [w], [val], ["w"], ["g"], {"custom_jacobian": jac, "jac_penalty": 0})
 
     def solve(self, w: np.ndarray, stats: dict, tol: float = 1e-7, max_node_rounds: int = 6):
         """Solve with node refinement per scenario; returns (w, status, res, layout)."""
