@@ -99,3 +99,42 @@ def test_reparametrized_motion_equals_the_scaled_radii_motion():
     asyn = rho[:, None] * X[:2, 1:] - X[1:3, 1:]
     assert np.max(np.abs(ev["async"] - asyn)) <= 1e-12 * np.max(np.abs(asyn))
     assert abs(ev["latch"] - X[0, N] / x0[0]) <= 1e-12
+
+
+def test_batched_latch_times_equal_one_at_a_time():
+    """The start scan's lockstep secant (_latch_times, the trajectory mapped over chunks in
+    threads) gives each row exactly the iterates of its own secant (_latch_time's loop as
+    it was: one evaluation per step), so the scan's start does not depend on the batch."""
+    from ccl_opt.sizing.nlp import _latch_times
+
+    arr = ccl_opt.paper_array(3)
+    opt = SizingOptions()
+    refs, _, ws = _refs(arr, opt)
+    prob = _Problem(arr, opt, 300, dict(refs))
+    z0 = _warm_start(prob, ws, opt)
+    rows = []
+    for dk in np.linspace(-1.0, 1.5, 19):  # more rows than one chunk (16), the last chunk padded
+        z = z0.copy()
+        for j in prob.index["k"]:
+            z[j] += dk
+        rows.append(z)
+    Z, Y = _latch_times(prob, np.array(rows))
+    j = prob.index["Tf"]
+    for r, z in enumerate(rows):
+        # the secant of the original scalar code, written out
+        za, f0 = z.copy(), prob.evaluate_all(z)["latch"]
+        zb = za.copy()
+        zb[j] *= 1.01
+        f1 = prob.evaluate_all(zb)["latch"]
+        for _ in range(30):
+            if not (np.isfinite(f0) and np.isfinite(f1)) or f1 == f0:
+                break
+            nxt = zb[j] - f1 * (zb[j] - za[j]) / (f1 - f0)
+            za, f0 = zb, f1
+            zb = za.copy()
+            zb[j] = float(np.clip(nxt, prob.lbz[j], prob.ubz[j]))
+            f1 = prob.evaluate_all(zb)["latch"]
+            if abs(f1) < 1e-12:
+                break
+        assert np.array_equal(Z[r], zb), r
+        assert np.array_equal(Y[:, r], np.array(prob.traj(zb, prob.p0, prob.ref)).ravel()), r
