@@ -36,20 +36,20 @@ array:
     stowed_angle_deg: -180.0
     damping_Nms_per_rad: 0.0
   ccls:
-  - radius_a_m: 0.0600000005999486
-    radius_b_m: 0.0300000002999743
-    stiffness_N_per_m: 6783.886243373005
-    pretension_N: 8.340369626210972
+  - radius_a_m: 0.060000000599960794
+    radius_b_m: 0.030000000299980397
+    stiffness_N_per_m: 12018.975017260247
+    pretension_N: 10.99941996021648
     damping_Ns_per_m: 0.0
-  - radius_a_m: 0.050000000499920316
-    radius_b_m: 0.050000000499920316
-    stiffness_N_per_m: 34747.75768609281
-    pretension_N: 4.38611116420878
+  - radius_a_m: 0.05000000049991378
+    radius_b_m: 0.05000000049991378
+    stiffness_N_per_m: 27242.828596089148
+    pretension_N: 4.0373493923263135
     damping_Ns_per_m: 0.0
-  - radius_a_m: 0.050000000499990864
-    radius_b_m: 0.050000000499990864
-    stiffness_N_per_m: 18291.736466975122
-    pretension_N: 39.90637675042607
+  - radius_a_m: 0.050000000499991884
+    radius_b_m: 0.050000000499991884
+    stiffness_N_per_m: 21099.63853054672
+    pretension_N: 44.90119110948766
     damping_Ns_per_m: 0.0
   rhda:
     torque_Nm: 0.0
