@@ -774,22 +774,34 @@ def motorization_margin(dep: "Deployment", array: Array, spring_factor: float = 
     ``drive_Nm`` and ``resist_Nm`` at the minimum (``mos`` inf without any resistance).
     """
     h = dep.history
-    t = h.t_s.to_numpy()
-    lat = dep.latches.set_index("hinge") if len(dep.latches) else None
+    n = array.n
+    cols = [h[f"{q}{i + 1}_{u}"].to_numpy() for q, u in (("tau_spring", "Nm"), ("F_fric", "Nm"), ("theta", "deg"))
+            for i in range(n)]
+    return pd.DataFrame(_margin_rows(array, h.t_s.to_numpy(), np.array(cols[:n]), np.array(cols[n:2 * n]),
+                                     np.array(cols[2 * n:]), dep.latches, spring_factor, margin_factor,
+                                     friction_factor, T_D_Nm, T_L_Nm))
+
+
+def _margin_rows(array: Array, t, tau_s, F_fr, theta_deg, latches: pd.DataFrame, spring_factor: float = 0.8,
+                 margin_factor: float = 2.0, friction_factor: float = 3.0, T_D_Nm: float = 0.0,
+                 T_L_Nm: float = 0.0) -> list[dict]:
+    """:func:`motorization_margin`'s rows from the node arrays (hinges x nodes): what
+    simulate uses before its DataFrames exist (the same arrays as the history's columns)."""
+    lat = latches.set_index("hinge") if len(latches) else None
     rows = []
     for i, hg in enumerate(array.hinges):
         sg = math.copysign(1.0, hg.stowed_angle_rad)
         t_end = float(lat.t_latch_s[i + 1]) if lat is not None and (i + 1) in lat.index else t[-1]
         keep = t <= t_end
-        drive = -sg * h[f"tau_spring{i + 1}_Nm"].to_numpy()[keep]
-        resist = margin_factor * friction_factor * h[f"F_fric{i + 1}_Nm"].to_numpy()[keep] + 1.25 * T_D_Nm + T_L_Nm
+        drive = -sg * tau_s[i][keep]
+        resist = margin_factor * friction_factor * F_fr[i][keep] + 1.25 * T_D_Nm + T_L_Nm
         with np.errstate(divide="ignore", invalid="ignore"):
             mos = np.where(resist > 0, spring_factor * drive / np.where(resist > 0, resist, 1.0) - 1.0, np.inf)
         k = int(np.argmin(mos))
         rows.append(dict(hinge=i + 1, mos=float(mos[k]), t_min_s=float(t[keep][k]),
-                         theta_at_min_deg=float(h[f"theta{i + 1}_deg"].to_numpy()[keep][k]),
+                         theta_at_min_deg=float(theta_deg[i][keep][k]),
                          drive_Nm=float(drive[k]), resist_Nm=float(resist[k])))
-    return pd.DataFrame(rows)
+    return rows
 
 
 def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: pd.DataFrame) -> dict:
@@ -1054,12 +1066,14 @@ def simulate(
         summ[f"latch_impulse_hinge{i + 1}_Nms"] = float(r.latch_impulse_Nms) if r is not None else float("nan")
     summ.update(dt_s=tr.dt_s, scheme=scheme, n_steps=tr.steps, step_rule=rule,
                 rtol=rtol if rule == "auto" else float("nan"), est_rel_error=est, n_probe_steps=probe_steps,
-                wall_s=time.perf_counter() - t_wall)
-    dep = Deployment(_history(array, tr), pd.DataFrame([summ]), slack, tr.latched, tr.dt_s, scheme,
-                     rule, est, latches=latches, cable_law=cable_law, stop=stop, settled=tr.settled)
-    mm = motorization_margin(dep, array)
-    for i, v in enumerate(mm.mos):
-        dep.summary[f"mos_sim_hinge{i + 1}"] = v
-    dep.summary["mos_sim_min"] = float(mm.mos.min())
-    dep.summary["wall_s"] = time.perf_counter() - t_wall
-    return dep
+                wall_s=math.nan)
+    # the motorization margin from the node arrays (motorization_margin's numbers: the
+    # history's columns are these arrays), into the summary before it becomes a DataFrame
+    n = array.n
+    mos = [r["mos"] for r in _margin_rows(array, tr.t, tr.out["tau_s"], tr.out["F_fr"], tr.X[:n] / DEG, latches)]
+    for i, v in enumerate(mos):
+        summ[f"mos_sim_hinge{i + 1}"] = v
+    summ["mos_sim_min"] = float(np.min(mos))
+    summ["wall_s"] = time.perf_counter() - t_wall
+    return Deployment(_history(array, tr), pd.DataFrame([summ]), slack, tr.latched, tr.dt_s, scheme,
+                      rule, est, latches=latches, cable_law=cable_law, stop=stop, settled=tr.settled)
