@@ -57,7 +57,10 @@ def test_signals_at_random_moments_leave_no_process_no_stray_file_and_the_old_re
     execute(load_study(small), workers=1)  # the earlier results: same study name and folder
     results = tmp_path / "results"
     before = folder_digest(results / "mc")
-    study = mc_study(tmp_path, samples=1500, name="mc")  # overwrites the file: ~20 s of cases
+    # overwrites the file: ~20 s of cases, so that every kill moment below (<= 6.5 s) falls
+    # inside the run (1,500 samples took 5.2 s with the batched study path: a kill after
+    # the run had finished met the restored default dispositions, rc -1)
+    study = mc_study(tmp_path, samples=6000, name="mc")
     partial = results / ".mc.partial"
     plan = [(signal.SIGINT, 2), (signal.SIGTERM, 2), (signal.SIGHUP, 2),
             (signal.SIGTERM, 1), (signal.SIGHUP, 1), (signal.SIGINT, 1)]
