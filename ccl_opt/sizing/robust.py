@@ -316,7 +316,9 @@ class _Robust:
         dG/dw = dgexpr/dw + sum_j dgexpr/dYsel_j J_j[sel_j, :] A_j (J_j the trajectory's
         compiled Jacobian in z, :func:`ccl_opt.sizing.nlp._trajectory_functions`). CasADi's
         AD of the mapped rollouts formed every scenario's full Jacobian times the seeds
-        (n = 6, 10 scenarios: 650 ms a Jacobian against 10 x 38 ms for the trajectories')."""
+        (n = 6, 10 scenarios: 650 ms a Jacobian against 10 x 38 ms for the trajectories').
+        CasADi calls the option ``custom_jacobian`` experimental: the values equal its AD's
+        bit for bit here, and tests/test_robust.py checks them against central differences."""
         if not w.is_symbolic():
             raise ValueError("_Robust.constraints: w must be a plain MX symbol of the decision vector")
         # G's own input (called on the caller's w, a call node: CasADi then uses jac_robust_g)
@@ -327,19 +329,18 @@ class _Robust:
         Z = ca.horzcat(*[ca.mtimes(ca.DM(self.A[j]), w) for j in range(self.S)]) + ca.DM(self.Bz)
         Yall = self.traj_all(Z, ca.DM(self.P0), ref)
         Ysel = [Yall[sel[j], j] for j in range(self.S)]
-        gw = gexpr
-        val = ca.substitute([gw], ysyms, Ysel)[0]
+        val = ca.substitute([gexpr], ysyms, Ysel)[0]
         jtraj = self.traj.jacobian()
         # every scenario's trajectory Jacobian in one mapped call (threads as the rollouts)
         jmap = (jtraj.map(self.S, "thread", min(self.threads, self.S)) if self.threads > 1 and self.S > 1
                 else jtraj.map(self.S, "serial"))
         Jall = jmap(Z, ca.DM(self.P0), ca.repmat(ref, 1, self.S), Yall)[0]  # (ny, nze * S)
-        J = ca.jacobian(gw, w)
+        J = ca.jacobian(gexpr, w)
         for j in range(self.S):
             Jz = Jall[:, j * self.nze : (j + 1) * self.nze]
-            J = J + ca.mtimes(ca.jacobian(gw, ysyms[j]), ca.mtimes(Jz[sel[j], :], ca.DM(self.A[j])))
+            J = J + ca.mtimes(ca.jacobian(gexpr, ysyms[j]), ca.mtimes(Jz[sel[j], :], ca.DM(self.A[j])))
         J = ca.substitute([J], ysyms, Ysel)[0]
-        out = ca.MX.sym("out_g", ca.Sparsity(gw.numel(), 1))
+        out = ca.MX.sym("out_g", ca.Sparsity(gexpr.numel(), 1))
         jac = ca.Function("jac_robust_g", [w, out], [J], ["w", "out_g"], ["jac_g_w"])
         return ca.Function("robust_g", [w], [val], ["w"], ["g"], {"custom_jacobian": jac, "jac_penalty": 0})
 
