@@ -35,7 +35,7 @@ def test_rollout_sensitivity_equals_automatic_differentiation():
     p = ca.MX(ca.DM(p0))
     for j, i in enumerate(dirs):
         p[i] = q[j]
-    F = rollout(n, N, "rk4", contact=True, friction=True)
+    F = rollout(n, N, "rk4", contact=False, friction=False)  # the same model as rollout_sensitivity's default
     X = F(ca.DM(x0), p, q[-1])
     Jf = ca.Function("J", [q], [X, ca.jacobian(ca.vec(X), q)])
     qv = np.r_[p0[dirs], Tf]
