@@ -13,6 +13,8 @@ from ccl_opt.integrator import rollout, rollout_sensitivity
 from ccl_opt.model import build_model
 from ccl_opt.sizing.nlp import SizingOptions, _Problem, _refs, _warm_start
 
+from tests.helpers import check_trajectory_jacobian
+
 
 def test_rollout_sensitivity_equals_automatic_differentiation():
     n, N = 3, 200
@@ -56,20 +58,7 @@ def test_nlp_jacobian_by_dynamic_parameters_matches_finite_differences(cable_dam
     prob = _Problem(arr, opt, 300, dict(refs))
     assert prob.damped == (cable_damping > 0)
     z0 = _warm_start(prob, ws, opt) + 0.01
-    zs = ca.MX.sym("z", z0.size)
-    Yf = ca.Function("Y", [zs], [prob.traj(zs, prob.p0, prob.ref)])
-    J = np.array(ca.Function("J", [zs], [ca.jacobian(Yf(zs), zs)])(z0))
-
-    def central(j, h):
-        e = np.zeros(z0.size)
-        e[j] = h
-        return (np.array(Yf(z0 + e)) - np.array(Yf(z0 - e))).ravel() / (2 * h)
-
-    for j in range(z0.size):
-        h = 1e-5 * max(1.0, abs(z0[j]))
-        fd = (4 * central(j, h / 2) - central(j, h)) / 3  # Richardson, O(h^4)
-        scale = max(np.max(np.abs(fd)), 1e-8)
-        assert np.max(np.abs(J[:, j] - fd)) / scale < 1e-7, prob.names[j]
+    J = check_trajectory_jacobian(prob, z0, 1e-7)
     # the pulley-scale columns carry the s^2 of q = k s^2 (and c s^2) and the outputs' own s
     js = prob.index["s"][0]
     assert np.max(np.abs(J[:, js])) > 0

@@ -4,7 +4,6 @@ deployment, its derivatives match central differences, and a lower pretension de
 faster), and it can deploy on the smooth (softplus) tension-only law, whose error
 against the exact law is bounded and whose derivatives match central differences."""
 
-import casadi as ca
 import numpy as np
 
 import ccl_opt
@@ -12,6 +11,7 @@ from ccl_opt.simulation import simulate
 from ccl_opt.sizing import size_ccl
 from ccl_opt.sizing.nlp import SizingOptions, _Problem, _refs, _warm_start
 
+from tests.helpers import check_trajectory_jacobian
 from tests.test_physics import with_friction
 
 
@@ -41,22 +41,10 @@ def test_pretension_enters_the_nlp_deployment_only_with_friction():
 def test_friction_trajectory_jacobian_matches_finite_differences():
     arr = with_friction(ccl_opt.paper_array(3), mu=0.05, r_bear=0.01, tau_h=0.002)
     prob, z0 = _problem(arr)
-    zs = ca.MX.sym("z", z0.size)
-    Yf = ca.Function("Y", [zs], [prob.traj(zs, prob.p0, prob.ref)])
-    J = np.array(ca.Function("J", [zs], [ca.jacobian(Yf(zs), zs)])(z0))
-    def central(j, h):
-        e = np.zeros(z0.size)
-        e[j] = h
-        return (np.array(Yf(z0 + e)) - np.array(Yf(z0 - e))).ravel() / (2 * h)
-
-    for j in range(z0.size):
-        # Richardson-extrapolated central differences (error O(h^4)): the smoothed Coulomb
-        # law is steep near the release from rest, where plain central differences at
-        # h = 1e-5 carry ~1e-6 of truncation error
-        h = 1e-5 * max(1.0, abs(z0[j]))
-        fd = (4 * central(j, h / 2) - central(j, h)) / 3
-        scale = max(np.max(np.abs(fd)), 1e-8)
-        assert np.max(np.abs(J[:, j] - fd)) / scale < 1e-6, prob.names[j]
+    # Richardson-extrapolated central differences (error O(h^4)): the smoothed Coulomb law
+    # is steep near the release from rest, where plain central differences at h = 1e-5
+    # carry ~1e-6 of truncation error
+    J = check_trajectory_jacobian(prob, z0, 1e-6)
     assert np.max(np.abs(J[:, prob.index["T0"][0]])) > 0  # the T0 column is not structurally zero
 
 
@@ -133,19 +121,7 @@ def test_nlp_on_the_smooth_law_matches_the_linear_optimum_and_its_derivatives():
     # T0 low enough that strands go slack in this deployment: the smooth law acts
     for j in prob.index["T0"]:
         z0[j] *= 0.2
-    zs = ca.MX.sym("z", z0.size)
-    Yf = ca.Function("Y", [zs], [prob.traj(zs, prob.p0, prob.ref)])
-    J = np.array(ca.Function("J", [zs], [ca.jacobian(Yf(zs), zs)])(z0))
-    for j in range(z0.size):
-        h = 1e-5 * max(1.0, abs(z0[j]))
-        e = np.zeros(z0.size)
-        e[j] = h
-        c1 = (np.array(Yf(z0 + e)) - np.array(Yf(z0 - e))).ravel() / (2 * h)
-        e[j] = h / 2
-        c2 = (np.array(Yf(z0 + e)) - np.array(Yf(z0 - e))).ravel() / h
-        fd = (4 * c2 - c1) / 3
-        scale = max(np.max(np.abs(fd)), 1e-8)
-        assert np.max(np.abs(J[:, j] - fd)) / scale < 1e-6, prob.names[j]
+    J = check_trajectory_jacobian(prob, z0, 1e-6)
     assert np.max(np.abs(J[:, prob.index["T0"][0]])) > 0
 
 
