@@ -530,7 +530,7 @@ class _Problem:
         #: linearized latch-up load rows (_latchup_rounds): (gradient in z, constant, hinge),
         #: meaning gradient . z + constant <= shrink * allowable
         self.cuts: list[tuple[np.ndarray, float, int]] = []
-        self._map = None  # evaluate_many's mapped trajectory (built on first use)
+        self._map = None  # evaluate_many's mapped trajectory (built on first use, with _one, _P0s)
 
     # ---------------------------------------------------------------------------------
     def rows(self, S: np.ndarray) -> dict:
@@ -619,22 +619,22 @@ class _Problem:
         return {"latch": Y[0], "async": Y[1 : 1 + m * N].reshape(m, N), "dF": Y[1 + m * N :].reshape(m, N)}
 
     def evaluate_many(self, Z: np.ndarray) -> np.ndarray:
-        """Y (one column per row of Z) for several z at once: the trajectory mapped over
-        chunks of SCAN_CHUNK rows (the last one padded), in SCAN_THREADS threads, through
-        the buffer API (the same values as one call each)."""
+        """Y (one column per row of Z) for several z at once: full chunks of SCAN_CHUNK rows
+        through the trajectory mapped in SCAN_THREADS threads, the remaining rows one call
+        each (a padded chunk would compute 16 rollouts for one), all through the buffer API
+        (the same values as one call each)."""
         if self._map is None:
             threads = SCAN_THREADS
             f = self.traj.map(SCAN_CHUNK, "thread", threads) if threads > 1 else self.traj.map(SCAN_CHUNK, "serial")
-            self._map = FastCall(f)
+            self._map, self._one = FastCall(f), FastCall(self.traj)
+            self._P0s = np.tile(self.p0[:, None], SCAN_CHUNK), np.tile(self.ref[:, None], SCAN_CHUNK)
         B = Z.shape[0]
         out = np.empty((self.traj.numel_out(0), B))
-        for a in range(0, B, SCAN_CHUNK):
-            part = Z[a : a + SCAN_CHUNK]
-            if part.shape[0] < SCAN_CHUNK:
-                part = np.vstack([part, np.repeat(part[-1:], SCAN_CHUNK - part.shape[0], axis=0)])
-            Y = self._map(part.T, np.tile(self.p0[:, None], SCAN_CHUNK),
-                          np.tile(self.ref[:, None], SCAN_CHUNK))[0]  # (chunk, ny): FastCall's transpose
-            out[:, a : a + SCAN_CHUNK] = Y[: min(SCAN_CHUNK, B - a)].T
+        full = B - B % SCAN_CHUNK
+        for a in range(0, full, SCAN_CHUNK):
+            out[:, a : a + SCAN_CHUNK] = self._map(Z[a : a + SCAN_CHUNK].T, *self._P0s)[0].T  # FastCall's transpose
+        for r in range(full, B):
+            out[:, r] = self._one(Z[r], self.p0, self.ref)[0].ravel()
         return out
 
     def violations_by_family(self, z: np.ndarray) -> dict[str, np.ndarray]:
