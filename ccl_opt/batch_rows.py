@@ -329,6 +329,26 @@ def _take(r: dict, idx) -> dict:
     return {k: ({q: w[..., idx] for q, w in v.items()} if k == "o" else v[..., idx]) for k, v in r.items()}
 
 
+def _scatter(r: dict | None, idx: np.ndarray, like: dict) -> dict:
+    """A result over all arrays (the shapes of ``like``) holding ``r``'s columns at
+    ``idx``; the other columns: NaN values, no hand-back, no slack, infinite energy error."""
+    def blank(v):
+        if v.dtype == bool:
+            return np.zeros_like(v)
+        return np.full(v.shape, np.nan if v.dtype.kind == "f" else 0, dtype=v.dtype)
+
+    out = {k: ({q: blank(w) for q, w in v.items()} if k == "o" else blank(v)) for k, v in like.items()}
+    out["E_err"][...] = np.inf
+    if r is not None:
+        for k, v in r.items():
+            if k == "o":
+                for q, w in v.items():
+                    out["o"][q][..., idx] = w
+            else:
+                out[k][..., idx] = v
+    return out
+
+
 def _t_ideal(a: Array) -> float:
     """A rough deployment time for sorting only: the stowed angle over a nominal speed."""
     return abs(float(a.stowed_angles_rad[0])) or 1.0
@@ -346,7 +366,7 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
     is handed back to simulate (module docstring). Same arguments as :func:`simulate`
     with ``dt_s=None`` and ``stop="latch1"``."""
     from ccl_opt.simulation import (AUTO_DT_MAX_S, AUTO_STEP_RAD, ENERGY_TOL_PER_RTOL, MAX_HALVINGS, PEAK_ORDER,
-                                    _fastest_mode_rad_s)
+                                    _fastest_mode_rad_s, refine_factor)
 
     if not arrays:
         return []
@@ -376,7 +396,11 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
     law = "linear"
     t_est = np.array([_t_ideal(a) for a in arrays])  # sort key: expected steps t / h
     fine = _run_all(n, scheme, law, P, h, t_max_s, stops, t_est / h)
-    coarse = _run_all(n, scheme, law, P, 2 * h, t_max_s, stops, t_est / h)
+    # simulate's shortcut: no run at 2h for an array whose run at h is over the energy
+    # criterion (its placeholder: no quantities, never accepted, never handed back)
+    need = np.nonzero(fine["E_err"] <= e_tol)[0]
+    coarse = _scatter(_run_all(n, scheme, law, P[:, need], 2 * h[need], t_max_s, stops, t_est[need] / h[need])
+                      if need.size else None, need, fine)
     h_coarse = 2 * h
     result: list = [None] * B
     chosen: dict = {}
@@ -403,11 +427,7 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
         if not keep.any():
             todo = todo[:0]
             break
-        with np.errstate(divide="ignore", invalid="ignore"):
-            f = np.where(np.isfinite(est_f), 0.9 * (rtol / np.maximum(est_f, 1e-300)) ** (1.0 / order), 0.5)
-            fe = 0.9 * (e_tol / fine_l["E_err"]) ** (1.0 / scheme_order(scheme))
-        f = np.where(fine_l["E_err"] > e_tol, np.minimum(f, fe), f)
-        f = np.minimum(np.maximum(f, 0.25), 0.75)
+        f = refine_factor(est_f, fine_l["E_err"], rtol, e_tol, order, scheme_order(scheme))
         sel = np.nonzero(keep)[0]
         todo = todo[sel]
         coarse_l, hc = _take(fine_l, sel), hh[sel]

@@ -877,6 +877,11 @@ PEAK_ORDER = 4
 #: Energy criterion of the accuracy-driven step: energy_rel_error <= ENERGY_TOL_PER_RTOL * rtol.
 ENERGY_TOL_PER_RTOL = 1e-2
 MAX_HALVINGS = 12
+#: Bounds of the refinement factor f (h' = f h, :func:`refine_factor`). At most a halving
+#: per refinement: the pair the factor is extrapolated from has just failed, and a failed
+#: pair is the least asymptotic one (stiff cables: the run at 2h can be 10-40x worse than
+#: the run at h, where q = 4 assumes 16x, so f_Q came out 0.25-0.42 where 0.5 met rtol).
+REFINE_MIN, REFINE_MAX = 0.5, 0.75
 #: Cap of the first trial step (s).
 AUTO_DT_MAX_S = 0.05
 
@@ -888,6 +893,31 @@ def _rel_diff(a: np.ndarray, b: np.ndarray) -> float:
     a, b = a[keep], b[keep]
     scale = np.maximum(np.abs(b), 1e-300)
     return float(np.max(np.abs(a - b) / scale)) if a.size else 0.0
+
+
+def refine_factor(est_fine, energy_fine, rtol: float, e_tol: float, order: int, energy_order: int):
+    """The next fine step's factor f (h' = f h) of the accuracy-driven step, elementwise
+    (shared by :func:`_auto` and the Monte Carlo engine :mod:`ccl_opt.batch_rows`):
+
+    * from the Richardson estimate of the fine run, f_Q = 0.9 (rtol / est_fine)^(1/order),
+      where the estimate is finite (NaN or inf: no usable coarse run);
+    * where the fine run's energy error is above e_tol, f_E = 0.9 (e_tol / E)^(1/energy_order)
+      (the energy error of an explicit scheme goes like h^order: measured 45-64x between
+      h and 2h for rk6 on the paper's n = 4 array);
+    * the smaller of the two that exist, else 0.5 (halving), clipped to
+      [``REFINE_MIN``, ``REFINE_MAX``] = [1/2, 3/4]."""
+    est = np.asarray(est_fine, dtype=float)
+    E = np.asarray(energy_fine, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fq = np.where(np.isfinite(est), 0.9 * (rtol / np.maximum(est, 1e-300)) ** (1.0 / order), np.nan)
+        fe = np.where(E > e_tol, 0.9 * (e_tol / E) ** (1.0 / energy_order), np.nan)
+    f = np.fmin(fq, fe)
+    return np.clip(np.where(np.isnan(f), 0.5, f), REFINE_MIN, REFINE_MAX)
+
+
+def _signature(tr: _Trajectory) -> tuple:
+    """The sequence of located transitions of a run (kind, hinge or CCL, strand, sense)."""
+    return tuple((e["kind"], e["index"], e["strand"], e["rising"]) for e in tr.events)
 
 
 def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law="linear", stop="latch1"):
@@ -906,8 +936,11 @@ def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law="li
         return tr, pk, _quantities(tr, pk, stop), _energy_error(tr)
 
     fine = attempt(h)
-    coarse = attempt(2 * h) if fine is not None else None
-    probes = [(h, fine[0].steps if fine else None), (2 * h, coarse[0].steps if coarse else None)]
+    probes = [(h, fine[0].steps if fine else None)]
+    coarse = None
+    if fine is not None and fine[3] <= e_tol:  # a fine run over the energy criterion: 2h cannot be returned
+        coarse = attempt(2 * h)
+        probes.append((2 * h, coarse[0].steps if coarse else None))
     h_coarse = 2 * h
     for _ in range(MAX_HALVINGS):
         r = h_coarse / h
@@ -920,13 +953,10 @@ def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law="li
                 return coarse, est_coarse, probes
             if est_fine <= rtol and fine[3] <= e_tol:
                 return fine, est_fine, probes
-        # next fine step: from the estimate (and the measured energy error), between h/4 and h/1.33
-        f = 0.5
-        if fine is not None and math.isfinite(est_fine):
-            f = 0.9 * (rtol / max(est_fine, 1e-300)) ** (1.0 / order)
-            if fine[3] > e_tol:
-                f = min(f, 0.9 * (e_tol / fine[3]) ** (1.0 / scheme_order(scheme)))
-        f = min(max(f, 0.25), 0.75)
+            if _signature(fine[0]) != _signature(coarse[0]):
+                est_fine = math.inf  # runs through different transitions: no extrapolation from them
+        f = float(refine_factor(est_fine, fine[3] if fine is not None else math.nan, rtol, e_tol, order,
+                                scheme_order(scheme)))
         if fine is not None:
             coarse, h_coarse = fine, h
         h = h * f
@@ -991,9 +1021,16 @@ def simulate(
     estimate is <= rtol and whose measured energy error (``energy_rel_error``, no
     reference needed) is <= 1e-2 rtol is accepted. Otherwise the old fine run becomes
     the coarse one and a new fine step h' = f h is run, f = 0.9 (rtol/err(h))^(1/q)
-    (or what the energy error asks, with order 6), clipped to [1/4, 3/4], and the test
-    repeated on (h', h). Cost: typically 1.5 runs (one at h, one at 2h); each
-    refinement adds one run at the new step. The chosen run is returned, with ``dt_s``, ``scheme``,
+    (or what the energy error asks, with order 6, if smaller), clipped to [1/2, 3/4]
+    (:func:`refine_factor`: at most a halving, since the pair it extrapolates from has
+    just failed and is the least asymptotic one), and the test repeated on (h', h). Two shortcuts, neither
+    of which changes what the test accepts: a first run at h over the energy criterion
+    skips the run at 2h (whose energy error is about 2^6 times larger: it is never the one
+    returned) and refines from its energy error alone; and a pair of runs through
+    different sequences of transitions (a coarse run with spurious slack intervals, as
+    stiff cables give at 2h) is not extrapolated from: the refinement is a halving.
+    Cost: typically 1.5 runs (one at h, one at 2h), or 2.3 runs (h, then 0.75 h) when the
+    run at h misses the energy criterion; each refinement adds one run at the new step. The chosen run is returned, with ``dt_s``, ``scheme``,
     ``est_rel_error`` and the probe steps in the summary.
 
     Stiff cables: the explicit rk6 step shrinks like 1/sqrt(k) because the cable modes

@@ -5,6 +5,7 @@ than the chosen run's for any order >= 4)."""
 
 import math
 
+import numpy as np
 import pytest
 
 import ccl_opt
@@ -57,6 +58,9 @@ CASES = {
     "paper-n3-k1e7": lambda: ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e7),
     "damped-unequal-n4": damped_unequal,
     "paper-design-n6-slack": lambda: paper_slack_design(6),
+    # stiff: the run at 2h is far outside the asymptotic range (its error 40-70x that of
+    # the run at h, where q = 4 assumes 16x); the refinement must still meet rtol
+    "paper-n3-k1e9": lambda: ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e9),
 }
 
 
@@ -116,3 +120,58 @@ def test_stiff_n6_k1e9_meets_rtol_and_the_rigid_deployment_time():
     assert d.latched and d.row()["est_rel_error"] <= 1e-4
     t_rigid = ideal_deploy_time(arr)
     assert abs(d.row()["t_deploy_s"] - t_rigid) / t_rigid < 1e-6
+
+
+def _probes(arr: Array):
+    from ccl_opt.model import build_model
+    from ccl_opt.simulation import _auto
+
+    p = build_model(arr.n, "tension_only").layout.pack(arr)
+    (tr, _, _, energy), est, probes = _auto(arr, p, "rk6", 1e-4, 600.0, 128, True, "tension_only")
+    return tr, energy, est, probes
+
+
+def test_refine_factor():
+    from ccl_opt.simulation import REFINE_MAX, REFINE_MIN, refine_factor
+
+    rtol, e_tol = 1e-4, 1e-6
+    # from the Richardson estimate alone: 0.9 (rtol / est)^(1/4)
+    assert refine_factor(rtol * (0.9 / 0.6) ** 4, 0.0, rtol, e_tol, 4, 6) == pytest.approx(0.6)
+    # from the energy error alone (no usable coarse run): 0.9 (e_tol / E)^(1/6)
+    assert refine_factor(math.inf, e_tol * (0.9 / 0.7) ** 6, rtol, e_tol, 4, 6) == pytest.approx(0.7)
+    # both: the smaller
+    assert refine_factor(rtol * (0.9 / 0.6) ** 4, e_tol * (0.9 / 0.7) ** 6, rtol, e_tol, 4, 6) == pytest.approx(0.6)
+    # neither: a halving; the clip at at most a halving and at least 1/4 less
+    assert refine_factor(math.nan, e_tol / 2, rtol, e_tol, 4, 6) == 0.5
+    assert refine_factor(1e3 * rtol, 0.0, rtol, e_tol, 4, 6) == REFINE_MIN == 0.5
+    assert refine_factor(1.01 * rtol, 0.0, rtol, e_tol, 4, 6) == REFINE_MAX == 0.75
+    # elementwise, as the Monte Carlo engine calls it
+    v = refine_factor(np.array([rtol * (0.9 / 0.6) ** 4, math.inf, math.nan]),
+                      np.array([0.0, e_tol * (0.9 / 0.7) ** 6, 0.0]), rtol, e_tol, 4, 6)
+    assert v == pytest.approx([0.6, 0.7, 0.5])
+
+
+def test_a_first_run_over_the_energy_criterion_skips_the_run_at_2h():
+    """The paper design at n = 4: its run at the trial step h misses the energy criterion
+    (1e-2 rtol), so no run at 2h (it could not be returned) and the next step comes from
+    the energy error; the returned run still meets rtol."""
+    arr = paper_slack_design(4)
+    tr, energy, est, probes = _probes(arr)
+    h0 = probes[0][0]
+    assert simulate(arr, dt_s=h0, scheme="rk6").row()["energy_rel_error"] > 1e-6
+    assert len(probes) == 2 and probes[1][0] < h0  # h, then f h: no 2h in between
+    assert tr.dt_s == probes[1][0] and energy <= 1e-6 and est <= 1e-4
+    d = simulate(arr)
+    assert d.row()["n_probe_steps"] == probes[0][1] + d.row()["n_steps"]
+    assert achieved_error(arr, d) <= 1e-4
+
+
+def test_a_failed_pair_is_refined_by_at_most_a_halving():
+    """Stiff cables (paper n = 3 at k = 1e9 N/m): the pair (h, 2h) fails and its
+    extrapolation asks for f = 0.27; the refinement takes 0.5 (REFINE_MIN), and the pair
+    (h/2, h) meets rtol (the achieved error is test_default_achieves_rtol's)."""
+    arr = CASES["paper-n3-k1e9"]()
+    tr, energy, est, probes = _probes(arr)
+    h0 = probes[0][0]
+    assert [h for h, _ in probes] == pytest.approx([h0, 2 * h0, h0 / 2])
+    assert tr.dt_s == pytest.approx(h0 / 2) and est <= 1e-4
