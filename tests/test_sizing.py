@@ -30,9 +30,6 @@ def test_n2_optimum_beats_dense_grid_search(n2_design):
     opt = SizingOptions()
     refs, _, ws = _refs(arr, opt)
     prob = _Problem(arr, opt, d.stats["N"], dict(refs))
-    z_opt = np.array([math.log10(d.table.k_N_per_m[0] / prob.ref[0]), d.table.T0_N[0] / prob.ref[1],
-                      d.table.pulley_scale[0], 0.0])
-    # T_f of the optimum: re-found by the latch condition along with the grid points below
     shrink = 1 / (1 + opt.discretization_margin)
 
     def evaluate(logk, s):
