@@ -79,7 +79,6 @@ class Deployment:
     :func:`_slack_intervals`).
     """
 
-    history: pd.DataFrame
     summary: pd.DataFrame
     slack_intervals: pd.DataFrame
     latched: bool
@@ -91,6 +90,21 @@ class Deployment:
     cable_law: str = "linear"
     stop: str = "latch1"
     settled: bool = False
+    #: the history's source: ``(array, trajectory)``, built into the DataFrame on first
+    #: access of :attr:`history` (a stiff run has 10^5-10^6 nodes: 0.3 s and 100+ MB that
+    #: a caller reading only the summary, as the Monte Carlo and sizing paths do, never
+    #: pays for)
+    _history_source: tuple | None = field(default=None, repr=False, compare=False)
+    _history: pd.DataFrame | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def history(self) -> pd.DataFrame:
+        """The node history (see the class docstring), built on first access."""
+        if self._history is None:
+            array, tr = self._history_source
+            self._history = _history(array, tr)
+            self._history_source = None
+        return self._history
 
     def row(self) -> dict:
         return self.summary.iloc[0].to_dict()
@@ -1053,7 +1067,8 @@ def simulate(
     trapezoidal rule; for an undamped array this is the plain energy drift), ``slack``,
     ``dt_s``, ``scheme``, ``n_steps``, ``step_rule`` (``auto`` or ``fixed``), ``rtol``
     and ``est_rel_error`` (auto only, else NaN), ``n_probe_steps`` (all steps computed,
-    probes included), ``wall_s``.
+    probes included), ``wall_s`` (the history DataFrame is built on the first access of
+    ``Deployment.history``, outside this time).
     """
     if dt_s is not None and not (math.isfinite(dt_s) and dt_s > 0):
         raise ValueError(f"simulate: field 'dt_s' = {dt_s!r} must be a finite step > 0")
@@ -1112,5 +1127,5 @@ def simulate(
         summ[f"mos_sim_hinge{i + 1}"] = v
     summ["mos_sim_min"] = float(np.min(mos))
     summ["wall_s"] = time.perf_counter() - t_wall
-    return Deployment(_history(array, tr), pd.DataFrame([summ]), slack, tr.latched, tr.dt_s, scheme,
-                      rule, est, latches=latches, cable_law=cable_law, stop=stop, settled=tr.settled)
+    return Deployment(pd.DataFrame([summ]), slack, tr.latched, tr.dt_s, scheme, rule, est, latches=latches,
+                      cable_law=cable_law, stop=stop, settled=tr.settled, _history_source=(array, tr))
