@@ -4,7 +4,7 @@ description: 'Paper''s n = 4 array, cable 3e4 N/m, bearings mu = 0.003 on 4 mm s
   at every pulley, hinge friction 2 mN*m: deployment time, latch speed and ECSS-style
   motorization margin (simulated, min over the deployment) over pretension 10..400
   N.'
-out: /tmp/s5/studies/friction_vs_pretension
+out: results/friction_vs_pretension
 study:
   max_async: 2.5 deg
   allowable_load: null

@@ -4,7 +4,7 @@ description: 'The paper''s sizing (Eq. 50 + pretension = largest ideal tension c
   and the NLP''s, for the paper''s array, n = 3..6, 2.5 deg: pretension, stiffness,
   pulley radii, binding constraints, verified margins, IPOPT status, iterations and
   wall time.'
-out: /tmp/s5/studies/paper_sizing
+out: results/paper_sizing
 distribution: normal
 truncate_sigma: 3.0
 tolerances: null

@@ -2,7 +2,7 @@ name: size_unequal_panels
 kind: size
 description: The NLP's CCL design for the unequal-panel array (outer panel 1.5x longer),
   2.5 deg limit, pulley radius <= 60 mm, verified by re-simulation.
-out: /tmp/s5/studies/size_unequal_panels
+out: results/size_unequal_panels
 distribution: normal
 truncate_sigma: 3.0
 tolerances: null
