@@ -399,7 +399,7 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
     fine = _run_all(n, scheme, law, P, h, t_max_s, stops, t_est / h)
     # simulate's shortcut: no run at 2h for an array whose run at h is over the energy
     # criterion (its placeholder: no quantities, never accepted, never handed back)
-    need = np.nonzero(fine["E_err"] <= e_tol)[0]
+    need = np.nonzero((fine["E_err"] <= e_tol) & ~fine["hand"])[0]  # nor for one already handed back
     coarse = _scatter(_run_all(n, scheme, law, P[:, need], 2 * h[need], t_max_s, stops, t_est[need] / h[need])
                       if need.size else None, need, fine)
     h_coarse = 2 * h

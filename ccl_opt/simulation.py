@@ -419,14 +419,21 @@ def lock_impact(M: np.ndarray, dtheta: np.ndarray, locked) -> tuple[np.ndarray, 
     return plus, iota, dE
 
 
+class TransitionBudgetExceeded(RuntimeError):
+    """A probe run located more transitions than its budget (see :func:`_auto`)."""
+
+
 def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: float, chunk_steps: int,
-               compile_c: bool, cable_law: str = "linear", stop: str = "latch1", locate: bool = True) -> _Trajectory:
+               compile_c: bool, cable_law: str = "linear", stop: str = "latch1", locate: bool = True,
+               max_transitions: int | None = None) -> _Trajectory:
     """Fixed-step integration in compiled chunks, every transition located inside its
     step and the step restarted there (see :func:`simulate`), until the end: theta_1
     crosses 0 (``latch1``), the motion has settled (``settled``), or t_max_s.
 
     ``locate=False`` (for the convergence-order measurements only) steps straight over
-    the transitions."""
+    the transitions. ``max_transitions``: raise :class:`TransitionBudgetExceeded` once more
+    transitions than that have been located (the probe's guard against a run at too
+    large a step, see :func:`_auto`)."""
     n = array.n
     lock = any(h.latch_lock for h in array.hinges)  # the lock mask is compiled only where needed
     big = _fast(chunked_stepper(n, scheme, chunk_steps, compile_c, cable_law, lock).chunk)
@@ -565,6 +572,10 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
                 quick = 2
                 tk = np.r_[tk[:j_ev], ta + lo[0], t]
                 X = np.column_stack([X[:, :j_ev], lo[1], hi[1]])
+        if max_transitions is not None and len(events) > max_transitions:
+            err = TransitionBudgetExceeded(f"{len(events)} transitions located by t = {t:.4g} s at dt_s = {dt_s:g} s")
+            err.steps = steps
+            raise err
         if stop == "settled" and len(first_contact) == n:
             # every hinge has latched: the trailing-window test on the new nodes
             vm = np.max(np.abs(X[n:]), axis=0)
@@ -737,6 +748,11 @@ LATCH_COLUMNS = ["hinge", "t_latch_s", "latch_speed_rad_s", "contacts", "peak_la
 
 
 def _latches(array: Array, tr: _Trajectory, pk: dict) -> pd.DataFrame:
+    """The latch rows (:func:`_latch_rows`) as a DataFrame with ``LATCH_COLUMNS``."""
+    return pd.DataFrame(_latch_rows(array, tr, pk), columns=LATCH_COLUMNS)
+
+
+def _latch_rows(array: Array, tr: _Trajectory, pk: dict) -> list[dict]:
     """Per hinge: the latch (first contact with its stop at theta_i = 0; hinge 1 also
     without a stop, at the end of a ``latch1`` run), the latch speed |dtheta_i| there,
     the contacts with the stop (1 + rebounds), the peak stop torque and the peak strand
@@ -766,7 +782,7 @@ def _latches(array: Array, tr: _Trajectory, pk: dict) -> pd.DataFrame:
                          t_peak_latch_torque_s=pk["t_fL"][i] if has else float("nan"),
                          peak_tension_latchup_N=Tmax,
                          latch_impulse_Nms=evs[0].get("impulse_Nms", float("nan"))))
-    return pd.DataFrame(rows, columns=LATCH_COLUMNS)
+    return rows
 
 
 def motorization_margin(dep: "Deployment", array: Array, spring_factor: float = 0.8, margin_factor: float = 2.0,
@@ -796,16 +812,19 @@ def motorization_margin(dep: "Deployment", array: Array, spring_factor: float = 
                                      friction_factor, T_D_Nm, T_L_Nm))
 
 
-def _margin_rows(array: Array, t, tau_s, F_fr, theta_deg, latches: pd.DataFrame, spring_factor: float = 0.8,
+def _margin_rows(array: Array, t, tau_s, F_fr, theta_deg, latches, spring_factor: float = 0.8,
                  margin_factor: float = 2.0, friction_factor: float = 3.0, T_D_Nm: float = 0.0,
                  T_L_Nm: float = 0.0) -> list[dict]:
     """:func:`motorization_margin`'s rows from the node arrays (hinges x nodes): what
-    simulate uses before its DataFrames exist (the same arrays as the history's columns)."""
-    lat = latches.set_index("hinge") if len(latches) else None
+    simulate uses before its DataFrames exist (the same arrays as the history's columns).
+    ``latches``: the latch rows (a DataFrame or :func:`_latch_rows`' dicts)."""
+    if isinstance(latches, pd.DataFrame):
+        latches = latches.to_dict("records")
+    t_latch = {int(r["hinge"]): float(r["t_latch_s"]) for r in latches}
     rows = []
     for i, hg in enumerate(array.hinges):
         sg = math.copysign(1.0, hg.stowed_angle_rad)
-        t_end = float(lat.t_latch_s[i + 1]) if lat is not None and (i + 1) in lat.index else t[-1]
+        t_end = t_latch.get(i + 1, t[-1])
         keep = t <= t_end
         drive = -sg * tau_s[i][keep]
         resist = margin_factor * friction_factor * F_fr[i][keep] + 1.25 * T_D_Nm + T_L_Nm
@@ -853,8 +872,9 @@ def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: pd.DataFr
 
 
 def _run(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law="linear", stop="latch1",
-         locate=True) -> _Trajectory:
-    tr = _integrate(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law, stop, locate)
+         locate=True, max_transitions=None) -> _Trajectory:
+    tr = _integrate(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law, stop, locate,
+                    max_transitions)
     outs = _output_functions(array.n, compile_c, cable_law, any(h.latch_lock for h in array.hinges))
     locks = [ev for ev in tr.events if ev["kind"] == "lock" and ev["node"] < tr.X.shape[1]]
     if not locks:
@@ -896,6 +916,11 @@ MAX_HALVINGS = 12
 #: pair is the least asymptotic one (stiff cables: the run at 2h can be 10-40x worse than
 #: the run at h, where q = 4 assumes 16x, so f_Q came out 0.25-0.42 where 0.5 met rtol).
 REFINE_MIN, REFINE_MAX = 0.5, 0.75
+#: The probe's run at 2h is given up (as a diverged run is) once it has located more than
+#: FACTOR x (the run at h's transitions) + EXTRA transitions: n = 6 at k = 1e10 N/m, where
+#: the run at h has 9, the run at 2h went through thousands of spurious slack intervals
+#: (70 s of the 74 s simulate took). A genuine grazing slack interval adds two.
+TRANSITION_BUDGET_FACTOR, TRANSITION_BUDGET_EXTRA = 2, 8
 #: Cap of the first trial step (s).
 AUTO_DT_MAX_S = 0.05
 
@@ -941,20 +966,28 @@ def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law="li
     h = min(AUTO_DT_MAX_S, AUTO_STEP_RAD[scheme] / w * (rtol / 1e-4) ** (1.0 / scheme_order(scheme)))
     e_tol = ENERGY_TOL_PER_RTOL * rtol
 
-    def attempt(hh):
+    probes = []  # (step, steps computed; None: diverged, the steps not known)
+
+    def attempt(hh, max_transitions=None):
         try:
-            tr = _run(array, p, scheme, hh, t_max_s, chunk_steps, compile_c, cable_law, stop)
+            tr = _run(array, p, scheme, hh, t_max_s, chunk_steps, compile_c, cable_law, stop,
+                      max_transitions=max_transitions)
         except FloatingPointError:
+            probes.append((hh, None))
             return None
+        except TransitionBudgetExceeded as err:
+            probes.append((hh, err.steps))
+            return None
+        probes.append((hh, tr.steps))
         pk = _peaks(tr)
         return tr, pk, _quantities(tr, pk, stop), _energy_error(tr)
 
     fine = attempt(h)
-    probes = [(h, fine[0].steps if fine else None)]
     coarse = None
     if fine is not None and fine[3] <= e_tol:  # a fine run over the energy criterion: 2h cannot be returned
-        coarse = attempt(2 * h)
-        probes.append((2 * h, coarse[0].steps if coarse else None))
+        # a run at 2h through many more transitions than the run at h is no partner for it
+        # (its slack intervals are the step's, not the array's): given up like a diverged run
+        coarse = attempt(2 * h, TRANSITION_BUDGET_FACTOR * len(fine[0].events) + TRANSITION_BUDGET_EXTRA)
     h_coarse = 2 * h
     for _ in range(MAX_HALVINGS):
         r = h_coarse / h
@@ -975,7 +1008,6 @@ def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law="li
             coarse, h_coarse = fine, h
         h = h * f
         fine = attempt(h)
-        probes.append((h, fine[0].steps if fine else None))
     raise RuntimeError(f"simulate: no step met rtol = {rtol:g} after {MAX_HALVINGS} refinements (last h = {h:g} s)")
 
 
@@ -1042,7 +1074,10 @@ def simulate(
     skips the run at 2h (whose energy error is about 2^6 times larger: it is never the one
     returned) and refines from its energy error alone; and a pair of runs through
     different sequences of transitions (a coarse run with spurious slack intervals, as
-    stiff cables give at 2h) is not extrapolated from: the refinement is a halving.
+    stiff cables give at 2h) is not extrapolated from: the refinement is a halving; a run
+    at 2h that locates more than ``TRANSITION_BUDGET_FACTOR`` x (the run at h's
+    transitions) + ``TRANSITION_BUDGET_EXTRA`` is given up there, as a diverged run is (n =
+    6 at k = 1e10 N/m: 185,650 spurious slack transitions and 62 s before this guard).
     Cost: typically 1.5 runs (one at h, one at 2h), or 2.3 runs (h, then 0.75 h) when the
     run at h misses the energy criterion; each refinement adds one run at the new step. The chosen run is returned, with ``dt_s``, ``scheme``,
     ``est_rel_error`` and the probe steps in the summary.
@@ -1104,28 +1139,28 @@ def simulate(
         est, rule, probe_steps = float("nan"), "fixed", tr.steps
     slack = _slack_intervals(array, tr)
     summ = _summary(array, model, p, tr, pk, slack)
-    latches = _latches(array, tr, pk)
+    lrows = _latch_rows(array, tr, pk)
     summ.update(cable_law=cable_law, stop=stop, settled=tr.settled, t_end_s=float(tr.t[-1]),
                 n_transitions=sum(1 for e in tr.events if e["kind"] != "end"))
-    lat = latches.set_index("hinge")
+    lat = {r["hinge"]: r for r in lrows}
     for i in range(array.n):
-        r = lat.loc[i + 1] if (i + 1) in lat.index else None
-        summ[f"t_latch_hinge{i + 1}_s"] = float(r.t_latch_s) if r is not None else float("nan")
-        summ[f"latch_speed_hinge{i + 1}_rad_s"] = float(r.latch_speed_rad_s) if r is not None else float("nan")
-        summ[f"peak_latch_torque_hinge{i + 1}_Nm"] = float(r.peak_latch_torque_Nm) if r is not None else float("nan")
-        summ[f"peak_tension_latchup_hinge{i + 1}_N"] = (float(r.peak_tension_latchup_N) if r is not None
-                                                         else float("nan"))
-        summ[f"latch_impulse_hinge{i + 1}_Nms"] = float(r.latch_impulse_Nms) if r is not None else float("nan")
+        r = lat.get(i + 1)
+        for key, col in (("t_latch_hinge{}_s", "t_latch_s"), ("latch_speed_hinge{}_rad_s", "latch_speed_rad_s"),
+                         ("peak_latch_torque_hinge{}_Nm", "peak_latch_torque_Nm"),
+                         ("peak_tension_latchup_hinge{}_N", "peak_tension_latchup_N"),
+                         ("latch_impulse_hinge{}_Nms", "latch_impulse_Nms")):
+            summ[key.format(i + 1)] = float(r[col]) if r is not None else float("nan")
     summ.update(dt_s=tr.dt_s, scheme=scheme, n_steps=tr.steps, step_rule=rule,
                 rtol=rtol if rule == "auto" else float("nan"), est_rel_error=est, n_probe_steps=probe_steps,
                 wall_s=math.nan)
     # the motorization margin from the node arrays (motorization_margin's numbers: the
     # history's columns are these arrays), into the summary before it becomes a DataFrame
     n = array.n
-    mos = [r["mos"] for r in _margin_rows(array, tr.t, tr.out["tau_s"], tr.out["F_fr"], tr.X[:n] / DEG, latches)]
+    mos = [r["mos"] for r in _margin_rows(array, tr.t, tr.out["tau_s"], tr.out["F_fr"], tr.X[:n] / DEG, lrows)]
     for i, v in enumerate(mos):
         summ[f"mos_sim_hinge{i + 1}"] = v
     summ["mos_sim_min"] = float(np.min(mos))
+    latches = pd.DataFrame(lrows, columns=LATCH_COLUMNS)
     summ["wall_s"] = time.perf_counter() - t_wall
     return Deployment(pd.DataFrame([summ]), slack, tr.latched, tr.dt_s, scheme, rule, est, latches=latches,
                       cable_law=cable_law, stop=stop, settled=tr.settled, _history_source=(array, tr))

@@ -118,6 +118,10 @@ def test_stiff_n6_k1e9_meets_rtol_and_the_rigid_deployment_time():
     arr = ccl_opt.paper_array(6, cable_stiffness_N_per_m=1e9)
     d = simulate(arr)
     assert d.latched and d.row()["est_rel_error"] <= 1e-4
+    # the probe: h, then 2h given up on its transition budget (spurious slack at 2h), then h/2
+    tr, _, _, probes = _probes(arr)
+    (h0, n0), (h1, n1), (h2, _) = probes
+    assert h1 == 2 * h0 and n1 < n0 / 2 and h2 == pytest.approx(h0 / 2) and tr.dt_s == d.dt_s
     t_rigid = ideal_deploy_time(arr)
     assert abs(d.row()["t_deploy_s"] - t_rigid) / t_rigid < 1e-6
 
@@ -175,3 +179,19 @@ def test_a_failed_pair_is_refined_by_at_most_a_halving():
     h0 = probes[0][0]
     assert [h for h, _ in probes] == pytest.approx([h0, 2 * h0, h0 / 2])
     assert tr.dt_s == pytest.approx(h0 / 2) and est <= 1e-4
+
+
+def test_a_run_over_its_transition_budget_is_given_up():
+    """The probe's guard (simulation._integrate's max_transitions): the paper design at
+    n = 6 goes slack under the tension-only law; a budget of one transition stops the
+    run at the second, with the steps taken so far."""
+    from ccl_opt.model import build_model
+    from ccl_opt.simulation import TransitionBudgetExceeded, _run
+
+    arr = paper_slack_design(6)
+    p = build_model(6, "tension_only").layout.pack(arr)
+    full = _run(arr, p, "rk6", 0.02, 600.0, 128, True, "tension_only")
+    assert len(full.events) >= 3
+    with pytest.raises(TransitionBudgetExceeded) as e:
+        _run(arr, p, "rk6", 0.02, 600.0, 128, True, "tension_only", max_transitions=1)
+    assert 0 < e.value.steps < full.steps
