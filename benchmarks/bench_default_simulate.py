@@ -296,15 +296,18 @@ def run(cfg: Config, log=print) -> dict:
                "rigid_t_deploy_s": t_rigid, "rigid_max_abs_dF_N": dF_rigid,
                "rel_diff_t_vs_rigid": abs(rs["t_deploy_s"] - t_rigid) / t_rigid,
                "rel_diff_dF_vs_rigid": [abs(x - y) / y for x, y in zip(dFk, dF_rigid)],
-               "rigid_dF_at_release_N": [float(x) for x in F0], "under_target_s": bool(wall < STIFF_TARGET_S)}
+               "rigid_dF_at_release_N": [float(x) for x in F0], "slack": bool(rs["slack"]),
+               "n_transitions": int(rs["n_transitions"]), "under_target_s": bool(wall < STIFF_TARGET_S)}
         stiff.append(row)
         log(f"  n={cfg.stiff_n} k={k:g}: {wall:.3f} s, {row['steps']} steps ({row['steps_computed']} computed), "
             f"t vs rigid {row['rel_diff_t_vs_rigid']:.2e}, max dF vs rigid up to {max(row['rel_diff_dF_vs_rigid']):.2e}")
     out["stiff"] = {"rows": stiff, "note": (
-        "rigid limit = the ideal constrained motion (Eqs. 30-45). Released at rest with dF = 0 while the rigid "
-        "constraint force at release is rigid_dF_at_release_N, the flexible array starts a cable vibration of about "
-        "that amplitude which no damping removes; it rides on the peak, so max |dF| does not tend to the rigid max "
-        "as k grows, while t_deploy does. No automatic switch to the rigid limit is made for that reason.")}
+        "rigid limit = the ideal constrained motion (Eqs. 30-45). t_deploy tends to it as k grows; max |dF| does "
+        "not here: under simulate's default tension-only law this array (T0 = 100 N per CCL, below the rigid "
+        "max |dF_1|) goes slack (the rows' slack and n_transitions) and the re-tautening sets the peaks. Even on the "
+        "linear law the flexible peaks approach the rigid ones slowly (paper_table45's convergence rates, CCL-1: "
+        "error ~ k^-0.1 to k^-0.6 undamped, 1.8-4.6 % at k = 1e10; k^-0.5 to k^-1 at a fixed cable damping ratio, "
+        "0.03-1.6 %), far from rtol, so no automatic switch to the rigid limit is made.")}
     out["total_wall_s"] = time.perf_counter() - t_start
     out["environment"]["loadavg_end"] = loadavg()
     return out
