@@ -11,8 +11,9 @@ compiled call, each with **its own step**: the step rule is simulate's own
 runs at h and 2h -- no run at 2h where the run at h misses the energy criterion --,
 Richardson estimate with q = 4 and the energy criterion, the same acceptance of the
 coarse or the fine run and the same refinement factor,
-:func:`ccl_opt.simulation.refine_factor`), applied per array, so an array's row depends on that array alone (not on the other arrays of its
-block, nor on the chunking of a study) and equals simulate's row to rounding:
+:func:`ccl_opt.simulation.refine_factor`), applied per array, so an array's row depends
+on that array alone (not on the other arrays of its block, nor on the chunking of a
+study) and equals simulate's row to rounding:
 
 * the same compiled step (the same cable law), so the same states at the same nodes;
 * node times as simulate forms them (chunks of 128 steps), the latch located the same

@@ -913,8 +913,9 @@ ENERGY_TOL_PER_RTOL = 1e-2
 MAX_HALVINGS = 12
 #: Bounds of the refinement factor f (h' = f h, :func:`refine_factor`). At most a halving
 #: per refinement: the pair the factor is extrapolated from has just failed, and a failed
-#: pair is the least asymptotic one (stiff cables: the run at 2h can be 10-40x worse than
-#: the run at h, where q = 4 assumes 16x, so f_Q came out 0.25-0.42 where 0.5 met rtol).
+#: pair is the least asymptotic one (stiff cables, paper n = 3 and 6 at k = 1e8-1e9 N/m: the
+#: run at 2h had 140-520x the error of the run at h, where q = 4 assumes 16x, so f_Q came
+#: out 0.25-0.43 where 0.5 met rtol).
 REFINE_MIN, REFINE_MAX = 0.5, 0.75
 #: The probe's run at 2h is given up (as a diverged run is) once it has located more than
 #: FACTOR x (the run at h's transitions) + EXTRA transitions: n = 6 at k = 1e10 N/m, where
@@ -1069,17 +1070,23 @@ def simulate(
     the coarse one and a new fine step h' = f h is run, f = 0.9 (rtol/err(h))^(1/q)
     (or what the energy error asks, with order 6, if smaller), clipped to [1/2, 3/4]
     (:func:`refine_factor`: at most a halving, since the pair it extrapolates from has
-    just failed and is the least asymptotic one), and the test repeated on (h', h). Two shortcuts, neither
-    of which changes what the test accepts: a first run at h over the energy criterion
-    skips the run at 2h (whose energy error is about 2^6 times larger: it is never the one
-    returned) and refines from its energy error alone; and a pair of runs through
-    different sequences of transitions (a coarse run with spurious slack intervals, as
-    stiff cables give at 2h) is not extrapolated from: the refinement is a halving; a run
-    at 2h that locates more than ``TRANSITION_BUDGET_FACTOR`` x (the run at h's
-    transitions) + ``TRANSITION_BUDGET_EXTRA`` is given up there, as a diverged run is (n =
-    6 at k = 1e10 N/m: 185,650 spurious slack transitions and 62 s before this guard).
+    just failed and is the least asymptotic one), and the test repeated on (h', h).
+    Three shortcuts (they change which runs are made, not the acceptance test):
+
+    * a first run at h over the energy criterion skips the run at 2h (whose energy error
+      is about 2^6 times larger, 45-64x measured, so it would not be returned) and
+      refines from its energy error alone;
+    * a pair of runs through different sequences of transitions (a coarse run with
+      spurious slack intervals, as stiff cables give at 2h) is not extrapolated from:
+      the refinement is a halving;
+    * a run at 2h that locates more than ``TRANSITION_BUDGET_FACTOR`` x (the run at h's
+      transitions) + ``TRANSITION_BUDGET_EXTRA`` is given up there, as a diverged run is
+      (n = 6 at k = 1e10 N/m: 185,650 spurious slack transitions and 62 s before this
+      guard).
+
     Cost: typically 1.5 runs (one at h, one at 2h), or 2.3 runs (h, then 0.75 h) when the
-    run at h misses the energy criterion; each refinement adds one run at the new step. The chosen run is returned, with ``dt_s``, ``scheme``,
+    run at h misses the energy criterion; each refinement adds one run at the new step.
+    The chosen run is returned, with ``dt_s``, ``scheme``,
     ``est_rel_error`` and the probe steps in the summary.
 
     Stiff cables: the explicit rk6 step shrinks like 1/sqrt(k) because the cable modes
@@ -1089,8 +1096,8 @@ def simulate(
     tends to the rigid-CCL limit's (:mod:`ccl_opt.ideal`; 2.3e-8 at k = 1e10), max |dF|
     only slowly (the ``paper_table45`` study's convergence rates, CCL-1 on the linear law:
     error ~ k^-0.1 to k^-0.6 undamped, 1.8-4.6 % at k = 1e10; k^-0.5 to k^-1 at a fixed
-    cable damping ratio, 0.03-1.6 %) and not at all where a strand goes slack, so no automatic switch to the rigid limit
-    is made.
+    cable damping ratio, 0.03-1.6 %) and not at all where a strand goes slack, so no
+    automatic switch to the rigid limit is made.
 
     Peaks are refined between the nodes by the cubic Hermite interpolant of dF_i (and
     async_i) with their exact rates at the nodes (:func:`ccl_opt.integrator.hermite_peak`);

@@ -58,7 +58,7 @@ CASES = {
     "paper-n3-k1e7": lambda: ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e7),
     "damped-unequal-n4": damped_unequal,
     "paper-design-n6-slack": lambda: paper_slack_design(6),
-    # stiff: the run at 2h is far outside the asymptotic range (its error 40-70x that of
+    # stiff: the run at 2h is far outside the asymptotic range (its error 140-520x that of
     # the run at h, where q = 4 assumes 16x); the refinement must still meet rtol
     "paper-n3-k1e9": lambda: ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e9),
 }
