@@ -72,13 +72,21 @@ def test_latch_up_gradient_against_a_second_step_and_a_direction(monkeypatch):
 @pytest.mark.slow
 def test_an_infeasible_latch_up_allowable_fails_with_its_status():
     """38 N is below what the async limit leaves reachable (the peak falls mainly as the
-    stiffness falls, and CCL-2's async limit is already active): the design reports
-    failure, why the rounds stopped and the violated latch-up rows."""
+    stiffness falls, and CCL-2's async limit is already active): every round's solved
+    design still has a simulated latch-up peak above 38 N, the last round's NLP is
+    infeasible, and the design reports failure, why the rounds stopped and its violated
+    rows. Which rows IPOPT's last (infeasible) iterate violates depends on its path: the
+    latch-up rows (session 4: rounds 42.12, 40.08, 41.22 N) or, since the probe's
+    refinement changed the latch-up runs' steps in session 6, CCL-2's async and slack
+    rows with the latch-up peak at 36.2 N (rounds 42.12, 40.08 N)."""
     d = size_ccl(stop_array(), 2.5, allowable_load_N=38.0)
     assert not d.success
+    assert d.stats["latchup_exit"].startswith("IPOPT: Infeasible")
+    hist = d.stats["latchup_peak_N_history"]
+    assert len(hist) >= 2 and min(hist) > 38.0  # no solved round got under the allowable
     lat = d.verification[d.verification.constraint.str.startswith("peak tension through latch-up")]
-    assert not lat.ok.all()
-    assert d.stats["latchup_exit"] != "within the allowable"
+    assert len(lat) == 3  # one row per hinge with a stop
+    assert not d.verification.ok.all()
 
 
 def test_latchup_rounds_option_is_checked():
