@@ -111,8 +111,8 @@ def test_bad_rtol_rejected():
 def test_stiff_n6_k1e9_meets_rtol_and_the_rigid_deployment_time():
     """n = 6 at k = 1e9 N/m on the default path: latched, the estimate within rtol, and the
     deployment time that of the rigid-CCL limit (Eqs. 30-40) to 1e-6 (measured 1.1e-7).
-    Its speed (2-4 s, target 1 s not met) is a benchmark's (bench_default_simulate), not
-    a test's."""
+    Its speed (1.4 s in session 6, target 1 s not met) is a benchmark's
+    (bench_default_simulate), not a test's."""
     from ccl_opt.ideal import ideal_deploy_time
 
     arr = ccl_opt.paper_array(6, cable_stiffness_N_per_m=1e9)
