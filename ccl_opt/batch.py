@@ -45,7 +45,7 @@ import numpy as np
 
 from ccl_opt.array import DEG, Array
 from ccl_opt.compile import FastCall, compiled
-from ccl_opt.integrator import chunked_stepper, hermite_crossing, hermite_step_max, scheme_order
+from ccl_opt.integrator import chunked_stepper, hermite_crossing, hermite_step_max
 from ccl_opt.model import build_model
 
 #: samples per compiled call (the last block is padded with copies of its last sample)
@@ -208,10 +208,9 @@ def _run_block(n: int, scheme: str, P: np.ndarray, x0: np.ndarray, stops: np.nda
 
 
 def _trial_step(arrays: list[Array], scheme: str, rtol: float) -> np.ndarray:
-    from ccl_opt.simulation import AUTO_DT_MAX_S, AUTO_STEP_RAD, _fastest_mode_rad_s
+    from ccl_opt.simulation import _fastest_mode_rad_s, trial_step
 
-    w = np.array([_fastest_mode_rad_s(a) for a in arrays])
-    return np.minimum(AUTO_DT_MAX_S, AUTO_STEP_RAD[scheme] / w * (rtol / 1e-4) ** (1.0 / scheme_order(scheme)))
+    return trial_step(np.array([_fastest_mode_rad_s(a) for a in arrays]), scheme, rtol)
 
 
 def _run_all(n, scheme, P, X0, stops, h, t_max_s):

@@ -935,6 +935,13 @@ def _rel_diff(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b) / scale)) if a.size else 0.0
 
 
+def trial_step(w_max, scheme: str, rtol: float):
+    """First trial step of the accuracy-driven step, elementwise: AUTO_STEP_RAD[scheme] /
+    w_max scaled by (rtol/1e-4)^(1/order), capped at AUTO_DT_MAX_S (shared by
+    :func:`_auto` and the batch engines :mod:`ccl_opt.batch`, :mod:`ccl_opt.batch_rows`)."""
+    return np.minimum(AUTO_DT_MAX_S, AUTO_STEP_RAD[scheme] / w_max * (rtol / 1e-4) ** (1.0 / scheme_order(scheme)))
+
+
 def refine_factor(est_fine, energy_fine, rtol: float, e_tol: float, order: int, energy_order: int):
     """The next fine step's factor f (h' = f h) of the accuracy-driven step, elementwise
     (shared by :func:`_auto` and the Monte Carlo engine :mod:`ccl_opt.batch_rows`):
@@ -963,8 +970,7 @@ def _signature(tr: _Trajectory) -> tuple:
 def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law="linear", stop="latch1"):
     """Step-halving probe with a Richardson error estimate (see :func:`simulate`)."""
     order = min(scheme_order(scheme), PEAK_ORDER)
-    w = _fastest_mode_rad_s(array)
-    h = min(AUTO_DT_MAX_S, AUTO_STEP_RAD[scheme] / w * (rtol / 1e-4) ** (1.0 / scheme_order(scheme)))
+    h = float(trial_step(_fastest_mode_rad_s(array), scheme, rtol))
     e_tol = ENERGY_TOL_PER_RTOL * rtol
 
     probes = []  # (step, steps computed; None: diverged, the steps not known)
