@@ -205,3 +205,13 @@ class FastCall:
                 a[...] = np.reshape(np.asarray(v, dtype=float).T, a.shape)
             self._eval()
             return [o.copy() for o in self._outs]
+
+    def call_into(self, args, sink) -> None:
+        """Evaluate on ``args`` and hand the output buffers (shape (cols, rows), no copy)
+        to ``sink(outs)``, which must copy what it keeps: the buffers are reused by the next
+        call. For hot loops that fill preallocated arrays (no per-call copies)."""
+        with self._lock:
+            for a, v in zip(self._ins, args):
+                a[...] = np.reshape(np.asarray(v, dtype=float).T, a.shape)
+            self._eval()
+            sink(self._outs)

@@ -217,7 +217,14 @@ class ChunkedStepper:
 @lru_cache(maxsize=None)
 def chunked_stepper(n: int, scheme: str = "rk4", K: int = 256, compile_c: bool = True,
                     cable_law: str = "linear", lock: bool = False) -> ChunkedStepper:
-    step = step_function(n, scheme, cable_law, lock=lock)
+    base = step_function(n, scheme, cable_law, lock=lock)
+    # common subexpressions merged (casadi.cse): the stages repeat the parameter-only parts of
+    # the model (mass-matrix coefficients, spring and cable constants). The same operations on
+    # the same operands, so the same values to the last bit; n = 6, rk6: 8142 -> 6441
+    # instructions, 2.29 -> 1.91 us per step. Only here, the simulator's form: the NLP's
+    # rollouts keep step_function as it is (their derivatives are built from it).
+    xs, ps, hs = ca.SX.sym("x", base.size1_in(0)), ca.SX.sym("p", base.size1_in(1)), ca.SX.sym("h")
+    step = ca.Function(base.name(), [xs, ps, hs], [ca.cse(base(xs, ps, hs))], ["x", "p", "h"], ["x_next"])
     # MX wrapper: the K steps stay a loop over one step Function in the generated C
     x0 = ca.MX.sym("x0", 2 * n)
     p = ca.MX.sym("p", step.size1_in(1))
@@ -415,3 +422,45 @@ def hermite_peak(t, y, dy, k=None) -> tuple[float, float, int]:
         return float(a[k]), float(t[k]), min(k, len(y) - 2)
     j = int(cand[i])
     return float(v[i]), float(t[j] + s[i] * h[j]), j
+
+
+#: :func:`hermite_peaks` goes row by row above this many nodes (measured at n = 6: the
+#: single pass is 4x faster at 10^3 nodes and 2-5x slower at 10^5, where its temporaries
+#: of rows x nodes are fresh memory)
+PEAKS_ROWWISE_NODES = 8192
+
+
+def hermite_peaks(t, Y, dY) -> list[tuple[float, float, int]]:
+    """:func:`hermite_peak` (every step searched) of every row of Y (rows x nodes) with
+    its rates dY at once: the bounds and the largest nodes of all rows in one pass (one
+    call per row cost as much as the whole pass for the short runs of a Monte Carlo
+    sample). The same steps and the same arithmetic per row, so the same results. Long
+    runs (over ``PEAKS_ROWWISE_NODES`` nodes) go row by row: there the pass's rows x
+    nodes temporaries cost more than the calls they save."""
+    t, Y, dY = (np.asarray(v, dtype=float) for v in (t, Y, dY))
+    if Y.ndim != 2 or Y.shape[1] < 2 or Y.shape[1] > PEAKS_ROWWISE_NODES:
+        return [hermite_peak(t, y, dy) for y, dy in zip(Y, dY)]
+    dt = np.diff(t)
+    h = np.where(dt > 0, dt, 0.0)
+    A = np.abs(Y)
+    K = np.argmax(A, axis=1)
+    top = A[np.arange(A.shape[0]), K]
+    ub = np.maximum(A[:, :-1], A[:, 1:]) + (4.0 / 27.0) * h * (np.abs(dY[:, :-1]) + np.abs(dY[:, 1:]))
+    over = ub > top[:, None]
+    counts = over.sum(axis=1)
+    out = []
+    for r in range(Y.shape[0]):
+        k = int(K[r])
+        if counts[r] == 0:
+            out.append((float(top[r]), float(t[k]), min(k, Y.shape[1] - 2)))
+        elif counts[r] <= 32:
+            y, dy = Y[r], dY[r]
+            best, tb, kb = float(top[r]), float(t[k]), min(k, Y.shape[1] - 2)
+            for j in np.nonzero(over[r])[0].tolist():
+                for sj, vj in hermite_extrema(h[j], y[j], y[j + 1], dy[j], dy[j + 1]):
+                    if abs(vj) > best:
+                        best, tb, kb = abs(float(vj)), float(t[j] + sj * h[j]), j
+            out.append((best, tb, kb))
+        else:
+            out.append(hermite_peak(t, Y[r], dY[r]))
+    return out

@@ -34,7 +34,8 @@ import pandas as pd
 
 from ccl_opt.array import DEG, Array
 from ccl_opt.compile import FastCall, compiled
-from ccl_opt.integrator import (_check_scheme, chunked_stepper, hermite_crossing, hermite_peak, hermite_value, scheme_order)
+from ccl_opt.integrator import (_check_scheme, chunked_stepper, hermite_crossing, hermite_peak, hermite_peaks,
+                                hermite_value, scheme_order)
 from ccl_opt.model import build_model, check_cable_law
 
 #: Default cable law of :func:`simulate` (issue 10): strands carry tension only. The
@@ -79,14 +80,18 @@ class Deployment:
     :func:`_slack_intervals`).
     """
 
-    summary: pd.DataFrame
-    slack_intervals: pd.DataFrame
+    #: the summary's values (one dict; :attr:`summary` is its one-row DataFrame, built on
+    #: first access, as are :attr:`slack_intervals` and :attr:`latches` from their rows:
+    #: the four DataFrames cost 1-2 ms a call, as much as a Monte Carlo sample's
+    #: integration, and the Monte Carlo path reads only :meth:`row`)
+    _summary_row: dict = field(repr=False)
+    _slack_rows: list = field(repr=False)
     latched: bool
     dt_s: float
     scheme: str
     step_rule: str = "fixed"
     est_rel_error: float = float("nan")
-    latches: pd.DataFrame = field(default_factory=pd.DataFrame)
+    _latch_rows: list = field(default_factory=list, repr=False)
     cable_law: str = "linear"
     stop: str = "latch1"
     settled: bool = False
@@ -95,19 +100,41 @@ class Deployment:
     #: a caller reading only the summary, as the Monte Carlo and sizing paths do, never
     #: pays for)
     _history_source: tuple | None = field(default=None, repr=False, compare=False)
-    _history: pd.DataFrame | None = field(default=None, repr=False, compare=False)
+    _frames: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def history(self) -> pd.DataFrame:
         """The node history (see the class docstring), built on first access."""
-        if self._history is None:
+        if "history" not in self._frames:
             array, tr = self._history_source
-            self._history = _history(array, tr)
+            self._frames["history"] = _history(array, tr)
             self._history_source = None
-        return self._history
+        return self._frames["history"]
+
+    @property
+    def summary(self) -> pd.DataFrame:
+        """One-row DataFrame of the summary values (see :func:`simulate`)."""
+        if "summary" not in self._frames:
+            self._frames["summary"] = pd.DataFrame([self._summary_row])
+        return self._frames["summary"]
+
+    @property
+    def slack_intervals(self) -> pd.DataFrame:
+        """The slack intervals (``SLACK_COLUMNS``, see :func:`_slack_intervals`)."""
+        if "slack" not in self._frames:
+            self._frames["slack"] = pd.DataFrame(self._slack_rows, columns=SLACK_COLUMNS)
+        return self._frames["slack"]
+
+    @property
+    def latches(self) -> pd.DataFrame:
+        """The latch rows (``LATCH_COLUMNS``, see :func:`_latch_rows`)."""
+        if "latches" not in self._frames:
+            self._frames["latches"] = pd.DataFrame(self._latch_rows, columns=LATCH_COLUMNS)
+        return self._frames["latches"]
 
     def row(self) -> dict:
-        return self.summary.iloc[0].to_dict()
+        """The summary values as a dict of Python scalars (what ``summary.iloc[0]`` holds)."""
+        return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in self._summary_row.items()}
 
 
 @lru_cache(maxsize=None)
@@ -164,7 +191,10 @@ def node_expressions(n: int, cable_law: str = "linear", lock: bool = False) -> t
          "T_plus_dot": ca.jtimes(Tp, x, xdot), "T_minus_dot": ca.jtimes(Tm, x, xdot),
          "tau_s": model.spring_torque(x[:n], p), "F_fr": F_fr, "tau_f": tau_f,
          "f_L": f_L, "f_L_dot": ca.jtimes(f_L, x, xdot)}
-    return x, p, e
+    # common subexpressions merged (casadi.cse): the rates repeat the right-hand side's
+    # nodes; the same operations on the same operands, so the same values (n = 6: 3817 ->
+    # 2091 instructions)
+    return x, p, dict(zip(e, ca.cse(list(e.values()))))
 
 
 @lru_cache(maxsize=None)
@@ -211,21 +241,28 @@ def _mapped(f: ca.Function, width: int) -> ca.Function:
 def _eval_outputs(outs: ca.Function, X: np.ndarray, p: np.ndarray, width: int) -> dict[str, np.ndarray]:
     """Node outputs over the columns of X, in mapped blocks of a fixed width (the mapped
     Function is built once per width; the last block is padded). Returns a dict of
-    (rows, N) arrays keyed by the output names of :func:`_output_functions`."""
+    (rows, N) arrays keyed by the output names of :func:`_output_functions`, filled in
+    place block by block (a stiff run has 10^5 nodes: stacking per-block copies cost as
+    much as the evaluation)."""
     N = X.shape[1]
     F = _fast(_mapped(outs, width))
     small = min(SMALL_CHUNK, width)
     F_small = _fast(_mapped(outs, small))  # short blocks (the nodes between close events) padded less
     no = outs.n_out()
-    parts = []
+    res = [np.empty((outs.size1_out(i), N)) for i in range(no)]
     for s in range(0, N, width):
         blk = X[:, s : s + width]
         m = blk.shape[1]
         f, w = (F_small, small) if m <= small else (F, width)
         if m < w:
             blk = np.hstack([blk, np.repeat(blk[:, -1:], w - m, axis=1)])
-        parts.append([v[:m].T for v in f(blk, p)[:no]])
-    return {outs.name_out(i): np.hstack([q[i] for q in parts]) for i in range(no)}
+
+        def sink(vs, s=s, m=m):
+            for r, v in zip(res, vs):
+                r[:, s : s + m] = v[:m].T
+
+        f.call_into((blk, p), sink)
+    return {outs.name_out(i): res[i] for i in range(no)}
 
 
 @lru_cache(maxsize=None)
@@ -606,12 +643,13 @@ def _peaks(tr: _Trajectory) -> dict:
     (values and exact rates at the nodes, :func:`hermite_peak`)."""
     o = tr.out
     res = {"dF": [], "t_dF": [], "k_dF": [], "async": [], "T": [], "fL": [], "t_fL": []}
+    pk = {q: hermite_peaks(tr.t, o[q], o[q + "_dot"] if q != "async_angle" else o["async_dot"])
+          for q in ("dF", "async_angle", "T_plus", "T_minus")}
     for i in range(o["dF"].shape[0]):
-        v, tp, k = hermite_peak(tr.t, o["dF"][i], o["dF_dot"][i])
+        v, tp, k = pk["dF"][i]
         res["dF"].append(v), res["t_dF"].append(tp), res["k_dF"].append(k)
-        res["async"].append(hermite_peak(tr.t, o["async_angle"][i], o["async_dot"][i])[0])
-        res["T"].append(max(hermite_peak(tr.t, o["T_plus"][i], o["T_plus_dot"][i])[0],
-                            hermite_peak(tr.t, o["T_minus"][i], o["T_minus_dot"][i])[0]))
+        res["async"].append(pk["async_angle"][i][0])
+        res["T"].append(max(pk["T_plus"][i][0], pk["T_minus"][i][0]))
     for i in range(o["f_L"].shape[0]):
         if np.any(o["f_L"][i] != 0):
             v, tp, _ = hermite_peak(tr.t, o["f_L"][i], o["f_L_dot"][i])
@@ -691,8 +729,8 @@ SLACK_COLUMNS = ["ccl", "strand", "t_start_s", "t_end_s", "max_excess_N", "max_a
                  "peak_tension_after_N"]
 
 
-def _slack_intervals(array: Array, tr: _Trajectory) -> pd.DataFrame:
-    """Every interval in which a strand is slack. Tension-only law: from the located
+def _slack_intervals(array: Array, tr: _Trajectory) -> list[dict]:
+    """Every interval in which a strand is slack (rows with ``SLACK_COLUMNS``, by CCL and start). Tension-only law: from the located
     transitions (strand '+' carries T0 + dF, '-' T0 - dF); ``peak_tension_after_N`` is
     that strand's largest tension from its re-tautening to its next slack interval or
     the end (NaN while still slack at the end). Linear law: the intervals with
@@ -739,17 +777,11 @@ def _slack_intervals(array: Array, tr: _Trajectory) -> pd.DataFrame:
                                      max_excess_N=float(np.max(a[s_:e_]) - c.pretension_N),
                                      max_abs_async_deg=float(np.max(np.abs(o["async_angle"][i][s_:e_])) / DEG),
                                      peak_tension_after_N=float("nan")))
-    df = pd.DataFrame(rows, columns=SLACK_COLUMNS)
-    return df.sort_values(["ccl", "t_start_s"]).reset_index(drop=True) if len(df) else df
+    return sorted(rows, key=lambda r: (r["ccl"], r["t_start_s"]))
 
 
 LATCH_COLUMNS = ["hinge", "t_latch_s", "latch_speed_rad_s", "contacts", "peak_latch_torque_Nm",
                  "t_peak_latch_torque_s", "peak_tension_latchup_N", "latch_impulse_Nms"]
-
-
-def _latches(array: Array, tr: _Trajectory, pk: dict) -> pd.DataFrame:
-    """The latch rows (:func:`_latch_rows`) as a DataFrame with ``LATCH_COLUMNS``."""
-    return pd.DataFrame(_latch_rows(array, tr, pk), columns=LATCH_COLUMNS)
 
 
 def _latch_rows(array: Array, tr: _Trajectory, pk: dict) -> list[dict]:
@@ -837,7 +869,7 @@ def _margin_rows(array: Array, t, tau_s, F_fr, theta_deg, latches, spring_factor
     return rows
 
 
-def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: pd.DataFrame) -> dict:
+def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: list[dict]) -> dict:
     n = array.n
     X, t = tr.X, tr.t
     kl = tr.k_latch1
@@ -854,13 +886,14 @@ def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: pd.DataFr
         summ[f"theta1_at_max_dF_ccl{i + 1}_deg"] = float(th1 / DEG)
         summ[f"max_abs_tau_ccl{i + 1}_Nm"] = 2 * c.radius_a_m * peak_dF
         summ[f"max_abs_async_ccl{i + 1}_deg"] = pk["async"][i] / DEG
-        sl = slack[slack.ccl == i + 1] if len(slack) else slack
-        summ[f"slack_ccl{i + 1}"] = bool(len(sl))
+        sl = [r for r in slack if r["ccl"] == i + 1]
+        after = [r["peak_tension_after_N"] for r in sl if not math.isnan(r["peak_tension_after_N"])]
+        summ[f"slack_ccl{i + 1}"] = bool(sl)
         summ[f"max_tension_ccl{i + 1}_N"] = pk["T"][i]
-        summ[f"slack_time_ccl{i + 1}_s"] = float((sl.t_end_s - sl.t_start_s).sum()) if len(sl) else 0.0
-        summ[f"max_abs_async_slack_ccl{i + 1}_deg"] = float(sl.max_abs_async_deg.max()) if len(sl) else float("nan")
-        summ[f"peak_tension_retaut_ccl{i + 1}_N"] = (float(np.nanmax(sl.peak_tension_after_N))
-                                                     if len(sl) and sl.peak_tension_after_N.notna().any() else float("nan"))
+        summ[f"slack_time_ccl{i + 1}_s"] = float(sum(r["t_end_s"] - r["t_start_s"] for r in sl)) if sl else 0.0
+        summ[f"max_abs_async_slack_ccl{i + 1}_deg"] = (float(max(r["max_abs_async_deg"] for r in sl)) if sl
+                                                       else float("nan"))
+        summ[f"peak_tension_retaut_ccl{i + 1}_N"] = float(max(after)) if after else float("nan")
     for i in range(n):
         summ[f"dtheta{i + 1}_latch_rad_s"] = float(X[n + i, kl])
     summ["T_latch_J"] = float(tr.out["T"].ravel()[kl])
@@ -1175,7 +1208,6 @@ def simulate(
     for i, v in enumerate(mos):
         summ[f"mos_sim_hinge{i + 1}"] = v
     summ["mos_sim_min"] = float(np.min(mos))
-    latches = pd.DataFrame(lrows, columns=LATCH_COLUMNS)
     summ["wall_s"] = time.perf_counter() - t_wall
-    return Deployment(pd.DataFrame([summ]), slack, tr.latched, tr.dt_s, scheme, rule, est, latches=latches,
+    return Deployment(summ, slack, tr.latched, tr.dt_s, scheme, rule, est, _latch_rows=lrows,
                       cable_law=cable_law, stop=stop, settled=tr.settled, _history_source=(array, tr))

@@ -7,7 +7,7 @@ import pytest
 
 import ccl_opt
 from ccl_opt.batch import deploy_batch
-from ccl_opt.integrator import hermite_peak, hermite_step_max
+from ccl_opt.integrator import PEAKS_ROWWISE_NODES, hermite_peak, hermite_peaks, hermite_step_max
 from ccl_opt.simulation import simulate
 from ccl_opt.sizing.tolerances import Tolerances, monte_carlo, perturb, sample_factors
 
@@ -99,6 +99,25 @@ def test_hermite_peak_searches_every_step():
     # vector form: the interior extremum of a cubic with known values and slopes
     val, s = hermite_step_max(1.0, 0.0, 0.0, 1.0, -1.0)  # p(s) = s - s^2, peak 1/4 at s = 1/2
     assert abs(float(val) - 0.25) < 1e-15 and abs(float(s) - 0.5) < 1e-15
+
+
+@pytest.mark.parametrize("N", [2, 3, 40, 1500, PEAKS_ROWWISE_NODES + 1])
+def test_hermite_peaks_is_hermite_peak_row_by_row(N):
+    """simulate's peaks of all rows in one pass: bit for bit the per-row search (steps of
+    zero length, plateaus, many candidate steps and few)."""
+    rng = np.random.default_rng(N)
+    for trial in range(20):
+        t = np.sort(np.cumsum(rng.uniform(0.0, 1.0, N)))
+        if trial % 3 == 0 and N > 2:
+            t[N // 2] = t[N // 2 - 1]  # a node pair at one time, as at a located transition
+        Y = np.cumsum(rng.standard_normal((5, N)), axis=1)
+        dY = 3.0 * rng.standard_normal((5, N))
+        if trial % 4 == 0:  # smooth rows: few candidate steps around the top nodes
+            s = np.linspace(0.0, 20.0, N)
+            Y, dY = np.outer(rng.uniform(0.5, 2.0, 5), np.sin(s)), np.outer(rng.uniform(0.5, 2.0, 5), np.cos(s))
+        if trial % 5 == 0:
+            Y[1], dY[1] = 0.0, 0.0  # a row that never moves (the latch force of a free hinge)
+        assert hermite_peaks(t, Y, dY) == [hermite_peak(t, y, dy) for y, dy in zip(Y, dY)]
 
 
 def test_monte_carlo_batch_rows_match_simulate_rows():

@@ -144,6 +144,37 @@ def test_compiled_and_vm_paths_agree():
                                rtol=1e-10, atol=1e-10)
 
 
+@pytest.mark.parametrize("scheme", ["rk4", "rk6", "gl4"])
+def test_simulator_step_with_merged_subexpressions_is_bit_identical(scheme):
+    """chunked_stepper merges common subexpressions (casadi.cse); the step it runs gives
+    the same bits as step_function's (both on CasADi's VM, random states)."""
+    from ccl_opt.integrator import step_function
+    arr = CASES["paper-n3"]
+    p = build_model(3, "tension_only").layout.pack(arr)
+    ref = step_function(3, scheme, "tension_only")
+    one = chunked_stepper(3, scheme, 1, False, "tension_only").chunk
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        x = np.r_[arr.stowed_angles_rad, np.zeros(3)] + 0.3 * rng.standard_normal(6)
+        h = float(rng.uniform(1e-4, 2e-2))
+        assert np.array_equal(np.array(one(x, p, h)).ravel(), np.array(ref(x, p, h)).ravel())
+
+
+def test_row_is_the_summary_row():
+    """Deployment.row() (read by the Monte Carlo path without building the DataFrames)
+    holds what summary.iloc[0] holds, as Python scalars; the lazy frames have their columns."""
+    from ccl_opt.simulation import LATCH_COLUMNS, SLACK_COLUMNS
+    d = simulate(ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e5, pretension_N=10.0))  # CCL-2 slack
+    r = d.row()
+    ref = d.summary.iloc[0].to_dict()
+    assert list(r) == list(ref)
+    for k, v in ref.items():
+        assert type(r[k]) is type(v) and (r[k] == v or (isinstance(v, float) and math.isnan(v) and math.isnan(r[k]))), k
+    assert list(d.slack_intervals.columns) == SLACK_COLUMNS and len(d.slack_intervals) > 0
+    assert list(d.latches.columns) == LATCH_COLUMNS and d.latches.hinge.tolist() == [1]
+    assert r["slack"] and r["slack_time_ccl2_s"] > 0 and r["slack_time_ccl1_s"] == 0.0
+
+
 def test_vm_fallback_without_compiler(monkeypatch, tmp_path):
     from ccl_opt import compile as cmod
     monkeypatch.setenv("CCL_OPT_NO_COMPILE", "1")

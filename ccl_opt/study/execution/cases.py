@@ -134,7 +134,8 @@ def simulate_case(arg: dict) -> dict:
                    **({"rtol": arg["rtol"]} if arg.get("rtol") is not None else {}))
     row = deployment_row(array, dep, arg["max_async_rad"], arg.get("allowable_load_N"))
     frames = {}
-    hist = decimate(dep.history, arg.get("history_rows", 0))
+    keep = arg.get("history_rows", 0)
+    hist = decimate(dep.history, keep) if keep != 0 else None  # no history built for a summary-only case
     if hist is not None:
         frames["history"] = hist
         frames["slack_intervals"] = dep.slack_intervals
