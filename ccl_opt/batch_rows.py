@@ -31,7 +31,8 @@ Handed back (None) -- the case is then run by simulate, which models it:
 
 * a strand within 1e-9 T0 of slack at any node of any of the sample's runs (under the
   tension-only law simulate would locate a transition there; under the linear law its
-  slack-interval columns come from the nodes);
+  slack-interval columns come from the nodes), handed back as soon as that run is done
+  (no run at 2h after a run at h at slack);
 * a hinge other than hinge 1 reaching its latch stop or perfect lock before hinge 1
   latches (also inside hinge 1's latch step);
 * a non-finite state, no latch by ``t_max_s``, or no step meeting rtol after
@@ -52,8 +53,11 @@ from ccl_opt.model import build_model
 
 #: arrays per compiled call (a partial block is padded with copies of its last array)
 BLOCK = 32
-#: steps per compiled call; divides simulate's default chunk of 128 steps (node times)
-CHUNK = 32
+#: steps per compiled call; divides simulate's default chunk of 128 steps (node times).
+#: 64: the numpy work per chunk is per call, and the steps past an array's latch are at
+#: most a chunk (1,000 samples of montecarlo_paper_n4, serial: 3.15 s at 32, 2.90 s at 64,
+#: 2.89 s at 128)
+CHUNK = 64
 #: simulate's default chunk_steps: its node times restart from the chunk's last node
 SIM_CHUNK = 128
 #: a strand is treated as slack (hand-back) once min(T0 +- dF) <= SLACK_MARGIN * T0
@@ -75,25 +79,32 @@ def _one(n: int, scheme: str, law: str) -> FastCall:
     return FastCall(compiled(f.map(f"rows_one_{scheme}_n{n}_B{BLOCK}_{law}", "serial", BLOCK, [], [])))
 
 
+#: ``pk``, ``pk_dot``: (dF, async) stacked, and their rates: the peaks of both in one pass
 OUT_NAMES = ("dF", "async", "E", "P_nc", "dF_dot", "async_dot", "P_nc_dot", "tau_s", "F_fr", "tau_f", "T",
-             "T_plus", "T_minus")
+             "T_plus", "T_minus", "pk", "pk_dot")
+#: the outputs at every node of a chunk (the rest is read at the latch node only)
+NODE_NAMES = ("pk", "pk_dot", "E", "P_nc", "P_nc_dot", "tau_s", "F_fr", "tau_f")
 
 
 @lru_cache(maxsize=None)
-def _outputs(n: int, law: str, width: int) -> FastCall:
-    """The node outputs simulate uses for the summary (``OUT_NAMES`` of
+def _outputs(n: int, law: str, width: int, names: tuple = OUT_NAMES) -> FastCall:
+    """The node outputs simulate uses for the summary (``names`` of
     :func:`ccl_opt.simulation.node_expressions`), mapped over ``width`` columns of x and p."""
     from ccl_opt.simulation import node_expressions
 
     x, p, e = node_expressions(n, law)
-    e = {**e, "async": e["async_angle"]}
-    f = ca.Function(f"rows_outputs_n{n}_{law}", [x, p], [e[k] for k in OUT_NAMES])
-    return FastCall(compiled(f.map(f"rows_outputs_n{n}_{law}_W{width}", "serial", width, [], [])))
+    e = {**e, "async": e["async_angle"], "pk": ca.vertcat(e["dF"], e["async_angle"]),
+         "pk_dot": ca.vertcat(e["dF_dot"], e["async_dot"])}
+    tag = "" if names == OUT_NAMES else "_nodes"
+    f = ca.Function(f"rows_outputs{tag}_n{n}_{law}", [x, p], [e[k] for k in names])
+    fc = FastCall(compiled(f.map(f"rows_outputs{tag}_n{n}_{law}_W{width}", "serial", width, [], [])))
+    fc.names = names
+    return fc
 
 
 def _eval(fc: FastCall, X: np.ndarray, P: np.ndarray, shape: tuple) -> dict:
-    """Outputs at the columns of X (reshaped to (rows,) + shape)."""
-    return {k: v.T.reshape((-1,) + shape) for k, v in zip(OUT_NAMES, fc(X, P))}
+    """Outputs at the columns of X (reshaped to (rows,) + shape), by name."""
+    return {k: v.T.reshape((-1,) + shape) for k, v in zip(fc.names, fc(X, P))}
 
 
 def _hermite_basis(s):
@@ -144,8 +155,10 @@ class _Peak:
         node = np.maximum(np.abs(y0), np.abs(y1))
         vals = np.where(ok, node, -np.inf)
         s = np.where(np.abs(y1) > np.abs(y0), 1.0, 0.0)
-        cur = self.v[..., None]
-        cand = np.nonzero(ok & (node + (4.0 / 27.0) * hs * (np.abs(d0) + np.abs(d1)) > cur))
+        # only steps whose bound can beat both the running peak and this chunk's largest
+        # node (:func:`ccl_opt.integrator.hermite_peak`'s rule): the others cannot change it
+        lb = np.maximum(self.v, np.max(vals, axis=-1))[..., None]
+        cand = np.nonzero(ok & (node + (4.0 / 27.0) * hs * (np.abs(d0) + np.abs(d1)) > lb))
         if cand[0].size:
             v, sv = hermite_step_max(hs[cand], y0[cand], y1[cand], d0[cand], d1[cand])
             vals[cand], s[cand] = v, sv
@@ -164,7 +177,7 @@ def _run_block(n, scheme, law, P, h, t_max_s, stops) -> dict:
     """Integrate BLOCK arrays (columns of P), array j at step h[j], to the latch of hinge 1."""
     B, K = BLOCK, CHUNK
     chunk, one = _chunk(n, scheme, law), _one(n, scheme, law)
-    outK, out1 = _outputs(n, law, K * B), _outputs(n, law, B)
+    outK, out1 = _outputs(n, law, K * B, NODE_NAMES), _outputs(n, law, B)
     lay = build_model(n).layout
     x = np.vstack([P[lay.slices["theta_stow"]], np.zeros((n, B))])  # released at rest from the stowed angles
     s0 = np.sign(x[0])
@@ -174,8 +187,8 @@ def _run_block(n, scheme, law, P, h, t_max_s, stops) -> dict:
     o = _eval(out1, x, P, (B,))
     prev = {"x": x.copy(), "t": np.zeros(B), **o}
     E0 = o["E"][0].copy()
-    pk_dF = _Peak(o["dF"], np.zeros(B), True)
-    pk_as = _Peak(o["async"], np.zeros(B), False)
+    pk = _Peak(o["pk"], np.zeros(B), True)  # rows: max |dF_i| (and its time), then max |async_i|
+    m = n - 1
     W = np.zeros(B)
     eerr = np.abs(o["E"][0] - E0 - W)
     Wf = np.zeros(B)
@@ -215,7 +228,7 @@ def _run_block(n, scheme, law, P, h, t_max_s, stops) -> dict:
         pen = (X[1:n] * sg[1:n, :, None] <= 0) & stops[1:, None, None]
         hand |= (pen & upto[None]).any(axis=(0, 2)) & ~done
         # strands: at the nodes before the crossing step (in that step: at the latch node, below)
-        slack |= (np.any(T0[:, :, None] - np.abs(oK["dF"]) <= margin[:, :, None], axis=0)
+        slack |= (np.any(T0[:, :, None] - np.abs(oK["pk"][:m]) <= margin[:, :, None], axis=0)
                   & (kk < first[:, None])).any(axis=1) & ~done
         hand |= (tk[:, -1] > t_max_s * (1 - 1e-12)) & ~any_c & ~done
         live = ~done & ~hand
@@ -226,8 +239,7 @@ def _run_block(n, scheme, law, P, h, t_max_s, stops) -> dict:
         def y0(key):
             return np.concatenate([prev[key][:, :, None], oK[key][:, :, :-1]], axis=2)
 
-        pk_dF.add(hs[None], ta[None], y0("dF"), oK["dF"], y0("dF_dot"), oK["dF_dot"], ok[None])
-        pk_as.add(hs[None], ta[None], y0("async"), oK["async"], y0("async_dot"), oK["async_dot"], ok[None])
+        pk.add(hs[None], ta[None], y0("pk"), oK["pk"], y0("pk_dot"), oK["pk_dot"], ok[None])
         Pn, dPn = oK["P_nc"][0], oK["P_nc_dot"][0]
         P0, dP0 = y0("P_nc")[0], y0("P_nc_dot")[0]
         dW = np.where(ok, 0.5 * hs * (Pn + P0) + hs**2 / 12.0 * (dP0 - dPn), 0.0)
@@ -272,15 +284,13 @@ def _run_block(n, scheme, law, P, h, t_max_s, stops) -> dict:
             hand |= (any_c & live) & ((xx[1:n] * sg[1:n] <= 0) & stops[1:, None]).any(axis=0)
             oL = _eval(out1, xL, P, (B,))
             oA = {k: np.take_along_axis(np.concatenate([prev[k][:, :, None], oK[k]], axis=2),
-                                        f_[None, :, None], 2)[:, :, 0] for k in OUT_NAMES}
+                                        f_[None, :, None], 2)[:, :, 0] for k in NODE_NAMES}
             sel = np.zeros(B, bool)
             sel[cidx] = True
             hl = tL - t_a
             okl = sel[None, :, None]
-            pk_dF.add(hl[None, :, None], t_a[None, :, None], oA["dF"][..., None], oL["dF"][..., None],
-                      oA["dF_dot"][..., None], oL["dF_dot"][..., None], okl)
-            pk_as.add(hl[None, :, None], t_a[None, :, None], oA["async"][..., None], oL["async"][..., None],
-                      oA["async_dot"][..., None], oL["async_dot"][..., None], okl)
+            pk.add(hl[None, :, None], t_a[None, :, None], oA["pk"][..., None], oL["pk"][..., None],
+                   oA["pk_dot"][..., None], oL["pk_dot"][..., None], okl)
             Wa = np.where(f_ > 0, np.take_along_axis(Wn, np.maximum(f_ - 1, 0)[:, None], 1)[:, 0], W)
             WL = Wa + (0.5 * hl * (oL["P_nc"][0] + oA["P_nc"][0]) + hl**2 / 12.0 * (oA["P_nc_dot"][0] - oL["P_nc_dot"][0]))
             eerr = np.where(sel, np.maximum(eerr, np.abs(oL["E"][0] - E0 - WL)), eerr)
@@ -304,7 +314,7 @@ def _run_block(n, scheme, law, P, h, t_max_s, stops) -> dict:
         g += K
         if g % SIM_CHUNK == 0:
             base = tk[:, -1].copy()
-    return {"t": t_lat, "dF": pk_dF.v, "t_dF": pk_dF.t, "as": pk_as.v, "E_err": eerr / np.abs(E0), "Wf": Wf,
+    return {"t": t_lat, "dF": pk.v[:m], "t_dF": pk.t[:m], "as": pk.v[m:], "E_err": eerr / np.abs(E0), "Wf": Wf,
             "mos": mos, "x": xl, "o": lat_o, "steps": steps, "hand": hand | ~done, "slack": slack}
 
 
@@ -400,7 +410,8 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
     fine = _run_all(n, scheme, law, P, h, t_max_s, stops, t_est / h)
     # simulate's shortcut: no run at 2h for an array whose run at h is over the energy
     # criterion (its placeholder: no quantities, never accepted, never handed back)
-    need = np.nonzero((fine["E_err"] <= e_tol) & ~fine["hand"])[0]  # nor for one already handed back
+    # nor for one already handed back, or at slack in this run (handed back below: simulate's case)
+    need = np.nonzero((fine["E_err"] <= e_tol) & ~fine["hand"] & ~fine["slack"])[0]
     coarse = _scatter(_run_all(n, scheme, law, P[:, need], 2 * h[need], t_max_s, stops, t_est[need] / h[need])
                       if need.size else None, need, fine)
     h_coarse = 2 * h
@@ -410,17 +421,16 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
     fine_l, coarse_l = fine, coarse  # local (over todo) results
     hh, hc = h.copy(), h_coarse.copy()
     for _ in range(MAX_HALVINGS):
-        hand = fine_l["hand"] | coarse_l["hand"]
+        # a strand at slack in any run of the sample: simulate's case (no run after it)
+        hand = fine_l["hand"] | coarse_l["hand"] | fine_l["slack"] | coarse_l["slack"]
         qf, qc = _quantities(fine_l), _quantities(coarse_l)
         with np.errstate(divide="ignore", invalid="ignore"):
             d = np.max(np.abs(qc - qf) / np.maximum(np.abs(qf), 1e-300), axis=0)
         rr = hc / hh
         est_f = d / (rr**order - 1)
         est_c = d * rr**order / (rr**order - 1)
-        take_c = ~hand & (est_c <= rtol) & (coarse_l["E_err"] <= e_tol) & ~coarse_l["slack"]
+        take_c = ~hand & (est_c <= rtol) & (coarse_l["E_err"] <= e_tol)
         take_f = ~hand & ~take_c & (est_f <= rtol) & (fine_l["E_err"] <= e_tol)
-        hand |= take_f & fine_l["slack"]  # the run to return has a strand at slack: simulate's case
-        take_f &= ~fine_l["slack"]
         for loc in np.nonzero(take_c)[0]:
             chosen[todo[loc]] = (_take(coarse_l, loc), hc[loc])
         for loc in np.nonzero(take_f)[0]:

@@ -215,16 +215,22 @@ class ChunkedStepper:
 
 
 @lru_cache(maxsize=None)
+def _simulator_step(n: int, scheme: str, cable_law: str, lock: bool) -> ca.Function:
+    """:func:`step_function` with its common subexpressions merged (casadi.cse): the stages
+    repeat the parameter-only parts of the model (mass-matrix coefficients, spring and
+    cable constants). The same operations on the same operands, so the same values to the
+    last bit; n = 6, rk6: 8142 -> 6441 instructions, 2.29 -> 1.91 us per step. Only for the
+    simulator's chunks: the NLP's rollouts keep step_function as it is (their derivatives
+    are built from it)."""
+    base = step_function(n, scheme, cable_law, lock=lock)
+    xs, ps, hs = ca.SX.sym("x", base.size1_in(0)), ca.SX.sym("p", base.size1_in(1)), ca.SX.sym("h")
+    return ca.Function(base.name(), [xs, ps, hs], [ca.cse(base(xs, ps, hs))], ["x", "p", "h"], ["x_next"])
+
+
+@lru_cache(maxsize=None)
 def chunked_stepper(n: int, scheme: str = "rk4", K: int = 256, compile_c: bool = True,
                     cable_law: str = "linear", lock: bool = False) -> ChunkedStepper:
-    base = step_function(n, scheme, cable_law, lock=lock)
-    # common subexpressions merged (casadi.cse): the stages repeat the parameter-only parts of
-    # the model (mass-matrix coefficients, spring and cable constants). The same operations on
-    # the same operands, so the same values to the last bit; n = 6, rk6: 8142 -> 6441
-    # instructions, 2.29 -> 1.91 us per step. Only here, the simulator's form: the NLP's
-    # rollouts keep step_function as it is (their derivatives are built from it).
-    xs, ps, hs = ca.SX.sym("x", base.size1_in(0)), ca.SX.sym("p", base.size1_in(1)), ca.SX.sym("h")
-    step = ca.Function(base.name(), [xs, ps, hs], [ca.cse(base(xs, ps, hs))], ["x", "p", "h"], ["x_next"])
+    step = _simulator_step(n, scheme, cable_law, lock)
     # MX wrapper: the K steps stay a loop over one step Function in the generated C
     x0 = ca.MX.sym("x0", 2 * n)
     p = ca.MX.sym("p", step.size1_in(1))
