@@ -377,7 +377,7 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
     :func:`ccl_opt.study.execution.cases.deployment_row` reads), or None where the array
     is handed back to simulate (module docstring). Same arguments as :func:`simulate`
     with ``dt_s=None`` and ``stop="latch1"``."""
-    from ccl_opt.simulation import (ENERGY_TOL_PER_RTOL, MAX_HALVINGS, PEAK_ORDER, _fastest_mode_rad_s,
+    from ccl_opt.simulation import (ENERGY_TOL_PER_RTOL, MAX_HALVINGS, PEAK_ORDER, _fastest_modes_rad_s,
                                     refine_factor, trial_step)
 
     if not arrays:
@@ -401,7 +401,7 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
     B = len(arrays)
     order = min(scheme_order(scheme), PEAK_ORDER)
     e_tol = ENERGY_TOL_PER_RTOL * rtol
-    w = np.array([_fastest_mode_rad_s(a) for a in arrays])
+    w = _fastest_modes_rad_s(arrays)
     h = trial_step(w, scheme, rtol)
     # the probe runs use the linear law: identical to the tension-only law (to the last bit of
     # the torques) while both strands are taut; a run with a strand at slack is never returned

@@ -148,17 +148,28 @@ def _fastest_mode_rad_s(array: Array, samples: int = 7) -> float:
 
     K = d^2 U/d theta^2 (hinge springs plus cables) and M(theta) of Eq. 22, sampled at
     theta = c theta_1 for several theta_1."""
-    n = array.n
-    p = build_model(n).layout.pack(array)
-    K = np.diag([h.stiffness_Nm_per_rad for h in array.hinges])
-    for i, c in enumerate(array.ccls):
-        g = np.zeros(n)
-        g[i], g[i + 1] = c.radius_a_m, c.radius_b_m
-        K += 2 * c.stiffness_N_per_m * np.outer(g, g)
-    th = np.outer(array.sync_ratios, np.linspace(0, array.stowed_angles_rad[0], samples))
-    Ms = _mass_matrix_map(n, samples)(th, p)[0].reshape(samples, n, n)
-    w2 = np.linalg.eigvals(np.linalg.solve(Ms, K[None])).real
-    return float(math.sqrt(max(w2.max(), 0.0)))
+    return float(_fastest_modes_rad_s([array], samples)[0])
+
+
+def _fastest_modes_rad_s(arrays: list, samples: int = 7) -> np.ndarray:
+    """:func:`_fastest_mode_rad_s` of many arrays of one n, with one eigenvalue call for
+    all (the Monte Carlo engine's first step; the same LAPACK call per matrix, so the same
+    values as one array at a time)."""
+    n = arrays[0].n
+    lay = build_model(n).layout
+    mm = _mass_matrix_map(n, samples)
+    K = np.zeros((len(arrays), n, n))
+    Ms = np.empty((len(arrays), samples, n, n))
+    for b, array in enumerate(arrays):
+        K[b][np.diag_indices(n)] = [h.stiffness_Nm_per_rad for h in array.hinges]
+        for i, c in enumerate(array.ccls):
+            g = np.zeros(n)
+            g[i], g[i + 1] = c.radius_a_m, c.radius_b_m
+            K[b] += 2 * c.stiffness_N_per_m * np.outer(g, g)
+        th = np.outer(array.sync_ratios, np.linspace(0, array.stowed_angles_rad[0], samples))
+        Ms[b] = mm(th, lay.pack(array))[0].reshape(samples, n, n)
+    w2 = np.linalg.eigvals(np.linalg.solve(Ms, K[:, None])).real
+    return np.sqrt(np.maximum(w2.max(axis=(1, 2)), 0.0))
 
 
 def default_step(array: Array) -> float:

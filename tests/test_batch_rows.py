@@ -69,6 +69,16 @@ def test_a_row_depends_on_its_array_alone():
                                     {k: v for k, v in b.items() if k != "wall_s"})
 
 
+def test_first_steps_of_many_arrays_are_simulate_s():
+    """The engine's trial steps come from the fastest modes of all arrays at once: the same
+    values as simulate's one array at a time, bit for bit."""
+    from ccl_opt.simulation import _fastest_mode_rad_s, _fastest_modes_rad_s
+    nominal = ccl_opt.paper_array(4, cable_stiffness_N_per_m=3e4, pretension_N=60.0)
+    arrays = [perturb(nominal, f) for f in sample_factors(TOL, 4, 9, 3).to_dict("records")]
+    assert np.array_equal(_fastest_modes_rad_s(arrays), [_fastest_mode_rad_s(a) for a in arrays])
+    assert len(set(_fastest_modes_rad_s(arrays))) == len(arrays)  # the samples differ
+
+
 def test_hand_backs_slack_contact_and_lock():
     slack = ccl_opt.paper_array(3, cable_stiffness_N_per_m=3e4, pretension_N=1.0)  # goes slack
     assert simulate(slack).row()["slack"]
