@@ -47,8 +47,8 @@ import casadi as ca
 import numpy as np
 
 from ccl_opt.array import DEG, Array
-from ccl_opt.compile import FastCall, compiled
-from ccl_opt.integrator import chunked_stepper, hermite_step_max, scheme_order
+from ccl_opt.compile import FastCall, compiled_by_key
+from ccl_opt.integrator import SIMULATOR_SOURCES, chunked_stepper, hermite_step_max, scheme_order
 from ccl_opt.model import build_model
 
 #: arrays per compiled call (a partial block is padded with copies of its last array)
@@ -69,14 +69,18 @@ _SPRING_FACTOR, _MARGIN_FACTOR, _FRICTION_FACTOR = 0.8, 2.0, 3.0
 @lru_cache(maxsize=None)
 def _chunk(n: int, scheme: str, law: str) -> FastCall:
     """CHUNK steps of BLOCK arrays, each with its own step: (x (2n,B), p (np,B), h (1,B))."""
-    f = chunked_stepper(n, scheme, CHUNK, False, law).chunk
-    return FastCall(compiled(f.map(f"rows_chunk_{scheme}_n{n}_K{CHUNK}_B{BLOCK}_{law}", "serial", BLOCK, [], [])))
+    name = f"rows_chunk_{scheme}_n{n}_K{CHUNK}_B{BLOCK}_{law}"
+    return FastCall(compiled_by_key(
+        name, lambda: chunked_stepper(n, scheme, CHUNK, False, law).chunk.map(name, "serial", BLOCK, [], []),
+        SIMULATOR_SOURCES, repr(("rows_chunk", n, scheme, CHUNK, BLOCK, law))))
 
 
 @lru_cache(maxsize=None)
 def _one(n: int, scheme: str, law: str) -> FastCall:
-    f = chunked_stepper(n, scheme, 1, False, law).chunk
-    return FastCall(compiled(f.map(f"rows_one_{scheme}_n{n}_B{BLOCK}_{law}", "serial", BLOCK, [], [])))
+    name = f"rows_one_{scheme}_n{n}_B{BLOCK}_{law}"
+    return FastCall(compiled_by_key(
+        name, lambda: chunked_stepper(n, scheme, 1, False, law).chunk.map(name, "serial", BLOCK, [], []),
+        SIMULATOR_SOURCES, repr(("rows_one", n, scheme, BLOCK, law))))
 
 
 #: ``pk``, ``pk_dot``: (dF, async) stacked, and their rates: the peaks of both in one pass
@@ -90,14 +94,19 @@ NODE_NAMES = ("pk", "pk_dot", "E", "P_nc", "P_nc_dot", "tau_s", "F_fr", "tau_f")
 def _outputs(n: int, law: str, width: int, names: tuple = OUT_NAMES) -> FastCall:
     """The node outputs simulate uses for the summary (``names`` of
     :func:`ccl_opt.simulation.node_expressions`), mapped over ``width`` columns of x and p."""
-    from ccl_opt.simulation import node_expressions
+    from ccl_opt.simulation import OUTPUT_SOURCES, node_expressions
 
-    x, p, e = node_expressions(n, law)
-    e = {**e, "async": e["async_angle"], "pk": ca.vertcat(e["dF"], e["async_angle"]),
-         "pk_dot": ca.vertcat(e["dF_dot"], e["async_dot"])}
     tag = "" if names == OUT_NAMES else "_nodes"
-    f = ca.Function(f"rows_outputs{tag}_n{n}_{law}", [x, p], [e[k] for k in names])
-    fc = FastCall(compiled(f.map(f"rows_outputs{tag}_n{n}_{law}_W{width}", "serial", width, [], [])))
+    name = f"rows_outputs{tag}_n{n}_{law}_W{width}"
+
+    def build() -> ca.Function:
+        x, p, e = node_expressions(n, law)
+        e = {**e, "async": e["async_angle"], "pk": ca.vertcat(e["dF"], e["async_angle"]),
+             "pk_dot": ca.vertcat(e["dF_dot"], e["async_dot"])}
+        f = ca.Function(f"rows_outputs{tag}_n{n}_{law}", [x, p], [e[k] for k in names])
+        return f.map(name, "serial", width, [], [])
+
+    fc = FastCall(compiled_by_key(name, build, OUTPUT_SOURCES + (__file__,), repr(("rows_outputs", n, law, width, names))))
     fc.names = names
     return fc
 

@@ -19,6 +19,8 @@ import tempfile
 import threading
 import time
 import warnings
+from collections.abc import Callable
+from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
@@ -174,6 +176,28 @@ def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | No
         g = ca.external(f.name(), str(lib))
         _MEMO[key] = g
         return g
+
+
+@lru_cache(maxsize=None)
+def _fingerprint(paths: tuple[str, ...]) -> str:
+    return source_fingerprint(*paths)
+
+
+def compiled_by_key(name: str, build: Callable[[], ca.Function], sources: tuple, key: str) -> ca.Function:
+    """``compiled(build())``, looked up first under a structure key (the source files that
+    write the Function's expressions, CasADi's version, the flags, and ``key``: every
+    argument the expressions depend on), so that a new process loads the library without
+    building the symbolic Function or generating its C source (the simulator's Functions:
+    about 0.2 s per worker process of a Monte Carlo, once per Function name and key).
+    The Function ``build()`` returns must be named ``name``."""
+    alias = _fingerprint(tuple(str(p) for p in sources)) + "_" + hashlib.sha1(key.encode()).hexdigest()[:12]
+    hit = load_alias(name, alias)
+    if hit is not None:
+        return hit
+    f = build()
+    if f.name() != name:
+        raise ValueError(f"compiled_by_key: build() returned {f.name()!r}; expected {name!r}")
+    return compiled(f, alias=alias)
 
 
 def is_compiled(f: ca.Function) -> bool:

@@ -27,11 +27,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from ccl_opt.compile import compiled
+from ccl_opt.compile import compiled_by_key
 from ccl_opt.model import build_model
 
 # Butcher's sixth-order, seven-stage method (Butcher 1964; Hairer-Norsett-Wanner, Sec. II.5)
@@ -227,20 +228,29 @@ def _simulator_step(n: int, scheme: str, cable_law: str, lock: bool) -> ca.Funct
     return ca.Function(base.name(), [xs, ps, hs], [ca.cse(base(xs, ps, hs))], ["x", "p", "h"], ["x_next"])
 
 
+#: The files that write the simulator's expressions (the keys of its compiled Functions,
+#: :func:`ccl_opt.compile.compiled_by_key`).
+SIMULATOR_SOURCES = tuple(str(Path(__file__).with_name(f)) for f in ("model.py", "integrator.py", "compile.py"))
+
+
 @lru_cache(maxsize=None)
 def chunked_stepper(n: int, scheme: str = "rk4", K: int = 256, compile_c: bool = True,
                     cable_law: str = "linear", lock: bool = False) -> ChunkedStepper:
-    step = _simulator_step(n, scheme, cable_law, lock)
-    # MX wrapper: the K steps stay a loop over one step Function in the generated C
-    x0 = ca.MX.sym("x0", 2 * n)
-    p = ca.MX.sym("p", step.size1_in(1))
-    h = ca.MX.sym("h")
-    acc = step.mapaccum("acc", K, [0], [0])
-    X = acc(x0, ca.repmat(p, 1, K), ca.repmat(h, 1, K))
     tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("_lock" if lock else "")
-    f = ca.Function(f"chunk_{scheme}_n{n}_K{K}{tag}", [x0, p, h], [X], ["x0", "p", "h"], ["X"])
-    if compile_c:
-        f = compiled(f)
+    name = f"chunk_{scheme}_n{n}_K{K}{tag}"
+
+    def build() -> ca.Function:
+        step = _simulator_step(n, scheme, cable_law, lock)
+        # MX wrapper: the K steps stay a loop over one step Function in the generated C
+        x0 = ca.MX.sym("x0", 2 * n)
+        p = ca.MX.sym("p", step.size1_in(1))
+        h = ca.MX.sym("h")
+        acc = step.mapaccum("acc", K, [0], [0])
+        X = acc(x0, ca.repmat(p, 1, K), ca.repmat(h, 1, K))
+        return ca.Function(name, [x0, p, h], [X], ["x0", "p", "h"], ["X"])
+
+    f = (compiled_by_key(name, build, SIMULATOR_SOURCES, repr(("chunk", n, scheme, K, cable_law, lock)))
+         if compile_c else build())
     return ChunkedStepper(n, scheme, K, f)
 
 

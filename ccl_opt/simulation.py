@@ -33,14 +33,16 @@ import numpy as np
 import pandas as pd
 
 from ccl_opt.array import DEG, Array
-from ccl_opt.compile import FastCall, compiled
-from ccl_opt.integrator import (_check_scheme, chunked_stepper, hermite_crossing, hermite_peak, hermite_peaks,
+from ccl_opt.compile import FastCall, compiled_by_key
+from ccl_opt.integrator import (SIMULATOR_SOURCES, _check_scheme, chunked_stepper, hermite_crossing, hermite_peak, hermite_peaks,
                                 hermite_value, scheme_order)
 from ccl_opt.model import build_model, check_cable_law
 
 #: Default cable law of :func:`simulate` (issue 10): strands carry tension only. The
 #: paper's reproductions pass ``cable_law="linear"``.
 DEFAULT_CABLE_LAW = "tension_only"
+#: The files that write the node outputs' expressions (:func:`node_expressions`).
+OUTPUT_SOURCES = SIMULATOR_SOURCES + (__file__,)
 STOP_MODES = ("latch1", "settled")
 
 #: The former default step (kept as :func:`default_step` for callers that want it): a
@@ -139,8 +141,9 @@ class Deployment:
 
 @lru_cache(maxsize=None)
 def _mass_matrix_map(n: int, samples: int) -> FastCall:
-    M = build_model(n).mass_matrix
-    return FastCall(compiled(M.map(f"mass_matrix_map{samples}", "serial", samples, [1], [])))
+    name = f"mass_matrix_map{samples}"
+    return FastCall(compiled_by_key(name, lambda: build_model(n).mass_matrix.map(name, "serial", samples, [1], []),
+                                    SIMULATOR_SOURCES, repr(("mass_matrix_map", n, samples))))
 
 
 def _fastest_mode_rad_s(array: Array, samples: int = 7) -> float:
@@ -211,20 +214,26 @@ def node_expressions(n: int, cable_law: str = "linear", lock: bool = False) -> t
 @lru_cache(maxsize=None)
 def _output_functions(n: int, compile_c: bool, cable_law: str = "linear", lock: bool = False):
     """Per-node outputs (:func:`node_expressions`, all of them), mapped over columns."""
-    x, p, e = node_expressions(n, cable_law, lock)
     names = ["dF", "tau_c", "async_angle", "E", "P_nc", "xdot", "dF_dot", "async_dot", "P_nc_dot", "T",
              "T_plus", "T_minus", "T_plus_dot", "T_minus_dot", "tau_s", "F_fr", "tau_f", "f_L", "f_L_dot"]
-    f = ca.Function("node_outputs" + ("" if cable_law == "linear" else "_" + cable_law) + ("_lock" if lock else ""),
-                    [x, p], [e[k] for k in names], ["x", "p"], names)
+    fname = f"node_outputs_n{n}" + ("" if cable_law == "linear" else "_" + cable_law) + ("_lock" if lock else "")
+
+    def build() -> ca.Function:
+        x, p, e = node_expressions(n, cable_law, lock)
+        return ca.Function(fname, [x, p], [e[k] for k in names], ["x", "p"], names)
+
     if compile_c:
-        f = compiled(f)
-    return f
+        return compiled_by_key(fname, build, OUTPUT_SOURCES, repr(("node_outputs", n, cable_law, lock)))
+    return build()
 
 
 @lru_cache(maxsize=None)
 def _rhs_function(n: int, compile_c: bool, cable_law: str, lock: bool = False) -> FastCall:
-    rhs = build_model(n, cable_law, lock=lock).rhs
-    return FastCall(compiled(rhs) if compile_c else rhs)
+    if not compile_c:
+        return FastCall(build_model(n, cable_law, lock=lock).rhs)
+    # the model's rhs is named "rhs" for every n and law: the key tells them apart
+    return FastCall(compiled_by_key("rhs", lambda: build_model(n, cable_law, lock=lock).rhs, SIMULATOR_SOURCES,
+                                    repr(("rhs", n, cable_law, lock))))
 
 
 def _refined_peak(t: np.ndarray, y: np.ndarray, k: int) -> tuple[float, float]:

@@ -41,6 +41,38 @@ def test_alias_loads_the_same_function_and_jacobian(cache):
     assert cmod.load_alias("alias_probe", "another key") is None
 
 
+def test_compiled_by_key_builds_once_per_key(cache, tmp_path):
+    """The simulator's Functions (compiled_by_key): a later process (the memo cleared)
+    loads the library under the structure key without calling build(); another key, or a
+    changed source file, builds again; a build() of another name is refused."""
+    if cmod.compiler() is None:
+        pytest.skip("no C compiler")
+    src = tmp_path / "writes_it.py"
+    src.write_text("v = 1\n")
+    calls = []
+
+    def build():
+        calls.append(1)
+        return _f("keyed_probe")
+
+    g = cmod.compiled_by_key("keyed_probe", build, (src,), "n=3")
+    assert cmod.is_compiled(g) and len(calls) == 1
+    cmod._MEMO.clear()
+    h = cmod.compiled_by_key("keyed_probe", build, (src,), "n=3")
+    assert len(calls) == 1  # found under its key: no symbolic build, no C generated
+    x, p = np.array([0.3, -1.2, 2.0]), np.array([1.5, 0.7])
+    np.testing.assert_array_equal(np.array(h(x, p)), np.array(_f()(x, p)))
+    cmod.compiled_by_key("keyed_probe", build, (src,), "n=4")
+    assert len(calls) == 2
+    cmod._fingerprint.cache_clear()
+    src.write_text("v = 2\n")
+    cmod._MEMO.clear()
+    cmod.compiled_by_key("keyed_probe", build, (src,), "n=3")
+    assert len(calls) == 3
+    with pytest.raises(ValueError, match="expected 'other_name'"):
+        cmod.compiled_by_key("other_name", build, (src,), "n=3")
+
+
 def test_source_fingerprint_follows_the_code(tmp_path):
     a, b = tmp_path / "a.py", tmp_path / "b.py"
     a.write_text("x = 1\n")
