@@ -314,7 +314,7 @@ def run(cfg: Config, log=print) -> dict:
 
 
 def report(r: dict) -> str:
-    s, m = r["simulate"], r["mujoco"]
+    s = r["simulate"]
     L = [f"{r['case']['array']}; criterion: {r['case']['criterion']}",
          f"reference rk6 dt {r['reference']['confirm_dt_s']:g} s (vs dt {r['reference']['dt_s']:g}: "
          f"{r['reference']['confirm_max_rel']:.1e})", "",

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 from pathlib import Path
 
@@ -53,7 +54,11 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 STUDY = ROOT / "studies" / "montecarlo_paper_n4.yaml"
 DEFAULT_OUT = ROOT / "results" / "benchmarks"
+#: the study path's cases/s at the revision issue 11 was filed at (see docs/performance.md)
+BASELINE = DEFAULT_OUT / "montecarlo_at_issue11_filing.json"
 TARGET_EFFICIENCY = 0.8
+#: extra fresh 2-worker pools of the study path and its per-case peer (medians reported)
+REPEATS = 4
 
 
 def _plan(samples: int):
@@ -152,6 +157,27 @@ def run(samples: int) -> dict:
         m, rows = _timed(tasks, workers=w, force_pool=True)
         r["modes"][f"local_pool_{w}"] = m
         identical[f"local_pool_{w}"] = rows.equals(ref)
+    # the 2-worker timings of this 2-vCPU machine drift by +-20 % from run to run (the host's
+    # load): REPEATS more fresh pools of the study path and of its per-case peer, interleaved
+    rep: dict = {"local_pool_2": [r["modes"]["local_pool_2"]["cases_per_s"]],
+                 "per_case_local_pool_2": [r["modes"]["per_case_local_pool_2"]["cases_per_s"]]}
+    for _ in range(REPEATS):
+        for name, tl in (("per_case_local_pool_2", old), ("local_pool_2", tasks)):
+            m, rows = _timed(tl, workers=2, force_pool=True)
+            rep[name].append(m["cases_per_s"])
+            if name == "local_pool_2":
+                identical.setdefault("local_pool_2_repeats", True)
+                identical["local_pool_2_repeats"] &= bool(rows.equals(ref))
+    if BASELINE.exists():  # the study path where issue 11 was filed, measured on this machine (not this run)
+        b = json.loads(BASELINE.read_text())
+        bm = b.get("repeats_2_workers", {}).get("median_cases_per_s", {}).get("local_pool_2")
+        r["baseline"] = {"file": str(BASELINE.relative_to(ROOT)), "revision": b["environment"]["git_revision"],
+                         "cases_per_s": bm if bm is not None else b["modes"]["local_pool_2"]["cases_per_s"],
+                         "label": f"the study path at {b['environment']['git_revision'][:7]}, where issue 11 was "
+                                  f"filed ({BASELINE.name}, its own benchmark on this machine, not this run)"}
+    r["repeats_2_workers"] = {"cases_per_s": rep, "median_cases_per_s": {k: statistics.median(v) for k, v in rep.items()},
+                              "note": f"the first run of each mode above plus {REPEATS} more fresh 2-worker pools, "
+                                      "interleaved; the medians are the numbers to quote"}
     for suffix, cfg in (("", {}), ("_noprofile", {"distributed.worker.profile.enabled": False})):
         for w in (1, 2):
             t0 = time.perf_counter()
@@ -241,6 +267,18 @@ def report(r: dict) -> str:
     sp = r["study_path_speedup"]
     L.append(f"study path, batched vs one simulate() per case: {sp['1_workers']:.2f}x on 1 worker, "
              f"{sp['2_workers']:.2f}x on 2 (target >= 3x on 2)")
+    rp = r.get("repeats_2_workers")
+    if rp:
+        med = rp["median_cases_per_s"]
+        L.append(f"2 workers, {len(rp['cases_per_s']['local_pool_2'])} fresh pools each: study path "
+                 + ", ".join(f"{v:.1f}" for v in rp["cases_per_s"]["local_pool_2"])
+                 + f" (median {med['local_pool_2']:.1f}); one simulate() per case "
+                 + ", ".join(f"{v:.1f}" for v in rp["cases_per_s"]["per_case_local_pool_2"])
+                 + f" (median {med['per_case_local_pool_2']:.1f}): {med['local_pool_2'] / med['per_case_local_pool_2']:.2f}x")
+        base = r.get("baseline")
+        if base:
+            L.append(f"against {base['label']}: {base['cases_per_s']:.1f} cases/s on 2 workers -> "
+                     f"{med['local_pool_2'] / base['cases_per_s']:.2f}x (issue 11's target: >= 3x)")
     bd = r["batched_vs_per_case"]
     L.append(f"batched vs per-case rows: largest relative difference {bd['largest'][1]:.2e} ({bd['largest'][0]}); "
              f"dt_s {bd['max_rel_diff_per_column'].get('dt_s', 0):.2e}, n_steps {bd['max_rel_diff_per_column'].get('n_steps', 0):.2e}")
