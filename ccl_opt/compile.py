@@ -223,10 +223,17 @@ class FastCall:
 
         self._lock = threading.Lock()  # the buffers are shared: one call at a time
 
+    def _set(self, args) -> None:
+        for a, v in zip(self._ins, args):
+            v = np.asarray(v, dtype=float).T
+            if v.shape == a.shape or v.ndim == 0:
+                a[...] = v  # the usual case: no reshape
+            else:
+                a[...] = np.reshape(v, a.shape)
+
     def __call__(self, *args) -> list[np.ndarray]:
         with self._lock:
-            for a, v in zip(self._ins, args):
-                a[...] = np.reshape(np.asarray(v, dtype=float).T, a.shape)
+            self._set(args)
             self._eval()
             return [o.copy() for o in self._outs]
 
@@ -235,7 +242,6 @@ class FastCall:
         to ``sink(outs)``, which must copy what it keeps: the buffers are reused by the next
         call. For hot loops that fill preallocated arrays (no per-call copies)."""
         with self._lock:
-            for a, v in zip(self._ins, args):
-                a[...] = np.reshape(np.asarray(v, dtype=float).T, a.shape)
+            self._set(args)
             self._eval()
             sink(self._outs)

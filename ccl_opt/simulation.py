@@ -260,20 +260,28 @@ def _mapped(f: ca.Function, width: int) -> ca.Function:
 
 def _eval_outputs(outs: ca.Function, X: np.ndarray, p: np.ndarray, width: int) -> dict[str, np.ndarray]:
     """Node outputs over the columns of X, in mapped blocks of a fixed width (the mapped
-    Function is built once per width; the last block is padded). Returns a dict of
-    (rows, N) arrays keyed by the output names of :func:`_output_functions`, filled in
-    place block by block (a stiff run has 10^5 nodes: stacking per-block copies cost as
-    much as the evaluation)."""
+    Function is built once per width), the rest in blocks of ``SMALL_CHUNK`` if it is at
+    most half a block (the segments between lock impacts are short), else one padded
+    block. Returns a dict of (rows, N) arrays keyed by the output names of
+    :func:`_output_functions`, filled in place block by block (a stiff run has 10^5 nodes:
+    stacking per-block copies cost as much as the evaluation)."""
     N = X.shape[1]
     F = _fast(_mapped(outs, width))
     small = min(SMALL_CHUNK, width)
-    F_small = _fast(_mapped(outs, small))  # short blocks (the nodes between close events) padded less
-    no = outs.n_out()
-    res = [np.empty((outs.size1_out(i), N)) for i in range(no)]
-    for s in range(0, N, width):
-        blk = X[:, s : s + width]
+    F_small = _fast(_mapped(outs, small))
+    names, rows = _out_layout(outs)
+    res = [np.empty((r, N)) for r in rows]
+    full = N - N % width
+    tail = N - full
+    starts = [(s, width) for s in range(0, full, width)]
+    if tail > width // 2:
+        starts.append((full, width))
+    else:
+        starts += [(s, small) for s in range(full, N, small)]
+    for s, size in starts:
+        blk = X[:, s : s + size]
         m = blk.shape[1]
-        f, w = (F_small, small) if m <= small else (F, width)
+        f, w = (F_small, small) if size == small else (F, width)
         if m < w:
             blk = np.hstack([blk, np.repeat(blk[:, -1:], w - m, axis=1)])
 
@@ -282,7 +290,14 @@ def _eval_outputs(outs: ca.Function, X: np.ndarray, p: np.ndarray, width: int) -
                 r[:, s : s + m] = v[:m].T
 
         f.call_into((blk, p), sink)
-    return {outs.name_out(i): res[i] for i in range(no)}
+    return dict(zip(names, res))
+
+
+@lru_cache(maxsize=None)
+def _out_layout(outs: ca.Function) -> tuple[tuple, tuple]:
+    """(names, rows) of a Function's outputs (looked up once: a run with many lock
+    segments evaluates its outputs segment by segment)."""
+    return (tuple(outs.name_out(i) for i in range(outs.n_out())), tuple(outs.size1_out(i) for i in range(outs.n_out())))
 
 
 @lru_cache(maxsize=None)
@@ -583,7 +598,7 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
                 t_ev = ta + tau
                 x_pre = x_at.copy()
                 x_pre[i] = 0.0
-                M = np.array(build_model(n).mass_matrix(x_pre[:n], p))
+                M = _mass_matrix_map(n, 1)(x_pre[:n], p)[0].reshape(n, n)
                 locked.append(i)
                 plus, iota, dE = lock_impact(M, x_pre[n:], locked)
                 x_post = np.r_[x_pre[:n], plus]
