@@ -213,8 +213,11 @@ def node_expressions(n: int, cable_law: str = "linear", lock: bool = False) -> t
 
 @lru_cache(maxsize=None)
 def _output_functions(n: int, compile_c: bool, cable_law: str = "linear", lock: bool = False):
-    """Per-node outputs (:func:`node_expressions`, all of them), mapped over columns."""
-    names = ["dF", "tau_c", "async_angle", "E", "P_nc", "xdot", "dF_dot", "async_dot", "P_nc_dot", "T",
+    """Per-node outputs (:func:`node_expressions`), mapped over columns: every one the
+    summary, the peaks and the history read over all nodes. Not ``xdot`` (its angle rows
+    are the state's rates, its accelerations are read by nobody) nor ``tau_c`` (the history's
+    CCL torque comes from dF): 18 of 92 rows at n = 6, arrays of up to 10^5-10^6 nodes."""
+    names = ["dF", "async_angle", "E", "P_nc", "dF_dot", "async_dot", "P_nc_dot", "T",
              "T_plus", "T_minus", "T_plus_dot", "T_minus_dot", "tau_s", "F_fr", "tau_f", "f_L", "f_L_dot"]
     fname = f"node_outputs_n{n}" + ("" if cable_law == "linear" else "_" + cable_law) + ("_lock" if lock else "")
 
@@ -913,9 +916,8 @@ def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: list[dict
         peak_dF, t_peak, j = pk["dF"][i], pk["t_dF"][i], pk["k_dF"][i]
         summ[f"max_abs_dF_ccl{i + 1}_N"] = peak_dF
         summ[f"t_max_dF_ccl{i + 1}_s"] = t_peak
-        if j + 1 < len(t) and t[j] < t_peak:
-            xd = tr.out["xdot"]
-            th1 = hermite_value(t[j], t[j + 1], X[0, j], X[0, j + 1], xd[0, j], xd[0, j + 1], t_peak)
+        if j + 1 < len(t) and t[j] < t_peak:  # the rate of theta_1 is the state dtheta_1 (rhs = (dtheta, ddtheta))
+            th1 = hermite_value(t[j], t[j + 1], X[0, j], X[0, j + 1], X[n, j], X[n, j + 1], t_peak)
         else:
             th1 = X[0, j]
         summ[f"theta1_at_max_dF_ccl{i + 1}_deg"] = float(th1 / DEG)
