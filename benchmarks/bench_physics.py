@@ -9,6 +9,10 @@ at every hinge: plastic impact, then held; the run ends when every hinge is held
 
     PYTHONPATH=. python benchmarks/bench_physics.py [--out results/benchmarks] [--repeat 5] [--quick]
 
+Both sides are timed round-robin (one call of each in turn, ``--repeat`` times, medians):
+timed one after the other, the default's median after a stop model's 2 s runs read 8.3,
+10.8 and 13.4 ms in three runs for the same call.
+
 Prints the ratios and writes ``physics.json`` with the git revision
 (:func:`ccl_opt.study.output.provenance.environment`). Target (issue 10): ratio <= 2.
 ``--quick`` (smoke test): the k = 1e5 array, the lock model only, one repeat, no file.
@@ -48,15 +52,20 @@ def arrays(quick: bool = False):
     return out
 
 
-def timed(f, repeat):
-    """(median, min) wall time of ``repeat`` calls after one warm call, and the last result."""
-    f()  # warm: compile and caches
-    ts = []
+def timed_pair(f0, f1, repeat):
+    """(median, min, last result) of each of two calls, after one warm call each, timed
+    round-robin ``repeat`` times (f0, f1, f0, f1, ...): the machine's drift (and the
+    memory left by a long run of the other side) falls on both sides alike."""
+    f0(), f1()  # warm: compile and caches
+    ts0, ts1 = [], []
     for _ in range(repeat):
         t = time.perf_counter()
-        d = f()
-        ts.append(time.perf_counter() - t)
-    return statistics.median(ts), min(ts), d
+        d0 = f0()
+        ts0.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        d1 = f1()
+        ts1.append(time.perf_counter() - t)
+    return (statistics.median(ts0), min(ts0), d0), (statistics.median(ts1), min(ts1), d1)
 
 
 def main(argv=None):
@@ -69,8 +78,9 @@ def main(argv=None):
     env = environment("mujoco")
     rows = []
     for (name, latch), (arr, phys) in arrays(a.quick).items():
-        t0, t0min, d0 = timed(lambda: simulate(arr, cable_law="linear"), repeat)
-        t1, t1min, d1 = timed(lambda: simulate(phys, cable_law="tension_only", stop="settled"), repeat)
+        (t0, t0min, d0), (t1, t1min, d1) = timed_pair(lambda: simulate(arr, cable_law="linear"),
+                                                      lambda: simulate(phys, cable_law="tension_only", stop="settled"),
+                                                      repeat)
         r0, r1 = d0.row(), d1.row()
         row = dict(case=name, latch=latch, today_s=t0, physics_s=t1, today_min_s=t0min, physics_min_s=t1min,
                    ratio=t1 / t0, ratio_min=t1min / t0min, target_ratio=2.0, met=t1 / t0 <= 2.0, repeat=repeat,
