@@ -1167,8 +1167,8 @@ def simulate(
 
     Stiff cables: the explicit rk6 step shrinks like 1/sqrt(k) because the cable modes
     excited at release are never damped out in an undamped array and must be resolved
-    for max |dF| (n = 6 at k = 1e9 N/m: 191k steps kept and 1.2 s; k = 1e10: 605k steps
-    and 9 s, measured by ``benchmarks/bench_default_simulate.py``). The deployment time
+    for max |dF| (n = 6 at k = 1e9 N/m: 191k steps kept and 1.1 s; k = 1e10: 605k steps
+    and 8 s, measured by ``benchmarks/bench_default_simulate.py``). The deployment time
     tends to the rigid-CCL limit's (:mod:`ccl_opt.ideal`; 2.3e-8 at k = 1e10), max |dF|
     only slowly (the ``paper_table45`` study's convergence rates, CCL-1 on the linear law:
     error ~ k^-0.1 to k^-0.6 undamped, 1.8-4.6 % at k = 1e10; k^-0.5 to k^-1 at a fixed
