@@ -208,9 +208,9 @@ def _run_block(n: int, scheme: str, P: np.ndarray, x0: np.ndarray, stops: np.nda
 
 
 def _trial_step(arrays: list[Array], scheme: str, rtol: float) -> np.ndarray:
-    from ccl_opt.simulation import _fastest_mode_rad_s, trial_step
+    from ccl_opt.simulation import _fastest_modes_rad_s, trial_step
 
-    return trial_step(np.array([_fastest_mode_rad_s(a) for a in arrays]), scheme, rtol)
+    return trial_step(_fastest_modes_rad_s(arrays), scheme, rtol)
 
 
 def _run_all(n, scheme, P, X0, stops, h, t_max_s):

@@ -83,11 +83,11 @@ def _one(n: int, scheme: str, law: str) -> FastCall:
         SIMULATOR_SOURCES, repr(("rows_one", n, scheme, BLOCK, law))))
 
 
-#: ``pk``, ``pk_dot``: (dF, async) stacked, and their rates: the peaks of both in one pass
-OUT_NAMES = ("dF", "async", "E", "P_nc", "dF_dot", "async_dot", "P_nc_dot", "tau_s", "F_fr", "tau_f", "T",
-             "T_plus", "T_minus", "pk", "pk_dot")
-#: the outputs at every node of a chunk (the rest is read at the latch node only)
+#: the outputs at every node of a chunk; ``pk``, ``pk_dot``: (dF, async) stacked, and their
+#: rates (the peaks of both in one pass; dF_i is ``pk[i]``, i < n - 1)
 NODE_NAMES = ("pk", "pk_dot", "E", "P_nc", "P_nc_dot", "tau_s", "F_fr", "tau_f")
+#: the outputs at release and at the latch node: the node outputs and the latch's own
+OUT_NAMES = NODE_NAMES + ("T", "T_plus", "T_minus")
 
 
 @lru_cache(maxsize=None)
@@ -101,8 +101,7 @@ def _outputs(n: int, law: str, width: int, names: tuple = OUT_NAMES) -> FastCall
 
     def build() -> ca.Function:
         x, p, e = node_expressions(n, law)
-        e = {**e, "async": e["async_angle"], "pk": ca.vertcat(e["dF"], e["async_angle"]),
-             "pk_dot": ca.vertcat(e["dF_dot"], e["async_dot"])}
+        e = {**e, "pk": ca.vertcat(e["dF"], e["async_angle"]), "pk_dot": ca.vertcat(e["dF_dot"], e["async_dot"])}
         f = ca.Function(f"rows_outputs{tag}_n{n}_{law}", [x, p], [e[k] for k in names])
         return f.map(name, "serial", width, [], [])
 
@@ -210,7 +209,7 @@ def _run_block(n, scheme, law, P, h, t_max_s, stops) -> dict:
 
     mos = mos_of(o)
     margin = SLACK_MARGIN * T0
-    slack = np.any(T0 - np.abs(o["dF"]) <= margin, axis=0)
+    slack = np.any(T0 - np.abs(o["pk"][:m]) <= margin, axis=0)
     done = np.zeros(B, bool)
     hand = np.zeros(B, bool)
     t_lat = np.full(B, np.nan)
@@ -308,7 +307,7 @@ def _run_block(n, scheme, law, P, h, t_max_s, stops) -> dict:
             PfA = np.sum(oA["tau_f"] * xa[n:], axis=0)
             WfL = Wfa + 0.5 * hl * (PfL + PfA)
             mos = np.where(sel[None], np.minimum(mos, mos_of(oL)), mos)
-            slack |= sel & np.any(T0 - np.abs(oL["dF"]) <= margin, axis=0)
+            slack |= sel & np.any(T0 - np.abs(oL["pk"][:m]) <= margin, axis=0)
             t_lat[sel] = tL[sel]
             xl[:, sel] = xL[:, sel]
             for k in OUT_NAMES:

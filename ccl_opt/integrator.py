@@ -422,11 +422,16 @@ def hermite_peak(t, y, dy, k=None) -> tuple[float, float, int]:
     # only steps that can beat the largest node: |p(s)| <= max(|y0|, |y1|) + (4/27) h (|dy0| + |dy1|)
     # (h00 + h01 = 1 with both in [0, 1]; |h10|, |h11| <= 4/27), a rigorous bound
     ub = np.maximum(a[:-1], a[1:]) + (4.0 / 27.0) * h * (np.abs(dy[:-1]) + np.abs(dy[1:]))
-    cand = np.nonzero(ub > a[k])[0]
+    return _peak_over(t, y, dy, h, k, float(a[k]), np.nonzero(ub > a[k])[0])
+
+
+def _peak_over(t, y, dy, h, k: int, top: float, cand: np.ndarray) -> tuple[float, float, int]:
+    """The search of :func:`hermite_peak` over the candidate steps ``cand`` (those whose
+    bound beats the largest node k, of value ``top``); h the step lengths."""
     if cand.size == 0:
-        return float(a[k]), float(t[k]), min(k, len(y) - 2)
+        return top, float(t[k]), min(k, len(y) - 2)
     if cand.size <= 32:  # the usual case: a few steps around the top nodes, scalar form
-        best, tb, kb = float(a[k]), float(t[k]), min(k, len(y) - 2)
+        best, tb, kb = top, float(t[k]), min(k, len(y) - 2)
         for j in cand.tolist():
             for sj, vj in hermite_extrema(h[j], y[j], y[j + 1], dy[j], dy[j + 1]):
                 if abs(vj) > best:
@@ -434,8 +439,8 @@ def hermite_peak(t, y, dy, k=None) -> tuple[float, float, int]:
         return best, tb, kb
     v, s = hermite_step_max(h[cand], y[cand], y[cand + 1], dy[cand], dy[cand + 1])
     i = int(np.argmax(v))
-    if v[i] <= a[k]:
-        return float(a[k]), float(t[k]), min(k, len(y) - 2)
+    if v[i] <= top:
+        return top, float(t[k]), min(k, len(y) - 2)
     j = int(cand[i])
     return float(v[i]), float(t[j] + s[i] * h[j]), j
 
@@ -463,20 +468,4 @@ def hermite_peaks(t, Y, dY) -> list[tuple[float, float, int]]:
     top = A[np.arange(A.shape[0]), K]
     ub = np.maximum(A[:, :-1], A[:, 1:]) + (4.0 / 27.0) * h * (np.abs(dY[:, :-1]) + np.abs(dY[:, 1:]))
     over = ub > top[:, None]
-    counts = over.sum(axis=1)
-    out = []
-    for r in range(Y.shape[0]):
-        k = int(K[r])
-        if counts[r] == 0:
-            out.append((float(top[r]), float(t[k]), min(k, Y.shape[1] - 2)))
-        elif counts[r] <= 32:
-            y, dy = Y[r], dY[r]
-            best, tb, kb = float(top[r]), float(t[k]), min(k, Y.shape[1] - 2)
-            for j in np.nonzero(over[r])[0].tolist():
-                for sj, vj in hermite_extrema(h[j], y[j], y[j + 1], dy[j], dy[j + 1]):
-                    if abs(vj) > best:
-                        best, tb, kb = abs(float(vj)), float(t[j] + sj * h[j]), j
-            out.append((best, tb, kb))
-        else:
-            out.append(hermite_peak(t, Y[r], dY[r]))
-    return out
+    return [_peak_over(t, Y[r], dY[r], h, int(K[r]), float(top[r]), np.nonzero(over[r])[0]) for r in range(Y.shape[0])]

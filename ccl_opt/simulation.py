@@ -907,7 +907,7 @@ def _margin_rows(array: Array, t, tau_s, F_fr, theta_deg, latches, spring_factor
     return rows
 
 
-def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: list[dict]) -> dict:
+def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: list[dict], energy_error: float) -> dict:
     n = array.n
     X, t = tr.X, tr.t
     kl = tr.k_latch1
@@ -934,7 +934,7 @@ def _summary(array: Array, model, p, tr: _Trajectory, pk: dict, slack: list[dict
     for i in range(n):
         summ[f"dtheta{i + 1}_latch_rad_s"] = float(X[n + i, kl])
     summ["T_latch_J"] = float(tr.out["T"].ravel()[kl])
-    summ["energy_rel_error"] = _energy_error(tr)
+    summ["energy_rel_error"] = energy_error  # _energy_error(tr), computed once by the caller
     summ["slack"] = bool(len(slack))
     P_f = np.sum(tr.out["tau_f"] * X[n:], axis=0)
     summ["W_friction_J"] = float(_work(t, P_f)[kl if tr.latched else -1])
@@ -1215,15 +1215,15 @@ def simulate(
     model = build_model(array.n, cable_law)
     p = model.layout.pack(array)
     if dt_s is None:
-        (tr, pk, _, _), est, probes = _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law, stop)
+        (tr, pk, _, e_err), est, probes = _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law, stop)
         probe_steps = sum(k for _, k in probes if k is not None)
         rule = "auto"
     else:
         tr = _run(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law, stop)
-        pk = _peaks(tr)
+        pk, e_err = _peaks(tr), _energy_error(tr)
         est, rule, probe_steps = float("nan"), "fixed", tr.steps
     slack = _slack_intervals(array, tr)
-    summ = _summary(array, model, p, tr, pk, slack)
+    summ = _summary(array, model, p, tr, pk, slack, e_err)
     lrows = _latch_rows(array, tr, pk)
     summ.update(cable_law=cable_law, stop=stop, settled=tr.settled, t_end_s=float(tr.t[-1]),
                 n_transitions=sum(1 for e in tr.events if e["kind"] != "end"))
