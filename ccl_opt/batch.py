@@ -44,7 +44,7 @@ import casadi as ca
 import numpy as np
 
 from ccl_opt.array import DEG, Array
-from ccl_opt.compile import FastCall, compiled
+from ccl_opt.compile import FastCall, compiled, compiled_bundle
 from ccl_opt.integrator import chunked_stepper, hermite_crossing, hermite_step_max
 from ccl_opt.model import build_model
 
@@ -77,18 +77,16 @@ class BatchResult:
 
 
 @lru_cache(maxsize=None)
-def _block_chunk(n: int, scheme: str) -> FastCall:
-    """CHUNK steps of BLOCK samples: (x0 (2n, B), p (np, B), h) -> X (2n, CHUNK B)."""
-    f = chunked_stepper(n, scheme, CHUNK, False, "linear").chunk
-    g = f.map(f"block_chunk_{scheme}_n{n}_K{CHUNK}_B{BLOCK}", "serial", BLOCK, [2], [])
-    return FastCall(compiled(g))
-
-
-@lru_cache(maxsize=None)
-def _block_one(n: int, scheme: str) -> FastCall:
-    """One step of its own length per sample: (x (2n, B), p (np, B), h (1, B)) -> x+."""
-    f = chunked_stepper(n, scheme, 1, False, "linear").chunk
-    return FastCall(compiled(f.map(f"block_one_{scheme}_n{n}_B{BLOCK}", "serial", BLOCK, [], [])))
+def _block_steppers(n: int, scheme: str) -> tuple[FastCall, FastCall]:
+    """CHUNK steps of BLOCK samples: (x0 (2n, B), p (np, B), h) -> X (2n, CHUNK B); and one
+    step of its own length per sample: (x (2n, B), p (np, B), h (1, B)) -> x+. One library
+    (they share the step Function's C, :func:`ccl_opt.compile.compiled_bundle`)."""
+    chunk = chunked_stepper(n, scheme, CHUNK, False, "linear").chunk
+    one = chunked_stepper(n, scheme, 1, False, "linear").chunk
+    fs = compiled_bundle([chunk.map(f"block_chunk_{scheme}_n{n}_K{CHUNK}_B{BLOCK}", "serial", BLOCK, [2], []),
+                          one.map(f"block_one_{scheme}_n{n}_B{BLOCK}", "serial", BLOCK, [], [])],
+                         f"block_steps_{scheme}_n{n}_K{CHUNK}_B{BLOCK}")
+    return FastCall(fs[0]), FastCall(fs[1])
 
 
 @lru_cache(maxsize=None)
@@ -109,7 +107,7 @@ def _run_block(n: int, scheme: str, P: np.ndarray, x0: np.ndarray, stops: np.nda
     """Integrate one block (BLOCK columns) at step h to each sample's latch; returns the
     quantities per column and the flags."""
     m = n - 1
-    chunk, one = _block_chunk(n, scheme), _block_one(n, scheme)
+    chunk, one = _block_steppers(n, scheme)
     outs_nodes = _node_outputs(n, CHUNK * BLOCK)
     outs_one = _node_outputs(n, BLOCK)
     B = BLOCK

@@ -47,7 +47,7 @@ import casadi as ca
 import numpy as np
 
 from ccl_opt.array import DEG, Array
-from ccl_opt.compile import FastCall, compiled_by_key
+from ccl_opt.compile import FastCall, compiled_bundle_by_key, compiled_by_key
 from ccl_opt.integrator import SIMULATOR_SOURCES, chunked_stepper, hermite_step_max, scheme_order
 from ccl_opt.model import build_model
 
@@ -67,20 +67,19 @@ _SPRING_FACTOR, _MARGIN_FACTOR, _FRICTION_FACTOR = 0.8, 2.0, 3.0
 
 
 @lru_cache(maxsize=None)
-def _chunk(n: int, scheme: str, law: str) -> FastCall:
-    """CHUNK steps of BLOCK arrays, each with its own step: (x (2n,B), p (np,B), h (1,B))."""
-    name = f"rows_chunk_{scheme}_n{n}_K{CHUNK}_B{BLOCK}_{law}"
-    return FastCall(compiled_by_key(
-        name, lambda: chunked_stepper(n, scheme, CHUNK, False, law).chunk.map(name, "serial", BLOCK, [], []),
-        SIMULATOR_SOURCES, repr(("rows_chunk", n, scheme, CHUNK, BLOCK, law))))
+def _steppers(n: int, scheme: str, law: str) -> tuple[FastCall, FastCall]:
+    """CHUNK steps of BLOCK arrays, each with its own step: (x (2n,B), p (np,B), h (1,B)),
+    and one step of each; one library (the two share their step Function's C,
+    :func:`ccl_opt.compile.compiled_bundle`)."""
+    names = (f"rows_chunk_{scheme}_n{n}_K{CHUNK}_B{BLOCK}_{law}", f"rows_one_{scheme}_n{n}_B{BLOCK}_{law}")
 
+    def build() -> list:
+        return [chunked_stepper(n, scheme, K, False, law).chunk.map(nm, "serial", BLOCK, [], [])
+                for K, nm in zip((CHUNK, 1), names)]
 
-@lru_cache(maxsize=None)
-def _one(n: int, scheme: str, law: str) -> FastCall:
-    name = f"rows_one_{scheme}_n{n}_B{BLOCK}_{law}"
-    return FastCall(compiled_by_key(
-        name, lambda: chunked_stepper(n, scheme, 1, False, law).chunk.map(name, "serial", BLOCK, [], []),
-        SIMULATOR_SOURCES, repr(("rows_one", n, scheme, BLOCK, law))))
+    fs = compiled_bundle_by_key(f"rows_steps_{scheme}_n{n}_K{CHUNK}_B{BLOCK}_{law}", names, build,
+                                SIMULATOR_SOURCES, repr(("rows_steps", n, scheme, CHUNK, BLOCK, law)))
+    return FastCall(fs[0]), FastCall(fs[1])
 
 
 #: the outputs at every node of a chunk; ``pk``, ``pk_dot``: (dF, async) stacked, and their
@@ -184,7 +183,7 @@ class _Peak:
 def _run_block(n, scheme, law, P, h, t_max_s, stops) -> dict:
     """Integrate BLOCK arrays (columns of P), array j at step h[j], to the latch of hinge 1."""
     B, K = BLOCK, CHUNK
-    chunk, one = _chunk(n, scheme, law), _one(n, scheme, law)
+    chunk, one = _steppers(n, scheme, law)
     outK, out1 = _outputs(n, law, K * B, NODE_NAMES), _outputs(n, law, B)
     lay = build_model(n).layout
     x = np.vstack([P[lay.slices["theta_stow"]], np.zeros((n, B))])  # released at rest from the stowed angles

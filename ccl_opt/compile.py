@@ -131,28 +131,51 @@ def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | No
     ``jacobian_fun``: a hand-built ``jac_<name>`` in CasADi's Jacobian signature (inputs,
     then the nominal outputs; one block per output and input), compiled in its place.
     """
+    extra = []
+    if jacobian_fun is not None:
+        if jacobian_fun.name() != "jac_" + f.name():
+            raise ValueError(f"compiled: jacobian_fun is named {jacobian_fun.name()!r}; expected 'jac_{f.name()}'")
+        extra.append(jacobian_fun)
+    elif jacobian:
+        extra.append(f.jacobian() if jacobian_wrt is None else _partial_jacobian(f, tuple(jacobian_wrt)))
+    return _compile_library([f], f.name(), extra, flags, alias)[0]
+
+
+def compiled_bundle(fs: list[ca.Function], name: str, alias: str | None = None) -> list[ca.Function]:
+    """C-compiled twins of several Functions in one library named ``name`` (or the
+    Functions themselves as fallback). The Functions they call are generated once: the
+    simulator's chunks of K, 16 and 1 steps share one step Function, which is most of
+    their C (n = 6, rk6: 1.5-1.9 s of gcc each alone, about the same for all three in one
+    library). ``alias``: as for :func:`compiled` (see :func:`load_bundle_alias`)."""
+    names = [f.name() for f in fs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"compiled_bundle: the Functions' names {names} must differ")
+    return _compile_library(list(fs), name, [], None, alias)
+
+
+def _compile_library(fs: list[ca.Function], name: str, extra: list, flags: tuple[str, ...] | None,
+                     alias: str | None) -> list[ca.Function]:
+    """Generate one C file for ``fs`` (and ``extra``, loaded by casadi.external through the
+    Functions that use them), compile it into the library ``<name>_<source hash>.so`` of the
+    cache, load each of ``fs`` from it."""
     cc = compiler()
     if cc is None:
-        return f
+        return list(fs)
     with tempfile.TemporaryDirectory() as tmp:
-        cname = f"{f.name()}.c"
+        cname = f"{name}.c"
         cg = ca.CodeGenerator(cname, {"with_header": False})
-        cg.add(f)
-        if jacobian_fun is not None:
-            if jacobian_fun.name() != "jac_" + f.name():
-                raise ValueError(f"compiled: jacobian_fun is named {jacobian_fun.name()!r}; expected 'jac_{f.name()}'")
-            cg.add(jacobian_fun)
-        elif jacobian:
-            cg.add(f.jacobian() if jacobian_wrt is None else _partial_jacobian(f, tuple(jacobian_wrt)))
+        for f in list(fs) + list(extra):
+            cg.add(f)
         src_path = Path(tmp) / cname
         cg.generate(tmp + os.sep)
         src = src_path.read_bytes()
     cflags = tuple(flags) if flags is not None else CFLAGS
     key = hashlib.sha256(src + " ".join(cflags).encode() + ca.__version__.encode()).hexdigest()[:20]
+    memo_keys = [key + ":" + f.name() for f in fs]
     with _LOCK:
-        if key in _MEMO:
-            return _MEMO[key]
-        lib = cache_dir() / f"{f.name()}_{key}.so"
+        if all(k in _MEMO for k in memo_keys):
+            return [_MEMO[k] for k in memo_keys]
+        lib = cache_dir() / f"{name}_{key}.so"
         if not lib.exists():
             _prune_stale_builds()
             with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
@@ -164,18 +187,21 @@ def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | No
                                    capture_output=True, timeout=600)
                 except (subprocess.CalledProcessError, subprocess.TimeoutExpired, OSError) as exc:
                     msg = getattr(exc, "stderr", b"") or b""
-                    warnings.warn(f"ccl_opt: compiling {f.name()} failed, using CasADi's VM: "
-                                  f"{msg.decode(errors='replace')[:500]}", RuntimeWarning, stacklevel=2)
-                    return f
+                    warnings.warn(f"ccl_opt: compiling {name} failed, using CasADi's VM: "
+                                  f"{msg.decode(errors='replace')[:500]}", RuntimeWarning, stacklevel=3)
+                    return list(fs)
                 os.replace(out, lib)  # atomic: concurrent builders never see half a library
-        if alias is not None and not _alias_path(f.name(), alias).exists():
+        if alias is not None and not _alias_path(name, alias).exists():
             with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
                 part = Path(tmp) / "alias.so"
                 shutil.copyfile(lib, part)
-                os.replace(part, _alias_path(f.name(), alias))  # atomic as well
-        g = ca.external(f.name(), str(lib))
-        _MEMO[key] = g
-        return g
+                os.replace(part, _alias_path(name, alias))  # atomic as well
+        out_fs = []
+        for f, k in zip(fs, memo_keys):
+            g = ca.external(f.name(), str(lib))
+            _MEMO[k] = g
+            out_fs.append(g)
+        return out_fs
 
 
 @lru_cache(maxsize=None)
@@ -198,6 +224,38 @@ def compiled_by_key(name: str, build: Callable[[], ca.Function], sources: tuple,
     if f.name() != name:
         raise ValueError(f"compiled_by_key: build() returned {f.name()!r}; expected {name!r}")
     return compiled(f, alias=alias)
+
+
+def load_bundle_alias(name: str, names: tuple[str, ...], alias: str) -> list[ca.Function] | None:
+    """The Functions ``names`` of the library ``name`` saved under a structure key by
+    ``compiled_bundle(..., alias=alias)``, or None (see :func:`load_alias`)."""
+    if compiler() is None:
+        return None
+    lib = _alias_path(name, alias)
+    with _LOCK:
+        keys = ["alias:" + str(lib) + ":" + fn for fn in names]
+        if all(k in _MEMO for k in keys):
+            return [_MEMO[k] for k in keys]
+        if not lib.exists():
+            return None
+        gs = [ca.external(fn, str(lib)) for fn in names]
+        _MEMO.update(zip(keys, gs))
+        return gs
+
+
+def compiled_bundle_by_key(name: str, names: tuple[str, ...], build: Callable[[], list], sources: tuple,
+                           key: str) -> list[ca.Function]:
+    """:func:`compiled_by_key` for a bundle (:func:`compiled_bundle`): ``build()`` returns
+    the Functions named ``names``, in that order; on a key hit none of them is built."""
+    alias = (_fingerprint(tuple(str(p) for p in sources)) + "_"
+             + hashlib.sha1((key + repr(tuple(names))).encode()).hexdigest()[:12])
+    hit = load_bundle_alias(name, tuple(names), alias)
+    if hit is not None:
+        return hit
+    fs = list(build())
+    if tuple(f.name() for f in fs) != tuple(names):
+        raise ValueError(f"compiled_bundle_by_key: build() returned {[f.name() for f in fs]}; expected {list(names)}")
+    return compiled_bundle(fs, name, alias=alias)
 
 
 def is_compiled(f: ca.Function) -> bool:

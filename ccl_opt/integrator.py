@@ -32,7 +32,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ccl_opt.compile import compiled_by_key
+from ccl_opt.compile import compiled_bundle_by_key, compiled_by_key
 from ccl_opt.model import build_model
 
 # Butcher's sixth-order, seven-stage method (Butcher 1964; Hairer-Norsett-Wanner, Sec. II.5)
@@ -233,25 +233,57 @@ def _simulator_step(n: int, scheme: str, cable_law: str, lock: bool) -> ca.Funct
 SIMULATOR_SOURCES = tuple(str(Path(__file__).with_name(f)) for f in ("model.py", "integrator.py", "compile.py"))
 
 
+def _chunk_function(n: int, scheme: str, K: int, cable_law: str, lock: bool, name: str) -> ca.Function:
+    step = _simulator_step(n, scheme, cable_law, lock)
+    # MX wrapper: the K steps stay a loop over one step Function in the generated C
+    x0 = ca.MX.sym("x0", 2 * n)
+    p = ca.MX.sym("p", step.size1_in(1))
+    h = ca.MX.sym("h")
+    acc = step.mapaccum("acc", K, [0], [0])
+    X = acc(x0, ca.repmat(p, 1, K), ca.repmat(h, 1, K))
+    return ca.Function(name, [x0, p, h], [X], ["x0", "p", "h"], ["X"])
+
+
+def _chunk_name(n: int, scheme: str, K: int, cable_law: str, lock: bool) -> str:
+    tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("_lock" if lock else "")
+    return f"chunk_{scheme}_n{n}_K{K}{tag}"
+
+
 @lru_cache(maxsize=None)
 def chunked_stepper(n: int, scheme: str = "rk4", K: int = 256, compile_c: bool = True,
                     cable_law: str = "linear", lock: bool = False) -> ChunkedStepper:
-    tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("_lock" if lock else "")
-    name = f"chunk_{scheme}_n{n}_K{K}{tag}"
+    name = _chunk_name(n, scheme, K, cable_law, lock)
 
     def build() -> ca.Function:
-        step = _simulator_step(n, scheme, cable_law, lock)
-        # MX wrapper: the K steps stay a loop over one step Function in the generated C
-        x0 = ca.MX.sym("x0", 2 * n)
-        p = ca.MX.sym("p", step.size1_in(1))
-        h = ca.MX.sym("h")
-        acc = step.mapaccum("acc", K, [0], [0])
-        X = acc(x0, ca.repmat(p, 1, K), ca.repmat(h, 1, K))
-        return ca.Function(name, [x0, p, h], [X], ["x0", "p", "h"], ["X"])
+        return _chunk_function(n, scheme, K, cable_law, lock, name)
 
     f = (compiled_by_key(name, build, SIMULATOR_SOURCES, repr(("chunk", n, scheme, K, cable_law, lock)))
          if compile_c else build())
     return ChunkedStepper(n, scheme, K, f)
+
+
+@lru_cache(maxsize=None)
+def chunked_steppers(n: int, scheme: str, Ks: tuple[int, ...], compile_c: bool = True, cable_law: str = "linear",
+                     lock: bool = False) -> tuple[ChunkedStepper, ...]:
+    """:func:`chunked_stepper` for several chunk lengths ``Ks`` at once, compiled into one
+    library (:func:`ccl_opt.compile.compiled_bundle`): the chunks share their step
+    Function, whose C is most of each chunk's, so one gcc run instead of one per length
+    (simulate's chunks of 128, 16 and 1 steps at n = 6, rk6: about 1.6 s of gcc instead of
+    5.7 s cold). The same C for the step, so the same values as separate chunks."""
+    Ks = tuple(dict.fromkeys(int(K) for K in Ks))
+    names = tuple(_chunk_name(n, scheme, K, cable_law, lock) for K in Ks)
+
+    def build() -> list:
+        return [_chunk_function(n, scheme, K, cable_law, lock, nm) for K, nm in zip(Ks, names)]
+
+    if compile_c:
+        tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("_lock" if lock else "")
+        bundle = f"chunks_{scheme}_n{n}_K" + "_".join(str(K) for K in Ks) + tag
+        fs = compiled_bundle_by_key(bundle, names, build, SIMULATOR_SOURCES,
+                                    repr(("chunks", n, scheme, Ks, cable_law, lock)))
+    else:
+        fs = build()
+    return tuple(ChunkedStepper(n, scheme, K, f) for K, f in zip(Ks, fs))
 
 
 def _hermite_basis(s):

@@ -34,7 +34,7 @@ import pandas as pd
 
 from ccl_opt.array import DEG, Array
 from ccl_opt.compile import FastCall, compiled_by_key
-from ccl_opt.integrator import (SIMULATOR_SOURCES, _check_scheme, chunked_stepper, hermite_crossing, hermite_peak, hermite_peaks,
+from ccl_opt.integrator import (SIMULATOR_SOURCES, _check_scheme, chunked_steppers, hermite_crossing, hermite_peak, hermite_peaks,
                                 hermite_value, scheme_order)
 from ccl_opt.model import build_model, check_cable_law
 
@@ -511,9 +511,9 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
     large a step, see :func:`_auto`)."""
     n = array.n
     lock = any(h.latch_lock for h in array.hinges)  # the lock mask is compiled only where needed
-    big = _fast(chunked_stepper(n, scheme, chunk_steps, compile_c, cable_law, lock).chunk)
-    small = _fast(chunked_stepper(n, scheme, min(SMALL_CHUNK, chunk_steps), compile_c, cable_law, lock).chunk)
-    one = _fast(chunked_stepper(n, scheme, 1, compile_c, cable_law, lock).chunk)
+    st = chunked_steppers(n, scheme, (chunk_steps, min(SMALL_CHUNK, chunk_steps), 1), compile_c, cable_law, lock)
+    by_k = {s.K: _fast(s.chunk) for s in st}
+    big, small, one = by_k[chunk_steps], by_k[min(SMALL_CHUNK, chunk_steps)], by_k[1]
     rhs = _rhs_function(n, compile_c, cable_law, lock)
     sw = _switching(array, cable_law, stop)
     if not locate:

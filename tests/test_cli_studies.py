@@ -7,6 +7,7 @@ studies are run by their own tests (tests/test_studies_table*.py)."""
 import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
@@ -54,8 +55,15 @@ def test_montecarlo_paper_n4_reduced(tmp_path):
     assert list(s.columns) == list(full.columns)
     factors = [c for c in s.columns if c.startswith("f_")]
     pd.testing.assert_frame_equal(s[factors], full[factors], check_exact=True)
-    outcomes = [c for c in s.columns if c not in factors]
+    # dt_s apart: a refined row's step is h f with f = 0.9 (rtol / est)^(1/4), est from the
+    # difference of two runs' quantities (about 1e-3 of them), so the rounding differences
+    # between CPUs (OpenBLAS picks its kernels by CPU: the fastest-mode eigenvalues differ in
+    # the last bit between its Haswell and Prescott kernels on one machine) grow about 1000x
+    # there: measured on an AVX2 machine against the committed rows (made on another), every
+    # outcome within 8.3e-12 relative and dt_s of one refined row 1.24e-9, n_steps equal.
+    outcomes = [c for c in s.columns if c not in factors and c != "dt_s"]
     pd.testing.assert_frame_equal(s[outcomes], full[outcomes], check_exact=False, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(s.dt_s, full.dt_s, rtol=1e-7, atol=0)
     probs = pd.read_csv(out / "probabilities.csv").set_index("event")
     assert probs.loc["slack", "count"] == int(s.slack.sum())
     assert probs.loc["not_latched", "count"] == 0

@@ -106,3 +106,44 @@ def test_a_killed_build_folder_is_removed_by_the_next_build(cache):
     os.utime(old, (t, t))
     cmod.compiled(_f("prune_probe"))
     assert not old.exists() and young.exists()
+
+
+def _g(name="bundle_other"):
+    x = ca.SX.sym("x", 3)
+    p = ca.SX.sym("p", 2)
+    return ca.Function(name, [x, p], [ca.vertcat(ca.cos(x[2]) + p[1], x[0] * p[0])], ["x", "p"], ["y"])
+
+
+def test_a_bundle_is_one_library_with_the_same_values(cache, tmp_path):
+    """compiled_bundle: several Functions in one library (one gcc run; the simulator's
+    chunks share their step Function), each loaded by its name with the values of the
+    Function alone; compiled_bundle_by_key finds it under its key without build(), and
+    refuses duplicate or unexpected names."""
+    if cmod.compiler() is None:
+        pytest.skip("no C compiler")
+    f, g = _f("bundle_probe"), _g()
+    bf, bg = cmod.compiled_bundle([f, g], "probe_bundle")
+    assert cmod.is_compiled(bf) and cmod.is_compiled(bg)
+    assert len(list(cache.glob("probe_bundle_*.so"))) == 1 and not list(cache.glob("bundle_probe_*.so"))
+    x, p = np.array([0.3, -1.2, 2.0]), np.array([1.5, 0.7])
+    np.testing.assert_array_equal(np.array(bf(x, p)), np.array(cmod.compiled(f)(x, p)))
+    np.testing.assert_array_equal(np.array(bg(x, p)), np.array(cmod.compiled(g)(x, p)))
+    np.testing.assert_allclose(np.array(bg(x, p)), np.array(g(x, p)), rtol=1e-15)
+    with pytest.raises(ValueError, match="must differ"):
+        cmod.compiled_bundle([f, _f("bundle_probe")], "probe_bundle_dup")
+    src = tmp_path / "writes_them.py"
+    src.write_text("v = 1\n")
+    calls = []
+
+    def build():
+        calls.append(1)
+        return [_f("bundle_probe"), _g()]
+
+    names = ("bundle_probe", "bundle_other")
+    cmod.compiled_bundle_by_key("keyed_bundle", names, build, (src,), "n=3")
+    cmod._MEMO.clear()
+    hf, hg = cmod.compiled_bundle_by_key("keyed_bundle", names, build, (src,), "n=3")
+    assert len(calls) == 1
+    np.testing.assert_array_equal(np.array(hg(x, p)), np.array(bg(x, p)))
+    with pytest.raises(ValueError, match="expected"):
+        cmod.compiled_bundle_by_key("keyed_bundle", ("bundle_probe", "third"), build, (src,), "n=3")

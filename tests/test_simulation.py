@@ -160,6 +160,24 @@ def test_simulator_step_with_merged_subexpressions_is_bit_identical(scheme):
         assert np.array_equal(np.array(one(x, p, h)).ravel(), np.array(ref(x, p, h)).ravel())
 
 
+def test_bundled_chunks_are_the_separate_chunks_bit_for_bit():
+    """simulate's chunks of 128, 16 and 1 steps come from one library
+    (chunked_steppers, one gcc run) and step as the separately compiled chunk of each
+    length does, to the last bit."""
+    from ccl_opt.compile import compiler, is_compiled
+    from ccl_opt.integrator import chunked_steppers
+    if compiler() is None:
+        pytest.skip("no C compiler")
+    arr = CASES["paper-n3"]
+    p = build_model(3, "tension_only").layout.pack(arr)
+    st = chunked_steppers(3, "rk6", (128, 16, 1), True, "tension_only")
+    assert [s.K for s in st] == [128, 16, 1] and all(is_compiled(s.chunk) for s in st)
+    x = np.r_[arr.stowed_angles_rad, np.zeros(3)]
+    for s in st:
+        alone = chunked_stepper(3, "rk6", s.K, True, "tension_only").chunk
+        assert np.array_equal(np.array(s.chunk(x, p, 0.01)), np.array(alone(x, p, 0.01)))
+
+
 def test_row_is_the_summary_row():
     """Deployment.row() (read by the Monte Carlo path without building the DataFrames)
     holds what summary.iloc[0] holds, as Python scalars; the lazy frames have their columns."""
