@@ -20,6 +20,7 @@ import threading
 import time
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -153,6 +154,21 @@ def compiled_bundle(fs: list[ca.Function], name: str, alias: str | None = None) 
     return _compile_library(list(fs), name, [], None, alias)
 
 
+def _generate(fs: list, name: str, extra: list) -> bytes:
+    """The C source of one library holding ``fs`` and ``extra`` (CasADi's code generator)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cname = f"{name}.c"
+        cg = ca.CodeGenerator(cname, {"with_header": False})
+        for f in list(fs) + list(extra):
+            cg.add(f)
+        cg.generate(tmp + os.sep)
+        return (Path(tmp) / cname).read_bytes()
+
+
+def _source_key(src: bytes, cflags: tuple) -> str:
+    return hashlib.sha256(src + " ".join(cflags).encode() + ca.__version__.encode()).hexdigest()[:20]
+
+
 def _compile_library(fs: list[ca.Function], name: str, extra: list, flags: tuple[str, ...] | None,
                      alias: str | None) -> list[ca.Function]:
     """Generate one C file for ``fs`` (and ``extra``, loaded by casadi.external through the
@@ -161,16 +177,10 @@ def _compile_library(fs: list[ca.Function], name: str, extra: list, flags: tuple
     cc = compiler()
     if cc is None:
         return list(fs)
-    with tempfile.TemporaryDirectory() as tmp:
-        cname = f"{name}.c"
-        cg = ca.CodeGenerator(cname, {"with_header": False})
-        for f in list(fs) + list(extra):
-            cg.add(f)
-        src_path = Path(tmp) / cname
-        cg.generate(tmp + os.sep)
-        src = src_path.read_bytes()
+    cname = f"{name}.c"
+    src = _generate(fs, name, extra)
     cflags = tuple(flags) if flags is not None else CFLAGS
-    key = hashlib.sha256(src + " ".join(cflags).encode() + ca.__version__.encode()).hexdigest()[:20]
+    key = _source_key(src, cflags)
     memo_keys = [key + ":" + f.name() for f in fs]
     with _LOCK:
         if all(k in _MEMO for k in memo_keys):
@@ -209,6 +219,44 @@ def _fingerprint(paths: tuple[str, ...]) -> str:
     return source_fingerprint(*paths)
 
 
+@dataclass(frozen=True)
+class Build:
+    """A library found by a structure key (:func:`compiled_by_key`): its ``name``, the
+    ``names`` of its Functions, ``build()`` (-> those Functions, in that order, built only
+    when the key misses), the ``sources`` that write their expressions and ``key`` (every
+    argument the expressions depend on)."""
+
+    name: str
+    names: tuple
+    build: Callable[[], list]
+    sources: tuple
+    key: str
+
+    @property
+    def alias(self) -> str:
+        return (_fingerprint(tuple(str(p) for p in self.sources)) + "_"
+                + hashlib.sha1((self.key + repr(tuple(self.names))).encode()).hexdigest()[:12])
+
+
+def compiled_build(b: Build) -> list[ca.Function]:
+    """The Functions of ``b``, from the library saved under its key if there is one (no
+    symbolic build, no C generated), else built and compiled (:func:`compiled_bundle`)."""
+    hit = load_bundle_alias(b.name, tuple(b.names), b.alias)
+    if hit is not None:
+        return hit
+    fs = _checked_build(b, "compiled_by_key")
+    return compiled_bundle(fs, b.name, alias=b.alias)
+
+
+def _checked_build(b: Build, who: str) -> list[ca.Function]:
+    fs = list(b.build())
+    got = tuple(f.name() for f in fs)
+    if got != tuple(b.names):
+        show = (lambda v: repr(v[0]) if len(v) == 1 else repr(list(v)))
+        raise ValueError(f"{who}: build() returned {show(got)}; expected {show(tuple(b.names))}")
+    return fs
+
+
 def compiled_by_key(name: str, build: Callable[[], ca.Function], sources: tuple, key: str) -> ca.Function:
     """``compiled(build())``, looked up first under a structure key (the source files that
     write the Function's expressions, CasADi's version, the flags, and ``key``: every
@@ -216,14 +264,75 @@ def compiled_by_key(name: str, build: Callable[[], ca.Function], sources: tuple,
     building the symbolic Function or generating its C source (the simulator's Functions:
     about 0.2 s per worker process of a Monte Carlo, once per Function name and key).
     The Function ``build()`` returns must be named ``name``."""
-    alias = _fingerprint(tuple(str(p) for p in sources)) + "_" + hashlib.sha1(key.encode()).hexdigest()[:12]
-    hit = load_alias(name, alias)
-    if hit is not None:
-        return hit
-    f = build()
-    if f.name() != name:
-        raise ValueError(f"compiled_by_key: build() returned {f.name()!r}; expected {name!r}")
-    return compiled(f, alias=alias)
+    return compiled_build(Build(name, (name,), lambda: [build()], tuple(sources), key))[0]
+
+
+def compiled_bundle_by_key(name: str, names: tuple[str, ...], build: Callable[[], list], sources: tuple,
+                           key: str) -> list[ca.Function]:
+    """:func:`compiled_by_key` for a bundle (:func:`compiled_bundle`): ``build()`` returns
+    the Functions named ``names``, in that order; on a key hit none of them is built."""
+    return compiled_build(Build(name, tuple(names), build, tuple(sources), key))
+
+
+class Prebuilt:
+    """The gcc runs started by :func:`prebuild`; :meth:`wait` finishes them (idempotent)."""
+
+    def __init__(self, jobs: list):
+        self._jobs = jobs
+
+    def wait(self) -> None:
+        jobs, self._jobs = self._jobs, []
+        for proc, tmp, out, lib, alias_lib in jobs:
+            try:
+                proc.wait()
+                if proc.returncode == 0 and out.exists():
+                    os.replace(out, lib)  # atomic, as in compiled()
+                    if not alias_lib.exists():
+                        part = Path(tmp.name) / "alias.so"
+                        shutil.copyfile(lib, part)
+                        os.replace(part, alias_lib)
+                # a failed build is left to compiled(), which warns and falls back
+            finally:
+                tmp.cleanup()
+
+
+def prebuild(builds: list[Build], wait: bool = True) -> Prebuilt:
+    """Compile the libraries of ``builds`` that are not in the cache yet, their gcc runs
+    side by side (a cold cache's first simulate needs 4-5 libraries: 2.7 s one after
+    the other at n = 6). The symbolic builds and the C generation run here, in the
+    calling thread (CasADi), one after the other; only the gcc processes run at once.
+    Afterwards :func:`compiled_build` of each finds it under its key. ``wait=False``
+    returns while gcc runs (the caller can compile something else meanwhile; call
+    ``wait()`` before using them). Without a compiler: nothing."""
+    cc = compiler()
+    jobs = []
+    if cc is None:
+        return Prebuilt(jobs)
+    for b in builds:
+        alias_lib = _alias_path(b.name, b.alias)
+        if alias_lib.exists():
+            continue
+        fs = _checked_build(b, "prebuild")
+        src = _generate(fs, b.name, [])
+        lib = cache_dir() / f"{b.name}_{_source_key(src, CFLAGS)}.so"
+        if lib.exists():
+            continue  # compiled_build will copy it to its alias
+        _prune_stale_builds()
+        tmp = tempfile.TemporaryDirectory(dir=cache_dir())
+        c_file = Path(tmp.name) / f"{b.name}.c"
+        c_file.write_bytes(src)
+        out = Path(tmp.name) / lib.name
+        try:
+            proc = subprocess.Popen([cc, *CFLAGS, "-fPIC", "-shared", str(c_file), "-o", str(out), "-lm"],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        except OSError:
+            tmp.cleanup()
+            continue
+        jobs.append((proc, tmp, out, lib, alias_lib))
+    pending = Prebuilt(jobs)
+    if wait:
+        pending.wait()
+    return pending
 
 
 def load_bundle_alias(name: str, names: tuple[str, ...], alias: str) -> list[ca.Function] | None:
@@ -241,21 +350,6 @@ def load_bundle_alias(name: str, names: tuple[str, ...], alias: str) -> list[ca.
         gs = [ca.external(fn, str(lib)) for fn in names]
         _MEMO.update(zip(keys, gs))
         return gs
-
-
-def compiled_bundle_by_key(name: str, names: tuple[str, ...], build: Callable[[], list], sources: tuple,
-                           key: str) -> list[ca.Function]:
-    """:func:`compiled_by_key` for a bundle (:func:`compiled_bundle`): ``build()`` returns
-    the Functions named ``names``, in that order; on a key hit none of them is built."""
-    alias = (_fingerprint(tuple(str(p) for p in sources)) + "_"
-             + hashlib.sha1((key + repr(tuple(names))).encode()).hexdigest()[:12])
-    hit = load_bundle_alias(name, tuple(names), alias)
-    if hit is not None:
-        return hit
-    fs = list(build())
-    if tuple(f.name() for f in fs) != tuple(names):
-        raise ValueError(f"compiled_bundle_by_key: build() returned {[f.name() for f in fs]}; expected {list(names)}")
-    return compiled_bundle(fs, name, alias=alias)
 
 
 def is_compiled(f: ca.Function) -> bool:

@@ -32,7 +32,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ccl_opt.compile import compiled_bundle_by_key, compiled_by_key
+from ccl_opt.compile import Build, compiled_build, compiled_by_key
 from ccl_opt.model import build_model
 
 # Butcher's sixth-order, seven-stage method (Butcher 1964; Hairer-Norsett-Wanner, Sec. II.5)
@@ -262,27 +262,31 @@ def chunked_stepper(n: int, scheme: str = "rk4", K: int = 256, compile_c: bool =
     return ChunkedStepper(n, scheme, K, f)
 
 
+def chunked_steppers_build(n: int, scheme: str, Ks: tuple[int, ...], cable_law: str = "linear",
+                           lock: bool = False) -> Build:
+    """The library of :func:`chunked_steppers` (for :func:`ccl_opt.compile.prebuild`)."""
+    Ks = tuple(dict.fromkeys(int(K) for K in Ks))
+    names = tuple(_chunk_name(n, scheme, K, cable_law, lock) for K in Ks)
+    tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("_lock" if lock else "")
+
+    def build() -> list:
+        return [_chunk_function(n, scheme, K, cable_law, lock, nm) for K, nm in zip(Ks, names)]
+
+    return Build(f"chunks_{scheme}_n{n}_K" + "_".join(str(K) for K in Ks) + tag, names, build, SIMULATOR_SOURCES,
+                 repr(("chunks", n, scheme, Ks, cable_law, lock)))
+
+
 @lru_cache(maxsize=None)
 def chunked_steppers(n: int, scheme: str, Ks: tuple[int, ...], compile_c: bool = True, cable_law: str = "linear",
                      lock: bool = False) -> tuple[ChunkedStepper, ...]:
     """:func:`chunked_stepper` for several chunk lengths ``Ks`` at once, compiled into one
     library (:func:`ccl_opt.compile.compiled_bundle`): the chunks share their step
     Function, whose C is most of each chunk's, so one gcc run instead of one per length
-    (simulate's chunks of 128, 16 and 1 steps at n = 6, rk6: about 1.6 s of gcc instead of
+    (simulate's chunks of 128, 16 and 1 steps at n = 6, rk6: about 1.5 s of gcc instead of
     5.7 s cold). The same C for the step, so the same values as separate chunks."""
     Ks = tuple(dict.fromkeys(int(K) for K in Ks))
-    names = tuple(_chunk_name(n, scheme, K, cable_law, lock) for K in Ks)
-
-    def build() -> list:
-        return [_chunk_function(n, scheme, K, cable_law, lock, nm) for K, nm in zip(Ks, names)]
-
-    if compile_c:
-        tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("_lock" if lock else "")
-        bundle = f"chunks_{scheme}_n{n}_K" + "_".join(str(K) for K in Ks) + tag
-        fs = compiled_bundle_by_key(bundle, names, build, SIMULATOR_SOURCES,
-                                    repr(("chunks", n, scheme, Ks, cable_law, lock)))
-    else:
-        fs = build()
+    b = chunked_steppers_build(n, scheme, Ks, cable_law, lock)
+    fs = compiled_build(b) if compile_c else b.build()
     return tuple(ChunkedStepper(n, scheme, K, f) for K, f in zip(Ks, fs))
 
 

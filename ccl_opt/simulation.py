@@ -33,8 +33,8 @@ import numpy as np
 import pandas as pd
 
 from ccl_opt.array import DEG, Array
-from ccl_opt.compile import FastCall, compiled_by_key
-from ccl_opt.integrator import (SIMULATOR_SOURCES, _check_scheme, chunked_steppers, hermite_crossing, hermite_peak, hermite_peaks,
+from ccl_opt.compile import Build, FastCall, Prebuilt, compiled_build, compiler, prebuild
+from ccl_opt.integrator import (SIMULATOR_SOURCES, _check_scheme, chunked_steppers, chunked_steppers_build, hermite_crossing, hermite_peak, hermite_peaks,
                                 hermite_value, scheme_order)
 from ccl_opt.model import build_model, check_cable_law
 
@@ -139,11 +139,15 @@ class Deployment:
         return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in self._summary_row.items()}
 
 
+def _mass_matrix_build(n: int, samples: int) -> Build:
+    name = f"mass_matrix_map{samples}"
+    return Build(name, (name,), lambda: [build_model(n).mass_matrix.map(name, "serial", samples, [1], [])],
+                 SIMULATOR_SOURCES, repr(("mass_matrix_map", n, samples)))
+
+
 @lru_cache(maxsize=None)
 def _mass_matrix_map(n: int, samples: int) -> FastCall:
-    name = f"mass_matrix_map{samples}"
-    return FastCall(compiled_by_key(name, lambda: build_model(n).mass_matrix.map(name, "serial", samples, [1], []),
-                                    SIMULATOR_SOURCES, repr(("mass_matrix_map", n, samples))))
+    return FastCall(compiled_build(_mass_matrix_build(n, samples))[0])
 
 
 def _fastest_mode_rad_s(array: Array, samples: int = 7) -> float:
@@ -211,32 +215,71 @@ def node_expressions(n: int, cable_law: str = "linear", lock: bool = False) -> t
     return x, p, dict(zip(e, ca.cse(list(e.values()))))
 
 
+#: the node outputs (see :func:`_output_functions`)
+OUTPUT_NAMES = ("dF", "async_angle", "E", "P_nc", "dF_dot", "async_dot", "P_nc_dot", "T", "T_plus", "T_minus",
+                "T_plus_dot", "T_minus_dot", "tau_s", "F_fr", "tau_f", "f_L", "f_L_dot")
+
+
+def _output_build(n: int, cable_law: str = "linear", lock: bool = False) -> Build:
+    fname = f"node_outputs_n{n}" + ("" if cable_law == "linear" else "_" + cable_law) + ("_lock" if lock else "")
+    names = list(OUTPUT_NAMES)
+
+    def build() -> list:
+        x, p, e = node_expressions(n, cable_law, lock)
+        return [ca.Function(fname, [x, p], [e[k] for k in names], ["x", "p"], names)]
+
+    return Build(fname, (fname,), build, OUTPUT_SOURCES, repr(("node_outputs", n, cable_law, lock)))
+
+
 @lru_cache(maxsize=None)
 def _output_functions(n: int, compile_c: bool, cable_law: str = "linear", lock: bool = False):
     """Per-node outputs (:func:`node_expressions`), mapped over columns: every one the
     summary, the peaks and the history read over all nodes. Not ``xdot`` (its angle rows
     are the state's rates, its accelerations are read by nobody) nor ``tau_c`` (the history's
     CCL torque comes from dF): 18 of 92 rows at n = 6, arrays of up to 10^5-10^6 nodes."""
-    names = ["dF", "async_angle", "E", "P_nc", "dF_dot", "async_dot", "P_nc_dot", "T",
-             "T_plus", "T_minus", "T_plus_dot", "T_minus_dot", "tau_s", "F_fr", "tau_f", "f_L", "f_L_dot"]
-    fname = f"node_outputs_n{n}" + ("" if cable_law == "linear" else "_" + cable_law) + ("_lock" if lock else "")
+    b = _output_build(n, cable_law, lock)
+    return compiled_build(b)[0] if compile_c else b.build()[0]
 
-    def build() -> ca.Function:
-        x, p, e = node_expressions(n, cable_law, lock)
-        return ca.Function(fname, [x, p], [e[k] for k in names], ["x", "p"], names)
 
-    if compile_c:
-        return compiled_by_key(fname, build, OUTPUT_SOURCES, repr(("node_outputs", n, cable_law, lock)))
-    return build()
+def _rhs_build(n: int, cable_law: str, lock: bool = False) -> Build:
+    # the model's rhs is named "rhs" for every n and law: the key tells them apart
+    return Build("rhs", ("rhs",), lambda: [build_model(n, cable_law, lock=lock).rhs], SIMULATOR_SOURCES,
+                 repr(("rhs", n, cable_law, lock)))
 
 
 @lru_cache(maxsize=None)
 def _rhs_function(n: int, compile_c: bool, cable_law: str, lock: bool = False) -> FastCall:
     if not compile_c:
         return FastCall(build_model(n, cable_law, lock=lock).rhs)
-    # the model's rhs is named "rhs" for every n and law: the key tells them apart
-    return FastCall(compiled_by_key("rhs", lambda: build_model(n, cable_law, lock=lock).rhs, SIMULATOR_SOURCES,
-                                    repr(("rhs", n, cable_law, lock))))
+    return FastCall(compiled_build(_rhs_build(n, cable_law, lock))[0])
+
+
+_PREBUILT: set = set()
+
+
+def prebuild_simulate(array: Array, dt_s: float | None = None, scheme: str | None = None, chunk_steps: int = 128,
+                      cable_law: str = DEFAULT_CABLE_LAW, wait: bool = True) -> Prebuilt:
+    """Compile what :func:`simulate` with these arguments runs (its chunks, right-hand
+    side, node outputs and mass-matrix maps) with the gcc runs side by side
+    (:func:`ccl_opt.compile.prebuild`): a cold cache's first simulate at n = 6 needs
+    about 2.5 s of gcc in 4-5 libraries. simulate calls it once per structure and
+    process; ``wait=False`` lets a caller compile something else meanwhile (the sizing
+    NLP's trajectory). A warm cache: a few file lookups."""
+    n = array.n
+    scheme = scheme or ("rk4" if dt_s is not None else AUTO_SCHEME)
+    lock = any(h.latch_lock for h in array.hinges)
+    key = (n, scheme, chunk_steps, cable_law, lock, dt_s is None)
+    if key in _PREBUILT or compiler() is None:
+        return Prebuilt([])
+    builds = [chunked_steppers_build(n, scheme, (chunk_steps, min(SMALL_CHUNK, chunk_steps), 1), cable_law, lock),
+              _output_build(n, cable_law, lock), _rhs_build(n, cable_law, lock)]
+    if dt_s is None:
+        builds.append(_mass_matrix_build(n, 7))
+    if lock:
+        builds.append(_mass_matrix_build(n, 1))
+    pending = prebuild(builds, wait=wait)
+    _PREBUILT.add(key)
+    return pending
 
 
 def _refined_peak(t: np.ndarray, y: np.ndarray, k: int) -> tuple[float, float]:
@@ -1212,6 +1255,8 @@ def simulate(
                              f"field 'latch_stiffness_Nm_per_rad' = 0.0 and 'latch_lock' = False, expected a "
                              f"stiffness > 0 or the lock")
     t_wall = time.perf_counter()
+    if compile_c:
+        prebuild_simulate(array, dt_s, scheme, chunk_steps, cable_law)
     model = build_model(array.n, cable_law)
     p = model.layout.pack(array)
     if dt_s is None:

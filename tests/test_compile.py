@@ -147,3 +147,34 @@ def test_a_bundle_is_one_library_with_the_same_values(cache, tmp_path):
     np.testing.assert_array_equal(np.array(hg(x, p)), np.array(bg(x, p)))
     with pytest.raises(ValueError, match="expected"):
         cmod.compiled_bundle_by_key("keyed_bundle", ("bundle_probe", "third"), build, (src,), "n=3")
+
+
+def test_prebuild_compiles_side_by_side_and_compiled_build_finds_them(cache, tmp_path):
+    """prebuild: the libraries of several keyed builds compiled (gcc processes side by
+    side), after which compiled_build finds each under its key without building it again
+    and computes what the Function computes; a warm cache starts no gcc; wait=False
+    returns first and wait() finishes."""
+    if cmod.compiler() is None:
+        pytest.skip("no C compiler")
+    src = tmp_path / "writes_them.py"
+    src.write_text("v = 1\n")
+    calls = []
+
+    def builder(name):
+        def build():
+            calls.append(name)
+            return [_f(name)]
+        return build
+
+    bs = [cmod.Build(nm, (nm,), builder(nm), (src,), "k") for nm in ("pre_a", "pre_b")]
+    pending = cmod.prebuild(bs, wait=False)
+    assert len(pending._jobs) == 2
+    pending.wait()
+    pending.wait()  # idempotent
+    assert calls == ["pre_a", "pre_b"] and not list(cache.glob("tmp*"))
+    cmod._MEMO.clear()
+    g = cmod.compiled_build(bs[1])[0]
+    assert calls == ["pre_a", "pre_b"] and cmod.is_compiled(g)
+    x, p = np.array([0.3, -1.2, 2.0]), np.array([1.5, 0.7])
+    np.testing.assert_array_equal(np.array(g(x, p)), np.array(cmod.compiled(_f("pre_b"))(x, p)))
+    assert not cmod.prebuild(bs)._jobs and calls == ["pre_a", "pre_b"]  # warm: nothing built or compiled

@@ -78,10 +78,14 @@ def test_an_infeasible_latch_up_allowable_fails_with_its_status():
     rows. Which rows IPOPT's last (infeasible) iterate violates depends on its path: the
     latch-up rows (session 4: rounds 42.12, 40.08, 41.22 N) or, since the probe's
     refinement changed the latch-up runs' steps in session 6, CCL-2's async and slack
-    rows with the latch-up peak at 36.2 N (rounds 42.12, 40.08 N)."""
+    rows with the latch-up peak at 36.2 N (rounds 42.12, 40.08 N). How IPOPT ends on the
+    infeasible round depends on its path, hence on the CPU's rounding too: "Infeasible
+    Problem Detected" (sessions 4-7), "Maximum Iterations Exceeded" on an AVX2 machine
+    (session 8); either way a failure status, reported as such."""
     d = size_ccl(stop_array(), 2.5, allowable_load_N=38.0)
     assert not d.success
-    assert d.stats["latchup_exit"].startswith("IPOPT: Infeasible")
+    assert d.stats["latchup_exit"].split(" (")[0] in ("IPOPT: Infeasible_Problem_Detected",
+                                                      "IPOPT: Maximum_Iterations_Exceeded"), d.stats["latchup_exit"]
     hist = d.stats["latchup_peak_N_history"]
     assert len(hist) >= 2 and min(hist) > 38.0  # no solved round got under the allowable
     lat = d.verification[d.verification.constraint.str.startswith("peak tension through latch-up")]

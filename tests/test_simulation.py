@@ -256,3 +256,34 @@ def test_refined_peak_beats_node_sampling():
     order = math.log2(errs_ref[1] / errs_ref[2])
     assert order > 3.5, errs_ref
     assert _refined_peak(np.arange(3.0), np.array([0.0, 1.0, 2.0]), 2) == (2.0, 2.0)  # end node kept
+
+
+def test_prebuild_simulate_leaves_simulate_nothing_to_compile(monkeypatch, tmp_path):
+    """simulate's libraries compiled up front (prebuild_simulate, gcc side by side): on
+    the cold cache the simulate after it builds no symbolic Function and gives what the
+    simulate of a warm cache gives."""
+    from ccl_opt import compile as cmod
+    from ccl_opt import integrator, simulation
+    if cmod.compiler() is None:
+        pytest.skip("no C compiler")
+    arr = CASES["paper-n3"]
+    ref = simulate(arr).row()
+    monkeypatch.setenv("CCL_OPT_CACHE", str(tmp_path))
+    monkeypatch.setattr(cmod, "_MEMO", {})
+    monkeypatch.setattr(simulation, "_PREBUILT", set())
+    for f in (integrator.chunked_steppers, simulation._output_functions, simulation._rhs_function,
+              simulation._mass_matrix_map, simulation._fast):
+        f.cache_clear()
+    simulation.prebuild_simulate(arr)
+    assert len(list(tmp_path.glob("*_alias_*.so"))) == 4  # chunks, outputs, rhs, mass-matrix map
+    built = []
+    monkeypatch.setattr(cmod, "compiled_bundle", lambda *a, **k: built.append(a) or pytest.fail("compiled again"))
+    r = simulate(arr).row()
+    assert not built
+    assert list(r) == list(ref)
+    for k, v in ref.items():
+        same = r[k] == v or (isinstance(v, float) and math.isnan(v) and math.isnan(r[k]))
+        assert same or k == "wall_s", k
+    for f in (integrator.chunked_steppers, simulation._output_functions, simulation._rhs_function,
+              simulation._mass_matrix_map, simulation._fast):
+        f.cache_clear()
