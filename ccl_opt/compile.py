@@ -19,6 +19,7 @@ import tempfile
 import threading
 import time
 import warnings
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -274,14 +275,29 @@ def compiled_bundle_by_key(name: str, names: tuple[str, ...], build: Callable[[]
     return compiled_build(Build(name, tuple(names), build, tuple(sources), key))
 
 
+def _reap(jobs: list) -> None:
+    """Stop the gcc runs nobody waited for (the process ends, or an error left them): no
+    compiler process outlives its caller, no build folder is left."""
+    for proc, tmp, *_ in jobs:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        tmp.cleanup()
+    jobs.clear()
+
+
 class Prebuilt:
-    """The gcc runs started by :func:`prebuild`; :meth:`wait` finishes them (idempotent)."""
+    """The gcc runs started by :func:`prebuild`; :meth:`wait` finishes them (idempotent).
+    Runs not waited for are stopped when the Prebuilt is collected or the process exits."""
 
     def __init__(self, jobs: list):
         self._jobs = jobs
+        if jobs:
+            weakref.finalize(self, _reap, jobs)
 
     def wait(self) -> None:
-        jobs, self._jobs = self._jobs, []
+        jobs = list(self._jobs)
+        self._jobs.clear()  # the same list the finalizer holds
         for proc, tmp, out, lib, alias_lib in jobs:
             try:
                 proc.wait()

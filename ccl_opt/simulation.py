@@ -254,7 +254,8 @@ def _rhs_function(n: int, compile_c: bool, cable_law: str, lock: bool = False) -
     return FastCall(compiled_build(_rhs_build(n, cable_law, lock))[0])
 
 
-_PREBUILT: set = set()
+#: structure key -> its Prebuilt (waited for by the next simulate of that structure)
+_PREBUILT: dict = {}
 
 
 def prebuild_simulate(array: Array, dt_s: float | None = None, scheme: str | None = None, chunk_steps: int = 128,
@@ -264,12 +265,17 @@ def prebuild_simulate(array: Array, dt_s: float | None = None, scheme: str | Non
     (:func:`ccl_opt.compile.prebuild`): a cold cache's first simulate at n = 6 needs
     about 2.5 s of gcc in 4-5 libraries. simulate calls it once per structure and
     process; ``wait=False`` lets a caller compile something else meanwhile (the sizing
-    NLP's trajectory). A warm cache: a few file lookups."""
+    NLP's trajectory). Of ``dt_s`` only whether it is given matters (the fixed-step
+    default scheme, no trial-step mass matrices). A warm cache: a few file lookups."""
     n = array.n
     scheme = scheme or ("rk4" if dt_s is not None else AUTO_SCHEME)
     lock = any(h.latch_lock for h in array.hinges)
     key = (n, scheme, chunk_steps, cable_law, lock, dt_s is None)
-    if key in _PREBUILT or compiler() is None:
+    if key in _PREBUILT:
+        if wait:
+            _PREBUILT[key].wait()  # started with wait=False: finished before its libraries are used
+        return _PREBUILT[key]
+    if compiler() is None:
         return Prebuilt([])
     builds = [chunked_steppers_build(n, scheme, (chunk_steps, min(SMALL_CHUNK, chunk_steps), 1), cable_law, lock),
               _output_build(n, cable_law, lock), _rhs_build(n, cable_law, lock)]
@@ -277,8 +283,7 @@ def prebuild_simulate(array: Array, dt_s: float | None = None, scheme: str | Non
         builds.append(_mass_matrix_build(n, 7))
     if lock:
         builds.append(_mass_matrix_build(n, 1))
-    pending = prebuild(builds, wait=wait)
-    _PREBUILT.add(key)
+    pending = _PREBUILT[key] = prebuild(builds, wait=wait)
     return pending
 
 

@@ -270,7 +270,7 @@ def test_prebuild_simulate_leaves_simulate_nothing_to_compile(monkeypatch, tmp_p
     ref = simulate(arr).row()
     monkeypatch.setenv("CCL_OPT_CACHE", str(tmp_path))
     monkeypatch.setattr(cmod, "_MEMO", {})
-    monkeypatch.setattr(simulation, "_PREBUILT", set())
+    monkeypatch.setattr(simulation, "_PREBUILT", {})
     for f in (integrator.chunked_steppers, simulation._output_functions, simulation._rhs_function,
               simulation._mass_matrix_map, simulation._fast):
         f.cache_clear()

@@ -81,7 +81,7 @@ from ccl_opt.compile import FastCall, compiled, load_alias, source_fingerprint
 from ccl_opt.ideal import eq50_stiffness, max_sync_torque
 from ccl_opt.integrator import rollout, rollout_sensitivity
 from ccl_opt.model import build_model
-from ccl_opt.simulation import _fastest_mode_rad_s, simulate
+from ccl_opt.simulation import _fastest_mode_rad_s, prebuild_simulate, simulate
 
 Mode = Literal["free", "shared", "fixed"]
 #: IPOPT return statuses that count as a solved problem.
@@ -1169,6 +1169,8 @@ def size_nominal(array: Array, max_async_deg: float = 2.5, first_solve=None, **o
     stats = {"grid_refinements": 0, "node_refinements": 0, "iterations": 0, "solve_s": 0.0,
              "build_s": 0.0, "N_history": [], "subset_sizes": [], "evaluations": {}}
     z = None
+    # the verification's simulate (rk4 at a fixed step) compiles beside the trajectory's gcc
+    prebuild_simulate(array, dt_s=1.0, wait=False)
     for _ in range(opt.max_refinements + 1):
         tb = time.perf_counter()
         prob = _Problem(array, opt, N, dict(refs))
