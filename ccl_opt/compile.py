@@ -105,18 +105,13 @@ def load_alias(name: str, alias: str) -> ca.Function | None:
     building the symbolic Function and its Jacobian), which for the sizing NLP's trajectory
     of n = 6 costs seconds even when the library is already compiled. The key must cover
     everything the expressions depend on (see :func:`source_fingerprint`)."""
-    if compiler() is None:
-        return None
-    lib = _alias_path(name, alias)
-    with _LOCK:
-        memo = _MEMO.get("alias:" + str(lib))
-        if memo is not None:
-            return memo
-        if not lib.exists():
-            return None
-        g = ca.external(name, str(lib))
-        _MEMO["alias:" + str(lib)] = g
-        return g
+    hit = load_bundle_alias(name, (name,), alias)
+    return hit[0] if hit is not None else None
+
+
+def _gcc(cc: str, cflags: tuple, c_file: Path, out: Path) -> list[str]:
+    """The compiler's command line for one library."""
+    return [cc, *cflags, "-fPIC", "-shared", str(c_file), "-o", str(out), "-lm"]
 
 
 def compiled(f: ca.Function, jacobian: bool = False, flags: tuple[str, ...] | None = None,
@@ -194,8 +189,7 @@ def _compile_library(fs: list[ca.Function], name: str, extra: list, flags: tuple
                 c_file.write_bytes(src)
                 out = Path(tmp) / lib.name
                 try:
-                    subprocess.run([cc, *cflags, "-fPIC", "-shared", str(c_file), "-o", str(out), "-lm"], check=True,
-                                   capture_output=True, timeout=600)
+                    subprocess.run(_gcc(cc, cflags, c_file, out), check=True, capture_output=True, timeout=600)
                 except (subprocess.CalledProcessError, subprocess.TimeoutExpired, OSError) as exc:
                     msg = getattr(exc, "stderr", b"") or b""
                     warnings.warn(f"ccl_opt: compiling {name} failed, using CasADi's VM: "
@@ -339,8 +333,8 @@ def prebuild(builds: list[Build], wait: bool = True) -> Prebuilt:
         c_file.write_bytes(src)
         out = Path(tmp.name) / lib.name
         try:
-            proc = subprocess.Popen([cc, *CFLAGS, "-fPIC", "-shared", str(c_file), "-o", str(out), "-lm"],
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            proc = subprocess.Popen(_gcc(cc, CFLAGS, c_file, out), stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL)
         except OSError:
             tmp.cleanup()
             continue
