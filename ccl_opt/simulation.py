@@ -588,6 +588,7 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
     first_contact = {}
     # settling
     window = _settle_window_s(array, p) if stop == "settled" else math.inf
+    pos_x = None  # the sides of the switching functions at x, carried from chunk to chunk
     last_viol = -math.inf
     v_ref = 0.0
     while t < t_max_s * (1 - 1e-12):
@@ -609,11 +610,13 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
             XX = np.hstack([x[:, None], X])
             G = sw.A @ XX + sw.b[:, None]
             pos = G > 0
+            if pos_x is not None:  # the sides at x as the last chunk or transition left them
+                pos[:, 0] = pos_x
             ch = pos[:, :-1] != pos[:, 1:]
             for e, kd in enumerate(sw.kind):
                 if kd == "force":  # the clamp switches only inside the stop
                     pr = sw.pen_row[sw.index[e]]
-                    ch[e] &= (G[pr, :-1] > 0) & (G[pr, 1:] > 0)
+                    ch[e] &= pos[pr, :-1] & pos[pr, 1:]
             cols = np.nonzero(ch.any(axis=0))[0]
             if cols.size:
                 j_ev = int(cols[0])
@@ -622,6 +625,7 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
             N += take
             steps += take
             x, t = X[:, -1], tk[-1]
+            pos_x = pos[:, -1].copy() if len(sw.kind) else None
         else:
             xa = x if j_ev == 0 else X[:, j_ev - 1]
             ta = t if j_ev == 0 else tk[j_ev - 1]
@@ -671,6 +675,7 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
                     k_latch1 = N - 2  # the node just before the impact: theta_1 = 0
                     latched = True
                 x, t = x_post, t_ev
+                pos_x = None
                 quick = 2
                 tk = np.r_[tk[:j_ev], t_ev, t_ev]
                 X = np.column_stack([X[:, :j_ev], x_pre, x_post])
@@ -692,6 +697,11 @@ def _integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: f
                         k_latch1 = N - 2  # the node just before contact: theta_1 = 0 to rounding
                         latched = True
                 x, t = hi[1], ta + hi[0]
+                # the located function is past its crossing at x by construction (_locate's
+                # bracket): recomputed there, its value of ~1e-11 h g' can round to the old
+                # side and the same crossing would be found again at once
+                pos_x = sw.A @ x + sw.b > 0
+                pos_x[e] = rising
                 quick = 2
                 tk = np.r_[tk[:j_ev], ta + lo[0], t]
                 X = np.column_stack([X[:, :j_ev], lo[1], hi[1]])

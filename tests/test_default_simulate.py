@@ -118,14 +118,10 @@ def test_stiff_n6_k1e9_meets_rtol_and_the_rigid_deployment_time():
     arr = ccl_opt.paper_array(6, cable_stiffness_N_per_m=1e9)
     d = simulate(arr)
     assert d.latched and d.row()["est_rel_error"] <= 1e-4
-    # the probe: h, then 2h (spurious slack intervals there: given up on its transition
-    # budget, or through more transitions than the run at h, so no Richardson partner
-    # either way), then h/2. Which of the two depends on rounding: the spurious transitions
-    # tripped the budget at 99 % of the run in sessions 6-7, on an AVX2 machine (session 8)
-    # the run at 2h finished with 33 transitions against 17 at h (budget 42).
+    # the probe: h, then 2h given up on its transition budget (spurious slack at 2h), then h/2
     tr, _, _, probes = _probes(arr)
     (h0, n0), (h1, n1), (h2, _) = probes
-    assert h1 == 2 * h0 and n1 <= n0 / 2 + 20 and h2 == pytest.approx(h0 / 2) and tr.dt_s == d.dt_s
+    assert h1 == 2 * h0 and n1 < n0 / 2 and h2 == pytest.approx(h0 / 2) and tr.dt_s == d.dt_s
     t_rigid = ideal_deploy_time(arr)
     assert abs(d.row()["t_deploy_s"] - t_rigid) / t_rigid < 1e-6
 

@@ -287,3 +287,31 @@ def test_prebuild_simulate_leaves_simulate_nothing_to_compile(monkeypatch, tmp_p
     for f in (integrator.chunked_steppers, simulation._output_functions, simulation._rhs_function,
               simulation._mass_matrix_map, simulation._fast):
         f.cache_clear()
+
+
+def test_a_located_transition_is_not_found_again_at_the_restart(monkeypatch):
+    """After a located transition the run restarts a hair past it (_locate's bracket), where
+    the switching function is ~1e-11 h g' away from 0: recomputed there it can round to the
+    old side (seen on an AVX2 machine: n = 6 at k = 1e8-1e10 N/m located the same slack
+    transition 2-3 times, which made the probe's runs disagree on their transitions and
+    halve the step until memory ran out at k = 1e10). The side past the crossing is
+    carried instead. Forced here: the restart state replaced by the one just *before* the
+    crossing (on the old side for sure); each transition is still located once, at the
+    same times, and the run goes on."""
+    arr = ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e5, pretension_N=10.0)  # CCL-2 goes slack
+    p = build_model(3, "tension_only").layout.pack(arr)
+    from ccl_opt import simulation as S
+    ref = S._integrate(arr, p, "rk6", 0.01, 600.0, 128, True, "tension_only")
+    orig = S._locate
+
+    def before_side(*a, **k):
+        tau, x, lo, hi = orig(*a, **k)
+        return (tau, x, lo, (hi[0], lo[1])) if lo is not None else (tau, x, lo, hi)
+
+    monkeypatch.setattr(S, "_locate", before_side)
+    tr = S._integrate(arr, p, "rk6", 0.01, 600.0, 128, True, "tension_only",
+                      max_transitions=2 * len(ref.events) + 2)
+    assert [(e["kind"], e["index"], e["strand"], e["rising"]) for e in tr.events] == \
+        [(e["kind"], e["index"], e["strand"], e["rising"]) for e in ref.events]
+    assert len(ref.events) >= 2  # slack, the latch
+    np.testing.assert_allclose([e["t_s"] for e in tr.events], [e["t_s"] for e in ref.events], rtol=1e-9)
