@@ -24,6 +24,7 @@ slack (``Deployment.slack_intervals`` and ``slack`` in the summary); it never hi
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -1142,8 +1143,43 @@ def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law="li
         if fine is not None:
             coarse, h_coarse = fine, h
         h = h * f
+        _check_refined_run_size(array, h, coarse[0].t[-1] if coarse is not None else t_max_s, rtol, probes,
+                                compile_c, cable_law)
         fine = attempt(h)
     raise RuntimeError(f"simulate: no step met rtol = {rtol:g} after {MAX_HALVINGS} refinements (last h = {h:g} s)")
+
+
+#: Share of the machine's memory that a refined run of the accuracy-driven step may take
+#: with the run it is compared with (its nodes: states and outputs); None: no limit.
+AUTO_MEMORY_FRACTION = 0.5
+
+
+def _physical_memory_bytes() -> float:
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return math.inf
+
+
+def _check_refined_run_size(array, h, t_end_s, rtol, probes, compile_c, cable_law) -> None:
+    """Refuse a refinement whose run would not fit in memory: each refinement makes the
+    step at most 2x smaller, and runs that keep missing rtol (or keep disagreeing on their
+    transitions) would otherwise go on until the machine's memory is exhausted (seen at
+    n = 6, k = 1e10 N/m before a detection bug was fixed: 5.7 GB after 10 minutes)."""
+    if AUTO_MEMORY_FRACTION is None:
+        return
+    outs = _output_functions(array.n, compile_c, cable_law, any(hg.latch_lock for hg in array.hinges))
+    rows = 2 * array.n + sum(_out_layout(outs)[1])
+    nodes = t_end_s / h
+    need = 2 * nodes * rows * 8.0
+    have = AUTO_MEMORY_FRACTION * _physical_memory_bytes()
+    if need > have:
+        tried = ", ".join(f"{hh:.3g} s" + ("" if k is None else f" ({k} steps)") for hh, k in probes)
+        raise RuntimeError(
+            f"simulate: no step met rtol = {rtol:g} at the steps tried ({tried}); the next refinement, "
+            f"h = {h:.3g} s, would take about {nodes:.3g} steps and {need / 1e9:.1f} GB with the run it is "
+            f"compared with, over {AUTO_MEMORY_FRACTION:.0%} of this machine's {have / AUTO_MEMORY_FRACTION / 1e9:.1f} "
+            f"GB; pass dt_s (and scheme) for a fixed step, or a larger rtol")
 
 
 def simulate(
@@ -1219,7 +1255,10 @@ def simulate(
       guard).
 
     Cost: typically 1.5 runs (one at h, one at 2h), or 2.3 runs (h, then 0.75 h) when the
-    run at h misses the energy criterion; each refinement adds one run at the new step.
+    run at h misses the energy criterion; each refinement adds one run at the new step. A
+    refinement whose run would take more than ``AUTO_MEMORY_FRACTION`` (half) of the
+    machine's memory with the run it is compared with is refused with a RuntimeError (pass
+    ``dt_s`` for a fixed step, or a larger rtol), as is a 13th refinement.
     The chosen run is returned, with ``dt_s``, ``scheme``,
     ``est_rel_error`` and the probe steps in the summary.
 

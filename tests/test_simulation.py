@@ -315,3 +315,17 @@ def test_a_located_transition_is_not_found_again_at_the_restart(monkeypatch):
         [(e["kind"], e["index"], e["strand"], e["rising"]) for e in ref.events]
     assert len(ref.events) >= 2  # slack, the latch
     np.testing.assert_allclose([e["t_s"] for e in tr.events], [e["t_s"] for e in ref.events], rtol=1e-9)
+
+
+def test_a_refinement_that_would_not_fit_in_memory_is_refused(monkeypatch):
+    """The accuracy-driven step refuses a refinement whose run (with the one it is compared
+    with) would take more than AUTO_MEMORY_FRACTION of the machine's memory, with an error
+    that names rtol, the steps tried and the way out (dt_s), instead of halving on until the
+    memory is gone. Forced here by a budget of a few bytes: paper n = 3 refines once."""
+    from ccl_opt import simulation as S
+    arr = ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e5)
+    assert simulate(arr).row()["n_probe_steps"] > 1.5 * simulate(arr).row()["n_steps"]  # it refines
+    monkeypatch.setattr(S, "AUTO_MEMORY_FRACTION", 1e-9)
+    with pytest.raises(RuntimeError, match=r"no step met rtol = 0\.0001 .*steps tried.*GB.*pass dt_s"):
+        simulate(arr)
+    simulate(arr, dt_s=0.01, scheme="rk6")  # a fixed step is the user's choice: not limited
