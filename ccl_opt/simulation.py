@@ -1143,8 +1143,8 @@ def _auto(array, p, scheme, rtol, t_max_s, chunk_steps, compile_c, cable_law="li
         if fine is not None:
             coarse, h_coarse = fine, h
         h = h * f
-        _check_refined_run_size(array, h, coarse[0].t[-1] if coarse is not None else t_max_s, rtol, probes,
-                                compile_c, cable_law)
+        if coarse is not None:  # the length of a finished run (none finished yet: nothing to scale)
+            _check_refined_run_size(array, h, float(coarse[0].t[-1]), rtol, probes, compile_c, cable_law)
         fine = attempt(h)
     raise RuntimeError(f"simulate: no step met rtol = {rtol:g} after {MAX_HALVINGS} refinements (last h = {h:g} s)")
 
