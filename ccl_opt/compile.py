@@ -6,6 +6,11 @@ source, and loads it with ``casadi.external``. The library is reused by later ca
 later processes. Where no compiler is present, or ``CCL_OPT_NO_COMPILE=1`` is set, or the
 build fails, the original Function is returned and runs on CasADi's virtual machine.
 
+Several Functions can share one library (``compiled_bundle``: the Functions they call are
+generated and compiled once). A library can be found by a structure key (``Build``,
+``compiled_build``, ``compiled_by_key``) without building its symbolic Functions, and
+several can be compiled with their gcc processes side by side (``prebuild``).
+
 Cache folder: ``$CCL_OPT_CACHE`` or ``~/.cache/ccl_opt``.
 """
 
