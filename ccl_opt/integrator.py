@@ -244,9 +244,12 @@ def _chunk_function(n: int, scheme: str, K: int, cable_law: str, lock: bool, nam
     return ca.Function(name, [x0, p, h], [X], ["x0", "p", "h"], ["X"])
 
 
+def _law_tag(cable_law: str, lock: bool) -> str:
+    return ("" if cable_law == "linear" else f"_{cable_law}") + ("_lock" if lock else "")
+
+
 def _chunk_name(n: int, scheme: str, K: int, cable_law: str, lock: bool) -> str:
-    tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("_lock" if lock else "")
-    return f"chunk_{scheme}_n{n}_K{K}{tag}"
+    return f"chunk_{scheme}_n{n}_K{K}{_law_tag(cable_law, lock)}"
 
 
 @lru_cache(maxsize=None)
@@ -267,12 +270,11 @@ def chunked_steppers_build(n: int, scheme: str, Ks: tuple[int, ...], cable_law: 
     """The library of :func:`chunked_steppers` (for :func:`ccl_opt.compile.prebuild`)."""
     Ks = tuple(dict.fromkeys(int(K) for K in Ks))
     names = tuple(_chunk_name(n, scheme, K, cable_law, lock) for K in Ks)
-    tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("_lock" if lock else "")
 
     def build() -> list:
         return [_chunk_function(n, scheme, K, cable_law, lock, nm) for K, nm in zip(Ks, names)]
 
-    return Build(f"chunks_{scheme}_n{n}_K" + "_".join(str(K) for K in Ks) + tag, names, build, SIMULATOR_SOURCES,
+    return Build(f"chunks_{scheme}_n{n}_K" + "_".join(str(K) for K in Ks) + _law_tag(cable_law, lock), names, build, SIMULATOR_SOURCES,
                  repr(("chunks", n, scheme, Ks, cable_law, lock)))
 
 
