@@ -8,16 +8,93 @@ that never leaves a worker behind: on any exit from its ``with`` block, an excep
 an interrupt (KeyboardInterrupt, or SystemExit from a signal handler) included, the
 pending work is cancelled and the workers are terminated, then killed after a grace
 period.
+
+**Signals and the pool's locks.** An exception raised by a signal handler lands at any
+bytecode of the main thread. Inside ``concurrent.futures`` (``wait``, ``Future.result``,
+``submit``) that can be between taking a future's lock and the ``with`` that releases it:
+the lock stays held, the pool's manager thread blocks on it for ever when it cancels or
+fails that future, and the interpreter hangs at exit joining that thread (seen in CI: a
+study interrupted by SIGINT printed its message and never exited). So the pool loops of
+this module and of :mod:`ccl_opt.study.execution.parallel` run :func:`shielded`: a
+cooperating handler (:mod:`ccl_opt.study.execution.interrupt`) hands its exception to
+:func:`defer` instead of raising it, and :func:`finished` raises it between two waits of
+at most ``POLL_S``, where no lock is held.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import threading
 from contextlib import contextmanager
 from typing import Callable, Iterable, Iterator, Sequence
 
 #: Seconds a worker gets to exit after terminate() before it is killed.
 GRACE_S = 2.0
+#: Longest wait of a pool loop between two looks at a deferred exception (s).
+POLL_S = 0.05
+
+_deferred: dict[int, list[BaseException]] = {}  # thread id -> exceptions handed over inside shielded()
+
+
+@contextmanager
+def shielded() -> Iterator[None]:
+    """Inside: a signal handler that calls :func:`defer` does not raise in this thread;
+    its exception is raised by :func:`raise_deferred` (called by :func:`finished` between
+    waits), or on leaving the block normally. Nested blocks share the outer one."""
+    import signal
+
+    tid = threading.get_ident()
+    if tid in _deferred:
+        yield
+        return
+    # Python's own Ctrl-C handler (an API user's session) is made to cooperate too
+    swap = threading.current_thread() is threading.main_thread() and \
+        signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    _deferred[tid] = []
+    try:
+        if swap:
+            signal.signal(signal.SIGINT, _deferring_int_handler)
+        yield
+    finally:
+        if swap:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+        pending = _deferred.pop(tid, [])
+    if pending:
+        raise pending[0]
+
+
+def _deferring_int_handler(signum, frame):  # noqa: ARG001 - signal handler signature
+    if not defer(KeyboardInterrupt()):
+        raise KeyboardInterrupt
+
+
+def defer(exc: BaseException) -> bool:
+    """Called by a signal handler: keep ``exc`` for :func:`raise_deferred` and return True
+    when the calling (main) thread is inside :func:`shielded`; else False (raise it now)."""
+    box = _deferred.get(threading.get_ident())
+    if box is None:
+        return False
+    box.append(exc)
+    return True
+
+
+def raise_deferred() -> None:
+    """Raise the exception a handler deferred in this thread's :func:`shielded` block, if any."""
+    box = _deferred.get(threading.get_ident())
+    if box:
+        raise box[0]
+
+
+def finished(futures: Iterable) -> Iterator:
+    """Yield ``futures`` as they finish (any order), waiting at most ``POLL_S`` at a time
+    and calling :func:`raise_deferred` between waits; use it inside :func:`shielded`."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    pending = set(futures)
+    while pending:
+        done, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+        raise_deferred()
+        yield from done
 
 
 def mp_context(preload: Sequence[str] = ()):
@@ -53,6 +130,10 @@ def stop_workers(executor, grace_s: float = GRACE_S) -> None:
             pass
 
 
+def _call_chunk(fn: Callable, chunk: list) -> list:
+    return [fn(x) for x in chunk]
+
+
 @contextmanager
 def process_map(workers: int, preload: Sequence[str] = ()) -> Iterator[Callable[[Callable, Iterable], list]]:
     """``with process_map(2) as pmap: rows = pmap(fn, items)``: ``fn`` (a module-level
@@ -60,11 +141,19 @@ def process_map(workers: int, preload: Sequence[str] = ()) -> Iterator[Callable[
     sent in chunks of about a quarter of an even share."""
     from concurrent.futures import ProcessPoolExecutor
 
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp_context(preload))
+    with shielded():
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp_context(preload))
 
     def pmap(fn: Callable, items: Iterable) -> list:
         items = list(items)
-        return list(ex.map(fn, items, chunksize=max(1, len(items) // (4 * workers))))
+        size = max(1, len(items) // (4 * workers))
+        starts = range(0, len(items), size)
+        parts: list = [None] * len(starts)
+        with shielded():
+            futs = {ex.submit(_call_chunk, fn, items[s:s + size]): j for j, s in enumerate(starts)}
+            for f in finished(futs):
+                parts[futs[f]] = f.result()
+        return [r for part in parts for r in part]
 
     try:
         yield pmap

@@ -145,7 +145,7 @@ def test_pool_workers_are_stopped_on_an_interrupt(monkeypatch):
         orig(ex)
 
     monkeypatch.setattr(parallel, "_stop_pool", spy)
-    monkeypatch.setattr(parallel, "wait", lambda *a, **k: (_ for _ in ()).throw(interrupt.Interrupted(signal.SIGINT)))
+    monkeypatch.setattr(parallel, "finished", lambda *a, **k: (_ for _ in ()).throw(interrupt.Interrupted(signal.SIGINT)))
     t0 = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
         run_tasks([Task(sleepy, 30.0) for _ in range(4)], workers=2, chunk_size=1)

@@ -160,3 +160,26 @@ def test_sigterm_inside_ipopt_stops_a_size_study_at_once(tmp_path, mode):
     print(f"\nsize study {mode}: stopped {stop_s:.2f} s after SIGTERM")
     assert folder_digest(tmp_path / "results" / "szi") == before
     _check_no_strays(tmp_path / "results", "szi")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode, iterations", [("run_tasks", 20), ("process_map", 8), ("process_map_api", 8)])
+def test_a_signal_inside_a_pool_loop_never_leaves_the_pool_hanging(mode, iterations):
+    """CI once saw ``ccl-opt run`` print its interruption line and then never exit: the
+    signal's exception had left a future's lock held inside ``concurrent.futures``, and the
+    interpreter waited for ever at exit for the pool's manager thread, blocked on it. In
+    ``tests.signal_storm`` SIGINT lands at a random moment in a pool loop, ``iterations``
+    times; no manager thread may outlive its pool by 5 s. Before the fix (signals raised
+    anywhere), mode run_tasks hung in 15 of 40 runs (so 20 runs pass by chance with
+    p ~ 1e-4); the process_map modes did not hang in 30 runs (fewer, larger futures) and
+    check the same deferral on that path."""
+    import sys
+
+    from tests.survive_helpers import ROOT, env
+
+    proc = subprocess.run([sys.executable, "-m", "tests.signal_storm", mode, str(iterations), "11"], cwd=ROOT,
+                          env=env(), capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["interrupted"] == iterations, out  # every signal landed inside a run
+    assert out["hung"] == 0, out

@@ -5,7 +5,10 @@ Inside :func:`raise_on_signals` each of the three signals raises :class:`Interru
 ``finally`` blocks: the pool's worker processes are terminated
 (:mod:`ccl_opt.study.execution.parallel`), Dask tasks cancelled, the temporary results
 folder removed and the checkpoint kept (:mod:`ccl_opt.study.execution.checkpoint`).
-A second signal during that clean-up is ignored (it takes at most a few seconds), so a
+Inside a pool loop (:func:`ccl_opt.processes.shielded`) the
+exception is not raised by the handler but between two waits of the loop, where the
+pool's locks are free (raised anywhere, it could leave one held, and the interpreter
+hang at exit). A second signal during that clean-up is ignored (it takes at most a few seconds), so a
 double Ctrl-C cannot leave workers behind.
 
 Exit codes of ``ccl-opt`` (:data:`EXIT_CODES`): 128 + the signal number, as a shell
@@ -21,6 +24,8 @@ from __future__ import annotations
 import signal
 from contextlib import contextmanager
 from typing import Iterator
+
+from ccl_opt.processes import defer
 
 SIGNALS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
 #: exit code of ccl-opt per signal: 128 + signal number
@@ -56,7 +61,10 @@ def _handler(signum, frame):  # noqa: ARG001 - signal handler signature
     if _received is not None:
         return  # already unwinding: let the clean-up finish
     _received = int(signum)
-    raise Interrupted(signum)
+    exc = Interrupted(signum)
+    if defer(exc):  # inside a pool loop: raised there between two waits (see ccl_opt.processes)
+        return
+    raise exc
 
 
 @contextmanager

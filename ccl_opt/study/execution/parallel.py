@@ -52,11 +52,11 @@ import socket
 import threading
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
-from ccl_opt.processes import mp_context, stop_workers
+from ccl_opt.processes import POLL_S, finished, mp_context, raise_deferred, shielded, stop_workers
 from ccl_opt.study.execution import interrupt
 from ccl_opt.study.execution.progress import CaseProgress
 
@@ -347,14 +347,14 @@ def _run_pool(tasks, chunks, workers, desc, progress, initial=0, save=None):
     from concurrent.futures.process import BrokenProcessPool
 
     reports: list = []
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context(), initializer=interrupt.worker_init)
+    with shielded():
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context(), initializer=interrupt.worker_init)
     try:
-        with _progress(len(tasks), desc, progress, initial) as bar:
-            pending = {ex.submit(_run_chunk, [(i, tasks[i]) for i in ch]) for ch in chunks}
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
-                    _finished(f.result(), reports, bar, save)
+        # shielded: a signal is raised between two waits, never inside the pool's locks
+        with _progress(len(tasks), desc, progress, initial) as bar, shielded():
+            pending = [ex.submit(_run_chunk, [(i, tasks[i]) for i in ch]) for ch in chunks]
+            for f in finished(pending):
+                _finished(f.result(), reports, bar, save)
     except BrokenProcessPool as exc:
         _stop_pool(ex)
         raise ExecutionError(f"a worker process of the local pool died ({exc}); rerun with --workers 1 to see "
@@ -397,9 +397,15 @@ def _run_dask(tasks, todo, scheduler, chunk_size, desc, progress, initial=0, sav
         futs = [client.submit(_run_chunk, [(i, tasks[i]) for i in ch], expect, pure=False, retries=DASK_RETRIES)
                 for ch in chunks]
         reports: list = []
-        with _progress(len(tasks), desc, progress, initial) as bar:
-            for f in as_completed(futs, loop=client.loop):
-                _finished(f.result(), reports, bar, save)
+        ac = as_completed(futs, loop=client.loop)
+        # shielded, as the local pool: a signal is raised between two polls, not inside a lock
+        with _progress(len(tasks), desc, progress, initial) as bar, shielded():
+            while not ac.is_empty():
+                for f in ac.next_batch(block=False):
+                    _finished(f.result(), reports, bar, save)
+                raise_deferred()
+                if not ac.has_ready():
+                    time.sleep(POLL_S)
         addr = getattr(client.scheduler, "address", None) or str(scheduler)
         return reports, {"backend": "dask", "scheduler": addr, "workers": len(winfo), "threads": nthreads,
                          "chunks": len(chunks), "chunk_size": size}
