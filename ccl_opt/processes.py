@@ -161,4 +161,5 @@ def process_map(workers: int, preload: Sequence[str] = ()) -> Iterator[Callable[
         stop_workers(ex)
         raise
     else:
-        ex.shutdown(wait=True)
+        with shielded():  # joins the manager thread: a signal is raised after it
+            ex.shutdown(wait=True)

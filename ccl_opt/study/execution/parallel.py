@@ -362,7 +362,8 @@ def _run_pool(tasks, chunks, workers, desc, progress, initial=0, save=None):
     except BaseException:
         _stop_pool(ex)
         raise
-    ex.shutdown(wait=True)
+    with shielded():  # joins the manager thread: a signal is raised after it
+        ex.shutdown(wait=True)
     return reports, {"backend": "process-pool", "workers": workers, "chunks": len(chunks),
                      "start_method": ex._mp_context.get_start_method()}
 
