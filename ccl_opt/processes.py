@@ -18,7 +18,10 @@ study interrupted by SIGINT printed its message and never exited). So the pool l
 this module and of :mod:`ccl_opt.study.execution.parallel` run :func:`shielded`: a
 cooperating handler (:mod:`ccl_opt.study.execution.interrupt`) hands its exception to
 :func:`defer` instead of raising it, and :func:`finished` raises it between two waits of
-at most ``POLL_S``, where no lock is held.
+at most ``POLL_S``, where no lock is held. And :func:`stop_workers` closes this
+process's copy of the result pipe's write end before it terminates the workers, so a
+worker killed half-way through writing a result cannot leave the manager thread waiting
+for the rest of it (the second way the same hang came about).
 """
 
 from __future__ import annotations
@@ -113,7 +116,18 @@ def stop_workers(executor, grace_s: float = GRACE_S) -> None:
     import time
 
     procs = list((getattr(executor, "_processes", None) or {}).values())
+    results = getattr(executor, "_result_queue", None)  # shutdown() drops it
     executor.shutdown(wait=False, cancel_futures=True)
+    # A worker terminated while it writes a result leaves half a message in the result
+    # pipe; the manager thread then waits for the rest, and the interpreter for that thread
+    # at exit. This process holds a copy of the pipe's write end (it never writes there):
+    # closed, the pipe ends with the workers, and the manager's read fails instead (EOF).
+    writer = getattr(results, "_writer", None)
+    if writer is not None:
+        try:
+            writer.close()
+        except OSError:
+            pass
     for p in procs:
         try:
             p.terminate()

@@ -7,7 +7,9 @@ a future's lock left held by the interrupted main thread, see ccl_opt.processes)
 MODE: ``run_tasks`` (a study's local pool, one case per chunk: thousands of futures, so the
 main thread spends most of its time inside ``concurrent.futures``' locks) or
 ``process_map`` (robust sizing's Monte Carlo pool, under ccl-opt's signal handlers) or
-``process_map_api`` (the same with Python's own SIGINT handler: an API user's Ctrl-C).
+``process_map_api`` (the same with Python's own SIGINT handler: an API user's Ctrl-C) or
+``big_results`` (as run_tasks, with 2 MB results: a worker terminated while it writes
+one leaves half a message in the result pipe, and the manager thread waits for the rest).
 """
 
 from __future__ import annotations
@@ -31,6 +33,13 @@ def tick(x):
     return x
 
 
+def big(x):
+    """A case of 1 ms of CPU and a 2 MB result: its worker spends its time writing the
+    result into the pipe, where a terminate() leaves half a message."""
+    tick(x)
+    return bytes(2_000_000)
+
+
 def _managers(known: set) -> list:
     from concurrent.futures.process import _ExecutorManagerThread
 
@@ -50,8 +59,9 @@ def _one(mode: str, delay_s: float) -> bool:
         with nullcontext() if mode == "process_map_api" else interrupt.raise_on_signals():
             timer.start()
             try:
-                if mode == "run_tasks":
-                    run_tasks([Task(tick, i) for i in range(CASES)], workers=2, chunk_size=1, progress=False)
+                if mode in ("run_tasks", "big_results"):
+                    fn, n = (tick, CASES) if mode == "run_tasks" else (big, CASES // 3)
+                    run_tasks([Task(fn, i) for i in range(n)], workers=2, chunk_size=1, progress=False)
                 else:
                     with process_map(2) as pmap:
                         for _ in range(40):  # many short maps: the loop is entered again and again

@@ -21,6 +21,7 @@ def env() -> dict:
     """The environment of a subprocess: this repository first on PYTHONPATH."""
     e = dict(os.environ)
     e["PYTHONPATH"] = str(ROOT) + (os.pathsep + e["PYTHONPATH"] if e.get("PYTHONPATH") else "")
+    e["PYTHONFAULTHANDLER"] = "1"  # a hung run shows its stacks on SIGABRT
     return e
 
 

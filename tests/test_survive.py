@@ -35,8 +35,14 @@ def _kill_and_check(proc: subprocess.Popen, sig: int) -> tuple[int, str, float]:
     try:
         _, err = proc.communicate(timeout=30)
     except subprocess.TimeoutExpired:
+        os.kill(proc.pid, signal.SIGABRT)  # faulthandler (survive_helpers.env) prints every thread's stack
+        try:
+            _, err = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            err = "(no stack dump)"
         os.killpg(proc.pid, signal.SIGKILL)
-        raise AssertionError(f"ccl-opt did not exit within 30 s of {signal.Signals(sig).name}")
+        raise AssertionError(f"ccl-opt did not exit within 30 s of {signal.Signals(sig).name}; its threads:\n"
+                             f"{err[-6000:]}")
     wait_group_gone(proc.pid, timeout=10.0)
     return proc.returncode, err, time.monotonic() - t_kill
 
@@ -163,16 +169,22 @@ def test_sigterm_inside_ipopt_stops_a_size_study_at_once(tmp_path, mode):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("mode, iterations", [("run_tasks", 20), ("process_map", 8), ("process_map_api", 8)])
+@pytest.mark.parametrize("mode, iterations", [("run_tasks", 20), ("big_results", 10), ("process_map", 8),
+                                              ("process_map_api", 8)])
 def test_a_signal_inside_a_pool_loop_never_leaves_the_pool_hanging(mode, iterations):
-    """CI once saw ``ccl-opt run`` print its interruption line and then never exit: the
-    signal's exception had left a future's lock held inside ``concurrent.futures``, and the
-    interpreter waited for ever at exit for the pool's manager thread, blocked on it. In
-    ``tests.signal_storm`` SIGINT lands at a random moment in a pool loop, ``iterations``
-    times; no manager thread may outlive its pool by 5 s. Before the fix (signals raised
-    anywhere), mode run_tasks hung in 15 of 40 runs (so 20 runs pass by chance with
-    p ~ 1e-4); the process_map modes did not hang in 30 runs (fewer, larger futures) and
-    check the same deferral on that path."""
+    """CI saw ``ccl-opt run`` print its interruption line and then never exit: the
+    interpreter waited for ever at exit for the pool's manager thread. Two causes, both
+    reproduced by ``tests.signal_storm`` (SIGINT at a random moment in a pool loop,
+    ``iterations`` times; no manager thread may outlive its pool by 5 s):
+
+    * the signal's exception left a future's lock held inside ``concurrent.futures`` and
+      the manager thread blocked on it: mode run_tasks hung in 15 of 40 runs before the
+      fix (20 runs pass by chance with p ~ 1e-4);
+    * a worker terminated while writing its result left half a message in the result pipe
+      and the manager thread waited for the rest: mode big_results hung in 8 of 10 runs.
+
+    The process_map modes did not hang in 30 runs before the fix (fewer, larger futures)
+    and check the same deferral on that path."""
     import sys
 
     from tests.survive_helpers import ROOT, env
