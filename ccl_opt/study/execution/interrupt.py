@@ -5,11 +5,11 @@ Inside :func:`raise_on_signals` each of the three signals raises :class:`Interru
 ``finally`` blocks: the pool's worker processes are terminated
 (:mod:`ccl_opt.study.execution.parallel`), Dask tasks cancelled, the temporary results
 folder removed and the checkpoint kept (:mod:`ccl_opt.study.execution.checkpoint`).
-Inside a pool loop (:func:`ccl_opt.processes.shielded`) the
-exception is not raised by the handler but between two waits of the loop, where the
-pool's locks are free (raised anywhere, it could leave one held, and the interpreter
-hang at exit). A second signal during that clean-up is ignored (it takes at most a few seconds), so a
-double Ctrl-C cannot leave workers behind.
+Inside a pool loop (:func:`ccl_opt.processes.shielded`) the exception is not raised by
+the handler but between two waits of the loop, where the pool's locks are free (raised
+anywhere, it could leave one held, and the interpreter hang at exit). A second signal
+during that clean-up is ignored (it takes at most a few seconds), so a double Ctrl-C
+cannot leave workers behind.
 
 Exit codes of ``ccl-opt`` (:data:`EXIT_CODES`): 128 + the signal number, as a shell
 reports a process killed by it: 130 (SIGINT), 143 (SIGTERM), 129 (SIGHUP).
