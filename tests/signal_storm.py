@@ -1,8 +1,9 @@
 """``python -m tests.signal_storm MODE ITERATIONS SEED``: a signal at a random moment into
 a pool loop, ITERATIONS times, each with a fresh pool of 2 workers running 1 ms cases;
 prints one JSON line: how many runs the signal interrupted and after how many of them a
-pool's manager thread was still alive 5 s later (the interpreter would then hang at exit:
-a future's lock left held by the interrupted main thread, see ccl_opt.processes).
+pool's manager thread was still alive 5 s later (the interpreter would then hang at exit;
+ccl_opt.processes names the two ways it happened: a future's lock left held by the
+interrupted main thread, half a result left in the result pipe).
 
 MODE: ``run_tasks`` (a study's local pool, one case per chunk: thousands of futures, so the
 main thread spends most of its time inside ``concurrent.futures``' locks) or
