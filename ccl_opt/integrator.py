@@ -274,8 +274,8 @@ def chunked_steppers_build(n: int, scheme: str, Ks: tuple[int, ...], cable_law: 
     def build() -> list:
         return [_chunk_function(n, scheme, K, cable_law, lock, nm) for K, nm in zip(Ks, names)]
 
-    return Build(f"chunks_{scheme}_n{n}_K" + "_".join(str(K) for K in Ks) + _law_tag(cable_law, lock), names, build, SIMULATOR_SOURCES,
-                 repr(("chunks", n, scheme, Ks, cable_law, lock)))
+    lib = f"chunks_{scheme}_n{n}_K" + "_".join(str(K) for K in Ks) + _law_tag(cable_law, lock)
+    return Build(lib, names, build, SIMULATOR_SOURCES, repr(("chunks", n, scheme, Ks, cable_law, lock)))
 
 
 @lru_cache(maxsize=None)

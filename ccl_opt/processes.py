@@ -27,6 +27,7 @@ for the rest of it (the second way the same hang came about).
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 import threading
 from contextlib import contextmanager
 from typing import Callable, Iterable, Iterator, Sequence
@@ -44,8 +45,6 @@ def shielded() -> Iterator[None]:
     """Inside: a signal handler that calls :func:`defer` does not raise in this thread;
     its exception is raised by :func:`raise_deferred` (called by :func:`finished` between
     waits), or on leaving the block normally. Nested blocks share the outer one."""
-    import signal
-
     tid = threading.get_ident()
     if tid in _deferred:
         yield

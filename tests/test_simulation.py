@@ -324,7 +324,8 @@ def test_a_refinement_that_would_not_fit_in_memory_is_refused(monkeypatch):
     memory is gone. Forced here by a budget of a few bytes: paper n = 3 refines once."""
     from ccl_opt import simulation as S
     arr = ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e5)
-    assert simulate(arr).row()["n_probe_steps"] > 1.5 * simulate(arr).row()["n_steps"]  # it refines
+    row = simulate(arr).row()
+    assert row["n_probe_steps"] > 1.5 * row["n_steps"]  # it refines
     monkeypatch.setattr(S, "AUTO_MEMORY_FRACTION", 1e-9)
     with pytest.raises(RuntimeError, match=r"no step met rtol = 0\.0001 .*steps tried.*GB.*pass dt_s"):
         simulate(arr)
