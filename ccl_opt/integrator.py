@@ -122,7 +122,7 @@ def step_function(n: int, scheme: str = "rk4", cable_law: str = "linear", contac
     rhs = model.rhs
     xn = stepper(lambda xx, pp: rhs(xx, pp), x, p, h)
     tag = (("" if cable_law == "linear" else f"_{cable_law}") + ("" if contact else "_nocontact")
-           + ("_friction" if (not contact and friction) else "") + ("_lock" if (contact and lock) else ""))
+           + ("_friction" if (not contact and friction) else "") + ("_lock" if lock else ""))
     return ca.Function(f"step_{scheme}_n{n}{tag}", [x, p, h], [xn], ["x", "p", "h"], ["x_next"])
 
 
@@ -428,6 +428,43 @@ def hermite_step_max(h, y0, y1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
             up = ok & (v > best)
             best, s_best = np.where(up, v, best), np.where(up, s, s_best)
     return best, s_best
+
+
+def hermite_step_argmax(h, y0, y1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
+    """Largest value (signed, not of |.|) of the cubic Hermite interpolant on steps of
+    length h (values y0, y1 and rates d0, d1 at the ends; arrays broadcast): the end values
+    and the interior maxima. Returns (value, s), s in [0, 1] the fraction of the step."""
+    y0, y1, d0, d1, h = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (y0, y1, d0, d1, h)))
+    best = y0.copy()
+    s_best = np.zeros(best.shape)
+    end = y1 > best
+    best, s_best = np.where(end, y1, best), np.where(end, 1.0, s_best)
+    qa = 6 * y0 + 3 * h * d0 - 6 * y1 + 3 * h * d1
+    qb = -6 * y0 - 4 * h * d0 + 6 * y1 - 2 * h * d1
+    qc = h * d0
+    scale = np.abs(qa) + np.abs(qb) + np.abs(qc)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        quad = np.abs(qa) > 1e-14 * scale
+        disc = qb * qb - 4 * qa * qc
+        r = np.sqrt(np.maximum(disc, 0.0))
+        qq = -0.5 * (qb + np.copysign(r, qb))
+        lin = ~quad & (np.abs(qb) > 0)
+        roots = (np.where(quad, qq / qa, np.where(lin, -qc / qb, np.nan)),
+                 np.where(quad & (qq != 0), qc / qq, np.nan))
+        for s in roots:
+            ok = np.isfinite(s) & (s > 0) & (s < 1) & (scale > 0) & np.where(quad, disc >= 0, True)
+            s = np.where(ok, s, 0.5)
+            h00, h10, h01, h11 = _hermite_basis(s)
+            v = h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1
+            up = ok & (v > best)
+            best, s_best = np.where(up, v, best), np.where(up, s, s_best)
+    return best, s_best
+
+
+def hermite_basis(s):
+    """The cubic Hermite basis (h00, h10, h01, h11) at s in [0, 1] (arrays broadcast): the
+    interpolant is h00 y0 + h10 h dy0 + h01 y1 + h11 h dy1."""
+    return _hermite_basis(np.asarray(s, dtype=float))
 
 
 def hermite_peak(t, y, dy, k=None) -> tuple[float, float, int]:

@@ -48,7 +48,8 @@ Beyond the paper (issue 10), all optional and off for an array that does not set
   M_ff ddtheta_f = (tau - V)_f for the free hinges, and the holding torque is
   lambda = L (M ddtheta - (tau - V)) (the ``latch`` Function adds it to tau_L and reports
   it, oriented as the stop force, in f_L: > 0 against overtravel, < 0 when the lock pulls).
-  It does no work (dtheta_i = 0 while locked). The impact at the lock is the simulator's.
+  It does no work (dtheta_i = 0 while locked). The plastic impact when a lock engages is
+  ``impact`` (:func:`lock_impact_expr`), applied by the simulator and the sizing NLP.
 
 ``power_nc`` is the power of every force that is not the gradient of U (dampers, RHDA,
 friction, the strand damping, the stop damping and clamp): tau . dtheta + dU/dt. The
@@ -374,6 +375,25 @@ def latch_expr(theta, dtheta, P):
     return sgn * f, pen, f
 
 
+def lock_impact_expr(M, dtheta, lock):
+    """The generalized velocities just after a plastic impact of the perfect locks marked
+    in ``lock`` (1: held, 0: free), from those just before (positions unchanged).
+
+    Over the impact the smooth torques give no impulse, so Eq. 21 integrated over it reads
+    M (dtheta+ - dtheta-) = L iota with L dtheta+ = 0 (L = diag(lock), iota the impulsive
+    torques of the locks): dtheta+ minimizes the kinetic energy of the velocity change,
+    (1/2) (u - dtheta-)^T M (u - dtheta-) over u with L u = 0 (Gauss's principle of least
+    constraint). With F = I - L its free rows give F M F u = F M dtheta-, i.e.
+
+        dtheta+ = F (F M F + L)^-1 F M dtheta-
+
+    (F M F + L is symmetric positive definite; the locked rows of dtheta+ are exactly 0).
+    A lock already held before the impact changes nothing (its velocity is 0)."""
+    Fr = 1 - lock
+    A = ca.diag(Fr) @ M @ ca.diag(Fr) + ca.diag(lock)
+    return Fr * ldl_solve(A, Fr * ca.mtimes(M, dtheta))
+
+
 @dataclass(frozen=True)
 class Model:
     """CasADi Functions of the n-DOF model. Build with :func:`build_model` (cached)."""
@@ -391,6 +411,7 @@ class Model:
     friction: ca.Function
     latch: ca.Function
     power_nc: ca.Function
+    impact: ca.Function
     cable_law: str = "linear"
 
     @property
@@ -411,8 +432,8 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True, frictio
     each derivative of the NLP's trajectory 5x as expensive); the parameter layout is the
     same. ``friction`` (default: as ``contact``) keeps the friction torques on their own:
     ``contact=False, friction=True`` is the sizing NLP's model of an array with friction
-    (bearing friction grows with the pretension, so T0 enters the deployment). ``lock``
-    (with ``contact``): the perfect locks' mask in Eq. 21 (module docstring); without it
+    (bearing friction grows with the pretension, so T0 enters the deployment). ``lock``:
+    the perfect locks' mask in Eq. 21 (module docstring; with or without ``contact``); without it
     the ``lock`` parameters are ignored, and the default path pays nothing for them."""
     if friction is None:
         friction = contact
@@ -437,7 +458,7 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True, frictio
     if not contact:
         tau_L = ca.SX.zeros(n)
     tau = tau_s + tau_c + tau_d + ca.vertcat(tau_A, ca.SX.zeros(n - 1)) + tau_f + tau_L
-    if contact and lock:  # perfect locks (module docstring): rows and columns of locked hinges out
+    if lock:  # perfect locks (module docstring): rows and columns of locked hinges out
         Lk = P["lock"]
         Fr = 1 - Lk
         M_lock = ca.diag(Fr) @ M @ ca.diag(Fr) + ca.diag(Lk)
@@ -449,6 +470,8 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True, frictio
     else:
         ddth = ldl_solve(M, tau - V)  # Eq. 21
     x = ca.vertcat(th, dth)
+    # the plastic impact of the perfect locks set in P["lock"] (lock_impact_expr)
+    impact = ca.vertcat(th, lock_impact_expr(M, dth, P["lock"]))
     T = 0.5 * ca.dot(dth, ca.mtimes(M, dth))
     U_s = 0.5 * ca.sum1(P["ks"] * (P["theta0"] - th) ** 2)  # Eq. 18
     stretch = P["ra"] * th[: n - 1] + P["rb"] * th[1:]
@@ -481,5 +504,6 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True, frictio
         friction=ca.Function("friction", [x, p], [F_fr, tau_f], ["x", "p"], ["F", "tau_f"]),
         latch=ca.Function("latch", [x, p], [tau_L, pen, f_L], ["x", "p"], ["tau_L", "pen", "f_L"]),
         power_nc=ca.Function("power_nc", [x, p], [P_nc], ["x", "p"], ["P_nc"]),
+        impact=ca.Function("impact", [x, p], [impact], ["x", "p"], ["x_plus"]),
         cable_law=cable_law,
     )

@@ -151,12 +151,15 @@ def _mass_matrix_map(n: int, samples: int) -> FastCall:
     return FastCall(compiled_build(_mass_matrix_build(n, samples))[0])
 
 
-def _fastest_mode_rad_s(array: Array, samples: int = 7) -> float:
+def fastest_mode_rad_s(array: Array, samples: int = 7) -> float:
     """Largest natural frequency of the linearized model along the ideal path.
 
     K = d^2 U/d theta^2 (hinge springs plus cables) and M(theta) of Eq. 22, sampled at
     theta = c theta_1 for several theta_1."""
     return float(_fastest_modes_rad_s([array], samples)[0])
+
+
+_fastest_mode_rad_s = fastest_mode_rad_s
 
 
 def _fastest_modes_rad_s(arrays: list, samples: int = 7) -> np.ndarray:

@@ -1,0 +1,348 @@
+"""One local solve of the sizing problem (:class:`ccl_opt.sizing.problem.SizingProblem`):
+IPOPT through CasADi on node subsets, refined until the solution meets every path
+constraint at every node of every scenario, on a grid fine enough for the solution's
+stiffness, with the event plan (lock order) the solution's own motion has.
+
+Why the subset refinement is sufficient: the subset problem is a relaxation of the
+all-node problem; if its local solution meets the rows at every node, every
+all-node-feasible point near it is subset-feasible, so it is also a local solution of the
+all-node problem (the omitted rows get zero multipliers).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+
+from ccl_opt.sizing.problem import LABELS, Rows, SizingProblem, scenario_array
+from ccl_opt.sizing.transcription import steps_for
+
+#: IPOPT return statuses that count as a solved problem
+SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: scaled violation below which a node counts as meeting its rows
+FEAS_TOL = 1e-7
+#: node-refinement rounds of one solve
+MAX_NODE_ROUNDS = 8
+#: re-plannings of the lock order in one solve
+MAX_PLAN_ROUNDS = 4
+#: grid headroom: a refined grid takes this much more than the solution needs
+GRID_HEADROOM = 1.1
+
+
+def ipopt_options(opt, extra: dict | None = None) -> dict:
+    d = {"hessian_approximation": "limited-memory", "tol": 1e-8, "acceptable_tol": 1e-6, "max_iter": 300,
+         "print_level": 0, "sb": "yes", "nlp_scaling_method": "none",
+         # many path rows: their barrier terms would swamp an O(1) objective in the first
+         # iterations and push T0 away; weight the objective up
+         "obj_scaling_factor": 1000.0,
+         # few variables: a longer quasi-Newton memory cuts the iterations
+         "limited_memory_max_history": 30}
+    d.update(extra or {})
+    d.update(opt.ipopt)
+    return d
+
+
+@dataclass
+class Solved:
+    """The outcome of one local solve: the last iterate ``w``, IPOPT's ``status``, its result
+    dict ``res`` (x, f, g, lam_g, lam_x) and the row ``layout`` of the last subset problem."""
+
+    w: np.ndarray
+    status: str
+    res: dict | None
+    layout: dict | None
+    subsets: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.status in SUCCESS
+
+
+def new_stats() -> dict:
+    return {"iterations": 0, "solve_s": 0.0, "node_refinements": 0, "grid_refinements": 0, "plan_changes": 0,
+            "subset_sizes": [], "N_history": [], "evaluations": {}}
+
+
+# -- phase durations and plans --------------------------------------------------------------
+def _secant_tau(prob: SizingProblem, w: np.ndarray, j: int, k: int, iters: int = 30) -> np.ndarray:
+    """w with scenario j's phase-k duration set so that its event residual is 0 (secant
+    steps on that phase's own grid; the earlier phases as they are)."""
+    col = prob.tau_index[j][k]
+    lo, hi = prob.lbw[col], prob.ubw[col]
+
+    def f(wv):
+        return float(prob.evaluate(wv, j)["events"][k])
+
+    wa = w.copy()
+    fa = f(wa)
+    wb = w.copy()
+    wb[col] = min(hi, wa[col] * 1.01)
+    fb = f(wb)
+    for _ in range(iters):
+        if not (math.isfinite(fa) and math.isfinite(fb)) or fb == fa or abs(fb) < 1e-13:
+            break
+        nxt = wb[col] - fb * (wb[col] - wa[col]) / (fb - fa)
+        wa, fa = wb, fb
+        wb = wa.copy()
+        wb[col] = float(np.clip(nxt, lo, hi))
+        fb = f(wb)
+    return wb
+
+
+def set_plan(prob: SizingProblem, w: np.ndarray, j: int, plan: tuple, taus_s: list, h_target: float) -> np.ndarray:
+    """Scenario j with ``plan`` and phase durations ``taus_s`` (s) on steps of at most
+    ``h_target``; returns the w of the new layout (the other entries kept)."""
+    old_idx = [list(ix) for ix in prob.tau_index]
+    scs = list(prob.scenarios)
+    steps = tuple(steps_for(t, h_target) for t in taus_s)
+    scs[j] = replace(scs[j], plan=tuple(plan), steps=steps)
+    prob.set_scenarios(scs)
+    w2 = np.empty(prob.nw)
+    w2[: prob.nz] = w[: prob.nz]
+    for jj, ix in enumerate(prob.tau_index):
+        if jj == j:
+            w2[ix] = np.asarray(taus_s) / prob.ref[2]
+        else:
+            w2[ix] = w[old_idx[jj]]
+    return np.clip(w2, prob.lbw, prob.ubw)
+
+
+def plan_scenario(prob: SizingProblem, w: np.ndarray, j: int, h_target: float | None = None,
+                  max_events: int | None = None) -> np.ndarray:
+    """Scenario j's event plan and phase durations from its own motion at the design of w:
+    starting from one phase ending at the latch of hinge 1, every perfect lock that engages
+    earlier (a lock hinge reaching theta = 0 before its phase ends) is inserted as an event,
+    in the order the motion reaches them, each phase's duration found by secant steps on
+    its event. Returns the new w (prob's scenario j updated)."""
+    if h_target is None:
+        h_target = prob.step_target(w, j)
+    sc = prob.scenarios[j]
+    Tf = float(np.sum(w[prob.tau_index[j]])) * prob.ref[2]
+    plan, taus = (0,), [Tf]
+    if tuple(sc.plan) != (0,) and len(prob.tau_index[j]) == len(sc.plan):
+        plan, taus = tuple(sc.plan), list(w[prob.tau_index[j]] * prob.ref[2])
+    max_events = prob.n if max_events is None else max_events
+    for _ in range(max_events + 1):
+        w = set_plan(prob, w, j, plan, taus, h_target)
+        for k in range(len(plan)):
+            w = _secant_tau(prob, w, j, k)
+        ev = prob.evaluate(w, j)
+        taus = list(w[prob.tau_index[j]] * prob.ref[2])
+        hit = _first_crossing(prob, ev, j)
+        if hit is None:
+            return w
+        k, h, tc = hit  # hinge h reaches 0 at time tc inside phase k
+        start = float(np.sum(taus[:k]))
+        plan = plan[:k] + (h,) + plan[k:]
+        taus = taus[:k] + [tc - start, max(taus[k] - (tc - start), 1e-3 * taus[k])] + taus[k + 1:]
+    return w
+
+
+def _first_crossing(prob: SizingProblem, ev: dict, j: int):
+    """(phase, hinge, time) of the earliest node where an unlocked lock hinge is past 0,
+    before its phase's own event; None if none is."""
+    if not prob.lock_hinges:
+        return None
+    sc = prob.scenarios[j]
+    ot = prob._overtravel(ev["theta"], j)  # > 0 past the lock
+    t = ev["t"]
+    bounds = np.cumsum([0] + [N + (0 if k == 0 else 1) for k, N in enumerate(sc.steps)])
+    best = None
+    for r, h in enumerate(prob.lock_hinges):
+        for k in range(len(sc.plan)):
+            a, b = bounds[k], bounds[k + 1]
+            seg = ot[r, a:b - 1]  # the phase's nodes before its own event node
+            if sc.plan[k] == h:
+                continue
+            idx = np.nonzero(seg > 0)[0]
+            if idx.size:
+                i = a + int(idx[0])
+                # linear interpolation between the node before and this one
+                v0 = ot[r, i - 1] if i > a else -1.0
+                v1 = ot[r, i]
+                t0 = t[i - 1] if i > 0 else 0.0
+                tc = t0 + (t[i] - t0) * (-v0) / (v1 - v0) if v1 != v0 else t[i]
+                if best is None or tc < best[2]:
+                    best = (k, h, float(tc))
+                break
+    return best
+
+
+# -- the solve --------------------------------------------------------------------------------
+#: the initial peak windows take the node peaks of |async_i| above this fraction of the
+#: limit and of |dF_i| above this fraction of its largest value (the rows that can become
+#: active; every other violated peak joins in the refinement)
+WINDOW_ALPHA = 0.3
+
+
+def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, extra: dict | None = None) -> Solved:
+    lay = prob.layout(subsets)
+    rows = Rows(prob, lay)
+    x = ca.MX.sym("w", prob.nw)
+    nlp = {"x": x, "f": prob.objective_symbolic(x), "g": rows(x)}
+    solver = ca.nlpsol("ccl_sizing", "ipopt", nlp, {"ipopt": ipopt_options(prob.opt, extra), "print_time": False})
+    t0 = time.perf_counter()
+    res = solver(x0=np.clip(w, prob.lbw, prob.ubw), lbx=prob.lbw, ubx=prob.ubw, lbg=lay["lbg"], ubg=lay["ubg"])
+    stats["solve_s"] += time.perf_counter() - t0
+    st = solver.stats()
+    stats["iterations"] += int(st.get("iter_count", 0))
+    for key, val in st.items():
+        if key.startswith("n_call_"):
+            stats["evaluations"][key] = stats["evaluations"].get(key, 0) + int(val)
+    stats["subset_sizes"].append(int(lay["ng"]))
+    res = {k: np.array(v).ravel() for k, v in res.items()}
+    return Solved(res["x"], st.get("return_status", "unknown"), res, lay, [np.array(S) for S in subsets])
+
+
+def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, grid: bool = True,
+                tol: float = FEAS_TOL) -> Solved:
+    """Solve from w (see the module docstring): node refinement until every node of every
+    scenario meets its rows; then, with ``grid``, the grid checked against the solution's
+    stiffness (refined and re-solved if too coarse) and the lock order against its motion
+    (re-planned and re-solved if it changed). Never raises on a failed solve."""
+    stats = new_stats() if stats is None else stats
+    subsets = [prob.windows_at(w, j, WINDOW_ALPHA) for j in range(len(prob.scenarios))]
+    sol = Solved(w, "not solved", None, None)
+    for _ in range(MAX_PLAN_ROUNDS + prob.opt.max_refinements + 1):
+        for _r in range(MAX_NODE_ROUNDS):
+            sol = _ipopt(prob, w, subsets, stats)
+            w = sol.w
+            if not sol.ok:
+                return sol
+            added = 0
+            for j in range(len(prob.scenarios)):
+                subsets[j], a = prob.add_windows(subsets[j], w, j, tol)
+                added += a
+            if not added:
+                break
+            stats["node_refinements"] += 1
+        else:
+            return replace(sol, status="Node_Refinement_Not_Converged")
+        if not grid:
+            return sol
+        changed = False
+        # the grid: fine enough for the solution's fastest mode (and at most what the options allow)
+        for j in range(len(prob.scenarios)):
+            h_need = prob.step_target(w, j)
+            if prob.opt.n_steps is None and any(float(t) * prob.ref[2] / N > h_need * (1 + 1e-9)
+                                                for t, N in zip(w[prob.tau_index[j]], prob.scenarios[j].steps)):
+                w = set_plan(prob, w, j, prob.scenarios[j].plan, list(w[prob.tau_index[j]] * prob.ref[2]),
+                             h_need / GRID_HEADROOM)
+                stats["grid_refinements"] += 1
+                changed = True
+        # the lock order: the solution's own motion must engage no lock before its event
+        if prob.lock_hinges:
+            for j in range(len(prob.scenarios)):
+                old = tuple(prob.scenarios[j].plan)
+                w2 = plan_scenario(prob, w, j, h_target=_phase_step(prob, w, j))
+                if tuple(prob.scenarios[j].plan) != old:
+                    stats["plan_changes"] += 1
+                    changed = True
+                w = w2
+        stats["N_history"].append([tuple(sc.steps) for sc in prob.scenarios])
+        if not changed:
+            return sol
+        subsets = [prob.windows_at(w, j, WINDOW_ALPHA) for j in range(len(prob.scenarios))]
+    return replace(sol, w=w, status="Grid_Or_Plan_Not_Converged")
+
+
+def _phase_step(prob: SizingProblem, w: np.ndarray, j: int) -> float:
+    taus = w[prob.tau_index[j]] * prob.ref[2]
+    return float(min(t / N for t, N in zip(taus, prob.scenarios[j].steps)))
+
+
+def active_table(prob: SizingProblem, sol: Solved, tol: float = 1e-6):
+    """The active rows of a solved problem by name (family, CCL, scenario, time of the peak
+    with the largest multiplier), then the design bounds that hold."""
+    import pandas as pd
+
+    cols = ["constraint", "ccl", "scenario", "t_s", "multiplier", "scaled_slack", "n_active_rows"]
+    if sol.res is None or sol.layout is None:
+        return pd.DataFrame(columns=cols)
+    g, lam = sol.res["g"], sol.res["lam_g"]
+    lbg, ubg = sol.layout["lbg"], sol.layout["ubg"]
+    rows = []
+    m = prob.m
+    label = {"sync": LABELS["sync"], "slack": "slack (|dF| <= T0)", "load": "allowable load (T0 + |dF|)",
+             "overtravel": LABELS["overtravel"]}
+    for b in sol.layout["blocks"]:
+        j = b["scenario"]
+        win = b["windows"]
+        t = prob.node_times(prob.rollout(sol.w, j, sens=False)[0])
+        groups: dict = {}
+        for r, (wi, fam) in enumerate(zip(b["row_window"], b["row_family"])):
+            sig = int(win[wi, 0])
+            who = (sig % m + 1) if sig < 2 * m else None
+            name = label[fam] + (f" (hinge {sig - 2 * m + 1})" if fam == "overtravel" else "")
+            groups.setdefault((name, who), []).append((b["path_start"] + r, wi))
+        for (name, who), items in groups.items():
+            idx = np.array([i for i, _ in items])
+            slack = np.minimum(ubg[idx] - g[idx], g[idx] - lbg[idx])
+            ll = lam[idx]
+            if np.min(slack) <= tol or np.max(np.abs(ll)) > tol:
+                k = int(np.argmax(np.abs(ll)))
+                wi = items[k][1]
+                rows.append(dict(constraint=name, ccl=who, scenario=j, t_s=float(t[int(0.5 * (win[wi, 2] + win[wi, 3]))]),
+                                 multiplier=float(ll[k]), scaled_slack=float(slack[k]),
+                                 n_active_rows=int(np.sum(slack <= tol))))
+    de = sol.layout["design"]
+    if "motor" in de:
+        a, nh = de["motor"]
+        for i in range(nh):
+            if -g[a + i] <= tol or abs(lam[a + i]) > tol:
+                rows.append(dict(constraint=f"motorization margin, hinge {i + 1}", ccl=None, scenario=None, t_s=None,
+                                 multiplier=float(lam[a + i]), scaled_slack=float(-g[a + i]), n_active_rows=None))
+    if "cuts" in de:
+        a, hinges = de["cuts"]
+        for r, hg in enumerate(hinges):
+            if 1.0 - g[a + r] <= tol or abs(lam[a + r]) > tol:
+                rows.append(dict(constraint=f"latch-up load <= allowable (linearized), hinge {hg}", ccl=None,
+                                 scenario=None, t_s=None, multiplier=float(lam[a + r]),
+                                 scaled_slack=float(1.0 - g[a + r]), n_active_rows=None))
+    x, lamx = sol.res["x"], sol.res["lam_x"]
+    for jv, nm in enumerate(prob.names):
+        at_lo = abs(x[jv] - prob.lbz[jv]) <= tol * max(1, abs(prob.lbz[jv]))
+        at_hi = abs(x[jv] - prob.ubz[jv]) <= tol * max(1, abs(prob.ubz[jv]))
+        if at_lo or at_hi:
+            ccl = int(nm.rsplit("CCL-", 1)[1]) if "CCL-" in nm else None
+            rows.append(dict(constraint=f"bound {'lower' if at_lo else 'upper'}: {nm}", ccl=ccl, scenario=None,
+                             t_s=None, multiplier=float(lamx[jv]), scaled_slack=0.0, n_active_rows=None))
+    return pd.DataFrame(rows, columns=cols)
+
+
+def violation_table(prob: SizingProblem, w: np.ndarray, top: int = 10):
+    """The most violated rows over every node of every scenario, by name (a failed solve)."""
+    import pandas as pd
+
+    rows = []
+    label = {"sync": LABELS["sync"], "slack": "slack (|dF| <= T0)", "load": "allowable load",
+             "overtravel": LABELS["overtravel"]}
+    for j in range(len(prob.scenarios)):
+        ev = prob.evaluate(w, j)
+        for k, r in enumerate(ev["events"]):
+            if abs(r) > 1e-6:
+                rows.append(dict(constraint=f"{LABELS['event']} (hinge {prob.scenarios[j].plan[k] + 1})", ccl=None,
+                                 scenario=j, t_s=None, scaled_violation=float(abs(r))))
+        for fam, v in prob.violations(w, j, ev).items():
+            for c in range(v.shape[0]):
+                k = int(np.argmax(v[c]))
+                if v[c, k] > 0:
+                    who = c + 1 if fam != "overtravel" else None
+                    name = label[fam] + (f" (hinge {prob.lock_hinges[c] + 1})" if fam == "overtravel" else "")
+                    rows.append(dict(constraint=name, ccl=who, scenario=j, t_s=float(ev["t"][k]),
+                                     scaled_violation=float(v[c, k])))
+    if prob.opt.motorization is not None:
+        for i, mos in enumerate(prob.opt.motorization.margins(prob.sized_array(w))):
+            if mos < 0:
+                rows.append(dict(constraint=f"motorization margin, hinge {i + 1}", ccl=None, scenario=None, t_s=None,
+                                 scaled_violation=float(-mos)))
+    df = pd.DataFrame(rows, columns=["constraint", "ccl", "scenario", "t_s", "scaled_violation"])
+    return df.sort_values("scaled_violation", ascending=False, ignore_index=True).head(top)
+
+
+def scenario_arrays(prob: SizingProblem, w: np.ndarray) -> list:
+    return [scenario_array(prob, w, j) for j in range(len(prob.scenarios))]
