@@ -48,7 +48,8 @@ def test_impact_keeps_free_momentum_holds_the_locks_and_loses_energy():
     # locking a hinge at rest changes nothing
     M = np.diag([1.0, 2.0, 3.0])
     plus, iota, dE = lock_impact(M, np.array([0.0, 1.0, -1.0]), [0])
-    np.testing.assert_array_equal(plus, [0.0, 1.0, -1.0]) and np.testing.assert_array_equal(iota, [0.0])
+    np.testing.assert_array_equal(plus, [0.0, 1.0, -1.0])
+    np.testing.assert_array_equal(iota, [0.0])
     assert dE == 0.0
 
 

@@ -7,13 +7,15 @@ dense stiffness grid (slow)."""
 import casadi as ca
 import numpy as np
 import pytest
+from scipy.stats import binom
 
 import ccl_opt
 from ccl_opt.sizing.robust import _Robust
 from ccl_opt.simulation import simulate
 from ccl_opt.sizing import size_ccl
 from ccl_opt.sizing.nlp import SizingOptions, _Problem, _refs, _warm_start
-from ccl_opt.sizing.tolerances import (Tolerances, cp_upper, factor_names, sample_factors, samples_for_failures)
+from ccl_opt.sizing.tolerances import (Tolerances, clopper_pearson, cp_upper, factor_names, sample_factors,
+                                       samples_for_failures)
 
 TOL = Tolerances(mass=0.03, inertia=0.05, spring=0.1, cable_stiffness=0.1, pretension=0.1)
 
@@ -119,6 +121,8 @@ def test_robust_n3_meets_its_target_on_an_independent_monte_carlo():
     nv = samples_for_failures(0.05, 10)
     assert r["samples"] == nv and r["seed"] == 99 and r["allowed_failures"] >= 10
     assert r["P_any"]["upper95"] == cp_upper(r["P_any"]["count"], nv) <= 0.05
+    # independently of cp_upper: at the bound, P(at most count failures) is 1 - level
+    assert binom.cdf(r["P_any"]["count"], nv, r["P_any"]["upper95"]) == pytest.approx(0.05, rel=1e-9)
     assert r["accepted"] and d.success and r["n_scenarios"] >= 1
     assert r["round_history"].search_failures.iloc[0] > 50  # the nominal design fails on the search MC
     assert d.table.T0_N.sum() > r["nominal_sum_T0_N"]
@@ -126,6 +130,27 @@ def test_robust_n3_meets_its_target_on_an_independent_monte_carlo():
     # the verification rows are the independent seed's samples
     fac = sample_factors(TOL, 3, nv, 99)
     np.testing.assert_array_equal(r["verification_mc"][factor_names(3)].to_numpy(), fac.to_numpy())
+
+
+@pytest.mark.parametrize("level", [0.95, 0.90])
+def test_cp_upper_is_the_binomial_bound(level):
+    """The one-sided Clopper-Pearson bound, checked against the binomial distribution
+    itself (not against cp_upper): P(X <= k | n, p_upper) = 1 - level, for several k and n;
+    the two-sided interval's ends likewise leave (1 - level) / 2 in each tail."""
+    for n in (12, 59, 336, 1110, 6279):
+        for k in (0, 1, 2, 8, 11):
+            if k >= n:
+                continue
+            u = cp_upper(k, n, level)
+            assert 0.0 < u < 1.0 and u > k / n
+            assert binom.cdf(k, n, u) == pytest.approx(1.0 - level, rel=1e-9), (k, n)
+            lo, hi = clopper_pearson(k, n, level)
+            assert binom.cdf(k, n, hi) == pytest.approx((1.0 - level) / 2, rel=1e-9), (k, n)
+            if k > 0:
+                assert binom.sf(k - 1, n, lo) == pytest.approx((1.0 - level) / 2, rel=1e-9), (k, n)
+            else:
+                assert lo == 0.0
+        assert cp_upper(n, n, level) == 1.0
 
 
 def test_infeasible_robust_problem_reports_instead_of_raising():

@@ -43,8 +43,8 @@ CASES = {
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_mujoco_cross_check_time_and_max_tension(name):
-    """Own RK4 at its default step against MuJoCo's RK4 at half that step: deployment time
-    and every CCL's max |dF| agree to 0.1 %."""
+    """simulate() at its defaults (rk6, rtol 1e-4) against MuJoCo's RK4 at half its step:
+    deployment time and every CCL's max |dF| agree to 0.1 %."""
     arr = CASES[name]
     d = simulate(arr)
     r = d.row()
@@ -64,15 +64,26 @@ def test_energy_error_at_default_step(name):
 
 def test_damped_energy_balance_and_rhda():
     """With hinge, cable and RHDA damping plus an RHDA torque, E(t) - E(0) equals the work of
-    the non-conservative forces (trapezoidal rule, so the balance closes to O(h^2))."""
+    the non-conservative forces (trapezoidal rule, so the balance closes to O(h^2)); the
+    deployment time and every CCL's max |dF| agree with MuJoCo to 0.1 %.
+
+    MuJoCo's maxima are values at its steps: at half simulate()'s step (as in the
+    undamped cross-check) CCL-2's peak is sampled 0.18 % low, MuJoCo's own error. The
+    reference is therefore MuJoCo at 1 ms, checked converged against 0.5 ms."""
     base = unequal_array()
     hinges = tuple(Hinge(h.stiffness_Nm_per_rad, h.residual_torque_Nm, h.stowed_angle_rad, 0.05) for h in base.hinges)
     arr = Array(base.bodies, hinges, base.ccls, RHDA(torque_Nm=-0.05, damping_Nms_per_rad=0.2)).with_ccls(damping_Ns_per_m=50.0)
     d = simulate(arr)
     assert d.latched
-    assert d.row()["energy_rel_error"] < 1e-5
-    m = mujoco_peer.simulate_to_latch(arr, d.dt_s / 2)
-    assert abs(d.row()["t_deploy_s"] - m["t_latch_s"]) / m["t_latch_s"] < 1e-3
+    r = d.row()
+    assert r["energy_rel_error"] < 1e-5
+    m = mujoco_peer.simulate_to_latch(arr, 1e-3)
+    fine = mujoco_peer.simulate_to_latch(arr, 5e-4)
+    np.testing.assert_allclose(m["max_abs_dF_N"], fine["max_abs_dF_N"], rtol=1e-5)  # the reference is converged
+    assert m["latched"] and abs(r["t_deploy_s"] - m["t_latch_s"]) / m["t_latch_s"] < 1e-3
+    for i in range(arr.n - 1):
+        ours = r[f"max_abs_dF_ccl{i + 1}_N"]
+        assert abs(ours - m["max_abs_dF_N"][i]) / m["max_abs_dF_N"][i] < 1e-3, (i, ours, m["max_abs_dF_N"][i])
 
 
 def test_history_and_summary_columns():

@@ -91,7 +91,8 @@ def test_bad_inputs_of_helpers():
 
 def test_monte_carlo_rows_and_probabilities():
     """A design with huge pretension never goes slack; with its T0 below max|dF| every
-    sample does; the installed pretension includes the loss."""
+    sample does; the installed pretension includes the loss; the failure flags are the
+    same under the tension-only and the linear cable law."""
     arr = paper_array(3, cable_stiffness_N_per_m=2e4, pretension_N=200.0)
     mc = monte_carlo(arr, TOL, 12, 5, 2.5, pretension_loss=0.25)
     s = mc.samples
@@ -105,8 +106,18 @@ def test_monte_carlo_rows_and_probabilities():
     lin = monte_carlo(low, TOL, 12, 5, 2.5, cable_law="linear")
     assert np.allclose(mc.samples["max_abs_dF_ccl2_N"], lin.samples["max_abs_dF_ccl2_N"], rtol=1e-9)
     assert not np.allclose(lin.samples["max_abs_dF_ccl2_N"], mc2.samples["max_abs_dF_ccl2_N"], rtol=1e-3)
-    # the failure flags do not depend on the law (slack at the same first crossing)
-    assert (lin.samples["any_failure"] == mc2.samples["any_failure"]).all()
+    # the failure flags do not depend on the law (slack at the same first crossing): at a
+    # pretension where some samples go slack and others do not, and where the dynamics
+    # after the first slack differ between the laws
+    mid = arr.with_ccls(pretension_N=19.0)
+    t_mid = monte_carlo(mid, TOL, 12, 5, 2.5).samples
+    l_mid = monte_carlo(mid, TOL, 12, 5, 2.5, cable_law="linear").samples
+    assert 0 < t_mid["slack"].sum() < 12 and 0 < t_mid["any_failure"].sum() < 12
+    assert not np.allclose(t_mid["max_abs_dF_ccl2_N"], l_mid["max_abs_dF_ccl2_N"], rtol=1e-3)
+    for c in ("slack_ccl1", "slack_ccl2", "slack", "any_failure"):
+        assert (t_mid[c] == l_mid[c]).all(), c
+    taut = ~t_mid["slack"]  # no slack: the same motion, so the same async flags
+    assert (t_mid.loc[taut, "async"] == l_mid.loc[taut, "async"]).all()
     # a map callable gives the same rows
     mc3 = monte_carlo(low, TOL, 12, 5, 2.5, map=map)
     pd.testing.assert_frame_equal(mc2.samples, mc3.samples)
