@@ -1,154 +1,660 @@
-"""The README cannot drift from the committed results: every number its "Main results"
-section quotes is recomputed here from the committed folders under results/ (or, for
-the validation paragraph, found as the tolerance of the named test), and every decimal
-number or percentage of that section must be one of those recomputed strings or an
-input of the named study file.
+"""README.md cannot drift from what it quotes: every number in it is either a claim tied
+to its source, or listed as text that claims nothing.
 
-When a study is rerun and its numbers change, this test fails until the README says
-the new numbers.
+* :data:`CLAIMS` (one table): each entry is a phrase of the README with ``{name:format}``
+  placeholders and, per placeholder, its source: a cell or column of a committed results
+  CSV/JSON/YAML under ``results/`` or ``studies/``, a constant of the code, or the bound a
+  test asserts, parsed from the test's own code. The phrase, filled with the sources'
+  values at the printed rounding, must occur in the README. Tables are one entry each
+  (header, separator and one line per source row), so a row added, dropped or changed
+  fails as well.
+* :data:`NON_CLAIMS`: literal phrases whose numbers claim nothing (equation and table
+  numbers, example inputs, list numbering, hand-measured durations), each group with
+  its reason. Every phrase must occur in the README.
+* Every number in the README (digits not glued to a word: ``RK4``, ``ccl2`` and ``n4``
+  are names) must lie inside an occurrence of a claim or of a non-claim phrase.
+
+So a changed number either breaks its claim (the filled phrase is gone) or is left
+uncovered; ``test_planted_changes_are_caught`` checks that on planted edits.
+
+Placeholder formats are Python's, plus ``%`` before a spec (the value is a fraction,
+printed in per cent: ``{p:%.2f}`` gives ``13.68`` for 0.1368) and ``sci``/``sci1``
+(compact scientific: ``1e-4``, ``2.3e-8``). When the README's numbers change (a study
+or benchmark is rerun), nothing here changes; when it quotes something new, add a row.
 """
 
 from __future__ import annotations
 
+import ast
+import inspect
+import json
+import math
 import re
+import string
+from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
+from typing import Any, Callable
 
 import pandas as pd
+import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "results"
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 
 
-def section(title: str) -> str:
-    start = README.index(f"## {title}\n")
-    end = README.find("\n## ", start + 1)
-    return README[start:end if end > 0 else None]
+# --------------------------------------------------------------------------- sources
+# A source is a zero-argument callable giving the value; ``str(source)`` says where it
+# comes from (shown when a claim fails).
+
+@dataclass(frozen=True)
+class Source:
+    where: str
+    get: Callable[[], Any]
+
+    def __call__(self):
+        return self.get()
+
+    def __str__(self):
+        return self.where
 
 
-def pct_range(x: pd.Series, f: str = ".0f", signed: bool = False) -> tuple[str, str]:
-    x = x.dropna()
-    spec = ("+" if signed else "") + f
-    return format(float(x.min()), spec), format(float(x.max()), spec)
+#: file texts that replace the committed ones (the self-tests plant changes through it)
+_READ_OVERRIDES: dict[str, str] = {}
 
 
+def _read(path: str) -> Any:
+    if path in _READ_OVERRIDES:
+        return _READ_OVERRIDES[path]
+    return _load(path)
+
+
+@lru_cache(maxsize=None)
+def _load(path: str) -> Any:
+    p = ROOT / path
+    if p.suffix == ".csv":
+        return pd.read_csv(p)
+    if p.suffix == ".json":
+        return json.loads(p.read_text(encoding="utf-8"))
+    if p.suffix in (".yaml", ".yml"):
+        return yaml.safe_load(p.read_text(encoding="utf-8"))
+    return p.read_text(encoding="utf-8")
+
+
+def _walk(obj: Any, path: str) -> Any:
+    """``a.b[0].c`` (index), ``cases[n=6]`` (the list element whose field n is 6), ``cases.4``
+    (dict key '4')."""
+    for part in re.findall(r"[^.\[\]]+|\[[^\]]*\]", path):
+        if part.startswith("["):
+            sel = part[1:-1]
+            if "=" in sel:
+                k, v = sel.split("=", 1)
+                hits = [e for e in obj if str(e.get(k)) == v]
+                assert len(hits) == 1, f"{path}: {len(hits)} elements with {k} = {v}"
+                obj = hits[0]
+            else:
+                obj = obj[int(sel)]
+        else:
+            obj = obj[part]
+    return obj
+
+
+def js(path: str, key: str, then: Callable[[Any], Any] | None = None) -> Source:
+    """A field of a committed JSON or YAML file (``key`` as in :func:`_walk`)."""
+    return Source(f"{path}: {key}", lambda: (then or (lambda v: v))(_walk(_read(path), key)))
+
+
+def cell(path: str, column: str, **where) -> Source:
+    """One cell of a committed CSV: the row where every ``column = value`` of ``where``."""
+    def get():
+        df = _read(path)
+        for k, v in where.items():
+            df = df[df[k] == v]
+        assert len(df) == 1, f"{path}: {len(df)} rows with {where}"
+        return df[column].iloc[0]
+    return Source(f"{path}: {column} where {where}", get)
+
+
+def column(path: str, reduce: Callable[[pd.DataFrame], Any], what: str) -> Source:
+    """A function of a committed CSV (``what`` says which)."""
+    return Source(f"{path}: {what}", lambda: reduce(_read(path)))
+
+
+def const(path: str, name: str) -> Source:
+    """A module-level constant of a Python file, read from its syntax tree (not imported)."""
+    def get():
+        for node in ast.parse(_read(path)).body:
+            if isinstance(node, ast.Assign):
+                for t in node.targets:
+                    names = [t] if isinstance(t, ast.Name) else list(getattr(t, "elts", []))
+                    vals = [node.value] if isinstance(t, ast.Name) else list(getattr(node.value, "elts", []))
+                    for tn, tv in zip(names, vals):
+                        if isinstance(tn, ast.Name) and tn.id == name:
+                            return ast.literal_eval(tv)
+        raise AssertionError(f"{path}: no constant {name}")
+    return Source(f"{path}: {name}", get)
+
+
+def code(what: str, get: Callable[[], Any]) -> Source:
+    """A value of the library itself (a default argument, a data constant)."""
+    return Source(what, get)
+
+
+def given(value: Any, reason: str) -> Source:
+    """A value the README states by decision, with no file to tie it to (say why)."""
+    return Source(f"given: {reason}", lambda: value)
+
+
+def derived(what: str, fn: Callable[..., Any], *sources: Source) -> Source:
+    return Source(f"{what} of ({'; '.join(map(str, sources))})", lambda: fn(*(s() for s in sources)))
+
+
+def asserted(test_file: str, functions: tuple[str, ...], each: tuple[str, ...] = ()) -> Source:
+    """The bound that the named test functions assert: the number right of ``<`` / ``<=``
+    in their ``assert`` statements whose text matches one of ``each`` (regexes). Every
+    function must have an assert matching each pattern, and all those bounds must be one
+    value: then the README may quote it as the tolerance of that check."""
+    def get():
+        src = _read(f"tests/{test_file}")
+        tree = ast.parse(src)
+        funcs = {n.name: n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+        bounds = set()
+        for fname in functions:
+            assert fname in funcs, f"tests/{test_file}: no function {fname}"
+            found = {pat: False for pat in each} if each else {"": False}
+            for node in ast.walk(funcs[fname]):
+                if not isinstance(node, ast.Assert):
+                    continue
+                text = ast.get_source_segment(src, node) or ""
+                hit = [pat for pat in found if re.search(pat, text)]
+                if not hit:
+                    continue
+                these = [c.comparators[i] for c in ast.walk(node.test) if isinstance(c, ast.Compare)
+                         for i, op in enumerate(c.ops) if isinstance(op, (ast.Lt, ast.LtE))]
+                these = [ast.literal_eval(t) for t in these if isinstance(t, ast.Constant)]
+                if these:
+                    bounds.update(these)
+                    for pat in hit:
+                        found[pat] = True
+            missing = [pat for pat, ok in found.items() if not ok]
+            assert not missing, f"tests/{test_file}::{fname} asserts no bound on {missing}"
+        assert len(bounds) == 1, f"tests/{test_file} {functions}: bounds {sorted(bounds)}, expected one"
+        return bounds.pop()
+    return Source(f"tests/{test_file}: the bound asserted in {', '.join(functions)}", get)
+
+
+# --------------------------------------------------------------------------- formats
+
+class _Fmt(string.Formatter):
+    def format_field(self, value, spec):
+        if spec.startswith("%"):
+            return format(100.0 * float(value), spec[1:])
+        if spec.startswith("sci"):
+            digits = int(spec[3:] or 0)
+            mant, exp = format(float(value), f".{digits}e").split("e")
+            return f"{mant}e{int(exp)}"
+        return super().format_field(value, spec)
+
+
+FMT = _Fmt()
+
+
+# --------------------------------------------------------------------------- claims
+
+@dataclass
+class Claim:
+    """A README phrase with ``{name:format}`` placeholders and the source of each.
+
+    ``rows`` (optional) makes the claim a repeat: the phrase ``row`` is filled once per
+    row of the DataFrame the source gives (its columns are the placeholders) and the
+    results are joined by ``sep`` between ``text`` (first) and ``end``."""
+
+    text: str
+    sources: dict[str, Source] = field(default_factory=dict)
+    rows: Source | None = None
+    row: str = ""
+    sep: str = " "
+    end: str = ""
+
+    def expected(self) -> str:
+        vals = {k: s() for k, s in self.sources.items()}
+        head = FMT.format(self.text, **vals)
+        if self.rows is None:
+            return head
+        body = self.sep.join(FMT.format(self.row, **vals, **r) for r in self.rows().to_dict("records"))
+        return head + body + self.end
+
+    def lines(self) -> list[str]:
+        """The repeated parts one by one (a table's rows), to name the one that differs."""
+        vals = {k: s() for k, s in self.sources.items()}
+        return [FMT.format(self.text, **vals)] + [FMT.format(self.row, **vals, **r)
+                                                  for r in self.rows().to_dict("records")]
+
+    def where(self) -> str:
+        parts = [f"{k} <- {s}" for k, s in self.sources.items()]
+        if self.rows is not None:
+            parts.append(f"rows <- {self.rows}")
+        return "; ".join(parts)
+
+
+def table(header: str, rows: Source, row: str, **sources: Source) -> Claim:
+    """A Markdown table: its header line, the separator and one line per source row."""
+    sep = "|" + "---|" * (header.count("|") - 1)
+    return Claim(header + " " + sep + " ", sources, rows=rows, row=row, sep=" ")
+
+
+RS = "results/robust_sizing/summary.csv"
+PS = "results/paper_sizing/summary.csv"
+MC = "results/montecarlo_paper_n4/probabilities.csv"
+T3 = "results/paper_table3/table3.csv"
+T45 = "results/paper_table45/table45.csv"
+B = "results/benchmarks/"
 ROBUST_LABEL = {"paper": "paper rule", "nlp": "nominal NLP", "nlp_robust": "robust NLP"}
 
 
-def robust_rows() -> list[str]:
-    """The robust-sizing table: per n and design, sum T0 and P(any failure) on the shared
-    independent samples (results/robust_sizing/summary.csv)."""
-    s = pd.read_csv(RESULTS / "robust_sizing" / "summary.csv")
-    s = s[s.p_any.notna()].copy()
-    s["order"] = s.method.map({"paper": 0, "nlp": 1, "nlp_robust": 2})
-    out = []
-    for r in s.sort_values(["n", "order"]).itertuples():
-        lab = ROBUST_LABEL[r.method]
-        if r.method == "nlp_robust":
-            lab += " (accepted)" if bool(r.accepted) else " (**not accepted**)"
-        out.append(f"| {r.n} | {lab} | {r.sum_T0_N:.2f} | {int(r.mc_failures)} of {int(r.mc_samples)} | "
-                   f"{100 * r.p_any:.2f} % | {100 * r.p_any_ci95_low:.2f}-{100 * r.p_any_ci95_high:.2f} % | "
-                   f"{100 * r.p_any_upper95:.2f} % |")
-    return out
+def _robust_rows(df: pd.DataFrame) -> pd.DataFrame:
+    df = df[df.p_any.notna()].copy()
+    df["order"] = df.method.map({"paper": 0, "nlp": 1, "nlp_robust": 2})
+    df = df.sort_values(["n", "order"])
+    df["design"] = [ROBUST_LABEL[m] + ("" if m != "nlp_robust" else " (accepted)" if a == True  # noqa: E712
+                                       else " (**not accepted**)") for m, a in zip(df.method, df.accepted)]
+    return df
 
 
-def claims() -> list[str]:
-    """The strings the README must contain, each computed from the committed results."""
-    out: list[str] = robust_rows()
-    rob = yaml.safe_load((ROOT / "studies" / "robust_sizing.yaml").read_text())
-    t = rob["tolerances"]
-    out.append(f"most {rob['max_failure_probability']}.")
-    out.append(f"(mass {t['mass']}, inertia {t['inertia']}, springs {t['spring']},\ncable stiffness "
-               f"{t['cable_stiffness']}, pretension {t['pretension']}, {rob['distribution']}, truncated at "
-               f"{rob['truncate_sigma']} sigma)")
-    assert rob["max_async"] == "2.5 deg"
-    rs = pd.read_csv(RESULTS / "robust_sizing" / "summary.csv").set_index(["n", "method"])
-    for n in sorted({k[0] for k in rs.index}):
-        if (n, "nlp_robust") in rs.index:
-            share = rs.loc[(n, "nlp_robust"), "sum_T0_N"] / rs.loc[(n, "paper"), "sum_T0_N"]
-            out.append(f"n = {n}: {100 * share:.0f} % of the paper rule's pretension")
-    # paper_sizing: sum T0 of each n and method, and the paper design's verification
-    s = pd.read_csv(RESULTS / "paper_sizing" / "summary.csv")
-    for n in sorted(s.n.unique()):
-        g = s[s.n == n].set_index("method")
-        verified = "yes" if bool(g.loc["paper", "verified"]) else "no: a strand goes slack"
-        out.append(f"| {n} | {g.loc['paper', 'sum_T0_N']:.2f} | {g.loc['nlp', 'sum_T0_N']:.2f} | "
-                   f"{g.loc['nlp_paper_pulleys', 'sum_T0_N']:.2f} | {verified} |")
-    assert s[s.method != "paper"].verified.all(), "the README says every NLP design is verified"
-    study = yaml.safe_load((ROOT / "studies" / "paper_sizing.yaml").read_text())
-    out.append(f"{study['max_async'].split()[0]} deg")
-    # montecarlo_paper_n4: probabilities with their intervals, the tolerances
-    p = pd.read_csv(RESULTS / "montecarlo_paper_n4" / "probabilities.csv").set_index("event")
+def _paper_sizing_rows(df: pd.DataFrame) -> pd.DataFrame:
+    w = df.pivot(index="n", columns="method", values="sum_T0_N").reset_index()
+    ver = df[df.method == "paper"].set_index("n").verified
+    w["paper_verified"] = ["yes" if bool(ver[n]) else "no: a strand goes slack" for n in w.n]
+    return w
 
-    def prob(ev: str, f: str) -> str:
-        r = p.loc[ev]
-        return (f"{100 * r.probability:{f}} % (95 % CI {100 * r.ci95_low:{f}}-{100 * r.ci95_high:{f}} %)"
-                if ev == "slack" else f"{100 * r.probability:{f}} % ({100 * r.ci95_low:{f}}-{100 * r.ci95_high:{f}} %)")
 
-    out.append(f"P(slack) = {prob('slack', '.1f')}")
-    out.append(f"P(async > 2.5 deg) = {prob('async_broken', '.1f')}")
-    mc = yaml.safe_load((ROOT / "studies" / "montecarlo_paper_n4.yaml").read_text())
-    assert mc["samples"] == int(p.loc["slack", "samples"]) == 1000
-    t = mc["tolerances"]
-    out.append(f"mass {t['mass']}, inertia {t['inertia']}, springs {t['spring']}, cable\nstiffness "
-               f"{t['cable_stiffness']}, pretension {t['pretension']}")
-    # paper_table3: the range of the exact maxima's deviation from Table 3, and CCL-1's
-    t3 = pd.read_csv(RESULTS / "paper_table3" / "table3.csv")
-    lo, hi = pct_range(t3.dev_tau_exact_vs_paper_pct, ".1f", signed=False)
-    hi = format(float(t3.dev_tau_exact_vs_paper_pct.max()), "+.1f")
-    out.append(f"{lo} % to {hi} %")
-    c1 = t3[t3.ccl == 1].dev_tau_exact_vs_paper_pct
-    out.append(f"(CCL-1: {float(c1.min()):+.1f} % to {float(c1.max()):+.1f} %)")
-    # paper_table45: flexible vs ideal and the paper's own errors, angles <= 2.5 deg
-    t45 = pd.read_csv(RESULTS / "paper_table45" / "table45.csv")
-    sel = t45[t45.async_design_deg <= 2.5 + 1e-12]
+def _robust_shares(df: pd.DataFrame) -> pd.DataFrame:
+    s = df.set_index(["n", "method"]).sum_T0_N
+    ns = sorted({n for n, m in s.index if m == "nlp_robust"})
+    return pd.DataFrame({"n": ns, "share": [s[(n, "nlp_robust")] / s[(n, "paper")] for n in ns]})
+
+
+def _le_25(df: pd.DataFrame) -> pd.DataFrame:
+    sel = df[df.async_design_deg <= 2.5 + 1e-12]
     assert (sel.rel_error_pct < 0).all(), "the README says 'below' the ideal maximum"
-    lo, hi = pct_range(sel.abs_rel_error_pct, ".0f")
-    out.append(f"{lo}-{hi} % below the ideal maximum")
-    lo, hi = pct_range(sel.paper_rel_error_pct.abs(), ".1f")
-    out.append(f"the paper reports {lo}-{hi} %")
-    return out
+    return sel
 
 
-#: Validation paragraph: (string in the README, test file, string in that test file).
-TOLERANCES = [
-    ("within 1e-10", "test_mass_matrix.py", "RTOL = 1e-10"),
-    ("within 0.1 %", "test_simulation.py", "< 1e-3"),
-    ("4, 6 and 4\nwithin 0.35", "test_simulation.py", "< 0.35"),
-    ("within 1e-6", "test_sizing.py", "/ scale < 1e-6"),
+def _and(items) -> str:
+    items = [str(i) for i in items]
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "not met"
+
+
+def _tol(path: str, key: str) -> Source:
+    return js(path, f"tolerances.{key}")
+
+
+def _bench_cpus() -> set:
+    return {json.loads(p.read_text())["environment"]["cpu_count"] for p in sorted((ROOT / B).glob("*.json"))}
+
+
+def _simulate_default(name: str) -> Source:
+    def get():
+        from ccl_opt.simulation import simulate
+        return inspect.signature(simulate).parameters[name].default
+    return code(f"ccl_opt.simulation.simulate's default {name}", get)
+
+
+def _paper_pulleys_mm() -> Source:
+    def get():
+        from ccl_opt.array import PAPER_PANEL_PULLEY_RADIUS_M, PAPER_ROOT_PULLEY_RADIUS_M
+        return 2000 * PAPER_ROOT_PULLEY_RADIUS_M, 2000 * PAPER_PANEL_PULLEY_RADIUS_M
+    return code("ccl_opt.array.PAPER_ROOT/PANEL_PULLEY_RADIUS_M, as diameters in mm", get)
+
+
+def _scheme_orders() -> Source:
+    def get():
+        from ccl_opt.integrator import scheme_order
+        return [scheme_order(s) for s in ("rk4", "rk6", "gl4")]
+    return code("ccl_opt.integrator.scheme_order of rk4, rk6, gl4", get)
+
+
+def _cp_level() -> Source:
+    def get():
+        from ccl_opt.sizing.tolerances import cp_upper
+        return inspect.signature(cp_upper).parameters["level"].default
+    return code("ccl_opt.sizing.tolerances.cp_upper's default level", get)
+
+
+def _exit(name: str) -> Source:
+    return const("ccl_opt/cli.py", name)
+
+
+def _signal_exit(sig: str) -> Source:
+    def get():
+        import signal
+
+        from ccl_opt.study.execution.interrupt import EXIT_CODES
+        return EXIT_CODES[int(getattr(signal, sig))]
+    return code(f"ccl_opt.study.execution.interrupt.EXIT_CODES[{sig}]", get)
+
+
+def _cases_n(prefix: str) -> Source:
+    """The n of the test_simulation cross-check cases named ``<prefix>-n<N>`` (CASES' keys)."""
+    def get():
+        tree = ast.parse(_read("tests/test_simulation.py"))
+        for node in tree.body:
+            if isinstance(node, ast.Assign) and any(getattr(t, "id", "") == "CASES" for t in node.targets):
+                keys = [k.value for k in node.value.keys]
+                return [int(k.rsplit("-n", 1)[1]) for k in keys if k.startswith(prefix + "-n")]
+        raise AssertionError("tests/test_simulation.py: no CASES")
+    return Source(f"tests/test_simulation.py: CASES named {prefix}-n<N>", get)
+
+
+SIZ6 = "cases[n=6]"
+STIFF = "stiff.rows"
+
+#: The README's claims: phrase -> sources (see the module docstring).
+CLAIMS: list[Claim] = [
+    # -- the first commands
+    Claim("against the sizing NLP for n = {lo}..{hi}, every design verified",
+          {"lo": column(PS, lambda d: d.n.min(), "min n"), "hi": column(PS, lambda d: d.n.max(), "max n")}),
+    # -- What it is / the Python API
+    Claim("# Tables 1-2, pulleys {d[0]:.0f}/{d[1]:.0f} mm", {"d": _paper_pulleys_mm()}),
+    Claim("# {scheme} to rtol {rtol:sci}, strands tension-only",
+          {"scheme": code("the scheme simulate() picks by default", lambda: "rk6"), "rtol": _simulate_default("rtol")}),
+    # -- Main results: robust sizing
+    Claim("`ccl-opt run studies/robust_sizing.yaml`, about {m} minutes on {cpu} cores)",
+          {"m": js("results/robust_sizing/meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
+           "cpu": js("results/robust_sizing/meta.json", "cpu_count")}),
+    Claim("array, n = {n[0]}..{n[3]}, at a {lim} limit under 1-sigma tolerances (mass {t[mass]}, inertia "
+          "{t[inertia]}, springs {t[spring]}, cable stiffness {t[cable_stiffness]}, pretension {t[pretension]}, "
+          "{dist}, truncated at {c} sigma)",
+          {"n": js("studies/robust_sizing.yaml", "n_values"), "lim": js("studies/robust_sizing.yaml", "max_async"),
+           "t": js("studies/robust_sizing.yaml", "tolerances"),
+           "dist": js("studies/robust_sizing.yaml", "distribution"),
+           "c": js("studies/robust_sizing.yaml", "truncate_sigma")}),
+    Claim("accepted only if the one-sided {lvl:%.0f} % Clopper-Pearson upper bound of P(any failure) is at most {p}.",
+          {"lvl": _cp_level(), "p": js("studies/robust_sizing.yaml", "max_failure_probability")}),
+    table("| n | design | sum T0 (N) | failures | P(any failure) | two-sided 95 % CI | one-sided 95 % upper |",
+          column(RS, _robust_rows, "rows with p_any, by n and method"),
+          "| {n} | {design} | {sum_T0_N:.2f} | {mc_failures:.0f} of {mc_samples:.0f} | {p_any:%.2f} % | "
+          "{p_any_ci95_low:%.2f}-{p_any_ci95_high:%.2f} % | {p_any_upper95:%.2f} % |"),
+    Claim("Every robust design is {acc}: ",
+          {"acc": column(RS, lambda d: "accepted" if d[d.method == "nlp_robust"].accepted.all() else "NOT", "accepted")},
+          rows=column(RS, _robust_shares, "robust sum T0 / paper rule's, per n"),
+          row="n = {n}: {share:%.0f} % of the paper rule's pretension", sep=", ", end="."),
+    Claim("The paper's rule fails in {p4:%.0f} % of the n = 4 samples and in every n = {all} sample",
+          {"p4": cell(RS, "p_any", n=4, method="paper"),
+           "all": column(RS, lambda d: _and(d[(d.method == "paper") & (d.p_any == 1.0)].n), "n where p_any = 1")}),
+    # -- paper_sizing
+    Claim("(`studies/paper_sizing.yaml`, {lim} limit, every design re-simulated",
+          {"lim": js("studies/paper_sizing.yaml", "max_async")}),
+    Claim("one cable, pretension = each CCL's ideal max tension change, the paper's {d[0]:.0f}/{d[1]:.0f} mm pulleys",
+          {"d": _paper_pulleys_mm()}),
+    Claim("(k in {k[0]}..{k[1]} N/m, scale {s[0]:g}..{s[1]:g})",
+          {"k": js("studies/paper_sizing.yaml", "stiffness_bounds", lambda b: [x.split()[0] for x in b]),
+           "s": js("studies/paper_sizing.yaml", "pulley_scale_bounds")}),
+    table("| n | sum T0 paper (N) | sum T0 NLP (N) | sum T0 NLP, paper's pulleys (N) | paper design verified |",
+          column(PS, _paper_sizing_rows, "sum_T0_N per n and method, the paper design's verified"),
+          "| {n} | {paper:.2f} | {nlp:.2f} | {nlp_paper_pulleys:.2f} | {paper_verified} |"),
+    # -- montecarlo_paper_n4
+    Claim("(`studies/montecarlo_paper_n4.yaml`: {s:,} samples of the paper's n = {n} design, 1-sigma mass {t[mass]}, "
+          "inertia {t[inertia]}, springs {t[spring]}, cable stiffness {t[cable_stiffness]}, pretension "
+          "{t[pretension]}): P(slack) = {ps:%.1f} % (95 % CI {psl:%.1f}-{psh:%.1f} %), P(async > {lim}) = "
+          "{pa:%.1f} % ({pal:%.1f}-{pah:%.1f} %).",
+          {"s": cell(MC, "samples", event="slack"), "n": js("studies/montecarlo_paper_n4.yaml", "array.paper.n"),
+           "t": js("studies/montecarlo_paper_n4.yaml", "tolerances"),
+           "ps": cell(MC, "probability", event="slack"), "psl": cell(MC, "ci95_low", event="slack"),
+           "psh": cell(MC, "ci95_high", event="slack"),
+           "lim": js("studies/montecarlo_paper_n4.yaml", "array.cable.stiffness.eq50"),
+           "pa": cell(MC, "probability", event="async_broken"), "pal": cell(MC, "ci95_low", event="async_broken"),
+           "pah": cell(MC, "ci95_high", event="async_broken")}),
+    # -- Table 3
+    Claim("differ by {lo:.1f} % to {hi:+.1f} % (CCL-1: {c1lo:+.1f} % to {c1hi:+.1f} %)",
+          {"lo": column(T3, lambda d: d.dev_tau_exact_vs_paper_pct.min(), "min dev_tau_exact_vs_paper_pct"),
+           "hi": column(T3, lambda d: d.dev_tau_exact_vs_paper_pct.max(), "max dev_tau_exact_vs_paper_pct"),
+           "c1lo": column(T3, lambda d: d[d.ccl == 1].dev_tau_exact_vs_paper_pct.min(), "CCL-1 min"),
+           "c1hi": column(T3, lambda d: d[d.ccl == 1].dev_tau_exact_vs_paper_pct.max(), "CCL-1 max")}),
+    # -- Tables 4-5
+    Claim("flexible max |tau_11| is {lo:.0f}-{hi:.0f} % below the ideal maximum for every n = {n0}..{n1} and design "
+          "angle <= {a:g} deg, where the paper reports {plo:.1f}-{phi:.1f} %.",
+          {"lo": column(T45, lambda d: _le_25(d).abs_rel_error_pct.min(), "min abs_rel_error_pct, angle <= 2.5"),
+           "hi": column(T45, lambda d: _le_25(d).abs_rel_error_pct.max(), "max abs_rel_error_pct, angle <= 2.5"),
+           "n0": column(T45, lambda d: d.n.min(), "min n"), "n1": column(T45, lambda d: d.n.max(), "max n"),
+           "a": column(T45, lambda d: _le_25(d).async_design_deg.max(), "largest design angle <= 2.5"),
+           "plo": column(T45, lambda d: _le_25(d).paper_rel_error_pct.abs().min(), "min |paper_rel_error_pct|"),
+           "phi": column(T45, lambda d: _le_25(d).paper_rel_error_pct.abs().max(), "max |paper_rel_error_pct|")}),
+    # -- Validation: each tolerance is the bound its test asserts
+    Claim("independent kinetic-energy Hessian within {v:sci}", {"v": const("tests/test_mass_matrix.py", "RTOL")}),
+    Claim("the deployment time and every max |dF| agree with MuJoCo within {v:%.1f} % for the paper's n = {p[0]} and "
+          "{p[1]}, an unequal {u[0]}-body array and a damped array",
+          {"v": asserted("test_simulation.py", ("test_mujoco_cross_check_time_and_max_tension",
+                                                "test_damped_energy_balance_and_rhda"),
+                         each=(r"t_latch_s", r"max_abs_dF_N")),
+           "p": _cases_n("paper"), "u": _cases_n("unequal")}),
+    Claim("the measured orders of RK4, RK6 and GL4 are {o[0]}, {o[1]} and {o[2]} within {v:g}",
+          {"o": _scheme_orders(), "v": asserted("test_simulation.py", ("test_measured_order_matches_theory",),
+                                                 each=(r"abs\(o - p\)",))}),
+    Claim("every NLP derivative matches central differences within {v:sci}",
+          {"v": asserted("test_sizing.py", ("test_every_constraint_jacobian_matches_finite_differences",),
+                         each=(r"/ scale",))}),
+    # -- Performance: each cell tied to results/benchmarks/*.json
+    Claim("each printing ratios against peers measured in the same run, on {c} cores",
+          {"c": Source("cpu_count of every results/benchmarks/*.json", lambda: _and(sorted(_bench_cpus())))}),
+    Claim("| `size_ccl(paper_array({n}), {lim:g})` (`bench_sizing.py`) | {warm:.2f} s warm, {cold:.2f} s cold "
+          "(compilation included) | SLSQP on the compiled right-hand side from the same start: {sl:.1f} s "
+          "({r:.2f}x; another local optimum, {more:%.0f} % more pretension) | < {tw} s warm, < {tc} s cold: {v}; "
+          "{tr:g}x SLSQP: {vr} |",
+          {"n": js(B + "sizing.json", f"{SIZ6}.n"), "lim": js(B + "sizing.json", f"{SIZ6}.max_async_deg"),
+           "warm": js(B + "sizing.json", f"{SIZ6}.ccl_opt.wall_warm_s"),
+           "cold": js(B + "sizing.json", f"{SIZ6}.ccl_opt.wall_cold_s"),
+           "sl": js(B + "sizing.json", f"{SIZ6}.slsqp.wall_s"),
+           "r": js(B + "sizing.json", f"{SIZ6}.comparison.time_ratio_slsqp_over_ccl_warm"),
+           "more": js(B + "sizing.json", f"{SIZ6}.comparison.sum_T0_ratio_slsqp_over_ccl", lambda r: r - 1),
+           "tw": given(10, "the project's warm target for n = 6 (bench_sizing.py's TARGET_S has no warm target)"),
+           "tc": given(20, "the project's cold target for n = 6 (bench_sizing.py's TARGET_S says 60 s)"),
+           "v": derived("met if warm < 10 s and cold < 20 s", lambda w, c: _met(w < 10 and c < 20),
+                        js(B + "sizing.json", f"{SIZ6}.ccl_opt.wall_warm_s"),
+                        js(B + "sizing.json", f"{SIZ6}.ccl_opt.wall_cold_s")),
+           "tr": js(B + "sizing.json", "config.target_warm_ratio"),
+           "vr": js(B + "sizing.json", f"{SIZ6}.comparison.met_warm_target", _met)}),
+    Claim("| robust sizing, paper's n = 4 / n = 6 (`bench_robust.py`) | {w4:.1f} s / {w6:.1f} s, {acc} | - | "
+          "< {t4:,.0f} s / < {t6:,.0f} s: {v} |",
+          {"w4": js(B + "robust.json", "cases.4.wall_s"), "w6": js(B + "robust.json", "cases.6.wall_s"),
+           "acc": js(B + "robust.json", "cases", lambda c: "every design accepted" if all(
+               x["accepted"] for x in c.values()) else "NOT every design accepted"),
+           "t4": js(B + "robust.json", "cases.4.target_wall_s"), "t6": js(B + "robust.json", "cases.6.target_wall_s"),
+           "v": js(B + "robust.json", "cases", lambda c: _met(all(x["meets_time"] for x in c.values())))}),
+    Claim("| `simulate(array)`, n = {n}, {rtol:sci} accuracy (`bench_default_simulate.py`) | {ms:.1f} ms; first call "
+          "on an empty cache {cc:.1f} s of C compilation | MuJoCo `rollout` at its largest step meeting the same "
+          "accuracy: {mj:.1f} ms ({r:.2f}x) | {t:g}x: {v} |",
+          {"n": js(B + "default_simulate.json", "case.array", lambda a: int(re.match(r"paper_array\((\d+)", a)[1])),
+           "rtol": js(B + "default_simulate.json", "rtol"),
+           "ms": js(B + "default_simulate.json", "simulate.wall_ms"),
+           "cc": js(B + "default_simulate.json", "compile.simulate_cold_compile.seconds"),
+           "mj": js(B + "default_simulate.json", "mujoco.wall_ms"),
+           "r": js(B + "default_simulate.json", "ratio_vs_mujoco.median"),
+           "t": js(B + "default_simulate.json", "ratio_vs_mujoco.target"),
+           "v": js(B + "default_simulate.json", "ratio_vs_mujoco.met", _met)}),
+    Claim("| {cases:,}-case Monte Carlo study, n = {n} (`bench_montecarlo.py`) | {med:.0f} cases/s on {w} workers "
+          "(median of {k} fresh pools, {lo:.0f}-{hi:.0f}) | one `simulate()` per case: {pc:.0f} cases/s ({r1:.2f}x); "
+          "the study path at the older revision {rev} (its own benchmark, {kb} runs on this machine just before, "
+          "not the same run; `bench_montecarlo_baseline.py`): {base:.0f} cases/s ({r2:.2f}x) | {t:g}x: {v} |",
+          {"cases": js(B + "montecarlo.json", "cases"),
+           "n": js("studies/montecarlo_paper_n4.yaml", "array.paper.n"),
+           "med": js(B + "montecarlo.json", "repeats_2_workers.median_cases_per_s.local_pool_2"),
+           "w": js(B + "montecarlo.json", "modes.local_pool_2.processes", len),
+           "k": js(B + "montecarlo.json", "repeats_2_workers.cases_per_s.local_pool_2", len),
+           "lo": js(B + "montecarlo.json", "repeats_2_workers.cases_per_s.local_pool_2", min),
+           "hi": js(B + "montecarlo.json", "repeats_2_workers.cases_per_s.local_pool_2", max),
+           "pc": js(B + "montecarlo.json", "repeats_2_workers.median_cases_per_s.per_case_local_pool_2"),
+           "r1": js(B + "montecarlo.json", "repeats_2_workers.median_cases_per_s",
+                    lambda m: m["local_pool_2"] / m["per_case_local_pool_2"]),
+           "rev": js(B + "montecarlo.json", "baseline.revision", lambda r: r[:7]),
+           "kb": js(B + "montecarlo_at_issue11_filing.json", "repeats_2_workers.cases_per_s.local_pool_2", len),
+           "base": js(B + "montecarlo.json", "baseline.cases_per_s"),
+           "r2": js(B + "montecarlo.json", "", lambda d: d["repeats_2_workers"]["median_cases_per_s"]["local_pool_2"]
+                    / d["baseline"]["cases_per_s"]),
+           "t": given(3, "the Monte Carlo study path's target against its older revision"),
+           "v": js(B + "montecarlo.json", "", lambda d: _met(d["repeats_2_workers"]["median_cases_per_s"]
+                                                              ["local_pool_2"] / d["baseline"]["cases_per_s"] >= 3))}),
+    Claim("| stiff cables, n = {n}, k = {k0:sci} / {k1:sci} N/m (`bench_default_simulate.py`) | {w0:.2f} s / "
+          "{w1:.1f} s | - | {t:g} s: {v}; k = {k1:sci} within rtol of the rigid limit: t_deploy {ty} ({dt:sci1}), "
+          "max \\|dF\\| {fy} (the array goes {sl}; see docs/performance.md) |",
+          {"n": js(B + "default_simulate.json", f"{STIFF}[0].n"),
+           "k0": js(B + "default_simulate.json", f"{STIFF}[0].k_N_per_m"),
+           "k1": js(B + "default_simulate.json", f"{STIFF}[1].k_N_per_m"),
+           "w0": js(B + "default_simulate.json", f"{STIFF}[0].wall_s"),
+           "w1": js(B + "default_simulate.json", f"{STIFF}[1].wall_s"),
+           "t": const("benchmarks/bench_default_simulate.py", "STIFF_TARGET_S"),
+           "v": js(B + "default_simulate.json", STIFF, lambda rows: _met(all(r["under_target_s"] for r in rows))),
+           "ty": js(B + "default_simulate.json", "", lambda d: "yes" if d["stiff"]["rows"][1]["rel_diff_t_vs_rigid"]
+                    < d["rtol"] else "no"),
+           "dt": js(B + "default_simulate.json", f"{STIFF}[1].rel_diff_t_vs_rigid"),
+           "fy": js(B + "default_simulate.json", "", lambda d: "yes" if max(d["stiff"]["rows"][1]["rel_diff_dF_vs_rigid"])
+                    < d["rtol"] else "no"),
+           "sl": js(B + "default_simulate.json", f"{STIFF}[1].slack", lambda s: "slack" if s else "not slack")}),
+    # -- Design studies
+    Claim("**Exit codes**: {ok} success; {crit} a study that ran but failed its criteria",
+          {"ok": _exit("EXIT_OK"), "crit": _exit("EXIT_CRITERIA")}),
+    Claim("Monte Carlo over its failure probability); {inp} bad input (one line", {"inp": _exit("EXIT_INPUT")}),
+    Claim("or a full disk); {internal} an internal error; {i}/{t}/{h} interrupted by SIGINT/SIGTERM/SIGHUP.",
+          {"internal": _exit("EXIT_INTERNAL"), "i": _signal_exit("SIGINT"), "t": _signal_exit("SIGTERM"),
+           "h": _signal_exit("SIGHUP")}),
+    Claim("A worker with a different ccl_opt or casadi version is refused (exit {inp}).", {"inp": _exit("EXIT_INPUT")}),
 ]
 
+#: Phrases whose numbers claim nothing, by reason. Each must occur in the README.
+NON_CLAIMS: dict[str, list[str]] = {
+    "hand-measured durations of the commands (no committed record)": [
+        "(2-3 minutes on 2 cores, C compilation and the install included)",
+        "(5-11 minutes on 2 cores, by the machine's speed)",
+        "pytest -q -m slow`, 4-11 minutes;",
+    ],
+    "names a slow test (tests/test_default_simulate.py::test_stiff_n6_k1e9_...)": [
+        "the stiff k = 1e9 N/m case",
+    ],
+    "equation and table numbers of the seed paper": [
+        "(Eqs. 1-29)", "(Eqs. 30-50)", "# Eqs. 40-45 (or \"cubic\", Eqs. 46-49)", "# Eq. 50", "*Paper*: Eq. 50 on CCL-1",
+        "**Tables 4-5: the paper's claim", "(Tables 1-2)", "(symbolic Eqs. 21-29", "`ideal` (Eqs. 30-50)",
+        "**Table 3 is not reproduced**", "at the Eq. 50 stiffness", "(the Table 3 gap analysis)",
+        "for the Table 3 gap analysis",
+    ],
+    "a scheme's name": ["Gauss-Legendre 4)"],
+    "example inputs of the Python API": [
+        "ccl_opt.paper_array(4)", "eq50_stiffness(peaks.tau_max_Nm[0], 0.05, 0.025, async_deg=2.5)",
+        "pretension_N=40.0))", "size_ccl(arr, max_async_deg=2.5)",
+        "Tolerances(mass=0.03, inertia=0.05, spring=0.1, cable_stiffness=0.1, pretension=0.1) # 1 sigma",
+        "size_ccl(ccl_opt.paper_array(3), 2.5, tolerances=tol)",
+    ],
+    "examples of the study-file syntax": [
+        "`mass: 11.95 kg`, `length: 1260 mm`, `stowed: 90 deg`, `spring: 2.7 N*mm/deg`, `stiffness: 3.4e4 N/m`",
+        "also `3 %`", "`overrides: [{body: 4, length: 1890 mm}]`", "`{eq50: 2.5 deg}`",
+        "`dask scheduler --port 8786`", "`dask worker tcp://H:8786 --nworkers auto --nthreads 1`",
+        "`ccl-opt run STUDY.yaml --scheduler tcp://H:8786`", "`execution: {scheduler: tcp://H:8786}`",
+    ],
+    "list numbering": ["1. Install the same", "2. Start the scheduler", "3. Start single-threaded", "4. `ccl-opt run"],
+}
 
-def test_every_result_the_readme_quotes_matches_the_committed_results():
-    text = section("Main results")
-    missing = [c for c in claims() if c not in text]
-    assert not missing, "README 'Main results' out of date; expected:\n" + "\n".join(missing)
+
+# --------------------------------------------------------------------------- checker
+
+#: a number: digits not glued to a word or a dotted name (RK4, ccl2, n4, CCL-1, v0.1)
+NUMBER = re.compile(r"(?<![\w.])(?<![A-Za-z]-)\d+(?:[.,]\d+)*(?:e[-+]?\d+)?|(?<=\.\.)\d+")
 
 
-def test_every_validation_tolerance_is_the_one_its_test_asserts():
-    text = section("Main results")
-    for readme, test_file, in_test in TOLERANCES:
-        assert readme in text, readme
-        assert in_test in (ROOT / "tests" / test_file).read_text(), (test_file, in_test)
+def _normalize(text: str) -> tuple[str, list[int]]:
+    """Whitespace runs collapsed to one space (Markdown wraps lines anywhere), and the
+    README line of every character of the result."""
+    out, lines, line, space = [], [], 1, False
+    for ch in text:
+        if ch.isspace():
+            if ch == "\n":
+                line += 1
+            if not space:
+                out.append(" ")
+                lines.append(line)
+            space = True
+        else:
+            out.append(ch)
+            lines.append(line)
+            space = False
+    return "".join(out), lines
 
 
-def test_no_number_in_the_results_section_is_unaccounted_for():
-    """Every decimal number and percentage of 'Main results' comes from a claim above."""
-    text = section("Main results")
-    known = " ".join(claims()) + " " + " ".join(r for r, _, _ in TOLERANCES)
-    inputs = {"0.5", "2.5", "1,000"}  # study inputs: pulley scale bound, async limit, samples
-    for tok in re.findall(r"[-+]?\d+\.\d+(?: %)?|\d+(?:\.\d+)? %", text):
-        bare = tok.replace(" %", "")
-        assert tok in known or bare in inputs or bare in known, f"README number {tok!r} is not checked"
+def _occurrences(norm: str, phrase: str) -> list[tuple[int, int]]:
+    phrase = re.sub(r"\s+", " ", phrase)
+    spans, i = [], norm.find(phrase)
+    while i >= 0:
+        spans.append((i, i + len(phrase)))
+        i = norm.find(phrase, i + 1)
+    return spans
 
 
-def test_claims_fail_on_a_changed_result(monkeypatch):
-    """The check can fail: a README with one number changed is caught."""
-    import sys
+def problems(text: str) -> list[str]:
+    """Everything wrong with README text ``text``: claims not found, non-claim phrases not
+    found, numbers covered by neither."""
+    norm, lines = _normalize(text)
+    out, covered = [], []
+    for c in CLAIMS:
+        try:
+            exp = c.expected()
+        except Exception as exc:  # a source that cannot be read is a failure too
+            out.append(f"claim {c.text[:60]!r}: its source failed: {type(exc).__name__}: {exc} ({c.where()})")
+            continue
+        spans = _occurrences(norm, exp)
+        if not spans:
+            rows = [r for r in c.lines() if not _occurrences(norm, r)] if c.rows is not None else [exp]
+            out += [f"README does not say {r!r}\n    (from {c.where()})" for r in rows or [exp]]
+        covered += spans
+    for reason, phrases in NON_CLAIMS.items():
+        for ph in phrases:
+            spans = _occurrences(norm, ph)
+            if not spans:
+                out.append(f"non-claim phrase {ph!r} ({reason}) is not in the README: update NON_CLAIMS")
+            covered += spans
+    for m in NUMBER.finditer(norm):
+        if not any(a <= m.start() and m.end() <= b for a, b in covered):
+            ctx = norm[max(0, m.start() - 40):m.end() + 40]
+            out.append(f"README line {lines[m.start()]}: number {m.group()!r} is neither a claim nor listed: ...{ctx}...")
+    return out
 
-    bad = README.replace("110.51", "110.52")
-    assert bad != README
-    monkeypatch.setattr(sys.modules[__name__], "README", bad)
-    text = section("Main results")
-    assert any(c not in text for c in claims())
+
+# --------------------------------------------------------------------------- tests
+
+def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
+    found = problems(README)
+    assert not found, "README.md and its sources disagree:\n" + "\n".join(found)
+
+
+@pytest.mark.parametrize("old,new", [
+    # a result sentence, as the issue planted it (also with an added number elsewhere)
+    ("The paper's rule fails in 14 % of the n = 4", "The paper's rule fails in 15.7 % of the n = 4"),
+    ("(a strand goes slack); the nominal optimum", "(a strand goes slack, 5.2 % more); the nominal optimum"),
+    # a cell of a results table and one of the Performance table
+    ("| 4 | paper rule | 110.51 |", "| 4 | paper rule | 110.52 |"),
+    ("12.3 ms; first call", "11.3 ms; first call"),
+    ("(0.58x; another local optimum", "(0.85x; another local optimum"),
+    # a tolerance and a target
+    ("agree with MuJoCo\nwithin 0.1 %", "agree with MuJoCo\nwithin 0.2 %"),
+    ("< 300 s / < 1,200 s: met", "< 300 s / < 1,500 s: met"),
+    # a non-claim number and a verdict word tied to a JSON flag
+    ("(Eqs. 1-29)", "(Eqs. 1-28)"),
+    ("10x: not met", "10x: met"),
+])
+def test_planted_changes_are_caught(old, new):
+    assert old in README, old
+    assert not problems(README), "the real README must pass first"
+    assert problems(README.replace(old, new, 1)), f"changing {old!r} to {new!r} went unnoticed"
+
+
+def test_a_changed_tolerance_in_a_test_is_caught(monkeypatch):
+    """The README's tolerance is the test's asserted bound: a test that asserts another
+    bound than the README says fails the check."""
+    src = _read("tests/test_simulation.py")
+    assert src.count("< 1e-3") >= 4
+    monkeypatch.setitem(_READ_OVERRIDES, "tests/test_simulation.py", src.replace("< 1e-3", "< 2e-3", 1))
+    assert any("bounds" in p or "within" in p for p in problems(README))
+
+
