@@ -1,7 +1,10 @@
-"""Cost of the issue-10 physics: simulate() on the paper's n = 6 array with tension-only
-strands, pretension-dependent friction and stop="settled" (through the latch-up of every
-hinge), against today's default simulate() (linear law, no friction, run to the latch of
-hinge 1), both at the default accuracy (rtol 1e-4, energy 1e-6), measured in the same run.
+"""Cost of the flight physics: simulate() on the paper's n = 6 array with pretension-
+dependent bearing friction, hinge friction and stop="settled" (through the latch-up of
+every hinge), against the default call ``simulate(array)`` on the same array without
+friction or latch model (its default cable law, tension-only strands, run to the latch
+of hinge 1), both at the default accuracy (rtol 1e-4, energy 1e-6), measured in the same
+run. Both sides use the tension-only law: the ratio is the cost of friction, the
+latch-up and running to settling.
 
 Two latch models, each its own row: ``stop`` (a stiff, damped stop at every hinge, 2000
 N*m/rad and 50 N*m*s/rad, run until the motion has settled) and ``lock`` (a perfect lock
@@ -14,13 +17,15 @@ timed one after the other, the default's median after a stop model's 2 s runs re
 10.8 and 13.4 ms in three runs for the same call.
 
 Prints the ratios and writes ``physics.json`` with the git revision
-(:func:`ccl_opt.study.output.provenance.environment`). Target (issue 10): ratio <= 2.
-``--quick`` (smoke test): the k = 1e5 array, the lock model only, one repeat, no file.
+(:func:`ccl_opt.study.output.provenance.environment`) and the default call's settings
+(read from ``simulate``'s signature). Target: ratio <= 2. ``--quick`` (smoke test): the
+k = 1e5 array, the lock model only, one repeat, no file.
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import statistics
 import time
@@ -76,25 +81,31 @@ def main(argv=None):
     a = ap.parse_args(argv)
     repeat = 1 if a.quick else a.repeat
     env = environment("mujoco")
+    sig = inspect.signature(simulate).parameters
+    default_call = {"call": "simulate(array)", "cable_law": sig["cable_law"].default, "stop": sig["stop"].default,
+                    "rtol": sig["rtol"].default}
+    physics_call = {"call": 'simulate(array with friction and latch model, stop="settled")',
+                    "cable_law": sig["cable_law"].default, "stop": "settled", "rtol": sig["rtol"].default}
     rows = []
     for (name, latch), (arr, phys) in arrays(a.quick).items():
-        (t0, t0min, d0), (t1, t1min, d1) = timed_pair(lambda: simulate(arr, cable_law="linear"),
-                                                      lambda: simulate(phys, cable_law="tension_only", stop="settled"),
+        (t0, t0min, d0), (t1, t1min, d1) = timed_pair(lambda: simulate(arr), lambda: simulate(phys, stop="settled"),
                                                       repeat)
         r0, r1 = d0.row(), d1.row()
-        row = dict(case=name, latch=latch, today_s=t0, physics_s=t1, today_min_s=t0min, physics_min_s=t1min,
+        assert r0["cable_law"] == r1["cable_law"] == default_call["cable_law"], (r0["cable_law"], r1["cable_law"])
+        row = dict(case=name, latch=latch, default_s=t0, physics_s=t1, default_min_s=t0min, physics_min_s=t1min,
                    ratio=t1 / t0, ratio_min=t1min / t0min, target_ratio=2.0, met=t1 / t0 <= 2.0, repeat=repeat,
-                   today_steps=int(r0["n_probe_steps"]), physics_steps=int(r1["n_probe_steps"]),
-                   today_dt_s=r0["dt_s"], physics_dt_s=r1["dt_s"], physics_t_end_s=r1["t_end_s"],
+                   default_steps=int(r0["n_probe_steps"]), physics_steps=int(r1["n_probe_steps"]),
+                   default_dt_s=r0["dt_s"], physics_dt_s=r1["dt_s"], physics_t_end_s=r1["t_end_s"],
+                   default_slack=bool(r0["slack"]),
                    physics_settled=bool(r1["settled"]), physics_transitions=int(r1["n_transitions"]),
-                   today_energy_rel_error=r0["energy_rel_error"], physics_energy_rel_error=r1["energy_rel_error"],
-                   today_est_rel_error=r0["est_rel_error"], physics_est_rel_error=r1["est_rel_error"],
-                   today_t_deploy_s=r0["t_deploy_s"], physics_t_deploy_s=r1["t_deploy_s"],
+                   default_energy_rel_error=r0["energy_rel_error"], physics_energy_rel_error=r1["energy_rel_error"],
+                   default_est_rel_error=r0["est_rel_error"], physics_est_rel_error=r1["est_rel_error"],
+                   default_t_deploy_s=r0["t_deploy_s"], physics_t_deploy_s=r1["t_deploy_s"],
                    physics_last_latch_s=float(d1.latches.t_latch_s.max()),
                    physics_max_latch_impulse_Nms=float(d1.latches.latch_impulse_Nms.max()),
                    physics_max_peak_tension_latchup_N=float(d1.latches.peak_tension_latchup_N.max()))
         rows.append(row)
-        print(f"{name} [{latch}]: today {t0 * 1e3:.1f} ms ({row['today_steps']} steps), physics {t1 * 1e3:.1f} ms "
+        print(f"{name} [{latch}]: default {t0 * 1e3:.1f} ms ({row['default_steps']} steps), physics {t1 * 1e3:.1f} ms "
               f"({row['physics_steps']} steps, to t = {row['physics_t_end_s']:.2f} s, settled {row['physics_settled']}, "
               f"{row['physics_transitions']} transitions): ratio {t1 / t0:.2f} median, {t1min / t0min:.2f} min "
               f"(target <= 2)", flush=True)
@@ -104,7 +115,8 @@ def main(argv=None):
         return rows
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "physics.json").write_text(json.dumps({"environment": env, "cases": rows}, indent=2, default=float))
+    doc = {"environment": env, "default": default_call, "physics": physics_call, "cases": rows}
+    (out / "physics.json").write_text(json.dumps(doc, indent=2, default=float))
     print(f"wrote {out / 'physics.json'}")
     return rows
 

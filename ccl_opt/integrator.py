@@ -353,12 +353,6 @@ def hermite_crossing(t0, t1, y0, y1, dy0, dy1) -> float:
     return float(t0 + s * h)
 
 
-def hermite_state(t0, t1, x0, x1, dx0, dx1, t) -> np.ndarray:
-    """Cubic Hermite interpolation of a state vector inside one step (values and rates of
-    every component at both ends)."""
-    return hermite_value(t0, t1, np.asarray(x0), np.asarray(x1), np.asarray(dx0), np.asarray(dx1), t)
-
-
 def hermite_position_velocity(t0, t1, q0, q1, v0, v1, t):
     """(q, v) at t inside one step when only positions and velocities are known at its
     ends (a MuJoCo rollout): q by the cubic Hermite of (q, v), v linearly."""

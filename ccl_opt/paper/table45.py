@@ -25,8 +25,9 @@ from ccl_opt.paper.data import ASYNC_DEG_ROWS, TABLE3_N, TABLE4_N, table4, table
 from ccl_opt.paper.text import md_table, pct_dev, value_range
 from ccl_opt.study.output.folders import ResultsFolder
 from ccl_opt.study.output.plots import figure, save
+from ccl_opt.study.output.report import report_markdown
 from ccl_opt.study.registry import register
-from ccl_opt.study.schema.base import Real, StudyBase, _Strict
+from ccl_opt.study.schema.base import Real, StudyBase, Strict
 
 
 # -- paper_table45 --------------------------------------------------------------------------------
@@ -55,7 +56,7 @@ def _unique_list(v: list, what: str) -> list:
     return v
 
 
-class HistoryCase(_Strict):
+class HistoryCase(Strict):
     """The case whose time histories are plotted (history_*.png/csv)."""
 
     n: Table4N = Field(4, description="Number of bodies n (3..6).")
@@ -969,7 +970,7 @@ def plot_paper_table45(folder: Path, study) -> list[str]:
     return ["convergence.png"]
 
 
-@register(PaperTable45Study, plotter=plot_paper_table45)
+@register(PaperTable45Study, plotter=plot_paper_table45, reporter=report_markdown("findings.md"))
 def run_paper_table45(study, rf: ResultsFolder) -> list[str]:
     """Write table45.csv, convergence.csv, convergence_rates.csv, damping.csv,
     history_n{n}_async{a}.csv/.png, convergence.png and findings.md.

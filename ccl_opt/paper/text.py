@@ -26,18 +26,24 @@ def value_range(x, f: str = ".2f") -> str:
     return lo if lo == hi else f"{lo} to {hi}"
 
 
+def md_cell(x) -> str:
+    """A Markdown table cell: a ``|`` inside the text (``max|tau_11|``) escaped, so that
+    it does not split the cell."""
+    return str(x).replace("|", "\\|")
+
+
 def md_table(df: pd.DataFrame, fmt: dict[str, str] | None = None) -> str:
     """A Markdown table of ``df``; float columns formatted by ``fmt[column]`` (default .3g)."""
     fmt = fmt or {}
     cols = list(df.columns)
-    lines = ["| " + " | ".join(str(c) for c in cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines = ["| " + " | ".join(md_cell(c) for c in cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
     for r in df.itertuples(index=False):
         cells = []
         for c, v in zip(cols, r):
             if isinstance(v, float):
                 cells.append("" if math.isnan(v) else format(v, fmt.get(c, ".3g")))
             else:
-                cells.append(str(v))
+                cells.append(md_cell(v))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -58,14 +58,6 @@ def register(model: type, plotter: Plotter | None = None, reporter: Reporter | N
     return deco
 
 
-def set_reporter(name: str, reporter: Reporter) -> None:
-    """Give an already registered kind its reporter (for modules that add report
-    sections to kinds registered elsewhere)."""
-    from dataclasses import replace
-
-    _KINDS[name] = replace(_KINDS[name], reporter=reporter)
-
-
 def kinds() -> dict[str, Kind]:
     """Every registered kind, in registration order."""
     return dict(_KINDS)

@@ -99,13 +99,14 @@ def test_bench_simulation_quick(tmp_path, capsys):
 
 
 def test_bench_physics_quick():
-    """The physics benchmark's quick mode: the lock model on the paper's n = 6 array; its
-    ratio is the ratio of the times it reports, and the full-physics run went through
-    every hinge's lock (settled, six contacts) at the default accuracy."""
+    """The physics benchmark's quick mode: the lock model on the paper's n = 6 array against
+    the default call; its ratio is the ratio of the times it reports, and the
+    full-physics run went through every hinge's lock (settled, six contacts) at the
+    default accuracy."""
     rows = _load("bench_physics").main(["--quick"])
     assert [(r["case"], r["latch"]) for r in rows] == [("paper-n6-k1e5", "lock")]
     r = rows[0]
-    assert r["ratio"] == pytest.approx(r["physics_s"] / r["today_s"], rel=1e-12)
+    assert r["ratio"] == pytest.approx(r["physics_s"] / r["default_s"], rel=1e-12)
     assert r["met"] == (r["ratio"] <= 2.0) and r["repeat"] == 1
     assert r["physics_settled"] and r["physics_last_latch_s"] == pytest.approx(r["physics_t_end_s"], rel=1e-12)
     assert r["physics_est_rel_error"] <= 1e-4 and r["physics_energy_rel_error"] <= 1e-6

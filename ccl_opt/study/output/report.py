@@ -8,9 +8,13 @@ revision, times, execution) from meta.json. The CSS is inline; there is no scrip
 font, no link to anything outside the file, so it opens from disk with no server and no
 network.
 
-A kind may register a ``reporter(folder, study, meta) -> [(title, html)]`` with its
-runner (:mod:`ccl_opt.study.registry`); its sections come after the verdict. Without
-one the generic sections (summary.csv head, every PNG, meta) are all there is.
+The page reads top down: the verdict, then the kind's own sections (the design and its
+margins, the probabilities, the findings...), then the figures, then the run's summary
+and provenance. A kind may register a ``reporter(folder, study, meta) -> [(title,
+html)]`` with its runner (:mod:`ccl_opt.study.registry`); without one the generic
+sections (summary.csv head, every PNG, meta) are all there is. A Markdown file of the
+folder (a study's ``findings.md``) is rendered to HTML by markdown-it-py (CommonMark
+plus tables; raw HTML in the file is shown as text), its tables as HTML tables.
 ``ccl-opt report RESULT_DIR`` rebuilds the page of a finished folder; ``ccl-opt run``
 writes it into the temporary folder after meta.json, before the atomic rename.
 """
@@ -27,6 +31,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 import pandas as pd
+from markdown_it import MarkdownIt
 
 from ccl_opt.study import registry
 
@@ -50,6 +55,7 @@ th{background:#f2f2f2}td.t,th.t{text-align:left}
 .note{color:#666;font-size:.85em}pre{background:#f7f7f7;padding:.6em;overflow-x:auto;font-size:.8em}
 figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}figcaption{font-size:.85em;color:#555}
 .scroll{overflow-x:auto}
+table.md td,table.md th{text-align:left}code{background:#f2f2f2;padding:0 .2em;font-size:.9em}
 """
 
 
@@ -129,6 +135,19 @@ def image(path: Path, caption: str = "") -> str:
     b64 = base64.b64encode(data).decode("ascii")
     return (f"<figure><img alt='{esc(path.name)}' src='data:{mime};base64,{b64}'>"
             f"<figcaption>{esc(caption or path.name)}</figcaption></figure>")
+
+
+def markdown_html(text: str, shift: int = 1) -> str:
+    """Markdown (CommonMark and pipe tables) as HTML; raw HTML in ``text`` is escaped.
+    Headings move down ``shift`` levels (the page's own h1/h2 stay above them); wide
+    tables scroll inside the page."""
+    md = MarkdownIt("commonmark", {"html": False}).enable("table")
+    tokens = md.parse(text)
+    for t in tokens:
+        if t.type in ("heading_open", "heading_close"):
+            t.tag = f"h{min(6, int(t.tag[1]) + shift)}"
+    out = md.renderer.render(tokens, md.options, {})
+    return out.replace("<table>", "<div class='scroll'><table class='md'>").replace("</table>", "</table></div>")
 
 
 def _section(title: str, body: str) -> str:
@@ -211,7 +230,6 @@ def build_report(folder: Path, study, meta: dict) -> str:
     if desc:
         parts.append(f"<p>{esc(desc)}</p>")
     parts.append(_section("Verdict", _verdict(meta)))
-    parts.append(_section("What it found", kv_table(_flat(meta.get("summary") or {}))))
     k = registry.lookup(kind)
     custom = k.reporter(folder, study, meta) if k is not None and k.reporter is not None else []
     for title, body in custom:
@@ -219,6 +237,7 @@ def build_report(folder: Path, study, meta: dict) -> str:
     if not custom:
         parts.append(_section("Key tables", _summary_head(folder)))
     parts.append(_section("Figures", _figures(folder)))
+    parts.append(_section("What it found", kv_table(_flat(meta.get("summary") or {}))))
     parts.append(_section("Provenance", _provenance(meta)))
     files = meta.get("files") or sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
     resolved = (folder / "study.resolved.yaml")
@@ -285,12 +304,18 @@ def report_sweep(folder: Path, study, meta: dict) -> list[tuple[str, str]]:
 
 
 def report_markdown(name: str, title: str = "Findings"):
-    """A reporter showing a Markdown file of the folder as preformatted text, then the
-    head of summary.csv (used by the paper's kinds)."""
+    """A reporter showing a Markdown file of the folder rendered (:func:`markdown_html`),
+    then the head of summary.csv (used by the paper's kinds). A level-1 heading that
+    opens the file becomes the section's title."""
 
     def rep(folder: Path, study, meta: dict) -> list[tuple[str, str]]:
         f = Path(folder) / name
-        body = f"<pre>{esc(f.read_text(encoding='utf-8'))}</pre>" if f.is_file() else ""
-        return [(title, body), ("Key tables", _summary_head(Path(folder)))]
+        if not f.is_file():
+            return [(title, ""), ("Key tables", _summary_head(Path(folder)))]
+        text = f.read_text(encoding="utf-8")
+        head, sep, rest = text.lstrip().partition("\n")
+        if head.startswith("# "):
+            return [(head[2:].strip(), markdown_html(rest)), ("Key tables", _summary_head(Path(folder)))]
+        return [(title, markdown_html(text)), ("Key tables", _summary_head(Path(folder)))]
 
     return rep

@@ -31,9 +31,10 @@ import math
 from dataclasses import replace
 from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, StrictInt, Tag, model_validator
+from pydantic import BeforeValidator, Discriminator, Field, StrictInt, Tag, model_validator
 
 from ccl_opt import array as _arr
+from ccl_opt.study.schema.base import Strict, not_bool
 from ccl_opt.study.schema.units import fmt, quantity, quantity_per_hinge
 
 #: Largest number of bodies a study may ask for. The model's CasADi expressions grow as
@@ -55,22 +56,12 @@ CableDamping = quantity("cable_damping", "nonnegative")
 HingeDamping = quantity("hinge_damping", "nonnegative")
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-def _no_bool(v: Any) -> Any:
-    if isinstance(v, bool):
-        raise ValueError(f"a number, not the boolean {v!r}")
-    return v
-
-
 #: A positive plain number (dimensionless), finite.
-PositiveFactor = Annotated[float, BeforeValidator(_no_bool), Field(gt=0.0, le=100.0, allow_inf_nan=False)]
+PositiveFactor = Annotated[float, BeforeValidator(not_bool), Field(gt=0.0, le=100.0, allow_inf_nan=False)]
 BodyCount = Annotated[StrictInt, Field(ge=2, le=MAX_BODIES)]
 
 
-class BodySpec(_Strict):
+class BodySpec(Strict):
     """A rigid body (Table 1 of the paper for the paper's array)."""
 
     mass: Mass = Field(description="m_i, mass (e.g. '11.95 kg'); > 0.")
@@ -89,7 +80,7 @@ class BodySpec(_Strict):
         return _arr.Body(self.mass, self.inertia, self.length, self.com)
 
 
-class BodyOverride(_Strict):
+class BodyOverride(Strict):
     """Fields of one body that differ from the repeated panel (or the paper's body)."""
 
     body: Annotated[StrictInt, Field(ge=1, le=MAX_BODIES)] = Field(
@@ -105,7 +96,7 @@ class BodyOverride(_Strict):
         return replace(b, **ch)
 
 
-class HingeSpec(_Strict):
+class HingeSpec(Strict):
     """A hinge with its torsion spring, written as a spring data sheet gives it."""
 
     spring: SpringRate = Field(description="k_s, spring rate (e.g. '2.7 N*mm/deg'); > 0.")
@@ -116,7 +107,7 @@ class HingeSpec(_Strict):
                                   description="Viscous hinge damping (e.g. '0.01 N*m*s/rad'); default 0.")
 
 
-class HingeType(_Strict):
+class HingeType(Strict):
     """A hinge type of the repeat form; the spring always drives toward deployment."""
 
     spring: SpringRate = Field(description="k_s, spring rate (e.g. '2.7 N*mm/deg'); > 0.")
@@ -128,7 +119,7 @@ class HingeType(_Strict):
     damping: HingeDamping = Field(0.0, validate_default=False, description="Viscous hinge damping; default 0.")
 
 
-class PulleySpec(_Strict):
+class PulleySpec(Strict):
     """A pulley, given by its diameter or by its radius (exactly one)."""
 
     diameter: Optional[Length] = Field(None, description="Pulley diameter (e.g. '100 mm').")
@@ -145,7 +136,7 @@ class PulleySpec(_Strict):
         return self.radius if self.radius is not None else 0.5 * self.diameter
 
 
-class Eq50Spec(_Strict):
+class Eq50Spec(Strict):
     """One cable stiffness for every CCL from Eq. 50 sized on CCL-1 (the paper's method)."""
 
     eq50: AnglePos = Field(description="The design asynchronous angle dtheta of Eq. 50 (e.g. '2.5 deg'); > 0.")
@@ -193,7 +184,7 @@ PretensionOrIdeal = Annotated[
 ]
 
 
-class CableSpec(_Strict):
+class CableSpec(Strict):
     """The cable of every CCL (one cable type, as in the paper)."""
 
     stiffness: StiffnessOrEq50 = Field(description="k of each strand: a value (e.g. '3.4e4 N/m') or {eq50: 2.5 deg} "
@@ -203,7 +194,7 @@ class CableSpec(_Strict):
     damping: CableDamping = Field(0.0, validate_default=False, description="Viscous cable damping (e.g. '5 N*s/m'); default 0.")
 
 
-class CCLSpec(_Strict):
+class CCLSpec(Strict):
     """One closed cable loop of the list form: its pulley pair, and cable values that
     differ from the array's ``cable`` block."""
 
@@ -214,7 +205,7 @@ class CCLSpec(_Strict):
     damping: Optional[CableDamping] = Field(None, description="Cable damping of this CCL (default: cable.damping).")
 
 
-class RHDASpec(_Strict):
+class RHDASpec(Strict):
     """Root hinge drive assembly at hinge 1 (Eq. 27): tau_A = torque - damping * dtheta_1."""
 
     torque: Torque = Field(0.0, validate_default=False, description="Constant torque (e.g. '0.2 N*m'); default 0.")
@@ -227,10 +218,10 @@ TorqueNNPerHinge = quantity_per_hinge("torque", "nonnegative")
 HingeDampingPerHinge = quantity_per_hinge("hinge_damping", "nonnegative")
 LengthNN2 = quantity("length", "nonnegative")
 AngVel = quantity("angular_velocity", "positive")
-Fraction01 = Annotated[float, BeforeValidator(_no_bool), Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+Fraction01 = Annotated[float, BeforeValidator(not_bool), Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 
 
-class FrictionSpec(_Strict):
+class FrictionSpec(Strict):
     """Friction of every hinge and every CCL pulley (issue 10), smoothed Coulomb laws
     tau = -F w / sqrt(w^2 + width^2). Pulley bearing friction mu * r_bearing * (T+ + T-)
     at each pulley, so it grows with the pretension."""
@@ -245,7 +236,7 @@ class FrictionSpec(_Strict):
         "Width of the smoothed Coulomb laws (e.g. '1e-3 rad/s'), 1e-6..1 rad/s; default 1e-3 rad/s."))
 
 
-class LatchSpec(_Strict):
+class LatchSpec(Strict):
     """The latch of every hinge at theta_i = 0 (issue 10): a stiff, damped rotational stop, or
     a perfect lock (plastic impact, then held)."""
 
@@ -269,13 +260,13 @@ class LatchSpec(_Strict):
         return self
 
 
-class PaperRef(_Strict):
+class PaperRef(Strict):
     """Which of the paper's arrays: n bodies (the yoke and n-1 equal panels)."""
 
     n: BodyCount = Field(description=f"Bodies n, yoke included (2..{MAX_BODIES}).")
 
 
-class _ArrayCommon(_Strict):
+class _ArrayCommon(Strict):
     pulley_scale: PositiveFactor = Field(1.0, description="Multiplies every pulley radius (the ratios stay as the stowed "
                                          "angles need); plain number > 0, default 1.")
     rhda: Optional[RHDASpec] = Field(None, description="Root hinge drive assembly; default none.")

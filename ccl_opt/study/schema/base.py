@@ -30,14 +30,15 @@ class StudyError(ValueError):
         self.errors = errors or [message]
 
 
-class _Strict(BaseModel):
+class Strict(BaseModel):
     """Base of every schema model: unknown keys are errors."""
 
     model_config = ConfigDict(extra="forbid")
 
 
-def _not_bool(v: Any) -> Any:
-    """YAML ``true``/``false`` would otherwise pass as 1.0/0.0."""
+def not_bool(v: Any) -> Any:
+    """Refuse a bool where a number is expected: YAML ``true``/``false`` would otherwise
+    pass as 1.0/0.0 (a ``BeforeValidator`` of the number types)."""
     if isinstance(v, bool):
         raise ValueError(f"a number, not the boolean {v!r}")
     return v
@@ -45,11 +46,11 @@ def _not_bool(v: Any) -> Any:
 
 #: A finite real number; a bool is refused. PyYAML reads ``1e5`` (no dot) as a string;
 #: a numeric string is accepted so that ``1e5`` works as written.
-Real = Annotated[float, BeforeValidator(_not_bool), Field(allow_inf_nan=False)]
+Real = Annotated[float, BeforeValidator(not_bool), Field(allow_inf_nan=False)]
 PositiveInt = Annotated[StrictInt, Field(ge=1)]
 
 
-class StudyBase(_Strict):
+class StudyBase(Strict):
     """Fields every study has."""
 
     name: str = Field(

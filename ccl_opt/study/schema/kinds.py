@@ -21,7 +21,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 from pydantic import Discriminator, Field, PrivateAttr, StrictBool, StrictInt, StrictStr, Tag, model_validator
 
 from ccl_opt.study.schema.arrayspec import ArraySpec, read_design
-from ccl_opt.study.schema.base import Real, StudyBase, _Strict
+from ccl_opt.study.schema.base import Real, StudyBase, Strict
 from ccl_opt.study.schema.units import fraction, quantity
 
 Time = quantity("time", "positive")
@@ -36,7 +36,7 @@ MAX_SWEEP_CASES = 10_000
 MAX_SAMPLES = 100_000
 
 
-class Execution(_Strict):
+class Execution(Strict):
     """Where the cases of a study run. Results do not depend on it: same cases, same
     seeds, same rows in the same order."""
 
@@ -51,7 +51,7 @@ class Execution(_Strict):
         None, description="Cases per task sent to a worker. Default (null): about 8 tasks per worker.")
 
 
-class _Sim(_Strict):
+class _Sim(Strict):
     """Settings of the flexible simulation (ccl_opt.simulate)."""
 
     dt: Optional[Annotated[Time, Field(ge=1e-5, le=0.01)]] = Field(
@@ -72,7 +72,7 @@ class _Sim(_Strict):
         "latch-up until the motion has decayed; needs array.latch.stiffness > 0)."))
 
 
-class _Limits(_Strict):
+class _Limits(Strict):
     max_async: AngleLimit = Field(2.5 * math.pi / 180, validate_default=False, description=(
         "Limit of every CCL's asynchronous angle (e.g. '2.5 deg'). Default 2.5 deg."))
     allowable_load: Optional[Load] = Field(None, description=(
@@ -83,7 +83,7 @@ class _Limits(_Strict):
 HistoryRows = Optional[Annotated[StrictInt, Field(ge=0, le=10_000_000)]]
 
 
-class IdealCase(_Strict):
+class IdealCase(Strict):
     """The ideal-synchronization analysis (Eqs. 30-50): every CCL's synchronous torque over
     the deployment, its maximum (exact and cubic), and Eq. 50's stiffness for ``max_async``."""
 
@@ -139,7 +139,7 @@ def _settled_needs_stops(case) -> None:
 Mode = Literal["free", "shared", "fixed"]
 
 
-class Tolerances(_Strict):
+class Tolerances(Strict):
     """Relative tolerances, one independent factor per item (body, hinge, CCL). With
     ``distribution: normal`` a tolerance is one standard deviation; with ``uniform`` the
     half-width. Plain fractions (0.03) or percent ('3 %'); 0 (the default) holds the item
@@ -152,7 +152,7 @@ class Tolerances(_Strict):
     pretension: fraction(0.5) = Field(0.0, description="Pretension of each CCL.")
 
 
-class HardwareSpread(_Strict):
+class HardwareSpread(Strict):
     """How the hardware varies: the distribution of every tolerance factor (the tolerance
     model of :class:`ccl_opt.sizing.tolerances.Tolerances`, shared by the ``montecarlo``
     kind and the robust ``size`` kind; its ranges are checked there, once)."""
@@ -348,7 +348,7 @@ CaseStudy = Annotated[Union[IdealCase, SimulateCase, SizeCase, MonteCarloCase], 
 CASE_KINDS = ("ideal", "simulate", "size", "montecarlo")
 
 
-class RangeSpec(_Strict):
+class RangeSpec(Strict):
     """Evenly spaced sweep values from ``start`` to ``stop`` (both included)."""
 
     start: Union[Real, StrictStr] = Field(description="First value: a plain number or a quantity with its unit.")
@@ -387,7 +387,7 @@ def _values_tag(v: Any) -> str | None:
     return "<list>" if isinstance(v, list) else None
 
 
-class Axis(_Strict):
+class Axis(Strict):
     """One sweep axis: a parameter path into the inner study and its values."""
 
     path: StrictStr = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*(\.[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*)*$",
@@ -407,7 +407,7 @@ class Axis(_Strict):
         return self.values.values() if isinstance(self.values, RangeSpec) else list(self.values)
 
 
-class SweepCase(_Strict):
+class SweepCase(Strict):
     """A grid over any parameters of an inner study (ideal, simulate, size or montecarlo):
     one case per point, every point validated like a study of its own."""
 

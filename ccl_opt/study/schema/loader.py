@@ -35,7 +35,7 @@ from pydantic import (
     ValidationError,
 )
 
-from ccl_opt.study.schema.base import NAME_PATTERN, Real, StudyBase, StudyError, _not_bool, _path_str, _Strict  # noqa: F401
+from ccl_opt.study.schema.base import NAME_PATTERN, Real, StudyBase, StudyError, _path_str  # noqa: F401
 
 
 from ccl_opt.study import registry

@@ -113,7 +113,7 @@ def model_table(model: type[BaseModel], seen: set, out: list[str], title: str | 
     doc = ""
     for cls in model.__mro__:
         d = (cls.__doc__ or "").strip()
-        if d and not d.startswith("A study of kind") and cls.__name__ not in ("StudyBase", "_Strict", "BaseModel"):
+        if d and not d.startswith("A study of kind") and cls.__name__ not in ("StudyBase", "Strict", "BaseModel"):
             doc = d
             break
     doc = re.sub(r"\s+", " ", doc.split("\n\n")[0])
