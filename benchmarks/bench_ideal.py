@@ -1,4 +1,4 @@
-"""Benchmark: the ideal-synchronization curve (issue 2, Performance).
+"""Benchmark: the ideal-synchronization curve.
 
 Case: ``paper_array(6)``, the ideal curve (Eqs. 40-45) at 1,000 angles theta_1 from the
 stowed 90 deg to 0. Timed after a first call (which builds and loads the compiled CasADi

@@ -1,4 +1,4 @@
-"""Benchmark: robust sizing (issue 9) of the paper's array on 2 cores, with the shares of
+"""Benchmark: robust sizing of the paper's array on 2 cores, with the shares of
 its stages and the two levers that made it fit the targets, each against its peer in
 the same run.
 
@@ -18,7 +18,7 @@ Levers, each timed against its peer on the final design:
 * Monte Carlo: 256 verification samples by the batch engine against one simulate() per
   sample (``monte_carlo(engine=...)``), one process each.
 
-Targets (issue 9): n = 4 under 300 s and sum T0 <= 40 % of the paper rule's; n = 6 under
+Targets: n = 4 under 300 s and sum T0 <= 40 % of the paper rule's; n = 6 under
 1200 s; every design accepted. Output ``results/benchmarks/robust.json`` (``--out``).
 
     python benchmarks/bench_robust.py [--n 4 6] [--quick] [--out DIR]

@@ -15,8 +15,10 @@ checks it):
   studies) and :mod:`ccl_opt.peers` (MuJoCo, for validation only), on top.
 
 This module is the public facade: the names below, plus :func:`load_study`,
-:func:`execute` and :func:`run_study` for study files. The seed paper is in
-``../shared/paper/``; equation numbers in docstrings refer to it.
+:func:`execute` and :func:`run_study` for study files. Equation numbers in docstrings
+refer to the seed paper (Jo, Kim, Kim, Thak, Han, "The Decision of the Maximum
+Synchronous Torque During the Solar Array Deployment Using the Closed Cable Loop";
+``docs/domain.md``).
 """
 
 from ccl_opt._version import __version__

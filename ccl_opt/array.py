@@ -5,7 +5,7 @@ edges (YAML studies, CSV reports); the constructors in this module take SI value
 validate them. Every validation error is a ``ValueError`` whose message names the item
 (``body 2``, ``hinge 3``, ``CCL-1``), the field, the value and what was expected.
 
-Numbering follows the seed paper (``../shared/paper/``): body 1 is the yoke, bodies
+Numbering follows the seed paper (``docs/domain.md``): body 1 is the yoke, bodies
 2..n the panels; hinge i joins body i-1 (or the spacecraft wall for i = 1) to body i;
 CCL i runs along body i between hinge i and hinge i+1 (i = 1..n-1).
 """
@@ -99,7 +99,7 @@ class Hinge:
         latch_stiffness_Nm_per_rad: stiffness of the latch stop at theta_i = 0 (>= 0;
             0: no stop modelled, the latch is only located).
         latch_damping_Nms_per_rad: damping of the latch stop (>= 0; needs a stiffness).
-        latch_lock: the latch as a perfect lock (issue 10): at theta_i = 0 the hinge
+        latch_lock: the latch as a perfect lock: at theta_i = 0 the hinge
             locks with a plastic impact (the generalized velocities jump to the
             kinetic-energy-minimizing ones with dtheta_i = 0, :mod:`ccl_opt.simulation`)
             and is held there. Excludes a latch stop (stiffness 0).
@@ -344,7 +344,7 @@ class Array:
 #: Table 1 of the seed paper.
 PAPER_YOKE = Body(mass_kg=1.46, inertia_kgm2=0.05, length_m=0.66, com_m=0.42)
 PAPER_PANEL = Body(mass_kg=11.95, inertia_kgm2=1.45, length_m=1.26, com_m=0.63)
-#: Table 2, physical reading (DOMAIN.md): 2.7 N*mm/deg at the root, 1.35 N*mm/deg at the
+#: Table 2, physical reading (``docs/domain.md``): 2.7 N*mm/deg at the root, 1.35 N*mm/deg at the
 #: panel hinges, 0.081 N*m left at full deployment, every spring driving toward 0.
 PAPER_ROOT_SPRING_NM_PER_RAD = 2.7e-3 / DEG
 PAPER_PANEL_SPRING_NM_PER_RAD = 1.35e-3 / DEG

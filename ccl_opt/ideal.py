@@ -235,7 +235,7 @@ def max_sync_torque(array: Array, method: str = "exact", grid_points: int = 9001
 def cubic_fit_extremum(array, i, centre_rad, p, fi, lo, hi):
     """Eqs. 46-49 for CCL i+1 around ``centre_rad``.
 
-    Errata corrected (DOMAIN.md): with Eq. 46, tau = a1 th^3 + a2 th^2 + a3 th + a4,
+    Errata corrected (``docs/domain.md``): with Eq. 46, tau = a1 th^3 + a2 th^2 + a3 th + a4,
     the stationary points are th = (-2 a2 +- sqrt(4 a2^2 - 12 a1 a3)) / (6 a1): the paper's
     Eq. 47 divides by 6 a3. The selection rule Eq. 48 uses the second derivative
     6 a1 th + 2 a2 (the paper writes 6 a3); we keep the root where |tau| has a maximum,

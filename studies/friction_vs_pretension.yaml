@@ -1,5 +1,5 @@
 # Deployment time, latch speed and simulated motorization margin of the paper's n = 4 array
-# against the CCL pretension, with pretension-dependent pulley bearing friction (issue 10):
+# against the CCL pretension, with pretension-dependent pulley bearing friction:
 # each pulley bearing resists with mu * r_bearing * (T+ + T-), so the friction grows with T0
 # while too little T0 lets the strands go slack (tension-only law). Each point is one
 # flexible deployment to the latch of hinge 1.

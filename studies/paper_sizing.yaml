@@ -1,4 +1,4 @@
-# The paper's sizing method against the NLP (issue 4, section 3), for the paper's array,
+# The paper's sizing method against the NLP, for the paper's array,
 # n = 3..6, at a 2.5 deg limit:
 #   paper: Eq. 50 on CCL-1 (exact ideal maximum), one k for every CCL; T0_i = the CCL's
 #          largest ideal tension change |tau_ii,max|/(2 R_a,i); the paper's pulleys;

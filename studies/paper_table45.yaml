@@ -29,8 +29,8 @@ pretension_N: null          # null: each CCL's T0 = its ideal max |dF_i| (only s
 cable_damping_ratio: 0.02
 table45_damped: true
 convergence_n_values: [3, 4, 5, 6]
-# 1e4..1e8 as the issue asks, extended to 1e10 because the damped error only starts to fall
-# as a power of k above ~1e8 (the default step shrinks as k^-1/2; 1e10 N/m is ~6 s for n = 6).
+# 1e4..1e10 N/m: the damped error only starts to fall as a power of k above ~1e8 (the
+# default step shrinks as k^-1/2; 1e10 N/m is ~6 s for n = 6).
 k_values_N_per_m: [1.0e4, 3.16228e4, 1.0e5, 3.16228e5, 1.0e6, 3.16228e6, 1.0e7, 3.16228e7,
                    1.0e8, 3.16228e8, 1.0e9, 3.16228e9, 1.0e10]
 rate_fit_min_k_N_per_m: 1.0e8

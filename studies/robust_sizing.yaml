@@ -1,4 +1,4 @@
-# Sizing that survives the hardware (issue 9): for the paper's array, n = 3..6, at a
+# Sizing that survives the hardware: for the paper's array, n = 3..6, at a
 # 2.5 deg limit and the tolerances of montecarlo_paper_n4.yaml, three designs side by side:
 #   paper:      the paper's rule (Eq. 50 on CCL-1 for one cable, T0_i = ideal max |dF_i|);
 #   nlp:        the nominal NLP (every constraint active on the nominal hardware);

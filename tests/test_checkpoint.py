@@ -1,4 +1,4 @@
-"""Checkpoints and interruption in-process (issue 12): run_tasks skips the cases a
+"""Checkpoints and interruption in-process: run_tasks skips the cases a
 checkpoint holds and saves every finished chunk; an interrupted study keeps its finished
 cases in results/.<name>.partial and --resume computes only the missing ones; a resume
 with a changed study is refused (exit 2) naming the field; the exit codes 130/143/129

@@ -1,4 +1,4 @@
-"""The compile cache's structure-keyed alias (issue 11, part 3): a library saved under a
+"""The compile cache's structure-keyed alias: a library saved under a
 key loads without generating its C source again, computes what the compiled Function
 computes (values and Jacobian), and a change of the code behind it changes the key."""
 

@@ -208,7 +208,7 @@ def test_json_schema_has_every_kind_and_units():
 
 def test_per_hinge_latch_and_friction_values_from_yaml(tmp_path):
     """latch.stiffness / latch.damping / friction.hinge_torque: one value for every hinge
-    or a list, one per hinge (issue 10), in SI on the array and back in the resolved YAML."""
+    or a list, one per hinge, in SI on the array and back in the resolved YAML."""
     p = tmp_path / "s.yaml"
     p.write_text("name: s\nkind: simulate\nstop: settled\narray:\n  paper: {n: 3}\n"
                  "  cable: {stiffness: 3e4 N/m, pretension: 40 N}\n"
@@ -229,7 +229,7 @@ def test_per_hinge_latch_and_friction_values_from_yaml(tmp_path):
 
 
 def test_latch_lock_from_yaml(tmp_path):
-    """latch.lock: true makes every hinge a perfect lock (issue 10); stop: settled then
+    """latch.lock: true makes every hinge a perfect lock; stop: settled then
     runs through every lock, and the resolved YAML keeps it."""
     p = tmp_path / "s.yaml"
     p.write_text("name: s\nkind: simulate\nstop: settled\narray:\n  paper: {n: 3}\n"

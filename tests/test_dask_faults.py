@@ -1,4 +1,4 @@
-"""Faults on a Dask cluster (issue 12), on a LocalCluster on 127.0.0.1 (2 worker processes
+"""Faults on a Dask cluster, on a LocalCluster on 127.0.0.1 (2 worker processes
 under nannies, 1 thread each):
 
 * a worker process killed (SIGKILL) in the middle of a Monte Carlo study: the scheduler

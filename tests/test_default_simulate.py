@@ -1,4 +1,4 @@
-"""The accuracy-driven default of ``simulate`` (issue 11): with no ``dt_s`` the chosen
+"""The accuracy-driven default of ``simulate``: with no ``dt_s`` the chosen
 scheme and step must give t_deploy and every max |dF| and max |async| within rtol of a
 much finer reference run (rk6 at 1/8 of the chosen step: its error is ~4096 times smaller
 than the chosen run's for any order >= 4)."""
@@ -75,7 +75,7 @@ def test_default_achieves_rtol(name):
     err = achieved_error(arr, d)
     assert err <= 1e-4, (name, err, r["est_rel_error"], d.dt_s)
     if name == "paper-design-n6-slack":
-        assert r["slack"]  # the linear law is kept and the slack flagged
+        assert r["slack"]  # a strand goes slack (tension-only law, the default) and it is flagged
     if name == "damped-unequal-n4":
         assert not arr.conservative
     assert r["energy_rel_error"] <= 1e-6
@@ -111,8 +111,7 @@ def test_bad_rtol_rejected():
 def test_stiff_n6_k1e9_meets_rtol_and_the_rigid_deployment_time():
     """n = 6 at k = 1e9 N/m on the default path: latched, the estimate within rtol, and the
     deployment time that of the rigid-CCL limit (Eqs. 30-40) to 1e-6 (measured 1.1e-7).
-    Its speed (1.4 s in session 6, target 1 s not met) is a benchmark's
-    (bench_default_simulate), not a test's."""
+    Its speed (target 1 s) is a benchmark's (bench_default_simulate), not a test's."""
     from ccl_opt.ideal import ideal_deploy_time
 
     arr = ccl_opt.paper_array(6, cable_stiffness_N_per_m=1e9)

@@ -1,5 +1,5 @@
-"""The allowable load through every hinge's latch-up as a constraint of the sizing NLP
-(issue 10): successive linearization of the simulated latch-up peaks
+"""The allowable load through every hinge's latch-up as a constraint of the sizing NLP:
+successive linearization of the simulated latch-up peaks
 (:func:`ccl_opt.sizing.nlp._latchup_rounds`), with central-difference gradients that are
 checked here against a second step and a directional difference."""
 
@@ -75,13 +75,12 @@ def test_an_infeasible_latch_up_allowable_fails_with_its_status():
     stiffness falls, and CCL-2's async limit is already active): every round's solved
     design still has a simulated latch-up peak above 38 N, the last round's NLP is
     infeasible, and the design reports failure, why the rounds stopped and its violated
-    rows. Which rows IPOPT's last (infeasible) iterate violates depends on its path: the
-    latch-up rows (session 4: rounds 42.12, 40.08, 41.22 N) or, since the probe's
-    refinement changed the latch-up runs' steps in session 6, CCL-2's async and slack
-    rows with the latch-up peak at 36.2 N (rounds 42.12, 40.08 N). How IPOPT ends on the
-    infeasible round depends on its path, hence on the CPU's rounding too: "Infeasible
-    Problem Detected" (sessions 4-7), "Maximum Iterations Exceeded" on an AVX2 machine
-    (session 8); either way a failure status, reported as such."""
+    rows. Which rows IPOPT's last (infeasible) iterate violates depends on its path, which
+    the latch-up runs' steps change: the latch-up rows, or CCL-2's async and slack rows
+    with the latch-up peak at 36.2 N (rounds 42.12, 40.08 N). How IPOPT ends the infeasible round
+    depends on its path, hence on the CPU's rounding too: "Infeasible Problem Detected",
+    or "Maximum Iterations Exceeded" (seen on an AVX2 machine); either way a failure
+    status, reported as such."""
     d = size_ccl(stop_array(), 2.5, allowable_load_N=38.0)
     assert not d.success
     assert d.stats["latchup_exit"].split(" (")[0] in ("IPOPT: Infeasible_Problem_Detected",

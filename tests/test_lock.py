@@ -1,4 +1,4 @@
-"""The perfect-lock latch (issue 10): every hinge locks at theta_i = 0 with a plastic
+"""The perfect-lock latch: every hinge locks at theta_i = 0 with a plastic
 impact (:func:`ccl_opt.simulation.lock_impact`) and is held (the model's lock mask).
 
 Checked against the impact's own conservation laws, an independent reference (MuJoCo's

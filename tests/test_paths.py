@@ -1,4 +1,4 @@
-"""Results paths that cannot be written (issue 12): an unwritable ``out`` (/proc), a
+"""Results paths that cannot be written: an unwritable ``out`` (/proc), a
 parent that cannot be created, a file in the way, an ``out`` that is a file, and a full
 disk (the writer raising ENOSPC) each end in exit 2 with one line naming the path and
 the cause, no temporary folder left and the previous results intact. A missing parent

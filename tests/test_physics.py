@@ -1,4 +1,4 @@
-"""Issue 10 physics: tension-only strands, pretension-dependent friction, latch-up of every
+"""Flight physics: tension-only strands, pretension-dependent friction, latch-up of every
 hinge. Cross-checks against the independent slack reference (peers/slack_reference.py)
 and MuJoCo, energy balance with friction and latches, measured orders through the
 transitions, smoothing error of the Coulomb laws, bad inputs."""

@@ -1,4 +1,4 @@
-"""History plots mark the slack intervals and every hinge's latch (issue 10)."""
+"""History plots mark the slack intervals and every hinge's latch."""
 
 from __future__ import annotations
 

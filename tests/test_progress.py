@@ -1,4 +1,4 @@
-"""Progress (issue 12): size_ccl hands a plain ``progress`` callable one dict per IPOPT
+"""Progress: size_ccl hands a plain ``progress`` callable one dict per IPOPT
 iteration (iteration, objective, constraint violation, refinement round); a ``size``
 study shows them (a tqdm line on a terminal, log lines with --verbose); the many-case
 bars show cases/s and an ETA; --verbose logs every chunk; --quiet prints nothing."""

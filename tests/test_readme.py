@@ -629,7 +629,7 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
 
 
 @pytest.mark.parametrize("old,new", [
-    # a result sentence, as the issue planted it (also with an added number elsewhere)
+    # a result sentence changed, and a number added to a sentence
     ("The paper's rule fails in 14 % of the n = 4", "The paper's rule fails in 15.7 % of the n = 4"),
     ("(a strand goes slack); the nominal optimum", "(a strand goes slack, 5.2 % more); the nominal optimum"),
     # a cell of a results table and one of the Performance table

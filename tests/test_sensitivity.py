@@ -1,4 +1,4 @@
-"""The sizing NLP's trajectory Jacobian by forward sensitivities (issue 11, part 3):
+"""The sizing NLP's trajectory Jacobian by forward sensitivities:
 ``integrator.rollout_sensitivity`` equals CasADi's AD of the rollout (the same discrete
 map, differentiated exactly), and the NLP's hand-chained Jacobian along the dynamic
 parameters q = (k s^2, [c s^2], T_f) matches central differences for undamped and damped

@@ -1,4 +1,4 @@
-"""The sizing NLP's physics (issue 10): it sees the friction (bearing friction
+"""The sizing NLP's physics: it sees the friction (bearing friction
 mu r_bearing (T+ + T-) at every pulley grows with the pretension, so T0 enters the NLP's
 deployment, its derivatives match central differences, and a lower pretension deploys
 faster), and it can deploy on the smooth (softplus) tension-only law, whose error

@@ -1,4 +1,4 @@
-"""Studies that survive interruption (issue 12), with real ``python -m ccl_opt run``
+"""Studies that survive interruption, with real ``python -m ccl_opt run``
 subprocesses:
 
 * fault injection: SIGINT, SIGTERM and SIGHUP at seeded random moments, on the local

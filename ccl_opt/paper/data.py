@@ -1,4 +1,4 @@
-"""The seed paper's published numbers, as data (``../shared/paper/``).
+"""The seed paper's published numbers, as data (the paper: ``docs/domain.md``).
 
 * :func:`table3` — Table 3, "Characteristics of the synchronous torque": for each
   number of bodies n (the paper's "number of panels (including yoke)") and each CCL, the
@@ -11,7 +11,7 @@
 * :func:`table5` — Table 5, the relative error (%) of Table 4's rows against its 0.0
   deg row.
 
-Erratum (DOMAIN.md): the first column of Tables 4 and 5 reads 0.0, 0.5, 2.0, 1.5, 2.0,
+Erratum (``docs/domain.md``): the first column of Tables 4 and 5 reads 0.0, 0.5, 2.0, 1.5, 2.0,
 2.5, 3.0 (Table 5 without the 0.0 row). The first "2.0" is evidently 1.0: the column is
 otherwise an ascending 0.5-deg ladder, and the rows' values fall monotonically. Both
 tables carry the corrected angle in ``async_deg`` and the printed one in

@@ -8,7 +8,7 @@ are right.
 The MJCF model (:func:`mjcf`):
 
 * ``<compiler angle="radian"/>``: MJCF angles default to DEGREES, which would silently
-  corrupt ``springref`` (see ``shared/DOMAIN.md``).
+  corrupt ``springref`` (see ``docs/domain.md``).
 * gravity 0, contacts (and every other constraint) disabled, integrator RK4 by default.
 * body i has its frame at hinge i, hinge axis z; hinge 1 sits at the world origin and
   body i+1 at ``pos = (l_i, 0, 0)`` in body i's frame, so MuJoCo's joint angle ``q_i``

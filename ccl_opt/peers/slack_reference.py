@@ -22,7 +22,7 @@ goes slack or taut again; each such crossing (T_i^+ = 0 or T_i^- = 0) is located
 ``solve_ivp`` event and the integration restarted there, so no step straddles a kink.
 The run ends at the latch, theta_1 = 0 (an event as well).
 
-Perfect locks (``locks=True``, issue 10): every hinge locks where theta_i crosses 0 (an
+Perfect locks (``locks=True``): every hinge locks where theta_i crosses 0 (an
 event). The impact is solved here as the KKT system of the plastic impact with MuJoCo's
 mass matrix (``mj_fullM``),
 

@@ -95,7 +95,7 @@ def deployment_row(array: Array, dep, max_async_rad: float, allowable_load_N: fl
         row[f"slack_margin_ccl{j}_N"] = T0[i] - dF[i]
         row[f"slack_ccl{j}"] = bool(s[f"slack_ccl{j}"])
     row["T_latch_J"] = float(s["T_latch_J"])
-    # issue 10: strand law, slack, friction, motorization and latch-up columns
+    # strand law, slack, friction, motorization and latch-up columns
     row["cable_law"] = s.get("cable_law", "linear")
     row["stop"] = s.get("stop", "latch1")
     for i in range(m):
@@ -361,7 +361,7 @@ def design_frames(d, history_rows: int | None) -> dict:
 
 
 def paper_design_case(arg: dict) -> dict:
-    """The paper's sizing (issue 4 section 3) re-simulated: ``paper_design`` (Eq. 50 k
+    """The paper's sizing re-simulated: ``paper_design`` (Eq. 50 k
     sized on CCL-1 for every CCL, T0_i = ideal max |dF_i|) then ``verify``.
     ``arg``: n, max_async_deg, allowable_load_N, history_rows."""
     from ccl_opt.array import paper_array

@@ -30,7 +30,7 @@ buffer-API calls are not thread-safe, so a Dask worker started with several thre
 runs its tasks one after another (start workers with ``--nthreads 1`` and one process
 per core instead).
 
-Interruption and faults (issue 12):
+Interruption and faults:
 
 * a signal in this process (:mod:`ccl_opt.study.execution.interrupt`) terminates the
   pool's worker processes (SIGTERM, then SIGKILL after :data:`STOP_TIMEOUT_S`); on Dask

@@ -358,7 +358,7 @@ def run_montecarlo(study, rf: ResultsFolder) -> list[str]:
     make_plots(rf.tmp, study)
     rf.meta["summary"] = flat
     rf.meta["execution"] = info
-    if study.design is not None:  # where the nominal design came from (issue 9: chaining)
+    if study.design is not None:  # where the nominal design came from (a size study's folder)
         rf.meta["design"] = plan["notes"]
     rf.meta["timing"] = {"samples_s": wall, "cases_per_s": len(plan["tasks"]) / wall if wall > 0 else None}
     rf.meta["sampling"] = {"seed": study.seed, "distribution": study.distribution, "truncate_sigma": study.truncate_sigma,

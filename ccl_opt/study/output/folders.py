@@ -17,7 +17,7 @@ Usage::
         rf.meta["summary"] = {...}
     # here results/paper_table3 holds the new files
 
-CSV files carry units in their column names (STYLE.md) and are written with
+CSV files carry units in their column names (``theta1_deg``, ``dF_ccl1_N``) and are written with
 :data:`FLOAT_FORMAT`, enough digits for the 1e-6 deg of the exact maxima.
 """
 

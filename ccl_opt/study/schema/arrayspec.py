@@ -222,7 +222,7 @@ Fraction01 = Annotated[float, BeforeValidator(not_bool), Field(ge=0.0, le=1.0, a
 
 
 class FrictionSpec(Strict):
-    """Friction of every hinge and every CCL pulley (issue 10), smoothed Coulomb laws
+    """Friction of every hinge and every CCL pulley, smoothed Coulomb laws
     tau = -F w / sqrt(w^2 + width^2). Pulley bearing friction mu * r_bearing * (T+ + T-)
     at each pulley, so it grows with the pretension."""
 
@@ -237,7 +237,7 @@ class FrictionSpec(Strict):
 
 
 class LatchSpec(Strict):
-    """The latch of every hinge at theta_i = 0 (issue 10): a stiff, damped rotational stop, or
+    """The latch of every hinge at theta_i = 0: a stiff, damped rotational stop, or
     a perfect lock (plastic impact, then held)."""
 
     stiffness: TorsionNNPerHinge = Field(0.0, validate_default=False, description=(

@@ -1,4 +1,4 @@
-"""The design-study kinds of a study file (issue 5): ``ideal``, ``simulate``, ``size``,
+"""The design-study kinds of a study file: ``ideal``, ``simulate``, ``size``,
 ``montecarlo``, ``sweep`` and ``paper_sizing``.
 
 Each kind has a *case* model (what one computation needs: ``kind``, the ``array`` and

@@ -42,7 +42,7 @@ class Kind:
         angle_power: the power of the angle unit in ``si`` (1 for an angle, -1 for a
             per-angle quantity, 0 otherwise); pint treats angles as dimensionless, so
             this is checked separately.
-        suffix: the CSV column suffix of a value of this kind (STYLE.md).
+        suffix: the CSV column suffix of a value of this kind (``theta1_deg``, ``tau_ccl1_Nm``).
         suffix_scale: SI value times this is the value in the column's unit.
     """
 
