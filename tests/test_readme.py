@@ -492,7 +492,8 @@ CLAIMS: list[Claim] = [
            "r1": js(B + "montecarlo.json", "repeats_2_workers.median_cases_per_s",
                     lambda m: m["local_pool_2"] / m["per_case_local_pool_2"]),
            "rev": js(B + "montecarlo.json", "baseline.revision", lambda r: r[:7]),
-           "kb": js(B + "montecarlo_at_issue11_filing.json", "repeats_2_workers.cases_per_s.local_pool_2", len),
+           "kb": js(B + "montecarlo.json", "baseline.file",  # the baseline's own file, as montecarlo.json names it
+                    lambda f: len(_walk(_read(f), "repeats_2_workers.cases_per_s.local_pool_2"))),
            "base": js(B + "montecarlo.json", "baseline.cases_per_s"),
            "r2": js(B + "montecarlo.json", "", lambda d: d["repeats_2_workers"]["median_cases_per_s"]["local_pool_2"]
                     / d["baseline"]["cases_per_s"]),
