@@ -1,4 +1,4 @@
-"""The perfect-lock latch (issue 10): every hinge locks at theta_i = 0 with a plastic
+"""The perfect-lock latch: every hinge locks at theta_i = 0 with a plastic
 impact (:func:`ccl_opt.simulation.lock_impact`) and is held (the model's lock mask).
 
 Checked against the impact's own conservation laws, an independent reference (MuJoCo's
@@ -48,7 +48,8 @@ def test_impact_keeps_free_momentum_holds_the_locks_and_loses_energy():
     # locking a hinge at rest changes nothing
     M = np.diag([1.0, 2.0, 3.0])
     plus, iota, dE = lock_impact(M, np.array([0.0, 1.0, -1.0]), [0])
-    np.testing.assert_array_equal(plus, [0.0, 1.0, -1.0]) and np.testing.assert_array_equal(iota, [0.0])
+    np.testing.assert_array_equal(plus, [0.0, 1.0, -1.0])
+    np.testing.assert_array_equal(iota, [0.0])
     assert dE == 0.0
 
 
