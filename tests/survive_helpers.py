@@ -100,7 +100,8 @@ def folder_digest(folder: Path) -> dict[str, str]:
 
 
 def chunk_files(partial: Path) -> list[Path]:
-    return sorted(partial.glob("*.pkl")) if partial.is_dir() else []
+    """The chunk files of a checkpoint folder (every .json but the fingerprint study.json)."""
+    return sorted(f for f in partial.glob("*.json") if f.name != "study.json") if partial.is_dir() else []
 
 
 def wait_for(cond, timeout: float, poll: float = 0.05) -> bool:
@@ -110,3 +111,21 @@ def wait_for(cond, timeout: float, poll: float = 0.05) -> bool:
             return True
         time.sleep(poll)
     return False
+
+
+def interrupt_after(monkeypatch, chunks: int, signum=signal.SIGTERM) -> None:
+    """In this process: make run_tasks raise Interrupted(signum) after ``chunks``
+    finished chunks (as the signal handler would)."""
+    from ccl_opt.study.execution import interrupt, parallel
+
+    orig = parallel._finished
+    count = [0]
+
+    def finished(rep, reports, bar, save):
+        orig(rep, reports, bar, save)
+        count[0] += 1
+        if count[0] == chunks:
+            interrupt._received = int(signum)
+            raise interrupt.Interrupted(signum)
+
+    monkeypatch.setattr(parallel, "_finished", finished)

@@ -1,4 +1,4 @@
-"""Checkpoints and interruption in-process (issue 12): run_tasks skips the cases a
+"""Checkpoints and interruption in-process: run_tasks skips the cases a
 checkpoint holds and saves every finished chunk; an interrupted study keeps its finished
 cases in results/.<name>.partial and --resume computes only the missing ones; a resume
 with a changed study is refused (exit 2) naming the field; the exit codes 130/143/129
@@ -18,7 +18,7 @@ from ccl_opt.study.execution.checkpoint import Checkpoint, CheckpointMismatch, f
 from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
 from ccl_opt.study.execution.run import execute
 from ccl_opt.study.schema.loader import load_study, resolved_dict
-from tests.survive_helpers import mc_study
+from tests.survive_helpers import interrupt_after, mc_study
 
 CALLS: list = []
 
@@ -62,32 +62,16 @@ def test_first_difference_names_the_field():
     assert first_difference(a, {**a, "n_values": [3, 5]}) == "n_values.1"
 
 
-def _interrupt_after(monkeypatch, chunks: int, signum=signal.SIGTERM):
-    """Make run_tasks raise Interrupted(signum) after ``chunks`` finished chunks (as the
-    signal handler would)."""
-    orig = parallel._finished
-    count = [0]
-
-    def finished(rep, reports, bar, save):
-        orig(rep, reports, bar, save)
-        count[0] += 1
-        if count[0] == chunks:
-            interrupt._received = int(signum)
-            raise interrupt.Interrupted(signum)
-
-    monkeypatch.setattr(parallel, "_finished", finished)
-
-
 def test_interrupted_study_keeps_its_chunks_and_resume_completes_identically(tmp_path, monkeypatch, capsys):
     p = mc_study(tmp_path, samples=80, name="mci", chunk_size=20)
     ref = execute(load_study(p), tmp_path / "ref", workers=1).path
-    _interrupt_after(monkeypatch, 2, signal.SIGTERM)
+    interrupt_after(monkeypatch, 2, signal.SIGTERM)
     assert main(["run", str(p), "--workers", "1"]) == 143
     err = capsys.readouterr().err.strip().splitlines()
     part = partial_folder(tmp_path / "results" / "mci")
     assert len(err) == 1 and "interrupted by SIGTERM" in err[0] and "40 finished cases kept" in err[0]
     assert str(part) in err[0] and "--resume" in err[0]
-    assert sorted(f.name for f in part.iterdir()) == ["samples-0-19.pkl", "samples-20-39.pkl", "study.json"]
+    assert sorted(f.name for f in part.iterdir()) == ["samples-0-19.json", "samples-20-39.json", "study.json"]
     assert not (tmp_path / "results" / "mci").exists()
     assert not [f for f in (tmp_path / "results").iterdir() if ".tmp-" in f.name]
     monkeypatch.undo()
@@ -103,7 +87,7 @@ def test_interrupted_study_keeps_its_chunks_and_resume_completes_identically(tmp
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)])
 def test_exit_codes_per_signal(tmp_path, monkeypatch, capsys, signum, code):
     p = mc_study(tmp_path, samples=30, name="mcs", chunk_size=10)
-    _interrupt_after(monkeypatch, 1, signum)
+    interrupt_after(monkeypatch, 1, signum)
     assert main(["run", str(p), "--workers", "1"]) == code
     assert f"interrupted by {signal.Signals(signum).name}" in capsys.readouterr().err
     assert interrupt.EXIT_CODES[int(signum)] == code
@@ -111,7 +95,7 @@ def test_exit_codes_per_signal(tmp_path, monkeypatch, capsys, signum, code):
 
 def test_resume_with_a_changed_study_is_refused_naming_the_field(tmp_path, monkeypatch, capsys):
     p = mc_study(tmp_path, samples=40, name="mcc", chunk_size=10)
-    _interrupt_after(monkeypatch, 1)
+    interrupt_after(monkeypatch, 1)
     assert main(["run", str(p), "--workers", "1"]) == 143
     monkeypatch.undo()
     capsys.readouterr()

@@ -1,4 +1,4 @@
-"""Robust sizing's Monte Carlos checkpoint their finished chunks (issue 12): a robust
+"""Robust sizing's Monte Carlos checkpoint their finished chunks: a robust
 ``size`` study killed after its first chunks were saved, resumed with ``--resume``,
 computes only what is missing and ends with the same design, probabilities and
 verification samples as an uninterrupted run."""

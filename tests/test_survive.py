@@ -1,4 +1,4 @@
-"""Studies that survive interruption (issue 12), with real ``python -m ccl_opt run``
+"""Studies that survive interruption, with real ``python -m ccl_opt run``
 subprocesses:
 
 * fault injection: SIGINT, SIGTERM and SIGHUP at seeded random moments, on the local
@@ -24,7 +24,7 @@ from ccl_opt.study.schema.loader import load_study
 from tests.survive_helpers import (chunk_files, folder_digest, mc_study, start, wait_for, wait_group_gone)
 
 STOP_LIMIT_S = 5.0
-ALLOWED_PARTIAL = re.compile(r"^(study\.json|samples-\d+-\d+\.pkl)$")
+ALLOWED_PARTIAL = re.compile(r"^(study\.json|samples-\d+-\d+\.json)$")
 
 
 def _kill_and_check(proc: subprocess.Popen, sig: int) -> tuple[int, str, float]:

@@ -151,7 +151,7 @@ def perturb(array: Array, f: dict, pretension_loss: float = 0.0) -> Array:
         ccls = tuple(replace(c, stiffness_N_per_m=c.stiffness_N_per_m * f[f"f_k_ccl{i + 1}"],
                              pretension_N=c.pretension_N * f[f"f_T0_ccl{i + 1}"] * keep) for i, c in enumerate(array.ccls))
     assert len(bodies) == n
-    return Array(bodies, hinges, ccls, array.rhda)
+    return replace(array, bodies=bodies, hinges=hinges, ccls=ccls)  # every other field kept (friction width)
 
 
 def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:

@@ -92,6 +92,8 @@ def execute(study, out: str | Path | None = None, *, scheduler: Any = None, work
                                                      "workers": workers}
             if ckpt.loaded:
                 rf.meta["resumed"] = {"cases_from_checkpoint": ckpt.loaded, "cases_computed": ckpt.saved}
+            if ckpt.ignored:  # parts of an earlier checkpoint not used, and why
+                rf.meta["checkpoint_ignored"] = [{"file": f, "why": why} for f, why in ckpt.ignored]
     except BaseException as exc:
         try:
             exc.checkpoint = ckpt if ckpt.exists() else None

@@ -95,7 +95,7 @@ def _write_frames(rf: ResultsFolder, prefix: str, frames: dict) -> list[str]:
 
 
 def _write_array(rf: ResultsFolder, array: Array, notes: dict, name: str = "array.resolved.yaml") -> None:
-    rf.write_yaml(name, {"units": "SI; keys carry the unit (stowed angles in deg)", "array": array_dict(array),
+    rf.write_yaml(name, {"units": "SI; keys carry the unit (stowed_angle_deg repeats stowed_angle_rad for the reader)", "array": array_dict(array),
                          "cable_values": notes or "as given"})
 
 
@@ -358,7 +358,7 @@ def run_montecarlo(study, rf: ResultsFolder) -> list[str]:
     make_plots(rf.tmp, study)
     rf.meta["summary"] = flat
     rf.meta["execution"] = info
-    if study.design is not None:  # where the nominal design came from (issue 9: chaining)
+    if study.design is not None:  # where the nominal design came from, and what the study added to it
         rf.meta["design"] = plan["notes"]
     rf.meta["timing"] = {"samples_s": wall, "cases_per_s": len(plan["tasks"]) / wall if wall > 0 else None}
     rf.meta["sampling"] = {"seed": study.seed, "distribution": study.distribution, "truncate_sigma": study.truncate_sigma,

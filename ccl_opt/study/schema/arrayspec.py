@@ -28,7 +28,7 @@ Every field with a physical dimension takes a string with its unit (see
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import fields, replace
 from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, StrictInt, Tag, model_validator
@@ -231,7 +231,7 @@ Fraction01 = Annotated[float, BeforeValidator(_no_bool), Field(ge=0.0, le=1.0, a
 
 
 class FrictionSpec(_Strict):
-    """Friction of every hinge and every CCL pulley (issue 10), smoothed Coulomb laws
+    """Friction of every hinge and every CCL pulley, smoothed Coulomb laws
     tau = -F w / sqrt(w^2 + width^2). Pulley bearing friction mu * r_bearing * (T+ + T-)
     at each pulley, so it grows with the pretension."""
 
@@ -246,7 +246,7 @@ class FrictionSpec(_Strict):
 
 
 class LatchSpec(_Strict):
-    """The latch of every hinge at theta_i = 0 (issue 10): a stiff, damped rotational stop, or
+    """The latch of every hinge at theta_i = 0: a stiff, damped rotational stop, or
     a perfect lock (plastic impact, then held)."""
 
     stiffness: TorsionNNPerHinge = Field(0.0, validate_default=False, description=(
@@ -515,35 +515,90 @@ ArraySpec = Annotated[
 ]
 
 
+#: The parts of an Array that are records of their own (one dict each, or a list of them).
+_PARTS = {"bodies": _arr.Body, "hinges": _arr.Hinge, "ccls": _arr.CCL, "rhda": _arr.RHDA}
+#: Keys array_dict writes for a reader's convenience, derived from a field (not read back).
+_DERIVED = {"n", "stowed_angle_deg"}
+
+
+def _record(obj) -> dict:
+    """Every field of a Body, Hinge, CCL or RHDA under its own (unit-suffixed) name."""
+    out: dict = {}
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if not isinstance(v, (bool, int, float)):
+            raise TypeError(f"array_dict: field {type(obj).__name__}.{f.name} = {v!r}: expected a number or a bool")
+        out[f.name] = v
+        if f.name == "stowed_angle_rad":
+            out["stowed_angle_deg"] = v / _arr.DEG  # for the reader; stowed_angle_rad is the value read back
+    return out
+
+
 def array_dict(array: _arr.Array) -> dict:
-    """The built array in SI with unit-suffixed keys, for study.resolved.yaml and meta."""
-    return {
-        "n": array.n,
-        "bodies": [{"mass_kg": b.mass_kg, "inertia_kgm2": b.inertia_kgm2, "length_m": b.length_m, "com_m": b.com_m}
-                   for b in array.bodies],
-        "hinges": [{"stiffness_Nm_per_rad": h.stiffness_Nm_per_rad, "residual_torque_Nm": h.residual_torque_Nm,
-                    "stowed_angle_deg": h.stowed_angle_rad / _arr.DEG, "damping_Nms_per_rad": h.damping_Nms_per_rad}
-                   for h in array.hinges],
-        "ccls": [{"radius_a_m": c.radius_a_m, "radius_b_m": c.radius_b_m, "stiffness_N_per_m": c.stiffness_N_per_m,
-                  "pretension_N": c.pretension_N, "damping_Ns_per_m": c.damping_Ns_per_m} for c in array.ccls],
-        "rhda": {"torque_Nm": array.rhda.torque_Nm, "damping_Nms_per_rad": array.rhda.damping_Nms_per_rad},
-    }
+    """The built array in SI for array.resolved.yaml and meta: every field of
+    :class:`ccl_opt.array.Array` and of its bodies, hinges, CCLs and RHDA under its own
+    unit-suffixed name (the field lists come from the dataclasses, so a new field is
+    written too), plus ``n`` and each hinge's ``stowed_angle_deg`` for the reader.
+    :func:`array_from_dict` gives back the same Array, every float bit for bit."""
+    out: dict = {"n": array.n}
+    for f in fields(array):
+        v = getattr(array, f.name)
+        if f.name in _PARTS:
+            out[f.name] = [_record(x) for x in v] if isinstance(v, tuple) else _record(v)
+        elif isinstance(v, (bool, int, float)):
+            out[f.name] = v
+        else:
+            raise TypeError(f"array_dict: field Array.{f.name} = {v!r}: expected a number, a bool or one of "
+                            f"{', '.join(_PARTS)}")
+    return out
+
+
+def _from_record(cls, d: Any, where: str):
+    if not isinstance(d, dict):
+        raise ValueError(f"array: {where} = {d!r}; expected a mapping of {cls.__name__} fields")
+    names = [f.name for f in fields(cls)]
+    unknown = [k for k in d if k not in names and k not in _DERIVED]
+    if unknown:
+        raise ValueError(f"array: {where}: unknown key {unknown[0]!r}; expected the keys {', '.join(names)}")
+    missing = [k for k in names if k not in d]
+    if missing:
+        raise ValueError(f"array: {where}: key {missing[0]!r} missing (expected the form written by array_dict; a "
+                         "file without it was written by an older ccl_opt that did not record every field: re-run "
+                         "the study that wrote it)")
+    if "stowed_angle_rad" in d and "stowed_angle_deg" in d:
+        rad, deg = d["stowed_angle_rad"], d["stowed_angle_deg"]
+        if isinstance(rad, (int, float)) and isinstance(deg, (int, float)) and \
+                not math.isclose(deg * _arr.DEG, rad, rel_tol=1e-9, abs_tol=0.0):
+            raise ValueError(f"array: {where}: stowed_angle_deg = {deg!r} and stowed_angle_rad = {rad!r} disagree; "
+                             "expected the same angle (stowed_angle_rad is the value read)")
+    return cls(**{k: d[k] for k in names})
 
 
 def array_from_dict(d: dict) -> _arr.Array:
     """The inverse of :func:`array_dict`: an Array from its SI, unit-suffixed dict (as in a
-    results folder's ``array.resolved.yaml``). Raises ValueError naming a missing key."""
-    try:
-        bodies = tuple(_arr.Body(b["mass_kg"], b["inertia_kgm2"], b["length_m"], b["com_m"]) for b in d["bodies"])
-        hinges = tuple(_arr.Hinge(h["stiffness_Nm_per_rad"], h["residual_torque_Nm"], h["stowed_angle_deg"] * _arr.DEG,
-                                  h.get("damping_Nms_per_rad", 0.0)) for h in d["hinges"])
-        ccls = tuple(_arr.CCL(c["radius_a_m"], c["radius_b_m"], c["stiffness_N_per_m"], c["pretension_N"],
-                              c.get("damping_Ns_per_m", 0.0)) for c in d["ccls"])
-        r = d.get("rhda") or {}
-        rhda = _arr.RHDA(r.get("torque_Nm", 0.0), r.get("damping_Nms_per_rad", 0.0))
-    except KeyError as exc:
-        raise ValueError(f"array: key {exc.args[0]!r} missing (expected the form written by array_dict)") from None
-    return _arr.Array(bodies, hinges, ccls, rhda)
+    results folder's ``array.resolved.yaml``). Every field is required; raises ValueError
+    naming a missing or unknown key."""
+    if not isinstance(d, dict):
+        raise ValueError(f"array: {d!r}; expected the mapping written by array_dict")
+    kw: dict = {}
+    for f in fields(_arr.Array):
+        if f.name not in d:
+            raise ValueError(f"array: key {f.name!r} missing (expected the form written by array_dict)")
+        v = d[f.name]
+        if f.name in _PARTS and f.name == "rhda":
+            kw[f.name] = _from_record(_PARTS[f.name], v, f.name)
+        elif f.name in _PARTS:
+            if not isinstance(v, list):
+                raise ValueError(f"array: {f.name} = {v!r}; expected a list")
+            kw[f.name] = tuple(_from_record(_PARTS[f.name], x, f"{f.name}[{i}]") for i, x in enumerate(v))
+        else:
+            kw[f.name] = v
+    unknown = [k for k in d if k not in kw and k not in _DERIVED]
+    if unknown:
+        raise ValueError(f"array: unknown key {unknown[0]!r}; expected the keys {', '.join(kw)}")
+    if "n" in d and d["n"] != len(kw["bodies"]):
+        raise ValueError(f"array: n = {d['n']!r} but {len(kw['bodies'])} bodies; expected n = the number of bodies")
+    return _arr.Array(**kw)
 
 
 def read_design(folder: str) -> tuple[_arr.Array, dict]:
