@@ -185,6 +185,7 @@ def _interrupted(exc: BaseException, signum: int | None, target) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (see module docstring)."""
+    command = ["ccl-opt", *(sys.argv[1:] if argv is None else argv)]
     ap = _parser()
     try:
         args = ap.parse_args(argv)
@@ -229,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             with interrupt.raise_on_signals():
                 outcome = execute(study, args.out, scheduler=args.scheduler, workers=args.workers,
-                                  progress=False if args.quiet else None, resume=args.resume)
+                                  progress=False if args.quiet else None, resume=args.resume, command=command)
         except BaseException as exc:
             if interrupt.received() is not None or isinstance(exc, KeyboardInterrupt):
                 # a signal, even when it surfaced as another exception (e.g. through CasADi)

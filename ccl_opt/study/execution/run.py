@@ -47,7 +47,8 @@ def _as_study(study):
 
 
 def execute(study, out: str | Path | None = None, *, scheduler: Any = None, workers: int | None = None,
-            progress: bool | None = None, resume: bool = False, report: bool = True) -> RunOutcome:
+            progress: bool | None = None, resume: bool = False, report: bool = True,
+            command: list[str] | None = None) -> RunOutcome:
     """Run a study (a model from :func:`ccl_opt.study.schema.loader.load_study`, or a path
     to a study file) into ``out`` (default: the study's ``out``, i.e. ``results/<name>``).
 
@@ -60,6 +61,8 @@ def execute(study, out: str | Path | None = None, *, scheduler: Any = None, work
     differs). The checkpoint is removed once the results folder is in place and kept
     when the run fails or is interrupted: the exception then carries it as
     ``exc.checkpoint``. ``report``: write report.html (:mod:`ccl_opt.study.output.report`).
+    ``command``: the command line recorded in meta.json (default ``sys.argv``), written
+    as a user would type it.
     """
     study = _as_study(study)
     kind = registry.lookup(study.kind)
@@ -80,7 +83,7 @@ def execute(study, out: str | Path | None = None, *, scheduler: Any = None, work
             write_report(tmp, study, meta)
     try:
         with results_folder(target, study.name, study.kind, resolved, finalize=finalize,
-                            finalize_files=("report.html",) if report else ()) as rf:
+                            finalize_files=("report.html",) if report else (), command=command) as rf:
             rf.options = {"scheduler": scheduler, "workers": workers, "progress": progress, "checkpoint": ckpt}
             failures = list(kind.runner(study, rf))
             # a signal that a C library swallowed (CasADi turns it into an IPOPT status) is

@@ -28,7 +28,6 @@ import json
 import os
 import platform
 import shutil
-import sys
 import tempfile
 import time
 from contextlib import contextmanager
@@ -38,7 +37,7 @@ from typing import Any, Callable, Iterator, Mapping
 import pandas as pd
 import yaml
 
-from ccl_opt.study.output.provenance import git_revision, json_default, versions
+from ccl_opt.study.output.provenance import git_revision, json_default, typed_command, versions
 
 #: pandas float_format of every CSV: 12 significant digits.
 FLOAT_FORMAT = "%.12g"
@@ -172,6 +171,7 @@ def results_folder(
     resolved: Mapping[str, Any] | None = None,
     finalize: Callable[[Path, dict], Any] | None = None,
     finalize_files: tuple[str, ...] = (),
+    command: list[str] | None = None,
 ) -> Iterator[ResultsFolder]:
     """Write a results folder atomically.
 
@@ -180,6 +180,9 @@ def results_folder(
         study_name, study_kind: recorded in meta.json; ``study_name`` also decides
             whether an existing folder may be replaced (:func:`check_target`).
         resolved: the study as resolved, written to ``study.resolved.yaml``.
+        command: the command line that runs it (default ``sys.argv``), recorded in
+            meta.json as a user would type it
+            (:func:`ccl_opt.study.output.provenance.typed_command`).
 
     On normal exit ``meta.json`` (versions, git revision, wall and CPU time, CPU count,
     study name and kind, files, and whatever the caller put in ``rf.meta``) and
@@ -217,7 +220,7 @@ def results_folder(
             "cpu_time_s": time.process_time() - c0,
             "cpu_count": os.cpu_count(),
             "platform": platform.platform(),
-            "command": sys.argv,
+            "command": typed_command(command),
         }
         meta.update(rf.meta)
         later = [f for f in finalize_files if finalize is not None]

@@ -1,6 +1,7 @@
 """Provenance of a result: the git revision it was computed from (and whether the tree
-was dirty), the versions of everything it depends on, the machine and its load. Written
-into every results folder's meta.json and every benchmark's JSON.
+was dirty), the versions of everything it depends on, the command that ran it (as a user
+would type it: no absolute path of the machine), the machine and its load. Written into
+every results folder's meta.json and every benchmark's JSON.
 """
 
 from __future__ import annotations
@@ -128,6 +129,55 @@ def json_default(o: Any):
     if isinstance(o, tuple):
         return list(o)
     raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+def display_path(path: str | Path) -> str:
+    """A path as a user would type it here: as given when relative, relative to the
+    working directory when it lies inside it, else ``.../<its name>`` (an absolute path
+    outside names the machine, not the study)."""
+    s = str(path)
+    if not os.path.isabs(s):
+        return s
+    cwd = os.path.abspath(os.getcwd())
+    full = os.path.abspath(s)
+    try:
+        inside = os.path.commonpath([cwd, full]) == cwd
+    except ValueError:  # pragma: no cover - another drive
+        inside = False
+    if inside:
+        return os.path.relpath(full, cwd)
+    return f".../{Path(full).name}"
+
+
+def typed_command(argv: list[str] | None = None) -> list[str]:
+    """The command line ``argv`` (default ``sys.argv``) as a user would type it: the
+    program as its name (``ccl-opt``, ``python -m ccl_opt.paper.table3_gap``,
+    ``python script.py``), every absolute path as :func:`display_path` gives it."""
+    argv = list(sys.argv if argv is None else argv)
+    if not argv:
+        return []
+    prog, args = str(argv[0]), argv[1:]
+    p = Path(prog)
+    pkg = Path(__file__).resolve().parents[2]  # the folder that holds ccl_opt/
+    if p.name == "ccl-opt" or (p.name == "__main__.py" and p.parent.name == "ccl_opt"):
+        words = ["ccl-opt"]
+    elif p.name == "__main__.py":
+        words = ["python", "-m", p.parent.name]
+    elif p.suffix == ".py" and os.path.isabs(prog) and Path(prog).resolve().is_relative_to(pkg / "ccl_opt"):
+        words = ["python", "-m", ".".join(Path(prog).resolve().relative_to(pkg).with_suffix("").parts)]
+    elif p.suffix == ".py" or prog in ("-", "-c"):
+        words = ["python", display_path(prog)]
+    else:
+        words = [p.name]
+
+    def word(a) -> str:
+        a = str(a)
+        if a.startswith("--") and "=" in a:
+            k, v = a.split("=", 1)
+            return f"{k}={display_path(v)}"
+        return display_path(a)
+
+    return words + [word(a) for a in args]
 
 
 def loadavg() -> tuple[float, float, float] | None:

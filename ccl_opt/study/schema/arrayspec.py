@@ -269,6 +269,39 @@ class LatchSpec(_Strict):
         return self
 
 
+def _per_hinge(arr: _arr.Array, where: str, v):
+    if isinstance(v, list) and len(v) != arr.n:
+        raise ValueError(f"{where}: {len(v)} values for {arr.n} hinges; expected one value for every hinge "
+                         f"or a list of {arr.n}")
+    return v
+
+
+def with_friction(arr: _arr.Array, spec: FrictionSpec, given_only: bool = False) -> _arr.Array:
+    """``arr`` with the friction of ``spec`` at every hinge and pulley bearing; with
+    ``given_only`` only the fields the spec was given (the others keep ``arr``'s)."""
+    given = spec.model_fields_set if given_only else set(type(spec).model_fields)
+    if "hinge_torque" in given:
+        arr = arr.with_hinges(friction_torque_Nm=_per_hinge(arr, "friction.hinge_torque", spec.hinge_torque))
+    ccl = {}
+    if "bearing_friction" in given:
+        ccl["bearing_friction"] = spec.bearing_friction
+    if "bearing_radius" in given:
+        ccl.update(bearing_radius_a_m=spec.bearing_radius, bearing_radius_b_m=spec.bearing_radius)
+    if ccl:
+        arr = arr.with_ccls(**ccl)
+    if "width" in given:
+        arr = replace(arr, friction_width_rad_s=spec.width)
+    return arr
+
+
+def with_latch(arr: _arr.Array, spec: LatchSpec) -> _arr.Array:
+    """``arr`` with the latch model of ``spec`` at every hinge (a stop, or a perfect lock),
+    in place of the one it had."""
+    return arr.with_hinges(latch_stiffness_Nm_per_rad=_per_hinge(arr, "latch.stiffness", spec.stiffness),
+                           latch_damping_Nms_per_rad=_per_hinge(arr, "latch.damping", spec.damping),
+                           latch_lock=spec.lock)
+
+
 class PaperRef(_Strict):
     """Which of the paper's arrays: n bodies (the yoke and n-1 equal panels)."""
 
@@ -301,22 +334,10 @@ class _ArrayCommon(_Strict):
             ccls.append(_arr.CCL(ra * self.pulley_scale, rb * self.pulley_scale, k[i], T0[i], damp))
         rh = _arr.RHDA(self.rhda.torque, self.rhda.damping) if self.rhda else _arr.RHDA()
         arr = _arr.Array(tuple(bodies), tuple(hinges), tuple(ccls), rh)
-        def per_hinge(where: str, v):
-            if isinstance(v, list) and len(v) != arr.n:
-                raise ValueError(f"{where}: {len(v)} values for {arr.n} hinges; expected one value for every hinge "
-                                 f"or a list of {arr.n}")
-            return v
-
         if self.friction is not None:
-            f = self.friction
-            per_hinge("friction.hinge_torque", f.hinge_torque)
-            arr = replace(arr.with_ccls(bearing_friction=f.bearing_friction, bearing_radius_a_m=f.bearing_radius,
-                                        bearing_radius_b_m=f.bearing_radius).with_hinges(friction_torque_Nm=f.hinge_torque),
-                          friction_width_rad_s=f.width)
+            arr = with_friction(arr, self.friction)
         if self.latch is not None:
-            arr = arr.with_hinges(latch_stiffness_Nm_per_rad=per_hinge("latch.stiffness", self.latch.stiffness),
-                                  latch_damping_Nms_per_rad=per_hinge("latch.damping", self.latch.damping),
-                                  latch_lock=self.latch.lock)
+            arr = with_latch(arr, self.latch)
         return arr
 
     @property
@@ -603,7 +624,8 @@ def array_from_dict(d: dict) -> _arr.Array:
 
 def read_design(folder: str) -> tuple[_arr.Array, dict]:
     """The sized array of a ``size`` study's results folder (its ``array.resolved.yaml``)
-    and notes on where it came from (the folder, the study, its success and revision).
+    and notes on where it came from (the folder, the study, whether it passed its
+    criteria and which it failed, its revision).
     Raises ValueError naming the folder and what is wrong with it."""
     import json
     from pathlib import Path
@@ -626,6 +648,9 @@ def read_design(folder: str) -> tuple[_arr.Array, dict]:
     except (OSError, ValueError, KeyError, TypeError):
         raise ValueError(f"{folder!r}: no readable array.resolved.yaml with an 'array' block") from None
     crit = meta.get("criteria", {})
-    notes = {"design_from": str(folder), "design_study": (meta.get("study") or {}).get("name"),
-             "design_passed": crit.get("passed"), "design_git_revision": meta.get("git_revision")}
+    from ccl_opt.study.output.provenance import display_path
+
+    notes = {"design_from": display_path(folder), "design_study": (meta.get("study") or {}).get("name"),
+             "design_passed": crit.get("passed"), "design_failures": list(crit.get("failures") or []),
+             "design_git_revision": meta.get("git_revision")}
     return array_from_dict(d), notes

@@ -1,4 +1,4 @@
-"""The design-study kinds of a study file (issue 5): ``ideal``, ``simulate``, ``size``,
+"""The design-study kinds of a study file: ``ideal``, ``simulate``, ``size``,
 ``montecarlo``, ``sweep`` and ``paper_sizing``.
 
 Each kind has a *case* model (what one computation needs: ``kind``, the ``array`` and
@@ -20,7 +20,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import Discriminator, Field, PrivateAttr, StrictBool, StrictInt, StrictStr, Tag, model_validator
 
-from ccl_opt.study.schema.arrayspec import ArraySpec, read_design
+from ccl_opt.study.schema.arrayspec import ArraySpec, FrictionSpec, LatchSpec, read_design, with_friction, with_latch
 from ccl_opt.study.schema.base import Real, StudyBase, _Strict
 from ccl_opt.study.schema.units import fraction, quantity
 
@@ -69,7 +69,8 @@ class _Sim(_Strict):
         "alone with T0 + |dF|) or 'linear' (Eq. 29 as the paper writes it)."))
     stop: Literal["latch1", "settled"] = Field("latch1", description=(
         "End of the run: 'latch1' (default, theta_1 = 0 as in the paper) or 'settled' (through every hinge's "
-        "latch-up until the motion has decayed; needs array.latch.stiffness > 0)."))
+        "latch-up until the motion has decayed). 'settled' needs a latch model at every hinge: a stop "
+        "(array.latch.stiffness > 0, a value or one per hinge) or a perfect lock (array.latch.lock: true)."))
 
 
 class _Limits(_Strict):
@@ -127,13 +128,20 @@ class SimulateCase(_Sim, _Limits):
 def _settled_needs_stops(case) -> None:
     """stop = 'settled' runs through every hinge's latch-up: refused at validation, with
     the hinge named, when a hinge has no latch model (simulate() would refuse it later)."""
-    if getattr(case, "stop", "latch1") != "settled" or getattr(case, "array", None) is None:
+    if getattr(case, "stop", "latch1") != "settled":
         return
-    arr, _ = case.array.build()
+    if getattr(case, "array", None) is not None:
+        arr, _ = case.array.build()
+        block = "array.latch"
+    elif getattr(case, "design", None) is not None:
+        arr, _ = case.nominal()
+        block = "latch"  # a design's latch model is replaced by the study's latch block
+    else:
+        return
     bad = [i + 1 for i, h in enumerate(arr.hinges) if not h.has_latch]
     if bad:
         raise ValueError(f"stop: 'settled' needs a latch model at every hinge; hinge {bad[0]} has none (expected "
-                         "array.latch.stiffness > 0, a value or one per hinge, or array.latch.lock: true)")
+                         f"{block}.stiffness > 0, a value or one per hinge, or {block}.lock: true)")
 
 
 Mode = Literal["free", "shared", "fixed"]
@@ -319,6 +327,17 @@ class MonteCarloCase(_Sim, _Limits, HardwareSpread):
         "Instead of 'array': the results folder of a 'size' study (e.g. 'results/size_unequal_panels'), whose "
         "sized array (array.resolved.yaml) is the nominal design, so no one retypes it. A relative path is "
         "taken from the working directory."))
+    allow_failed_design: StrictBool = Field(False, description=(
+        "With 'design': run the Monte Carlo even when the size study's design failed its own criteria (its "
+        "meta.json says passed: false, e.g. a design that does not pass its re-simulation). Default false: such a "
+        "design is refused at validation, naming the folder and the failed criterion."))
+    friction: Optional[FrictionSpec] = Field(None, description=(
+        "With 'design': friction added to the sized array, written as array.friction. Each field given replaces "
+        "the design's value at every hinge or pulley bearing; a field not given keeps the design's. Default "
+        "(null): the design's friction as sized."))
+    latch: Optional[LatchSpec] = Field(None, description=(
+        "With 'design': the latch model of every hinge, written as array.latch, in place of the design's (a stop "
+        "with its stiffness and damping, or lock: true). Default (null): the design's latch model as sized."))
     samples: Annotated[StrictInt, Field(ge=1, le=MAX_SAMPLES)] = Field(1000, description=f"Number of samples (1..{MAX_SAMPLES}).")
     seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(0, description="Seed of numpy's default_rng; sample i "
                                                                   "is the same for any 'samples' > i.")
@@ -333,14 +352,41 @@ class MonteCarloCase(_Sim, _Limits, HardwareSpread):
         if (self.array is None) == (self.design is None):
             raise ValueError("give exactly one of 'array' (the nominal array) and 'design' (a size study's results "
                              f"folder); got {'both' if self.array is not None else 'neither'}")
-        if self.design is not None:
-            read_design(self.design)  # a bad folder is reported at validation, naming it
+        if self.array is not None:
+            for name, where in (("friction", "array.friction"), ("latch", "array.latch"),
+                                ("allow_failed_design", None)):
+                if name in self.model_fields_set and getattr(self, name) not in (None, False):
+                    raise ValueError(f"{name}: expected it only with 'design' (it changes a size study's design); "
+                                     + (f"with 'array', write it as {where}" if where else "with 'array', leave it out"))
+            _settled_needs_stops(self)
+            return self
+        _, notes = read_design(self.design)  # a bad folder is reported at validation, naming it
+        if notes["design_passed"] is not True and not self.allow_failed_design:
+            why = (notes["design_failures"] or ["its meta.json does not say that it passed"])[0]
+            why = why if len(why) <= 160 else why[:157] + "..."
+            raise ValueError(f"design = {self.design!r}: the size study's design failed its own criteria ({why}); "
+                             "expected a design that passed (size it again), or allow_failed_design: true to run "
+                             "this Monte Carlo on it anyway")
+        self.nominal()  # the added friction or latch on the sized array: checked here, naming the field
+        _settled_needs_stops(self)
         return self
 
     def nominal(self):
-        """(Array, notes): the nominal design, built from 'array' or read from 'design'."""
-        return self.array.build() if self.array is not None else read_design(self.design)
-
+        """(Array, notes): the nominal design, built from 'array', or read from 'design'
+        with the study's friction and latch blocks applied to it."""
+        if self.array is not None:
+            return self.array.build()
+        arr, notes = read_design(self.design)
+        added = {}
+        if self.friction is not None:
+            arr = with_friction(arr, self.friction, given_only=True)
+            added["friction"] = self.friction.model_dump(mode="json", exclude_unset=True)
+        if self.latch is not None:
+            arr = with_latch(arr, self.latch)
+            added["latch"] = self.latch.model_dump(mode="json")
+        if added:
+            notes["added_to_design"] = added
+        return arr, notes
 
 
 #: What a sweep may run at each point.
