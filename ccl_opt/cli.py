@@ -18,7 +18,8 @@ Exit codes:
   that belongs to another study, an ``out`` that cannot be written (no permission, a
   file in the way, a full disk), a scheduler that cannot be reached, a ``--resume``
   whose study differs from the checkpoint's, bad command-line usage. One line on stderr
-  naming the field or path; the traceback only with ``--debug``;
+  naming the field or path (a study file with several errors: one line for each, with
+  its line number); the traceback only with ``--debug``;
 * 3 — an internal error (a bug): one line, the traceback with ``--debug``;
 * 128 + signal — interrupted: 130 (SIGINT, Ctrl-C), 143 (SIGTERM), 129 (SIGHUP). All
   three stop the study the same way: the worker processes are stopped, the temporary
@@ -245,7 +246,13 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"ccl-opt: criterion failed: {f}", file=sys.stderr)
             return EXIT_CRITERIA
         return EXIT_OK
-    except (StudyError, ResultsConflictError, ResultsWriteError, ExecutionError) as exc:
+    except StudyError as exc:  # every error of the study file, one line each
+        if debug:
+            traceback.print_exc()
+        for line in (exc.errors if len(exc.errors) > 1 else [str(exc).splitlines()[0] if str(exc) else "StudyError"]):
+            _fail(EXIT_INPUT, line)
+        return EXIT_INPUT
+    except (ResultsConflictError, ResultsWriteError, ExecutionError) as exc:
         if debug:
             traceback.print_exc()
         return _fail(EXIT_INPUT, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)

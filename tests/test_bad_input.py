@@ -1,6 +1,6 @@
 """Malformed study files, thrown at the loader on purpose: every one gives exit code 2 and
-one line on stderr that names the field (the YAML path), with no traceback unless
---debug. Hand-written cases for each class of mistake, then hypothesis: random values
+one line on stderr per error found, each naming the field (the YAML path), with no
+traceback unless --debug. Hand-written cases for each class of mistake, then hypothesis: random values
 put at random places of valid studies, random YAML structures and random text."""
 
 from __future__ import annotations
@@ -210,14 +210,24 @@ CASES = [
 ]
 
 
+def _error_lines(err: str) -> list[str]:
+    """The lines of an exit-2 stderr: one per error, each 'ccl-opt: error: ...', no traceback."""
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines and "Traceback" not in err, err
+    assert all(ln.startswith("ccl-opt: error: ") for ln in lines), err
+    return lines
+
+
 def _check(rc: int, err: str, path: str, words: list[str]):
     assert rc == 2, err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, err
-    line = lines[0]
-    assert line.startswith("ccl-opt: error: ") and "Traceback" not in err
+    lines = _error_lines(err)
     if path:
-        assert f": {path} = " in line or f": {path}: " in line, (path, line)
+        named = [ln for ln in lines if f": {path} = " in ln or f": {path}: " in ln]
+        assert named, (path, err)
+        line = named[0]
+    else:
+        assert len(lines) == 1, err
+        line = lines[0]
     for w in words:
         if w.startswith("line "):
             assert f".yaml:{w.split()[1]}:" in line or w in line, (w, line)
@@ -320,7 +330,7 @@ def _run(tmp_path: Path, text: str, capsys) -> tuple[int, str]:
 @given(which=st.sampled_from(sorted(VALID)), data=st.data(), value=junk)
 def test_random_value_at_a_random_place(tmp_path, capsys, which, data, value):
     """A valid study with one value (or mapping, or list) replaced by junk: exit 0 or 2,
-    never a crash; a 2 is one line that names a path."""
+    never a crash; a 2 is one line per error, each naming a path."""
     d = copy.deepcopy(VALID[which])
     paths = [p for p in _leaves(d) if p]
     path = data.draw(st.sampled_from(paths))
@@ -328,8 +338,7 @@ def test_random_value_at_a_random_place(tmp_path, capsys, which, data, value):
     rc, err = _run(tmp_path, yaml.safe_dump(d), capsys)
     assert rc in (0, 2), err
     if rc == 2:
-        lines = err.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("ccl-opt: error: ") and "Traceback" not in err, err
+        _error_lines(err)
 
 
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -340,7 +349,7 @@ def test_random_structures(tmp_path, capsys, doc, kind):
     rc, err = _run(tmp_path, yaml.safe_dump(d), capsys)
     assert rc in (0, 2), err
     if rc == 2:
-        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+        _error_lines(err)
 
 
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -348,4 +357,91 @@ def test_random_structures(tmp_path, capsys, doc, kind):
 def test_random_text(tmp_path, capsys, text):
     rc, err = _run(tmp_path, text, capsys)
     assert rc == 2, err
-    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    _error_lines(err)
+
+
+# -- every error at once ------------------------------------------------------------------------
+SEVERAL = """name: bad
+kind: montecarlo
+array:
+  paper: {n: 3}
+  cable: {stifness: 3e4 N/m, pretension: 20 N}
+samples: -4
+seed: 1.5
+tolerances: {mas: 3 %, spring: 200 %}
+stop: setled
+execution: {workers: 0}
+zzzzzz: 1
+"""
+
+
+def test_every_error_is_shown_with_its_line_path_value_and_expectation(tmp_path, capsys):
+    p = tmp_path / "study.yaml"
+    p.write_text(SEVERAL, encoding="utf-8")
+    assert main(["validate", str(p)]) == 2
+    lines = _error_lines(capsys.readouterr().err)
+    want = [  # (line, text): every error of the file, in the order of its lines
+        (5, "array.cable.stifness = '3e4 N/m': unknown key; did you mean 'stiffness'?"),
+        (5, "array.cable.stiffness: required field is missing"),
+        (6, "samples = -4: expected: input should be greater than or equal to 1"),
+        (7, "seed = 1.5: expected: input should be a valid integer"),
+        (8, "tolerances.mas = '3 %': unknown key; did you mean 'mass'?"),
+        (8, "tolerances.spring = '200 %': expected: a fraction between 0 and 0.5"),
+        (9, "stop = 'setled': expected: input should be 'latch1' or 'settled'"),
+        (10, "execution.workers = 0: expected: input should be greater than or equal to 1"),
+        (11, "zzzzzz = 1: unknown key; expected one of: "),
+    ]
+    assert len(lines) == len(want), lines
+    for got, (line, text) in zip(lines, want):
+        assert got.startswith(f"ccl-opt: error: {p}:{line}: {text}"), (got, line, text)
+    assert {"samples", "seed", "tolerances", "design"} <= set(lines[-1].split("expected one of: ")[1].split(", "))
+    # --debug shows them all too, after the traceback
+    assert main(["validate", str(p), "--debug"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err and sum("ccl-opt: error: " in ln for ln in err.splitlines()) == len(want)
+
+
+@pytest.mark.parametrize("text, line", [
+    (sub(REP, "mass: 11.95 kg", "masss: 11.95 kg"), "array.panel.masss = '11.95 kg': unknown key; did you mean 'mass'?"),
+    (sub(LIST, "spring: 2.7 N*mm/deg", "sprin: 2.7 N*mm/deg"),
+     "array.hinges[0].sprin = '2.7 N*mm/deg': unknown key; did you mean 'spring'?"),
+    (MC + "sampels: 3\n", "sampels = 3: unknown key; did you mean 'samples'?"),
+    (SWEEP + "axes: [{path: array.pulley_scale, values: [1]}]\n" + "execution: {worker: 1}\n",
+     "execution.worker = 1: unknown key; did you mean 'workers'?"),
+    (sub(SWEEP, "  array: {paper: {n: 3}}\n", "  array: {paper: {n: 3}, frction: {}}\n")
+     + "axes: [{path: array.pulley_scale, values: [1]}]\n",
+     "study.array.frction: unknown key; did you mean 'friction'?"),
+    (SIM.replace("paper: {n: 4}", "paper: {n: 4}\n  latch: {lok: true}"),
+     "array.latch.lok = True: unknown key; did you mean 'lock'?"),
+])
+def test_an_unknown_key_names_the_closest_allowed_key_at_its_level(tmp_path, capsys, text, line):
+    p = tmp_path / "study.yaml"
+    p.write_text(text, encoding="utf-8")
+    assert main(["validate", str(p)]) == 2
+    lines = _error_lines(capsys.readouterr().err)
+    assert any(line in ln for ln in lines), lines
+
+
+def test_the_allowed_keys_follow_the_unions_of_the_schema():
+    from ccl_opt.study.schema.loader import allowed_keys
+
+    assert "stiffness" in allowed_keys(("simulate", "array", "<paper>", "cable", "x"))
+    assert "spring" in allowed_keys(("ideal", "array", "<list>", "hinges", 0, "x"))
+    assert "workers" in allowed_keys(("sweep", "execution", "x"))
+    assert "lock" in allowed_keys(("sweep", "study", "simulate", "array", "<repeat>", "latch", "x"))
+    assert allowed_keys(("nope", "x")) is None
+
+
+def test_stop_settled_runs_with_perfect_locks_and_its_reference_says_so(tmp_path, capsys):
+    """The field reference of 'stop' states the rule the code applies: a latch model at
+    every hinge, a stop (latch.stiffness > 0) or a perfect lock (latch.lock: true)."""
+    from ccl_opt.study.schema.kinds import SimulateCase
+
+    p = tmp_path / "study.yaml"
+    p.write_text(SIM.replace("paper: {n: 4}", "paper: {n: 4}\n  latch: {lock: true}") + "stop: settled\n",
+                 encoding="utf-8")
+    assert main(["validate", str(p)]) == 0
+    text = SimulateCase.model_fields["stop"].description
+    assert "array.latch.stiffness > 0" in text and "array.latch.lock: true" in text
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "study-files.md").read_text(encoding="utf-8")
+    assert "or a perfect lock (array.latch.lock: true)" in doc

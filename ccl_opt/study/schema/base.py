@@ -14,13 +14,14 @@ NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]*$"
 
 
 class StudyError(ValueError):
-    """Bad study input. The message is one line naming the field, value and expectation.
+    """Bad study input. The message is one line per error found, each naming the field,
+    value and expectation (and the line, in a file).
 
     Attributes:
-        path: the YAML path of the offending item (``"n_values[2]"``), or ``""`` for the
-            file as a whole.
-        line: 1-based line number in the file, or None.
-        errors: every error found, as one-line strings (the message shows the first).
+        path: the YAML path of the first offending item (``"n_values[2]"``), or ``""``
+            for the file as a whole.
+        line: 1-based line number of that item in the file, or None.
+        errors: every error found, as one-line strings (the lines of the message).
     """
 
     def __init__(self, message: str, path: str = "", line: int | None = None, errors: list[str] | None = None):

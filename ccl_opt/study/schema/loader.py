@@ -3,8 +3,9 @@
 A study file is a YAML mapping whose ``kind`` selects the schema (a discriminated
 union). Every model forbids unknown keys. :func:`load_study` reads a file, rejects
 duplicate keys (PyYAML would silently keep the last one), validates it, and raises
-:class:`StudyError` with a one-line message that names the YAML path
-(``n_values[2]``), the value, what was expected, and the line number.
+:class:`StudyError` naming every error found, one line each: the YAML path
+(``n_values[2]``), the value, what was expected, and the line number; an unknown key
+also gets the closest allowed key at its level ("did you mean 'mass'?").
 
 Kinds: the union of every kind registered in :mod:`ccl_opt.study.registry` (the design
 studies of :mod:`ccl_opt.study.schema.kinds`; the paper's reproductions of
@@ -22,8 +23,10 @@ of that value.
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
+import typing
 from pathlib import Path
 from typing import Annotated, Any, Union
 
@@ -194,8 +197,88 @@ def _lower_first(msg: str) -> str:
 _SUBPATH = re.compile(r"^(?P<path>[A-Za-z_]\w*(?:\[\d+\])*(?:\.[A-Za-z_]\w*(?:\[\d+\])*)*)(?: = (?P<value>.+?))?: (?P<rest>.+)$")
 
 
-def _known_keys(model: type[BaseModel]) -> str:
-    return ", ".join(model.model_fields)
+def _members(tp: Any) -> list:
+    """The members of a Union (its Annotated wrappers kept), or [tp]."""
+    if typing.get_origin(tp) is typing.Annotated:
+        inner = typing.get_args(tp)[0]
+        return _members(inner) if typing.get_origin(inner) in (Union, getattr(__import__("types"), "UnionType", None)) \
+            else [tp]
+    if typing.get_origin(tp) in (Union, getattr(__import__("types"), "UnionType", None)):
+        return [m for a in typing.get_args(tp) for m in _members(a)]
+    return [tp]
+
+
+def _bare(tp: Any) -> Any:
+    while typing.get_origin(tp) is typing.Annotated:
+        tp = typing.get_args(tp)[0]
+    return tp
+
+
+def _tag_of(member: Any) -> str | None:
+    """The discriminator tag of a union member: its ``Tag(...)``, or its ``kind`` literal."""
+    if typing.get_origin(member) is typing.Annotated:
+        for m in member.__metadata__:
+            if type(m).__name__ == "Tag":
+                return m.tag
+    b = _bare(member)
+    if isinstance(b, type) and issubclass(b, BaseModel) and "kind" in b.model_fields:
+        lit = typing.get_args(b.model_fields["kind"].annotation)
+        return lit[0] if len(lit) == 1 else None
+    return None
+
+
+def _step(tp: Any, el: Any) -> Any:
+    """The type one step (a key, an index or a union tag of a pydantic error location)
+    inside ``tp``; None when there is no such step."""
+    members = [m for m in _members(tp) if _bare(m) is not type(None)]
+    if len(members) > 1:
+        for m in members:
+            if _tag_of(m) == el:
+                return m
+        for m in members:
+            got = _step(m, el)
+            if got is not None:
+                return got
+        return None
+    tp = _bare(members[0]) if members else None
+    origin = typing.get_origin(tp)
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        f = tp.model_fields.get(el) if isinstance(el, str) else None
+        return None if f is None else f.annotation
+    if origin in (list, tuple) and isinstance(el, int):
+        args = [a for a in typing.get_args(tp) if a is not Ellipsis]
+        return args[el] if origin is tuple and el < len(args) and len(args) > 1 else (args[0] if args else None)
+    if origin is dict and isinstance(el, str):
+        return typing.get_args(tp)[1]
+    return None
+
+
+def allowed_keys(loc: tuple) -> list[str] | None:
+    """The keys a study allows in the mapping that holds the last item of the pydantic
+    error location ``loc`` (raw: union tags included), or None where that is not known."""
+    models = study_models()
+    if len(loc) < 2 or loc[0] not in models:
+        return None
+    tp: Any = models[loc[0]]
+    for el in loc[1:-1]:
+        tp = _step(tp, el)
+        if tp is None:
+            return None
+    ms = [_bare(m) for m in _members(tp)]
+    ms = [m for m in ms if isinstance(m, type) and issubclass(m, BaseModel)]
+    return list(ms[0].model_fields) if len(ms) == 1 else None
+
+
+def _unknown_key_hint(err: dict) -> str:
+    """'; did you mean 'X'?' (the closest allowed key), else '; expected one of: ...'."""
+    raw = tuple(err["loc"])
+    keys = allowed_keys(raw)
+    if not keys or not isinstance(raw[-1], str):
+        return ""
+    close = difflib.get_close_matches(raw[-1], keys, n=1, cutoff=0.6)
+    if close:
+        return f"; did you mean {close[0]!r}?"
+    return f"; expected one of: {', '.join(keys)}"
 
 
 def _error_line(err: dict, data: Any, lines: dict[tuple, int], source: str) -> tuple[str, str, int | None]:
@@ -207,8 +290,8 @@ def _error_line(err: dict, data: Any, lines: dict[tuple, int], source: str) -> t
             if loc[:k] in lines:
                 line = lines[loc[:k]]
                 break
-    if err["type"] == "extra_forbidden" and isinstance(data, dict) and data.get("kind") in study_models() and len(loc) == 1:
-        expect += f"; expected one of: {_known_keys(study_models()[data['kind']])}"
+    if err["type"] == "extra_forbidden":
+        expect += _unknown_key_hint(err)
     value = err.get("input")
     if err["type"] == "union_tag_invalid" and isinstance(value, dict):
         value = value.get("kind")
@@ -238,15 +321,28 @@ def validate_study(data: Any, source: str = "<study>", lines: dict[tuple, int] |
     try:
         study = _adapter().validate_python(data)
     except ValidationError as exc:
-        # an unknown key first: it is usually the cause of a 'missing' one beside it
-        errs = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")
-        msgs = [_error_line(e, data, lines, source) for e in errs]
-        first, path, line = msgs[0]
-        more = f" (and {len(msgs) - 1} more error{'s' if len(msgs) > 2 else ''})" if len(msgs) > 1 else ""
-        raise StudyError(first + more, path, line, [m[0] for m in msgs]) from None
+        # an unknown key before the other errors of its line: it is usually the cause of a
+        # 'missing' one beside it
+        raise _all_errors([_error_line(e, data, lines, source) + (e["type"] != "extra_forbidden",)
+                           for e in exc.errors()]) from None
     if study.kind == "sweep":
         sweep_cases(study, source, lines)
     return study
+
+
+def _all_errors(msgs: list[tuple]) -> StudyError:
+    """One StudyError holding every error (text, path, line, rank within its line), one
+    line each, by line number (an error without a line last); the first names the
+    error's path and line."""
+    seen: set = set()
+    uniq = []
+    for m in msgs:
+        if m[0] not in seen:
+            seen.add(m[0])
+            uniq.append(m)
+    uniq.sort(key=lambda m: (m[2] is None, m[2] or 0, m[3] if len(m) > 3 else 0))
+    first, path, line = uniq[0][:3]
+    return StudyError("\n".join(m[0] for m in uniq), path, line, [m[0] for m in uniq])
 
 
 def sweep_cases(study, source: str = "<study>", lines: dict[tuple, int] | None = None) -> list[dict]:
