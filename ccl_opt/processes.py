@@ -22,12 +22,23 @@ at most ``POLL_S``, where no lock is held. And :func:`stop_workers` closes this
 process's copy of the result pipe's write end before it terminates the workers, so a
 worker killed half-way through writing a result cannot leave the manager thread waiting
 for the rest of it (the second way the same hang came about).
+
+**A program read from standard input.** A forkserver or spawn worker starts by running
+the calling program's main script again from its file (so that functions defined there
+can be unpickled). A script given on standard input (``python - <<EOF``) has no file, and
+every worker would die at start, the pool breaking with a bare ``BrokenProcessPool``.
+:func:`mp_context` detects that program before any worker starts and raises
+:class:`WorkerStartError`, one line with the way out: save the script to a file (its work
+under ``if __name__ == "__main__":``, as multiprocessing needs), or use one worker. (Running the work in threads instead would not help: CasADi's calls are
+serialized by a lock in each process, so threads would only hide a slower run.)
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import signal
+import sys
 import threading
 from contextlib import contextmanager
 from typing import Callable, Iterable, Iterator, Sequence
@@ -99,9 +110,34 @@ def finished(futures: Iterable) -> Iterator:
         yield from done
 
 
+class WorkerStartError(RuntimeError):
+    """Worker processes cannot start from this program (the message says why, and the way out)."""
+
+
+def check_main_importable() -> None:
+    """Raise :class:`WorkerStartError` when a worker process could not run this
+    program's main script again: it names a file that does not exist, as a script read
+    from standard input does (``<stdin>``). A program run with ``-m``, ``-c`` or
+    interactively is fine (its workers import the module by name, or nothing)."""
+    main = sys.modules.get("__main__")
+    if main is None or getattr(main, "__spec__", None) is not None:
+        return
+    path = getattr(main, "__file__", None)
+    if path is None:
+        return
+    full = path if os.path.isabs(path) else os.path.join(mp.process.ORIGINAL_DIR or os.getcwd(), path)
+    if not os.path.isfile(full):
+        raise WorkerStartError(
+            f"worker processes cannot start: each one runs this program's main script again, and {path!r} is no file "
+            "(a script read from standard input, e.g. 'python - <<EOF'); save the script to a file, its work under "
+            "'if __name__ == \"__main__\":', and run 'python script.py', or use one worker (workers=1)")
+
+
 def mp_context(preload: Sequence[str] = ()):
     """The start context: forkserver (with ``preload`` modules imported once in the
-    server) where available, else spawn."""
+    server) where available, else spawn. Raises :class:`WorkerStartError` for a program
+    whose workers could not start (:func:`check_main_importable`)."""
+    check_main_importable()
     methods = mp.get_all_start_methods()
     ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
     if ctx.get_start_method() == "forkserver" and preload:

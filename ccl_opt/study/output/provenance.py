@@ -80,7 +80,7 @@ def ipopt_version() -> dict[str, str | None]:
     folder = Path(casadi.__file__).resolve().parent
     vs = sorted(re.findall(r"libipopt\.(?:so|dylib)\.(\d+\.\d+\.\d+)", " ".join(p.name for p in folder.iterdir())))
     if vs:
-        return {"version": vs[-1], "linear_solver": None, "source": f"file name of the IPOPT library in {folder}"}
+        return {"version": vs[-1], "linear_solver": None, "source": "file name of the IPOPT library in casadi's folder"}
     return {"version": None, "linear_solver": None, "source": "not found (no banner, no versioned library file)"}
 
 
@@ -158,7 +158,7 @@ def typed_command(argv: list[str] | None = None) -> list[str]:
         return []
     prog, args = str(argv[0]), argv[1:]
     p = Path(prog)
-    pkg = Path(__file__).resolve().parents[2]  # the folder that holds ccl_opt/
+    pkg = Path(__file__).resolve().parents[3]  # the folder that holds ccl_opt/
     if p.name == "ccl-opt" or (p.name == "__main__.py" and p.parent.name == "ccl_opt"):
         words = ["ccl-opt"]
     elif p.name == "__main__.py":
