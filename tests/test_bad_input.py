@@ -119,7 +119,7 @@ CASES = [
      "array.hinges", ["one per body", "got 3"]),
     ("too few hinges", sub(LIST, "    - {spring: 1.35 N*mm/deg, residual_torque: 0.081 N*m, stowed: -180 deg}\n", ""),
      "array.hinges", ["at least 2"]),
-    # issue 10's fields: cable law, friction, latch stops, stop mode
+    # cable law, friction, latch stops, stop mode
     ("cable law word", SIM + "cable_law: elastic\n", "cable_law", ["'tension_only'", "'linear'"]),
     ("stop mode word", SIM + "stop: latched\n", "stop", ["'latch1'", "'settled'"]),
     ("negative mu", sub(SIM, "  cable:", "  friction: {bearing_friction: -0.1, bearing_radius: 5 mm}\n  cable:"),

@@ -1,4 +1,4 @@
-"""Tables and findings of the ``paper_sizing`` study (issue 4 section 3): the paper's
+"""Tables and findings of the ``paper_sizing`` study: the paper's
 sizing method against the NLP, both re-simulated.
 
 Methods (the ``method`` column of summary.csv, the column prefixes of comparison.csv):
@@ -207,7 +207,7 @@ def robustness_text(study, summ: pd.DataFrame) -> str:
 
 # -- the study kind -----------------------------------------------------------------------
 class PaperSizingCase(SizingFields, RobustFields):
-    """The paper's sizing method against the NLP (issue 4 section 3), for the paper's array:
+    """The paper's sizing method against the NLP, for the paper's array:
     per n, the paper's design (Eq. 50 k sized on CCL-1 for all CCLs, T0_i = the ideal max
     |dF_i|) re-simulated, next to ccl_opt.size_ccl's design with its verification. With
     ``tolerances``, also the tolerance-robust NLP (method nlp_robust), and the paper's,
