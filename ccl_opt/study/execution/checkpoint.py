@@ -104,10 +104,9 @@ def code_revision() -> dict:
     import numpy
     import pandas
 
-    import ccl_opt
     from ccl_opt._version import __version__
 
-    root = Path(ccl_opt.__file__).resolve().parent
+    root = Path(__file__).resolve().parents[2]  # the ccl_opt package
     h = hashlib.sha256()
     for f in sorted(root.rglob("*.py")):
         data = f.read_bytes()
