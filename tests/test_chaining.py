@@ -299,3 +299,22 @@ def test_bad_design_references_are_refused(extra, match):
     d = {"name": "bad", "kind": "montecarlo", "samples": 4, **extra}
     with pytest.raises(StudyError, match=match):
         validate_study(d)
+
+
+def test_a_design_folder_of_the_old_form_is_refused_naming_it(size_folder, tmp_path, capsys):
+    """array.resolved.yaml written before every field was recorded (no friction, latch or
+    bearing fields): refused, since it cannot say which physics the design had."""
+    old = tmp_path / "old"
+    shutil.copytree(size_folder, old)
+    doc = yaml.safe_load((old / "array.resolved.yaml").read_text())
+    for h in doc["array"]["hinges"]:
+        for k in ("stowed_angle_rad", "friction_torque_Nm", "latch_stiffness_Nm_per_rad", "latch_damping_Nms_per_rad",
+                  "latch_lock"):
+            h.pop(k)
+    (old / "array.resolved.yaml").write_text(yaml.safe_dump(doc))
+    p = tmp_path / "mco.yaml"
+    p.write_text(yaml.safe_dump({"name": "mco", "kind": "montecarlo", "samples": 2, "design": str(old)}))
+    assert main(["validate", str(p)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"design = '{old}': expected an array.resolved.yaml with the whole array" in err[0]
+    assert "missing" in err[0] and "re-run the study that wrote it" in err[0]

@@ -653,4 +653,9 @@ def read_design(folder: str) -> tuple[_arr.Array, dict]:
     notes = {"design_from": display_path(folder), "design_study": (meta.get("study") or {}).get("name"),
              "design_passed": crit.get("passed"), "design_failures": list(crit.get("failures") or []),
              "design_git_revision": meta.get("git_revision")}
-    return array_from_dict(d), notes
+    try:
+        arr = array_from_dict(d)
+    except ValueError as exc:
+        raise ValueError(f"{folder!r}: expected an array.resolved.yaml with the whole array, as ccl_opt writes it "
+                         f"({exc})") from None
+    return arr, notes

@@ -360,13 +360,18 @@ class MonteCarloCase(_Sim, _Limits, HardwareSpread):
                                      + (f"with 'array', write it as {where}" if where else "with 'array', leave it out"))
             _settled_needs_stops(self)
             return self
-        _, notes = read_design(self.design)  # a bad folder is reported at validation, naming it
+        try:
+            _, notes = read_design(self.design)  # a bad folder is reported at validation, naming it
+        except ValueError as exc:
+            msg = str(exc)
+            msg = msg[len(repr(self.design)) + 2:] if msg.startswith(f"{self.design!r}: ") else msg
+            raise ValueError(f"design = {self.design!r}: {msg}") from None
         if notes["design_passed"] is not True and not self.allow_failed_design:
             why = (notes["design_failures"] or ["its meta.json does not say that it passed"])[0]
             why = why if len(why) <= 160 else why[:157] + "..."
-            raise ValueError(f"design = {self.design!r}: the size study's design failed its own criteria ({why}); "
-                             "expected a design that passed (size it again), or allow_failed_design: true to run "
-                             "this Monte Carlo on it anyway")
+            raise ValueError(f"design = {self.design!r}: expected a design that passed its size study's criteria; "
+                             f"it failed them ({why}): size it again, or set allow_failed_design: true to run this "
+                             "Monte Carlo on it anyway")
         self.nominal()  # the added friction or latch on the sized array: checked here, naming the field
         _settled_needs_stops(self)
         return self
