@@ -24,7 +24,7 @@ from ccl_opt.study.schema.loader import load_study
 from tests.survive_helpers import (chunk_files, folder_digest, mc_study, start, wait_for, wait_group_gone)
 
 STOP_LIMIT_S = 5.0
-ALLOWED_PARTIAL = re.compile(r"^(study\.json|samples-\d+-\d+\.pkl)$")
+ALLOWED_PARTIAL = re.compile(r"^(study\.json|samples-\d+-\d+\.json)$")
 
 
 def _kill_and_check(proc: subprocess.Popen, sig: int) -> tuple[int, str, float]:

@@ -28,7 +28,7 @@ Every field with a physical dimension takes a string with its unit (see
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import fields, replace
 from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import BeforeValidator, Discriminator, Field, StrictInt, Tag, model_validator
@@ -260,6 +260,39 @@ class LatchSpec(Strict):
         return self
 
 
+def _per_hinge(arr: _arr.Array, where: str, v):
+    if isinstance(v, list) and len(v) != arr.n:
+        raise ValueError(f"{where}: {len(v)} values for {arr.n} hinges; expected one value for every hinge "
+                         f"or a list of {arr.n}")
+    return v
+
+
+def with_friction(arr: _arr.Array, spec: FrictionSpec, given_only: bool = False) -> _arr.Array:
+    """``arr`` with the friction of ``spec`` at every hinge and pulley bearing; with
+    ``given_only`` only the fields the spec was given (the others keep ``arr``'s)."""
+    given = spec.model_fields_set if given_only else set(type(spec).model_fields)
+    if "hinge_torque" in given:
+        arr = arr.with_hinges(friction_torque_Nm=_per_hinge(arr, "friction.hinge_torque", spec.hinge_torque))
+    ccl = {}
+    if "bearing_friction" in given:
+        ccl["bearing_friction"] = spec.bearing_friction
+    if "bearing_radius" in given:
+        ccl.update(bearing_radius_a_m=spec.bearing_radius, bearing_radius_b_m=spec.bearing_radius)
+    if ccl:
+        arr = arr.with_ccls(**ccl)
+    if "width" in given:
+        arr = replace(arr, friction_width_rad_s=spec.width)
+    return arr
+
+
+def with_latch(arr: _arr.Array, spec: LatchSpec) -> _arr.Array:
+    """``arr`` with the latch model of ``spec`` at every hinge (a stop, or a perfect lock),
+    in place of the one it had."""
+    return arr.with_hinges(latch_stiffness_Nm_per_rad=_per_hinge(arr, "latch.stiffness", spec.stiffness),
+                           latch_damping_Nms_per_rad=_per_hinge(arr, "latch.damping", spec.damping),
+                           latch_lock=spec.lock)
+
+
 class PaperRef(Strict):
     """Which of the paper's arrays: n bodies (the yoke and n-1 equal panels)."""
 
@@ -292,22 +325,10 @@ class _ArrayCommon(Strict):
             ccls.append(_arr.CCL(ra * self.pulley_scale, rb * self.pulley_scale, k[i], T0[i], damp))
         rh = _arr.RHDA(self.rhda.torque, self.rhda.damping) if self.rhda else _arr.RHDA()
         arr = _arr.Array(tuple(bodies), tuple(hinges), tuple(ccls), rh)
-        def per_hinge(where: str, v):
-            if isinstance(v, list) and len(v) != arr.n:
-                raise ValueError(f"{where}: {len(v)} values for {arr.n} hinges; expected one value for every hinge "
-                                 f"or a list of {arr.n}")
-            return v
-
         if self.friction is not None:
-            f = self.friction
-            per_hinge("friction.hinge_torque", f.hinge_torque)
-            arr = replace(arr.with_ccls(bearing_friction=f.bearing_friction, bearing_radius_a_m=f.bearing_radius,
-                                        bearing_radius_b_m=f.bearing_radius).with_hinges(friction_torque_Nm=f.hinge_torque),
-                          friction_width_rad_s=f.width)
+            arr = with_friction(arr, self.friction)
         if self.latch is not None:
-            arr = arr.with_hinges(latch_stiffness_Nm_per_rad=per_hinge("latch.stiffness", self.latch.stiffness),
-                                  latch_damping_Nms_per_rad=per_hinge("latch.damping", self.latch.damping),
-                                  latch_lock=self.latch.lock)
+            arr = with_latch(arr, self.latch)
         return arr
 
     @property
@@ -506,40 +527,96 @@ ArraySpec = Annotated[
 ]
 
 
+#: The parts of an Array that are records of their own (one dict each, or a list of them).
+_PARTS = {"bodies": _arr.Body, "hinges": _arr.Hinge, "ccls": _arr.CCL, "rhda": _arr.RHDA}
+#: Keys array_dict writes for a reader's convenience, derived from a field (not read back).
+_DERIVED = {"n", "stowed_angle_deg"}
+
+
+def _record(obj) -> dict:
+    """Every field of a Body, Hinge, CCL or RHDA under its own (unit-suffixed) name."""
+    out: dict = {}
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if not isinstance(v, (bool, int, float)):
+            raise TypeError(f"array_dict: field {type(obj).__name__}.{f.name} = {v!r}: expected a number or a bool")
+        out[f.name] = v
+        if f.name == "stowed_angle_rad":
+            out["stowed_angle_deg"] = v / _arr.DEG  # for the reader; stowed_angle_rad is the value read back
+    return out
+
+
 def array_dict(array: _arr.Array) -> dict:
-    """The built array in SI with unit-suffixed keys, for study.resolved.yaml and meta."""
-    return {
-        "n": array.n,
-        "bodies": [{"mass_kg": b.mass_kg, "inertia_kgm2": b.inertia_kgm2, "length_m": b.length_m, "com_m": b.com_m}
-                   for b in array.bodies],
-        "hinges": [{"stiffness_Nm_per_rad": h.stiffness_Nm_per_rad, "residual_torque_Nm": h.residual_torque_Nm,
-                    "stowed_angle_deg": h.stowed_angle_rad / _arr.DEG, "damping_Nms_per_rad": h.damping_Nms_per_rad}
-                   for h in array.hinges],
-        "ccls": [{"radius_a_m": c.radius_a_m, "radius_b_m": c.radius_b_m, "stiffness_N_per_m": c.stiffness_N_per_m,
-                  "pretension_N": c.pretension_N, "damping_Ns_per_m": c.damping_Ns_per_m} for c in array.ccls],
-        "rhda": {"torque_Nm": array.rhda.torque_Nm, "damping_Nms_per_rad": array.rhda.damping_Nms_per_rad},
-    }
+    """The built array in SI for array.resolved.yaml and meta: every field of
+    :class:`ccl_opt.array.Array` and of its bodies, hinges, CCLs and RHDA under its own
+    unit-suffixed name (the field lists come from the dataclasses, so a new field is
+    written too), plus ``n`` and each hinge's ``stowed_angle_deg`` for the reader.
+    :func:`array_from_dict` gives back the same Array, every float bit for bit."""
+    out: dict = {"n": array.n}
+    for f in fields(array):
+        v = getattr(array, f.name)
+        if f.name in _PARTS:
+            out[f.name] = [_record(x) for x in v] if isinstance(v, tuple) else _record(v)
+        elif isinstance(v, (bool, int, float)):
+            out[f.name] = v
+        else:
+            raise TypeError(f"array_dict: field Array.{f.name} = {v!r}: expected a number, a bool or one of "
+                            f"{', '.join(_PARTS)}")
+    return out
+
+
+def _from_record(cls, d: Any, where: str):
+    if not isinstance(d, dict):
+        raise ValueError(f"array: {where} = {d!r}; expected a mapping of {cls.__name__} fields")
+    names = [f.name for f in fields(cls)]
+    unknown = [k for k in d if k not in names and k not in _DERIVED]
+    if unknown:
+        raise ValueError(f"array: {where}: unknown key {unknown[0]!r}; expected the keys {', '.join(names)}")
+    missing = [k for k in names if k not in d]
+    if missing:
+        raise ValueError(f"array: {where}: key {missing[0]!r} missing (expected the form written by array_dict; a "
+                         "file without it was written by an older ccl_opt that did not record every field: re-run "
+                         "the study that wrote it)")
+    if "stowed_angle_rad" in d and "stowed_angle_deg" in d:
+        rad, deg = d["stowed_angle_rad"], d["stowed_angle_deg"]
+        if isinstance(rad, (int, float)) and isinstance(deg, (int, float)) and \
+                not math.isclose(deg * _arr.DEG, rad, rel_tol=1e-9, abs_tol=0.0):
+            raise ValueError(f"array: {where}: stowed_angle_deg = {deg!r} and stowed_angle_rad = {rad!r} disagree; "
+                             "expected the same angle (stowed_angle_rad is the value read)")
+    return cls(**{k: d[k] for k in names})
 
 
 def array_from_dict(d: dict) -> _arr.Array:
     """The inverse of :func:`array_dict`: an Array from its SI, unit-suffixed dict (as in a
-    results folder's ``array.resolved.yaml``). Raises ValueError naming a missing key."""
-    try:
-        bodies = tuple(_arr.Body(b["mass_kg"], b["inertia_kgm2"], b["length_m"], b["com_m"]) for b in d["bodies"])
-        hinges = tuple(_arr.Hinge(h["stiffness_Nm_per_rad"], h["residual_torque_Nm"], h["stowed_angle_deg"] * _arr.DEG,
-                                  h.get("damping_Nms_per_rad", 0.0)) for h in d["hinges"])
-        ccls = tuple(_arr.CCL(c["radius_a_m"], c["radius_b_m"], c["stiffness_N_per_m"], c["pretension_N"],
-                              c.get("damping_Ns_per_m", 0.0)) for c in d["ccls"])
-        r = d.get("rhda") or {}
-        rhda = _arr.RHDA(r.get("torque_Nm", 0.0), r.get("damping_Nms_per_rad", 0.0))
-    except KeyError as exc:
-        raise ValueError(f"array: key {exc.args[0]!r} missing (expected the form written by array_dict)") from None
-    return _arr.Array(bodies, hinges, ccls, rhda)
+    results folder's ``array.resolved.yaml``). Every field is required; raises ValueError
+    naming a missing or unknown key."""
+    if not isinstance(d, dict):
+        raise ValueError(f"array: {d!r}; expected the mapping written by array_dict")
+    kw: dict = {}
+    for f in fields(_arr.Array):
+        if f.name not in d:
+            raise ValueError(f"array: key {f.name!r} missing (expected the form written by array_dict)")
+        v = d[f.name]
+        if f.name in _PARTS and f.name == "rhda":
+            kw[f.name] = _from_record(_PARTS[f.name], v, f.name)
+        elif f.name in _PARTS:
+            if not isinstance(v, list):
+                raise ValueError(f"array: {f.name} = {v!r}; expected a list")
+            kw[f.name] = tuple(_from_record(_PARTS[f.name], x, f"{f.name}[{i}]") for i, x in enumerate(v))
+        else:
+            kw[f.name] = v
+    unknown = [k for k in d if k not in kw and k not in _DERIVED]
+    if unknown:
+        raise ValueError(f"array: unknown key {unknown[0]!r}; expected the keys {', '.join(kw)}")
+    if "n" in d and d["n"] != len(kw["bodies"]):
+        raise ValueError(f"array: n = {d['n']!r} but {len(kw['bodies'])} bodies; expected n = the number of bodies")
+    return _arr.Array(**kw)
 
 
 def read_design(folder: str) -> tuple[_arr.Array, dict]:
     """The sized array of a ``size`` study's results folder (its ``array.resolved.yaml``)
-    and notes on where it came from (the folder, the study, its success and revision).
+    and notes on where it came from (the folder, the study, whether it passed its
+    criteria and which it failed, its revision).
     Raises ValueError naming the folder and what is wrong with it."""
     import json
     from pathlib import Path
@@ -562,6 +639,14 @@ def read_design(folder: str) -> tuple[_arr.Array, dict]:
     except (OSError, ValueError, KeyError, TypeError):
         raise ValueError(f"{folder!r}: no readable array.resolved.yaml with an 'array' block") from None
     crit = meta.get("criteria", {})
-    notes = {"design_from": str(folder), "design_study": (meta.get("study") or {}).get("name"),
-             "design_passed": crit.get("passed"), "design_git_revision": meta.get("git_revision")}
-    return array_from_dict(d), notes
+    from ccl_opt.study.output.provenance import display_path
+
+    notes = {"design_from": display_path(folder), "design_study": (meta.get("study") or {}).get("name"),
+             "design_passed": crit.get("passed"), "design_failures": list(crit.get("failures") or []),
+             "design_git_revision": meta.get("git_revision")}
+    try:
+        arr = array_from_dict(d)
+    except ValueError as exc:
+        raise ValueError(f"{folder!r}: expected an array.resolved.yaml with the whole array, as ccl_opt writes it "
+                         f"({exc})") from None
+    return arr, notes
