@@ -40,7 +40,8 @@ def ipopt_options(opt, extra: dict | None = None) -> dict:
          # iterations and push T0 away; weight the objective up
          "obj_scaling_factor": 1000.0,
          # few variables: a longer quasi-Newton memory cuts the iterations
-         "limited_memory_max_history": 30}
+         "limited_memory_max_history": 30,
+         "constr_viol_tol": 1e-9, "acceptable_constr_viol_tol": 1e-8}
     d.update(extra or {})
     d.update(opt.ipopt)
     return d
@@ -75,7 +76,7 @@ def _secant_tau(prob: SizingProblem, w: np.ndarray, j: int, k: int, iters: int =
     lo, hi = prob.lbw[col], prob.ubw[col]
 
     def f(wv):
-        return float(prob.evaluate(wv, j)["events"][k])
+        return float(prob.event_residuals(wv, j)[k])
 
     wa = w.copy()
     fa = f(wa)
@@ -179,14 +180,16 @@ def _first_crossing(prob: SizingProblem, ev: dict, j: int):
 WINDOW_ALPHA = 0.3
 
 
-def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, extra: dict | None = None) -> Solved:
+def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=None, extra=None) -> Solved:
     lay = prob.layout(subsets)
     rows = Rows(prob, lay)
     x = ca.MX.sym("w", prob.nw)
     nlp = {"x": x, "f": prob.objective_symbolic(x), "g": rows(x)}
     solver = ca.nlpsol("ccl_sizing", "ipopt", nlp, {"ipopt": ipopt_options(prob.opt, extra), "print_time": False})
+    lo, hi = box if box is not None else (prob.lbw, prob.ubw)
+    lo, hi = lo[: prob.nw], hi[: prob.nw]
     t0 = time.perf_counter()
-    res = solver(x0=np.clip(w, prob.lbw, prob.ubw), lbx=prob.lbw, ubx=prob.ubw, lbg=lay["lbg"], ubg=lay["ubg"])
+    res = solver(x0=np.clip(w, lo, hi), lbx=lo, ubx=hi, lbg=lay["lbg"], ubg=lay["ubg"])
     stats["solve_s"] += time.perf_counter() - t0
     st = solver.stats()
     stats["iterations"] += int(st.get("iter_count", 0))
@@ -199,7 +202,7 @@ def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, extra
 
 
 def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, grid: bool = True,
-                tol: float = FEAS_TOL) -> Solved:
+                tol: float = FEAS_TOL, box=None, node_rounds: int = MAX_NODE_ROUNDS, ipopt: dict | None = None) -> Solved:
     """Solve from w (see the module docstring): node refinement until every node of every
     scenario meets its rows; then, with ``grid``, the grid checked against the solution's
     stiffness (refined and re-solved if too coarse) and the lock order against its motion
@@ -208,14 +211,19 @@ def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, g
     subsets = [prob.windows_at(w, j, WINDOW_ALPHA) for j in range(len(prob.scenarios))]
     sol = Solved(w, "not solved", None, None)
     for _ in range(MAX_PLAN_ROUNDS + prob.opt.max_refinements + 1):
-        for _r in range(MAX_NODE_ROUNDS):
-            sol = _ipopt(prob, w, subsets, stats)
+        for _r in range(node_rounds):
+            sol = _ipopt(prob, w, subsets, stats, _box(prob, box), ipopt)
             w = sol.w
             if not sol.ok:
                 return sol
             added = 0
             for j in range(len(prob.scenarios)):
-                subsets[j], a = prob.add_windows(subsets[j], w, j, tol)
+                # the windows rebuilt at the new point (its peaks, the rows IPOPT held active,
+                # every violated step): stale windows of the start do not pile up
+                keep = _active_windows(sol, j)
+                fresh = prob.windows_at(w, j, WINDOW_ALPHA)
+                base = np.unique(np.vstack([fresh, keep]), axis=0) if len(keep) else fresh
+                subsets[j], a = prob.add_windows(base, w, j, tol)
                 added += a
             if not added:
                 break
@@ -248,6 +256,25 @@ def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, g
             return sol
         subsets = [prob.windows_at(w, j, WINDOW_ALPHA) for j in range(len(prob.scenarios))]
     return replace(sol, w=w, status="Grid_Or_Plan_Not_Converged")
+
+
+def _active_windows(sol: Solved, j: int, tol: float = 1e-8) -> np.ndarray:
+    """The windows of scenario j whose rows had a nonzero multiplier in ``sol``."""
+    b = sol.layout["blocks"][j]
+    lam = sol.res["lam_g"][b["path_start"]:b["end"]]
+    act = np.unique(b["row_window"][np.abs(lam) > tol])
+    return b["windows"][act] if act.size else np.zeros((0, 4))
+
+
+def _box(prob: SizingProblem, box):
+    """Bounds of w for a solve: the problem's, narrowed on the design entries to ``box``
+    ((lower, upper) of z) if given."""
+    if box is None:
+        return None
+    lo, hi = prob.lbw.copy(), prob.ubw.copy()
+    lo[: prob.nz] = np.maximum(lo[: prob.nz], box[0])
+    hi[: prob.nz] = np.minimum(hi[: prob.nz], box[1])
+    return lo, hi
 
 
 def _phase_step(prob: SizingProblem, w: np.ndarray, j: int) -> float:

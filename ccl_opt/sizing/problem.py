@@ -338,6 +338,11 @@ class SizingProblem:
             out["dY"] = Jx[0] @ F
         return out
 
+    def event_residuals(self, w: np.ndarray, j: int = 0) -> np.ndarray:
+        """Scenario j's scaled event residuals theta_e(end of phase) / theta_e(0) at w (one
+        rollout, no outputs)."""
+        return self._events(self.rollout(w, j, sens=False)[0], j)
+
     def _events(self, run, j: int) -> np.ndarray:
         st = self.scenarios[j].p0[self.lay.slices["theta_stow"]]
         return np.array([run.X[k][ev, -1] / st[ev] for k, ev in enumerate(self.scenarios[j].plan)])
@@ -392,7 +397,7 @@ class SizingProblem:
 
         Y, dY, t = ev["Y"], ev["dY"], ev["t"]
         phase, _ = self._phase_of_nodes(j)
-        same = phase[1:] == phase[:-1]
+        same = (phase[1:] == phase[:-1])[: Y.shape[1] - 1]  # (a run may be cut short: its first nodes)
         h = np.diff(t)
         sg = sign[:, None]
         v, sv = hermite_step_argmax(h[None, :], sg * Y[rows, :-1], sg * Y[rows, 1:], sg * dY[rows, :-1],
@@ -499,6 +504,17 @@ class SizingProblem:
         allw = np.unique(np.vstack([win, np.array(new)]), axis=0)
         return allw, len(allw) - len(win)
 
+    def peaks(self, w: np.ndarray, j: int = 0, ev: dict | None = None) -> dict:
+        """Scenario j's largest |async_i| (rad) and |dF_i| (N) over the deployment, the
+        cubic Hermite peaks between nodes included, and its event residuals."""
+        ev = ev if ev is not None else self.evaluate(w, j, rates=True)
+        m = self.m
+        rows = np.arange(2 * m)
+        vp, _ = self.step_peaks(ev, j, rows, np.ones(2 * m))
+        vm, _ = self.step_peaks(ev, j, rows, -np.ones(2 * m))
+        top = np.maximum(np.max(vp, axis=1), np.max(vm, axis=1))
+        return {"async": top[:m], "dF": top[m:], "events": ev["events"], "T0": ev["T0"]}
+
     # -- the rows for IPOPT -------------------------------------------------------------
     def layout(self, windows: list[np.ndarray]) -> dict:
         """Row layout for peak windows (one array per scenario, rows (signal, sign, first
@@ -550,25 +566,30 @@ class SizingProblem:
         cat = (lambda L: np.concatenate([np.asarray(x, dtype=float) for x in L]) if L else np.zeros(0))
         return {"blocks": blocks, "design": design, "ng": pos, "lbg": cat(lb), "ubg": cat(ub)}
 
-    def _window_peaks(self, win: np.ndarray, t: np.ndarray, Y: np.ndarray, dY: np.ndarray, node_index: dict):
-        """Per window: (value, step start node l, s, h) of the largest sign * y inside it."""
+    def _window_peaks(self, win: np.ndarray, t: np.ndarray, Y: np.ndarray, dY: np.ndarray, pos: np.ndarray):
+        """Per window: (value, step start node l, s, h) of the largest sign * y inside it
+        (all windows at once; ``pos`` maps a node number to its column of Y and dY)."""
         from ccl_opt.integrator import hermite_step_argmax
 
         R = len(win)
-        vals, ls, ss, hs = np.full(R, -np.inf), np.zeros(R, int), np.zeros(R), np.zeros(R)
-        for r in range(R):
-            sig, sg, lo, hi = int(win[r, 0]), win[r, 1], int(win[r, 2]), int(win[r, 3])
-            idx = np.array([node_index[k] for k in range(lo, hi + 1)])
-            if hi == lo:
-                vals[r], ls[r], ss[r], hs[r] = sg * Y[sig, idx[0]], lo, 0.0, 0.0
-                continue
-            tt = t[lo:hi + 1]
-            h = np.diff(tt)
-            v, sv = hermite_step_argmax(h, sg * Y[sig, idx[:-1]], sg * Y[sig, idx[1:]], sg * dY[sig, idx[:-1]],
-                                        sg * dY[sig, idx[1:]])
-            i = int(np.argmax(v))
-            vals[r], ls[r], ss[r], hs[r] = v[i], lo + i, sv[i], h[i]
-        return vals, ls, ss, hs
+        sig, sg = win[:, 0].astype(int), win[:, 1]
+        lo, hi = win[:, 2].astype(int), win[:, 3].astype(int)
+        width = int(np.max(hi - lo)) if R else 0
+        if width == 0:
+            return sg * Y[sig, pos[lo]], lo, np.zeros(R), np.zeros(R)
+        steps = lo[:, None] + np.arange(width)[None, :]  # (R, width) step starts
+        valid = steps < hi[:, None]
+        a = np.where(valid, steps, lo[:, None])
+        b = np.where(valid, steps + 1, lo[:, None] + 1)
+        ca_, cb = pos[a], pos[b]
+        h = t[b] - t[a]
+        S = sg[:, None]
+        rows = sig[:, None]
+        v, sv = hermite_step_argmax(h, S * Y[rows, ca_], S * Y[rows, cb], S * dY[rows, ca_], S * dY[rows, cb])
+        v = np.where(valid, v, -np.inf)
+        i = np.argmax(v, axis=1)
+        r = np.arange(R)
+        return v[r, i], steps[r, i], sv[r, i], h[r, i]
 
     def rows(self, w: np.ndarray, lay: dict, jac: bool):
         """The scaled rows g(w) of ``lay`` and, with ``jac``, their Jacobian (ng, nw)."""
@@ -592,7 +613,8 @@ class SizingProblem:
             phase, starts = self._phase_of_nodes(j)
             U = np.unique(np.concatenate([np.arange(int(lo), int(hi) + 1) for lo, hi in win[:, 2:4]])) \
                 if len(win) else np.zeros(0, int)
-            node_index = {int(k): i for i, k in enumerate(U)}
+            pos_of = np.full(len(phase), -1, dtype=int)
+            pos_of[U] = np.arange(len(U))
             Xu = X[:, U]
             Su = self._node_sens(run)[:, :, U] if jac else None
             Fu = np.empty_like(Xu)
@@ -606,7 +628,7 @@ class SizingProblem:
             Yu = tr.outputs(Xu, pout) if len(U) else np.zeros((tr.ny, 0))
             Jx, Jp = tr.output_jacobians(Xu, pout) if len(U) else (None, None)
             dYu = np.einsum("kyx,xk->yk", Jx, Fu) if len(U) else np.zeros((tr.ny, 0))
-            vals, ls, ss, hs = self._window_peaks(win, t, Yu, dYu, node_index) \
+            vals, ls, ss, hs = self._window_peaks(win, t, Yu, dYu, pos_of) \
                 if len(win) else (np.zeros(0),) * 4
             T0 = d["T0"]
             rw, rf = b["row_window"], b["row_family"]
@@ -646,23 +668,18 @@ class SizingProblem:
             dT0w = np.zeros((m, self.nw))
             dT0w[:, : self.nz] = dT0
             # d(peak)/dw at the peak's s (envelope): the Hermite basis times the node data's derivatives
-            dv = np.zeros((len(win), self.nw))
-            for wi in range(len(win)):
-                sgi, sg = int(win[wi, 0]), win[wi, 1]
-                l = int(ls[wi])
-                a = node_index[l]
-                if hs[wi] == 0.0:
-                    dv[wi] = sg * dY[a, sgi]
-                    continue
-                bnode = node_index[l + 1]
-                h00, h10, h01, h11 = hermite_basis(ss[wi])
-                ph = phase[l]
-                dh = np.zeros(self.nw)
-                dh[self.tau_index[j][ph]] = self.ref[2] / sc.steps[ph]
-                h = hs[wi]
-                dv[wi] = sg * (h00 * dY[a, sgi] + h01 * dY[bnode, sgi]
-                               + h10 * (h * dYdot[a, sgi] + dYu[sgi, a] * dh)
-                               + h11 * (h * dYdot[bnode, sgi] + dYu[sgi, bnode] * dh))
+            sgi, sg = win[:, 0].astype(int), win[:, 1]
+            single = hs == 0.0
+            a_ = pos_of[ls]
+            b_ = pos_of[np.where(single, ls, ls + 1)]
+            h00, h10, h01, h11 = hermite_basis(np.where(single, 0.0, ss))
+            dh = np.zeros((len(win), self.nw))
+            ph = phase[ls]
+            cols = np.array(self.tau_index[j])[ph]
+            dh[np.arange(len(win)), cols] = self.ref[2] / np.array(sc.steps)[ph]
+            dv = sg[:, None] * (h00[:, None] * dY[a_, sgi] + h01[:, None] * dY[b_, sgi]
+                                + h10[:, None] * (hs[:, None] * dYdot[a_, sgi] + dYu[sgi, a_][:, None] * dh)
+                                + h11[:, None] * (hs[:, None] * dYdot[b_, sgi] + dYu[sgi, b_][:, None] * dh))
             for r, (wi, f) in enumerate(zip(rw, rf)):
                 c = ccl[wi]
                 if f == "sync":

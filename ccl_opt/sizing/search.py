@@ -1,15 +1,27 @@
-"""Global search of the nominal sizing NLP: a multi-start over the per-CCL stiffnesses.
+"""The global search of the sizing problem: deterministic, its starts solved in parallel.
 
-Multi-start (``size_ccl(..., multistart=K)``)
---------------------------------------------
-The peak tension is not monotone in the stiffness, so the nominal NLP has many local
-optima (see :mod:`ccl_opt.sizing`). The built-in start scan varies one common
-log-stiffness; :func:`multistart` draws a scrambled Sobol set (seeded) over the
-per-CCL log-stiffnesses (and the free pulley scales), scores each point cheaply (one
-latch-time secant on the compiled trajectory, T0_i = max|dF_i|, penalized by (async ratio)^2 where an async
-angle breaks the limit), and solves the ``multistart_solves`` best (plus the start-scan
-point) by IPOPT with node refinement (optionally on a ``multistart_map``).
-``Design.local_optima`` lists every distinct local optimum found.
+The peak tension is not monotone in the cable stiffness (the release transient and the
+end-of-deployment pulse excite the cables at stiffness-dependent phases), so the problem
+has many local optima, and a local solve finds the one of its start's basin. The search:
+
+1. **Sampled stage.** A scrambled Sobol set (seeded: ``search_seed``) over the free
+   log-stiffnesses, every free pulley at its upper bound (with the linear law and no
+   friction the motion depends on k s^2 only and T0 = max |dF| falls as 1/s, so the
+   largest pulley is best for a given k s^2; the local solves free it again). Each point
+   is scored on the problem's own transcription: its latch time by secant steps, T0_i =
+   max |dF_i| (cubic Hermite peaks) over the tightened slack limit, and the objective,
+   multiplied by (max |async| / limit)^2 where the asynchronous limit is broken (a point
+   a little past the limit is as promising as one just inside: the optimum sits on it).
+2. **Local stage.** The ``search_solves`` best points, at least DISTINCT_DECADES apart in
+   every free log-stiffness, are each solved by IPOPT inside a box of BOX_DECADES around
+   them (re-centred while the solution sits on the box's edge), so that each solve stays
+   in its start's basin.
+3. The best solution that meets every constraint is the design; the distinct optima
+   found are ``Design.local_optima``.
+
+Both stages run on the run's ``workers`` processes; every point and every solve is a
+deterministic function of its start, and the results are gathered in the order of the
+starts, so the design is the same bit for bit with any number of workers.
 """
 
 from __future__ import annotations
@@ -21,115 +33,355 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from ccl_opt.array import DEG
-from ccl_opt.sizing import nlp as S
+from ccl_opt.array import Array
+from ccl_opt.sizing import local as L
+from ccl_opt.sizing.options import SizingOptions
+from ccl_opt.sizing.problem import NLP_STEPS_PER_FASTEST_PERIOD as NLP_STEPS, SizingProblem, nominal_scenario
+
+#: half-width of a local solve's box in every free log10 stiffness (decades)
+BOX_DECADES = 0.25
+#: re-centrings of a box whose solution sits on its edge
+BOX_RECENTRES = 4
+#: two starts of the local stage differ by at least this much in some log10 stiffness
+DISTINCT_DECADES = 0.08
+#: node refinements of a search-stage solve (its result is polished only if it is among the best)
+SEARCH_NODE_ROUNDS = 3
+#: the search-stage solutions polished to convergence (the best distinct ones)
+POLISHED = 3
+#: IPOPT iterations of a search-stage solve
+SEARCH_MAX_ITER = 150
+#: points of the sampled stage per free stiffness dimension (at least MIN_POINTS)
+POINTS_PER_DIM = 192
+MIN_POINTS = 256
+#: two local optima are one when their objectives agree to this and their log10 k to DISTINCT_DECADES
+SAME_OPTIMUM_RTOL = 1e-4
 
 
-def _start_score(prob: S._Problem, z: np.ndarray):
-    """(z with T_f by latch and T0 = max|dF| (tightened), objective or inf, async ratio)."""
-    opt = prob.opt
-    shrink = 1.0 / (1.0 + opt.discretization_margin)
-    lim = opt.max_async_deg * DEG * shrink
-    z = S._latch_time(prob, z)
-    ev = prob.evaluate_all(z)
-    if not (np.all(np.isfinite(ev["async"])) and abs(ev["latch"]) < 1e-9):
-        return z, np.inf, np.inf
-    ratio = float(np.max(np.abs(ev["async"])) / lim)
-    T0 = np.max(np.abs(ev["dF"]), axis=1) / shrink
+def search_dims(prob: SizingProblem) -> list[int]:
+    """Entries of z the sampled stage varies: the free (or shared) log-stiffnesses."""
+    return sorted({j for j in prob.index["k"] if j is not None})
+
+
+def sample_box(prob: SizingProblem, opt: SizingOptions) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) of the sampled stage in the free log10 k/k_ref entries: the bounds,
+    the upper one capped at twice the paper's Eq. 50 stiffness for the pulleys at their
+    upper bound (q = k s^2 is what the motion sees; Eq. 50's k meets the asynchronous
+    limit quasi-statically, and stiffer cables only take the tensions toward the rigid
+    limit, the paper's rule, far above the optima; the local solves may go stiffer)."""
+    dims = search_dims(prob)
+    lo, hi = prob.lbz[dims].copy(), prob.ubz[dims].copy()
+    sidx = [prob.index["s"][i] for i in range(prob.m)]
+    s_hi = np.array([prob.ubz[j] if j is not None else 1.0 for j in sidx])
+    cap = math.log10(2.0) - 2.0 * math.log10(float(np.min(s_hi)))  # log10 (2 k_ref / s^2)
+    hi = np.minimum(hi, np.maximum(lo + 0.5, cap))
+    return lo, hi
+
+
+def _start_z(prob: SizingProblem, z0: np.ndarray) -> np.ndarray:
+    """z0 with every free pulley scale at its upper bound."""
+    z = z0.copy()
+    for j in {j for j in prob.index["s"] if j is not None}:
+        z[j] = prob.ubz[j]
+    return z
+
+
+#: the sampled stage's grid: steps per period of the fastest mode (coarser than the NLP's:
+#: it ranks starts, the local solves decide)
+SCAN_STEPS_PER_PERIOD = 20.0
+#: the sampled stage rolls out to this multiple of the reference deployment time (longer if
+#: hinge 1 has not latched by then)
+SCAN_OVERSHOOT = 1.4
+
+
+def scan_score(prob: SizingProblem, z: np.ndarray):
+    """:func:`score` of the sampled stage for an array without locks, in one rollout: the
+    deployment run past its reference time on a coarse grid, the latch located by the
+    cubic Hermite of theta_1 between nodes, the peaks taken up to it. Returns (w with the
+    latch time and T0 set, objective or inf, async ratio)."""
+    from ccl_opt.integrator import hermite_crossing
+
+    if prob.lock_hinges or prob.opt.n_steps is not None:
+        return score(prob, z)
+    shrink, lim = prob._limits()
+    w = np.r_[z, np.full(prob.nw - prob.nz, 1.0)]
+    h = prob.step_target(w, 0) * NLP_STEPS / SCAN_STEPS_PER_PERIOD
+    tau = SCAN_OVERSHOOT * prob.ref[2]
+    for _ in range(4):
+        w = L.set_plan(prob, w, 0, (0,), [tau], h)
+        ev = prob.evaluate(w, 0, rates=True)
+        th1 = ev["theta"][0] / prob.scenarios[0].p0[prob.lay.slices["theta_stow"]][0]
+        cross = np.nonzero(th1 <= 0.0)[0]
+        if cross.size:
+            break
+        tau *= 2.0
+    else:
+        return w, math.inf, math.inf
+    c = int(cross[0])
+    t = ev["t"]
+    if c == 0:
+        return w, math.inf, math.inf
+    t_latch = hermite_crossing(t[c - 1], t[c], ev["Y"][2 * prob.m, c - 1], ev["Y"][2 * prob.m, c],
+                               ev["dY"][2 * prob.m, c - 1], ev["dY"][2 * prob.m, c])
+    # the peaks of every step up to the latch (the last step's whole interpolant: a bound)
+    sub = {k: (v[:, : c + 1] if isinstance(v, np.ndarray) and v.ndim == 2 else v) for k, v in ev.items()}
+    sub["t"] = t[: c + 1]
+    rows = np.arange(2 * prob.m)
+    vp, _ = prob.step_peaks(sub, 0, rows, np.ones(rows.size))
+    vm, _ = prob.step_peaks(sub, 0, rows, -np.ones(rows.size))
+    top = np.maximum(np.max(vp, axis=1), np.max(vm, axis=1))
+    asy, dF = top[: prob.m], top[prob.m:]
+    w = L.set_plan(prob, w, 0, (0,), [t_latch], prob.step_target(w, 0))
+    if not np.all(np.isfinite(top)):
+        return w, math.inf, math.inf
+    return _with_T0(prob, w, dF, lim, asy)
+
+
+def _with_T0(prob: SizingProblem, w: np.ndarray, dF: np.ndarray, lim: float, asy: np.ndarray):
+    shrink, _ = prob._limits()
+    ratio = float(np.max(asy) / lim)
+    T0 = dF / shrink / prob.scenarios[0].cT
     for i, j in enumerate(prob.index["T0"]):
         if j is not None:
-            z[j] = max(T0[i] / prob.ref[1], z[j]) if opt.pretension == "shared" and i else T0[i] / prob.ref[1]
-    z = np.clip(z, prob.lbz, prob.ubz)
-    return z, float(S.prob_objective(prob, z)), ratio
+            v = max(T0[i], prob.opt.min_pretension_N) / prob.ref[1]
+            w[j] = max(v, w[j]) if prob.opt.pretension == "shared" and i else v
+    w[: prob.nz] = np.clip(w[: prob.nz], prob.lbz, prob.ubz)
+    return w, prob.objective(w), ratio
 
 
-def _solve_start(arg):
-    """Worker: rebuild the problem and solve from one start (for a multistart_map)."""
-    array, opt, N, refs, z = arg
-    prob = S._Problem(array, opt, N, dict(refs))
-    stats = {"solve_s": 0.0, "iterations": 0, "node_refinements": 0, "subset_sizes": [], "evaluations": {}}
-    _, zz, status, _, _, _ = S._solve_with_refinement(prob, z, stats)
-    return zz, status, stats
+def score(prob: SizingProblem, z: np.ndarray, w_tau: float = 1.0):
+    """(w, objective or inf, async ratio) of a design z: its latch time by secant steps
+    (the lock plan too, for an array with locks), T0 from its peak tensions over the
+    tightened slack limit."""
+    shrink, lim = prob._limits()
+    w = np.r_[z, np.full(prob.nw - prob.nz, w_tau)]
+    try:
+        w = L.plan_scenario(prob, w, 0)
+        pk = prob.peaks(w, 0)
+    except (ValueError, FloatingPointError, RuntimeError):
+        return w, math.inf, math.inf
+    if not (np.all(np.isfinite(pk["async"])) and np.all(np.abs(pk["events"]) < 1e-8)):
+        return w, math.inf, math.inf
+    return _with_T0(prob, w, pk["dF"], lim, pk["async"])
 
 
-def multistart(prob: S._Problem, z0: np.ndarray, stats: dict, z_scan: np.ndarray | None = None):
-    """Space-filling multi-start (see the module docstring). Returns (solve tuple of the
-    best optimum as from sizing._solve_with_refinement, DataFrame of distinct local optima)."""
+_PROBLEMS: dict = {}
+
+
+def _worker_problem(key):
+    """This process's problem of a (array, options, refs) key (built once per key)."""
+    import hashlib
+    import pickle
+
+    h = hashlib.sha1(pickle.dumps(key)).hexdigest()
+    prob = _PROBLEMS.get(h)
+    if prob is None:
+        if len(_PROBLEMS) > 4:
+            _PROBLEMS.clear()
+        array, opt, refs = key[0], key[1], dict(key[2])
+        prob = _PROBLEMS[h] = SizingProblem(array, opt, refs, [nominal_scenario(array)])
+    return prob
+
+
+def _problem_key(array: Array, opt: SizingOptions, refs: dict):
+    return (array, replace(opt, progress=None, start=None), tuple(sorted(refs.items())))
+
+
+def _score_many(arg) -> list:
+    """Worker: scores of a chunk of starts (z rows)."""
+    key, Z = arg
+    prob = _worker_problem(key)
+    out = []
+    for z in Z:
+        w, f, r = scan_score(prob, z)
+        out.append((w, f, r, list(prob.scenarios[0].plan), list(prob.scenarios[0].steps)))
+    return out
+
+
+def _solve_one(arg) -> dict:
+    """Worker: one boxed local solve from a start (w, plan, steps); ``polish``: to
+    convergence (grid and lock plan checked, the box re-centred), else the search stage's
+    quick solve (the grid fine enough for the box's stiffest corner, SEARCH_NODE_ROUNDS
+    node refinements, no re-centring)."""
+    key, w, plan, steps, polish = arg
+    prob = _worker_problem(key)
+    prob.set_scenarios([replace(prob.scenarios[0], plan=tuple(plan), steps=tuple(steps))])
+    stats = L.new_stats()
+    t0 = time.perf_counter()
+    w = np.asarray(w)
+    if polish:
+        sol = boxed_solve(prob, w, stats)
+    else:
+        dims = search_dims(prob)
+        wc = w.copy()
+        wc[dims] = np.minimum(prob.ubz[dims], w[dims] + BOX_DECADES)
+        h = prob.step_target(wc, 0)
+        w = L.set_plan(prob, w, 0, prob.scenarios[0].plan, list(w[prob.tau_index[0]] * prob.ref[2]), h)
+        sol = boxed_solve(prob, w, stats, recentres=0, grid=False, node_rounds=SEARCH_NODE_ROUNDS,
+                          ipopt={"max_iter": SEARCH_MAX_ITER})
+    return {"w": sol.w, "status": sol.status, "stats": stats, "plan": list(prob.scenarios[0].plan),
+            "steps": list(prob.scenarios[0].steps), "wall_s": time.perf_counter() - t0, "res": sol.res,
+            "layout": sol.layout}
+
+
+def boxed_solve(prob: SizingProblem, w: np.ndarray, stats: dict, decades: float = BOX_DECADES,
+                recentres: int = BOX_RECENTRES, grid: bool = True, node_rounds: int = L.MAX_NODE_ROUNDS,
+                ipopt: dict | None = None) -> L.Solved:
+    """A local solve inside a box of ``decades`` around w's free log-stiffnesses (the other
+    design entries within their bounds), re-centred (at most ``recentres`` times) while the
+    solution sits on an edge of the box that is not a bound of the problem."""
+    dims = search_dims(prob)
+    sol = None
+    for _ in range(recentres + 1):
+        lo, hi = prob.lbz.copy(), prob.ubz.copy()
+        lo[dims] = np.maximum(prob.lbz[dims], w[dims] - decades)
+        hi[dims] = np.minimum(prob.ubz[dims], w[dims] + decades)
+        sol = L.solve_local(prob, w, stats, box=(lo, hi), grid=grid, node_rounds=node_rounds, ipopt=ipopt)
+        if not sol.ok:
+            return sol
+        w = sol.w
+        z = w[dims]
+        edge = ((np.abs(z - lo[dims]) < 1e-6) & (lo[dims] > prob.lbz[dims])) | (
+            (np.abs(z - hi[dims]) < 1e-6) & (hi[dims] < prob.ubz[dims]))
+        if not edge.any():
+            return sol
+        stats["box_recentres"] = stats.get("box_recentres", 0) + 1
+    return sol
+
+
+def _map(workers: int):
+    """A map over ``workers`` processes (a context manager), or the builtin one."""
+    from contextlib import nullcontext
+
+    if workers <= 1:
+        return nullcontext(lambda fn, it: [fn(a) for a in it])
+    from ccl_opt.processes import process_map
+
+    return process_map(workers, ["ccl_opt.sizing.search"])
+
+
+def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, stats: dict, mapper=None):
+    """The search of the module docstring. Returns (the best local solve's dict with ``w``,
+    ``status`` ..., the table of distinct local optima, the problem)."""
     from scipy.stats import qmc
 
-    opt = prob.opt
     t0 = time.perf_counter()
-    kidx = sorted({j for j in prob.index["k"] if j is not None})
-    sidx = sorted({j for j in prob.index["s"] if j is not None})
-    dims = kidx + sidx
-    cands = []  # (key, z, score info, origin)
-    if z_scan is not None:
-        cands.append((z_scan, "start scan"))
-    cands.append((z0.copy(), "warm start"))
+    prob = SizingProblem(array, opt, refs, [nominal_scenario(array)])
+    dims = search_dims(prob)
+    key = _problem_key(array, opt, refs)
+    base = _start_z(prob, z0)
+    npts = opt.search_points or max(MIN_POINTS, POINTS_PER_DIM * max(1, len(dims)))
+    starts = [base]
     if dims:
-        npts = int(opt.multistart)
-        u = qmc.Sobol(len(dims), scramble=True, seed=opt.multistart_seed).random_base2(max(0, math.ceil(math.log2(npts))))
+        lo, hi = sample_box(prob, opt)
+        u = qmc.Sobol(len(dims), scramble=True, seed=opt.search_seed).random_base2(int(math.ceil(math.log2(npts))))
         for q in u[:npts]:
-            z = z0.copy()
-            z[dims] = prob.lbz[dims] + q * (prob.ubz[dims] - prob.lbz[dims])
-            cands.append((z, "sobol"))
-    scored = []
-    for z, origin in cands:
-        zz, f, ratio = _start_score(prob, z)
-        # penalized score: a start a little beyond the async limit is as promising as one just
-        # inside it (the optimum sits on the limit), so it is ranked by its objective times
-        # (async ratio)^2 instead of being put behind every feasible start
-        pen = f * max(1.0, ratio) ** 2 if np.isfinite(f) and np.isfinite(ratio) else np.inf
-        scored.append((0 if np.isfinite(pen) else 1, pen, origin, zz))
-    scored.sort(key=lambda t: (t[0], t[1]))
-    K = max(1, int(opt.multistart_solves))
-    chosen = scored[:K]
-    if z_scan is not None and not any(c[2] == "start scan" for c in chosen):
-        chosen.append(next(c for c in scored if c[2] == "start scan"))
-    stats["multistart_scoring_s"] = time.perf_counter() - t0
-    stats["multistart_points"] = len(cands)
-    results = []
-    if opt.multistart_map is not None:
-        o2 = replace(opt, multistart_map=None)
-        outs = list(opt.multistart_map(_solve_start, [(prob.array, o2, prob.N, prob.refs, c[3]) for c in chosen]))
-        for c, (zz, status, st) in zip(chosen, outs):
-            stats["iterations"] += st["iterations"]
-            stats["solve_s"] += st["solve_s"]
-            results.append((c, zz, status, None))
-    else:
-        for c in chosen:
-            sol = S._solve_with_refinement(prob, c[3].copy(), stats)
-            results.append((c, sol[1], sol[2], sol))
+            z = base.copy()
+            z[dims] = lo + q * (hi - lo)
+            starts.append(z)
+    Z = np.array(starts)
+    workers = max(1, int(opt.workers))
+    chunks = [(key, Z[a:a + 16]) for a in range(0, len(Z), 16)]
+    own = mapper is None
+    ctx = _map(workers) if own else None
+    mp = ctx.__enter__() if own else mapper
+    try:
+        scored = [r for part in mp(_score_many, chunks) for r in part]
+        stats["search_points"] = len(Z)
+        stats["search_scan_s"] = time.perf_counter() - t0
+        # penalized ranking; ties broken by the start's index (deterministic)
+        ranked = []
+        for i, (w, f, r, plan, steps) in enumerate(scored):
+            pen = f * max(1.0, r) ** 2 if math.isfinite(f) and math.isfinite(r) else math.inf
+            ranked.append((0 if math.isfinite(pen) else 1, pen, i))
+        ranked.sort()
+        K = opt.search_solves or (4 + 2 * max(1, len(dims)))
+        chosen = []
+        for _, pen, i in ranked:
+            if not math.isfinite(pen):
+                break
+            zi = scored[i][0][dims]
+            if all(np.max(np.abs(zi - scored[c][0][dims])) >= DISTINCT_DECADES for c in chosen) or not dims:
+                chosen.append(i)
+            if len(chosen) >= K:
+                break
+        if not chosen:
+            stats["search_s"] = time.perf_counter() - t0
+            return None, _optima_table(prob, []), prob, scored
+        t1 = time.perf_counter()
+        jobs = [(key, scored[i][0], scored[i][3], scored[i][4], False) for i in chosen]
+        quick = list(mp(_solve_one, jobs))
+        for r, i in zip(quick, chosen):
+            r["start"] = i
+        stats["search_local_s"] = time.perf_counter() - t1
+        # the best distinct quick solutions (by objective, then start), polished to convergence
+        t2 = time.perf_counter()
+        order = sorted(quick, key=lambda r: (0 if r["status"] in L.SUCCESS else 1, _quick_objective(prob, r),
+                                             r["start"]))
+        pick = []
+        for r in order:
+            if r["status"] not in L.SUCCESS:
+                continue
+            if all(np.max(np.abs(r["w"][dims] - q["w"][dims])) >= DISTINCT_DECADES for q in pick) or not dims:
+                pick.append(r)
+            if len(pick) >= POLISHED:
+                break
+        polished = list(mp(_solve_one, [(key, r["w"], r["plan"], r["steps"], True) for r in pick]))
+        for r, q in zip(polished, pick):
+            r["start"] = q["start"]
+        results = polished + [r for r in quick if not any(r is q for q in pick)]
+        stats["search_polish_s"] = time.perf_counter() - t2
+    finally:
+        if own:
+            ctx.__exit__(None, None, None)
+    score_of = {x[2]: x[1] for x in ranked}
+    for r in results:
+        r["start_score"] = score_of[r["start"]]
+        stats["iterations"] += r["stats"]["iterations"]
+        stats["solve_s"] += r["stats"]["solve_s"]
+    for r in results:  # every optimum checked on this process's problem
+        prob.set_scenarios([replace(prob.scenarios[0], plan=tuple(r["plan"]), steps=tuple(r["steps"]))])
+        r["objective"] = prob.objective(r["w"])
+        r["feasible"] = bool(r["status"] in L.SUCCESS and _feasible(prob, r["w"]))
+        r["sum_T0_N"] = float(np.sum(prob.design(r["w"])["T0"]))
+    table = _optima_table(prob, results)
+    ok = [r for r in results if r["feasible"]]
+    pool = ok if ok else results
+    best = min(pool, key=lambda r: (r["objective"], r["start"]))
+    prob.set_scenarios([replace(prob.scenarios[0], plan=tuple(best["plan"]), steps=tuple(best["steps"]))])
+    stats["search_s"] = time.perf_counter() - t0
+    stats["search_solves"] = len(results)
+    return best, table, prob, scored
+
+
+def _quick_objective(prob: SizingProblem, r: dict) -> float:
+    return prob.objective(r["w"])
+
+
+def _feasible(prob: SizingProblem, w: np.ndarray, tol: float = 1e-6) -> bool:
+    for j in range(len(prob.scenarios)):
+        ev = prob.evaluate(w, j, rates=True)
+        if np.max(np.abs(ev["events"])) > 1e-6:
+            return False
+        if any(v[4] > tol for v in prob.peak_violations(w, j, ev)):
+            return False
+    return True
+
+
+def _optima_table(prob: SizingProblem, results: list) -> pd.DataFrame:
+    """The distinct local optima (objective within SAME_OPTIMUM_RTOL and log10 k within
+    DISTINCT_DECADES of a better one are the same), best first."""
+    cols = ["objective", "sum_T0_N", "status", "feasible", "start", "start_score", "k_N_per_m", "pulley_scale", "T0_N"]
     rows = []
-    for c, zz, status, sol in results:
-        v = prob.full_violations(zz)
-        feas = bool(np.all(v <= 1e-6))
-        kk, TT, ra, _, _ = (np.array(x).ravel() for x in prob.params_fun(zz, prob.p0, prob.ref))
-        rows.append(dict(objective=float(S.prob_objective(prob, zz)), sum_T0_N=float(np.sum(TT)),
-                         status=status, feasible=feas, start=c[2], start_score=c[1],
-                         k_N_per_m=tuple(float(x) for x in kk),
-                         pulley_scale=tuple(float(x) for x in ra / np.array([cc.radius_a_m for cc in prob.array.ccls])),
-                         T0_N=tuple(float(x) for x in TT), _z=zz, _sol=sol))
-    df = pd.DataFrame(rows)
-    ok = df[(df.status.isin(S.SUCCESS)) & df.feasible]
-    pick = (ok if len(ok) else df).objective.idxmin()
-    best = df.loc[pick]
-    sol = best["_sol"]
-    if sol is None:  # solved on the map: polish on this process to get the multipliers
-        sol = S._solve_with_refinement(prob, best["_z"].copy(), stats)
-    # distinct optima: same objective (rel 1e-4) and log-k within 0.01 decade
-    distinct = []
-    for _, r_ in df.sort_values("objective").iterrows():
-        lk = np.log10(r_.k_N_per_m)
-        if not any(abs(r_.objective - d.objective) <= 1e-4 * max(1e-12, abs(d.objective))
-                   and np.all(np.abs(lk - np.log10(d.k_N_per_m)) < 0.01) for d in distinct):
-            distinct.append(r_)
-    local = pd.DataFrame(distinct).drop(columns=["_z", "_sol"]).reset_index(drop=True)
-    stats["multistart_s"] = time.perf_counter() - t0
-    return sol, local
-
-
-def multistart_hook(options: dict, prob: S._Problem, z: np.ndarray, stats: dict):
-    """The ``first_solve`` of :func:`ccl_opt.sizing.nlp.size_nominal` for ``multistart > 0``:
-    the multi-start from the start-scan point z."""
-    return multistart(prob, z, stats, z_scan=z)
+    dims = search_dims(prob)
+    for r in sorted(results, key=lambda r: (r["objective"], r["start"])):
+        d = prob.design(r["w"])
+        lk = r["w"][dims]
+        dup = any(abs(r["objective"] - o["objective"]) <= SAME_OPTIMUM_RTOL * max(1e-12, abs(o["objective"]))
+                  and np.all(np.abs(lk - o["_lk"]) < DISTINCT_DECADES) for o in rows)
+        if dup:
+            continue
+        rows.append(dict(objective=r["objective"], sum_T0_N=r["sum_T0_N"], status=r["status"], feasible=r["feasible"],
+                         start=r["start"], start_score=r["start_score"], k_N_per_m=tuple(float(x) for x in d["k"]),
+                         pulley_scale=tuple(float(x) for x in d["s"]), T0_N=tuple(float(x) for x in d["T0"]), _lk=lk))
+    df = pd.DataFrame(rows, columns=cols + ["_lk"])
+    return df.drop(columns=["_lk"]).reset_index(drop=True)

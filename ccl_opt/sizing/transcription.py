@@ -45,7 +45,7 @@ from ccl_opt.model import build_model
 CHUNK = 16
 BIG_CHUNK = 128
 #: node outputs per compiled call of their Jacobian
-OUT_BLOCK = 16
+OUT_BLOCK = 64
 #: the files whose code writes the expressions compiled here (their fingerprint keys the libraries)
 SOURCES = tuple(str(Path(__file__).parents[1] / f) for f in ("model.py", "integrator.py", "compile.py")) + (
     __file__,)

@@ -365,7 +365,7 @@ def paper_design_case(arg: dict) -> dict:
     sized on CCL-1 for every CCL, T0_i = ideal max |dF_i|) then ``verify``.
     ``arg``: n, max_async_deg, allowable_load_N, history_rows."""
     from ccl_opt.array import paper_array
-    from ccl_opt.sizing.nlp import paper_design, verify
+    from ccl_opt.sizing import paper_design, verify
 
     t0 = time.perf_counter()
     base = paper_array(arg["n"])
