@@ -314,12 +314,11 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
                 opts = {**study.sizing_options(), "progress": ignore}  # lets a signal through IPOPT at once
                 if m == "nlp_paper_pulleys":
                     opts["pulley"] = "fixed"
-                if m == "nlp_robust":  # one process per design: the cases run side by side on the pool
-                    opts.update(study.robust_options(), workers=1)
+                opts["workers"] = 1  # one process per design: the cases run side by side on the pool
+                if m == "nlp_robust":
+                    opts.update(study.robust_options())
                     if ex["checkpoint"] is not None:  # its Monte Carlos resume too
                         opts["checkpoint"] = ex["checkpoint"].stage
-                elif study.multistart:
-                    opts["multistart"] = study.multistart
                 tasks.append(Task(C.size_case, dict(array=paper_array(n), max_async_deg=lim_deg, options=opts,
                                                     history_rows=study.history_rows)))
             keys.append((n, m))

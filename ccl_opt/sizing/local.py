@@ -180,16 +180,74 @@ def _first_crossing(prob: SizingProblem, ev: dict, j: int):
 WINDOW_ALPHA = 0.3
 
 
+class _Iterations(ca.Callback):
+    """CasADi's ``iteration_callback`` of nlpsol: once per IPOPT iteration, a plain dict to
+    ``SizingOptions.progress`` (iteration, objective, inf_pr the largest row violation,
+    round, N, stage). Never stops IPOPT."""
+
+    def __init__(self, prob: SizingProblem, lay: dict, stats: dict):
+        ca.Callback.__init__(self)
+        self.prob, self.lay, self.stats = prob, lay, stats
+        self.iteration = 0
+        self.construct("ccl_sizing_progress", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.prob.nw)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.lay["ng"])
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
+        viol = float(np.max(np.r_[0.0, self.lay["lbg"] - g, g - self.lay["ubg"]])) if g.size else 0.0
+        st = self.stats
+        info = {"kind": "iteration", "iteration": self.iteration, "objective": float(arg[ca.nlpsol_out().index("f")]),
+                "inf_pr": viol, "round": st["node_refinements"] + st["grid_refinements"],
+                "grid": st["grid_refinements"], "nodes": st["node_refinements"],
+                "N": int(sum(sum(sc.steps) for sc in self.prob.scenarios)), "stage": st.get("stage", "solve")}
+        self.iteration += 1
+        self.prob.opt.progress(info)
+        return [0]
+
+
 def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=None, extra=None) -> Solved:
     lay = prob.layout(subsets)
     rows = Rows(prob, lay)
     x = ca.MX.sym("w", prob.nw)
     nlp = {"x": x, "f": prob.objective_symbolic(x), "g": rows(x)}
-    solver = ca.nlpsol("ccl_sizing", "ipopt", nlp, {"ipopt": ipopt_options(prob.opt, extra), "print_time": False})
+    opts = {"ipopt": ipopt_options(prob.opt, extra), "print_time": False}
+    if prob.opt.progress is not None:
+        opts["iteration_callback"] = cb = _Iterations(prob, lay, stats)
+    solver = ca.nlpsol("ccl_sizing", "ipopt", nlp, opts)
     lo, hi = box if box is not None else (prob.lbw, prob.ubw)
     lo, hi = lo[: prob.nw], hi[: prob.nw]
     t0 = time.perf_counter()
-    res = solver(x0=np.clip(w, lo, hi), lbx=lo, ubx=hi, lbg=lay["lbg"], ubg=lay["ubg"])
+    prob.interrupted = None
+    try:
+        res = solver(x0=np.clip(w, lo, hi), lbx=lo, ubx=hi, lbg=lay["lbg"], ubg=lay["ubg"])
+    except RuntimeError:
+        if prob.interrupted is None:
+            raise
+        res = None
+    if prob.interrupted is not None:  # a signal inside a callback: out of IPOPT, raised here
+        exc, prob.interrupted = prob.interrupted, None
+        raise exc
     stats["solve_s"] += time.perf_counter() - t0
     st = solver.stats()
     stats["iterations"] += int(st.get("iter_count", 0))

@@ -240,7 +240,8 @@ def _refused_design(array, opt, prob, ws, stats, scored, t_start) -> Design:
 
 
 def _design(prob, sol, sized, opt, ws, verification, history, stats, t_start, success, failure) -> Design:
-    stats.update(N=[tuple(sc.steps) for sc in prob.scenarios][0], plan=[tuple(sc.plan) for sc in prob.scenarios][0],
+    stats.update(N=int(sum(prob.scenarios[0].steps)), N_phases=tuple(int(x) for x in prob.scenarios[0].steps),
+                 plan=tuple(int(h) + 1 for h in prob.scenarios[0].plan),
                  status=sol.status, wall_s=time.perf_counter() - t_start,
                  s_per_iteration=stats["solve_s"] / max(stats["iterations"], 1), dt_nlp_s=_dt(prob, sol.w),
                  objective=float(prob.objective(sol.w)))

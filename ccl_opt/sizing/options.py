@@ -19,6 +19,9 @@ import numpy as np
 from ccl_opt.array import Array
 
 Mode = Literal["free", "shared", "fixed"]
+#: the robust designs' verification seed: one no development step of the committed designs
+#: saw (the earlier 20250101 served while the robust method was developed)
+DEFAULT_VERIFICATION_SEED = 881203517
 Search = Literal["global", "local"]
 
 
@@ -237,7 +240,7 @@ class RobustOptions:
     #: samples of the independent verification Monte Carlo (None: enough for 10 failures at the target)
     verification_samples: int | None = None
     #: seed of the verification Monte Carlo; never used while sizing
-    verification_seed: int = 20260101
+    verification_seed: int = DEFAULT_VERIFICATION_SEED
     #: seed of the scenario-search Monte Carlos (round r: scenario_seed + 1,000,003 r)
     scenario_seed: int = 1
     #: samples of each search Monte Carlo (None: enough to show the search target with 0 failures)

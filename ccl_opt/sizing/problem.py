@@ -710,6 +710,16 @@ class SizingProblem:
                     J[a + r, : self.nz] = G / A_load
         return g, J
 
+    #: an exception raised inside an IPOPT callback (a signal), re-raised when IPOPT returns
+    interrupted = None
+
+    def stop_with(self, exc: BaseException, shape) -> ca.DM:
+        """Keep ``exc`` (re-raised by the solve once IPOPT returns) and hand IPOPT NaNs, which
+        stop it at once: an exception inside a CasADi callback is otherwise swallowed."""
+        if self.interrupted is None:
+            self.interrupted = exc
+        return ca.DM.nan(*shape)
+
     def _node_sens(self, run) -> np.ndarray:
         parts = [run.S[0][:, :, 1:]] + [Sk for Sk in run.S[1:]]
         return np.concatenate(parts, axis=2)
@@ -761,7 +771,10 @@ class _Jac(ca.Callback):
 
     def eval(self, arg):
         w = np.array(arg[0]).ravel()
-        _, J = self.prob.rows(w, self.lay, jac=True)
+        try:
+            _, J = self.prob.rows(w, self.lay, jac=True)
+        except BaseException as exc:  # a signal (or an error): kept, and IPOPT stopped by a NaN
+            return [self.prob.stop_with(exc, (self.lay["ng"], self.prob.nw))]
         return [ca.DM(J)]
 
 
@@ -789,7 +802,10 @@ class Rows(ca.Callback):
 
     def eval(self, arg):
         w = np.array(arg[0]).ravel()
-        g, _ = self.prob.rows(w, self.lay, jac=False)
+        try:
+            g, _ = self.prob.rows(w, self.lay, jac=False)
+        except BaseException as exc:
+            return [self.prob.stop_with(exc, (self.lay["ng"], 1))]
         return [ca.DM(g)]
 
     def has_jacobian(self):

@@ -248,6 +248,22 @@ def boxed_solve(prob: SizingProblem, w: np.ndarray, stats: dict, decades: float 
     return sol
 
 
+def _batched(mp, fn, items: list, workers: int, opt: SizingOptions, stage: str, detail: str) -> list:
+    """``mp(fn, items)`` in batches of a few per worker, with a progress event (stage,
+    done, total, estimated time left) after each batch; the results in the items' order."""
+    out: list = []
+    size = max(1, 4 * workers)
+    t0 = time.perf_counter()
+    for a in range(0, len(items), size):
+        out += list(mp(fn, items[a:a + size]))
+        if opt.progress is not None:
+            done = len(out)
+            el = time.perf_counter() - t0
+            opt.progress({"kind": "stage", "stage": stage, "detail": detail, "done": done, "total": len(items),
+                          "eta_s": el / done * (len(items) - done)})
+    return out
+
+
 def _map(workers: int):
     """A map over ``workers`` processes (a context manager), or the builtin one."""
     from contextlib import nullcontext
@@ -285,7 +301,8 @@ def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, 
     ctx = _map(workers) if own else None
     mp = ctx.__enter__() if own else mapper
     try:
-        scored = [r for part in mp(_score_many, chunks) for r in part]
+        scored = [r for part in _batched(mp, _score_many, chunks, workers, opt, "global search: sampled stage",
+                                         f"{len(Z)} points") for r in part]
         stats["search_points"] = len(Z)
         stats["search_scan_s"] = time.perf_counter() - t0
         # penalized ranking; ties broken by the start's index (deterministic)
@@ -309,7 +326,8 @@ def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, 
             return None, _optima_table(prob, []), prob, scored
         t1 = time.perf_counter()
         jobs = [(key, scored[i][0], scored[i][3], scored[i][4], False) for i in chosen]
-        quick = list(mp(_solve_one, jobs))
+        quick = _batched(mp, _solve_one, jobs, workers, opt, "global search: local solves",
+                         f"{len(jobs)} starts in boxes of +-{BOX_DECADES:g} decades")
         for r, i in zip(quick, chosen):
             r["start"] = i
         stats["search_local_s"] = time.perf_counter() - t1
@@ -325,7 +343,8 @@ def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, 
                 pick.append(r)
             if len(pick) >= POLISHED:
                 break
-        polished = list(mp(_solve_one, [(key, r["w"], r["plan"], r["steps"], True) for r in pick]))
+        polished = _batched(mp, _solve_one, [(key, r["w"], r["plan"], r["steps"], True) for r in pick], workers, opt,
+                            "global search: polish", f"the best {len(pick)} distinct optima")
         for r, q in zip(polished, pick):
             r["start"] = q["start"]
         results = polished + [r for r in quick if not any(r is q for q in pick)]

@@ -327,7 +327,12 @@ def design_row(d) -> dict:
                  "grid_refinements": int(st.get("grid_refinements", 0)),
                  "objective": float(st.get("objective", math.nan)),
                  "sum_T0_N": float(d.table.T0_N.sum()),
-                 "ipopt_wall_s": float(st.get("solve_s", math.nan)), "size_wall_s": float(st.get("wall_s", math.nan))}
+                 "ipopt_wall_s": float(st.get("solve_s", math.nan)), "size_wall_s": float(st.get("wall_s", math.nan)),
+                 "search": str(st.get("search", "")), "search_points": int(st.get("search_points", 0)),
+                 "search_solves": int(st.get("search_solves", 0)),
+                 "local_optima": int(len(d.local_optima)) if d.local_optima is not None else 0,
+                 "event_plan": " ".join(f"hinge {h}" for h in st.get("plan", ())),
+                 "failure": d.failure or ""}
     for r in d.table.itertuples():
         j = int(r.ccl)
         row[f"k_ccl{j}_N_per_m"] = float(r.k_N_per_m)

@@ -121,6 +121,13 @@ class IterationProgress:
     def __call__(self, info: dict[str, Any]) -> None:
         if not self.enabled:
             return
+        if info.get("kind") == "stage":  # a stage of the sizing: its name, progress and time left
+            text = stage_text(info)
+            if self.bar is not None:
+                self.bar.set_postfix_str(text, refresh=True)
+            log(f"{self.desc}: {text}")
+            self.last_log = time.perf_counter()
+            return
         self.count += 1
         text = (f"round {info.get('round', 0)} (N = {info.get('N', '?')}), iteration {info.get('iteration', '?')}, "
                 f"objective {info.get('objective', float('nan')):.6g}, constraint violation "
@@ -137,6 +144,28 @@ class IterationProgress:
         if self.bar is not None:
             self.bar.close()
             self.bar = None
+
+
+def stage_text(info: dict) -> str:
+    """One line of a sizing stage: 'stage: detail, done of total, about T left'."""
+    parts = [str(info.get("stage", "?"))]
+    if info.get("detail"):
+        parts[0] += f": {info['detail']}"
+    if info.get("total"):
+        parts.append(f"{info.get('done', 0)} of {info['total']}")
+    eta = info.get("eta_s")
+    if eta is not None and eta == eta:
+        parts.append(f"about {format_duration(eta)} left")
+    return ", ".join(parts)
+
+
+def format_duration(s: float) -> str:
+    s = max(0.0, float(s))
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 5400:
+        return f"{s / 60:.1f} min"
+    return f"{s / 3600:.1f} h"
 
 
 def ignore(info: dict) -> None:

@@ -159,7 +159,8 @@ def run_simulate(study, rf: ResultsFolder) -> list[str]:
 # -- size ----------------------------------------------------------------------------------
 def _size_arg(case, array) -> dict:
     # progress=ignore: a Python callback per IPOPT iteration lets a signal through at once
-    return dict(array=array, max_async_deg=case.max_async / DEG, options={**case.sizing_options(), **case.robust_options(), "progress": ignore},
+    return dict(array=array, max_async_deg=case.max_async / DEG, options={**case.sizing_options(), **case.robust_options(), "workers": case.worker_count(),
+                                                                                  "progress": ignore},
                 history_rows=case.history_rows)
 
 

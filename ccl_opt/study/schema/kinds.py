@@ -16,18 +16,21 @@ from __future__ import annotations
 import copy
 import itertools
 import math
-from typing import Annotated, Any, Literal, Optional, Union
+from typing import Annotated, Any, ClassVar, Literal, Optional, Union
 
 from pydantic import Discriminator, Field, PrivateAttr, StrictBool, StrictInt, StrictStr, Tag, model_validator
 
 from ccl_opt.study.schema.arrayspec import ArraySpec, FrictionSpec, LatchSpec, read_design, with_friction, with_latch
 from ccl_opt.study.schema.base import Real, StudyBase, Strict
+from ccl_opt.sizing.options import DEFAULT_VERIFICATION_SEED
 from ccl_opt.study.schema.units import fraction, quantity
 
 Time = quantity("time", "positive")
 AngleLimit = quantity("angle", "positive")
 Load = quantity("force", "positive")
 ForceNN = quantity("force", "nonnegative")
+LengthNNQ = quantity("length", "nonnegative")
+TorqueNNQ = quantity("torque", "nonnegative")
 StiffnessQ = quantity("stiffness", "positive")
 LengthQ = quantity("length", "positive")
 
@@ -186,6 +189,31 @@ class HardwareSpread(Strict):
         return self
 
 
+class MotorizationSpec(Strict):
+    """The motorization margin at every hinge, after ECSS-E-ST-33-01C (2009) Sec. 4.7.5.3:
+    spring_factor x tau_spring,min >= margin_factor x (friction_factor x tau_bearing +
+    other_factor x other_resistive) + 1.25 T_D + T_L, tau_bearing = mu r_bearing x 2 T0 of
+    every CCL pulley at the hinge (ccl_opt.sizing.options.Motorization)."""
+
+    friction_coefficient: Annotated[Real, Field(ge=0, le=1)] = Field(0.1, description="Bearing friction mu, 0..1.")
+    bearing_radius: LengthNNQ = Field(0.004, validate_default=False, description="Bearing radius (e.g. '4 mm').")
+    friction_factor: Annotated[Real, Field(ge=0, le=100)] = Field(3.0, description="ECSS factor on friction (3 "
+                                                                  "theoretical, 1.5 measured).")
+    other_resistive: TorqueNNQ = Field(0.0, validate_default=False, description="Other resistive torque, harness "
+                                       "and hinge friction, before factors (e.g. '0.01 N*m').")
+    other_factor: Annotated[Real, Field(ge=0, le=100)] = Field(3.0, description="ECSS factor on the other torque.")
+    spring_factor: Annotated[Real, Field(ge=0, le=1)] = Field(0.8, description="A spring counts at most 0.8x.")
+    margin_factor: Annotated[Real, Field(ge=0, le=100)] = Field(2.0, description="ECSS: 2 x the factored resistive sum.")
+    T_D: TorqueNNQ = Field(0.0, validate_default=False, description="Torque for a required acceleration (factor 1.25).")
+    T_L: TorqueNNQ = Field(0.0, validate_default=False, description="Customer output torque.")
+
+    def model(self):
+        from ccl_opt.sizing.options import Motorization
+
+        return Motorization(self.friction_coefficient, self.bearing_radius, self.friction_factor, self.other_resistive,
+                            self.other_factor, self.spring_factor, self.margin_factor, self.T_D, self.T_L)
+
+
 class SizingFields(_Limits):
     """Options of ccl_opt.size_ccl (the sizing NLP)."""
 
@@ -210,9 +238,37 @@ class SizingFields(_Limits):
         None, description="NLP grid steps. Default (null): from the fastest mode, refined as needed.")
     warm_start: Literal["paper", "cold"] = Field("paper", description="Start IPOPT from the paper's design or cold.")
     max_refinements: Annotated[StrictInt, Field(ge=0, le=10)] = Field(3, description="Grid refinements, 0..10.")
-    verify: StrictBool = Field(True, description="Re-simulate the optimum at a finer step and report its margins.")
+    verify: StrictBool = Field(True, description="Re-simulate the optimum at a finer step and report its margins; "
+                               "a design that fails is re-solved with its violated rows tightened.")
+    verify_rounds: Annotated[StrictInt, Field(ge=0, le=10)] = Field(3, description=(
+        "Re-solves with the violated rows tightened after a failed verification, 0..10; a design that still fails "
+        "is reported failed, with what failed, when and what to try."))
     ipopt: dict[StrictStr, Union[StrictInt, float, StrictStr]] = Field(
         default_factory=dict, description="Extra IPOPT options, passed as they are (e.g. {max_iter: 500}).")
+    search: Literal["global", "local"] = Field("global", description=(
+        "'global' (default): the deterministic global search (a Sobol sampled stage, then boxed local IPOPT solves "
+        "of the best starts, the best polished); 'local': one IPOPT solve from the paper's warm start."))
+    search_points: Optional[Annotated[StrictInt, Field(ge=1, le=100_000)]] = Field(None, description=(
+        "Points of the global search's sampled stage. Default (null): 192 per free stiffness, at least 256."))
+    search_solves: Optional[Annotated[StrictInt, Field(ge=1, le=1000)]] = Field(None, description=(
+        "Local solves of the global search. Default (null): 4 + 2 per free stiffness."))
+    search_seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(0, description=(
+        "Seed of the global search's Sobol points (the design is the same for the same seed)."))
+    min_pretension: ForceNN = Field(0.0, validate_default=False, description=(
+        "Least pretension that can be installed and kept against creep and thermal loss (e.g. '20 N'); every T0 "
+        "is at least this. Default 0."))
+    radius_step: Optional[LengthQ] = Field(None, description=(
+        "Manufacturable pulley radii: rounded to this step (e.g. '0.5 mm'), the smaller pulley of each CCL up, the "
+        "other by the fixed ratio; the rounded design is the one verified and reported. Default (null): not rounded."))
+    stiffness_step: Optional[StiffnessQ] = Field(None, description=(
+        "Manufacturable cable stiffness: rounded up to this step (e.g. '500 N/m'); the pretension then covers the "
+        "rounded design's tension change. Default (null): not rounded."))
+    stiffness_catalogue: Optional[list[StiffnessQ]] = Field(None, description=(
+        "The cable stiffnesses a catalogue offers (e.g. ['2e3 N/m', '5e3 N/m', '1e4 N/m']): each k rounded up to "
+        "the next one. Excludes stiffness_step. Default (null): not rounded."))
+    motorization: Optional[MotorizationSpec] = Field(None, description=(
+        "The ECSS-E-ST-33-01C motorization margin at every hinge as a constraint, with pretension-dependent pulley "
+        "bearing friction (see MotorizationSpec). Default (null): not constrained."))
 
     @model_validator(mode="after")
     def _bounds(self):
@@ -222,18 +278,36 @@ class SizingFields(_Limits):
                 raise ValueError(f"{name}: expected [lower, upper] with lower < upper, got {lo!r} >= {hi!r} (SI)")
         if self.derive_k_from_EA and self.stiffness != "shared":
             raise ValueError("derive_k_from_EA = True: expected stiffness: shared with it")
+        if self.stiffness_step is not None and self.stiffness_catalogue is not None:
+            raise ValueError("stiffness_step and stiffness_catalogue: expected one of them (both round the stiffness)")
+        if self.min_pretension >= self.pretension_bounds[1]:
+            raise ValueError(f"min_pretension = {self.min_pretension!r} N: expected below the pretension upper bound "
+                             f"{self.pretension_bounds[1]!r} N")
         return self
 
+    #: SizingOptions fields a study file sets elsewhere or not at all, with the reason
+    NOT_IN_YAML: ClassVar[dict] = {"max_async_deg": "the study's max_async", "allowable_load_N": "the study's allowable_load",
+                   "cable_law": "the NLP's law: linear (the verification's law is tension-only)",
+                   "latchup_rounds": "fixed at its default in a study", "start": "a Python API start design",
+                   "progress": "the run's progress display", "workers": "the study's execution.workers",
+                   "max_memory_bytes": "the machine's memory"}
+
     def sizing_options(self) -> dict:
-        """Keyword arguments of ccl_opt.size_ccl (SI)."""
+        """Keyword arguments of ccl_opt.size_ccl (SI): every SizingOptions field but those of
+        NOT_IN_YAML, under its own name (a test checks the mapping against SizingOptions)."""
         return dict(
             stiffness=self.stiffness, pretension=self.pretension, pulley=self.pulley,
             stiffness_bounds_N_per_m=tuple(self.stiffness_bounds), pretension_bounds_N=tuple(self.pretension_bounds),
+            min_pretension_N=self.min_pretension,
             pulley_scale_bounds=tuple(self.pulley_scale_bounds), max_radius_m=self.max_radius,
             derive_k_from_EA=self.derive_k_from_EA, allowable_load_N=self.allowable_load,
+            motorization=self.motorization.model() if self.motorization is not None else None,
             stiffness_weight=self.stiffness_weight, discretization_margin=self.discretization_margin,
             n_steps=self.n_steps, warm_start=self.warm_start, max_refinements=self.max_refinements,
-            verify=self.verify, ipopt=dict(self.ipopt),
+            verify=self.verify, verify_rounds=self.verify_rounds, ipopt=dict(self.ipopt), search=self.search,
+            search_points=self.search_points, search_solves=self.search_solves, search_seed=self.search_seed,
+            radius_step_m=self.radius_step, stiffness_step_N_per_m=self.stiffness_step,
+            stiffness_catalogue_N_per_m=tuple(self.stiffness_catalogue) if self.stiffness_catalogue else None,
         )
 
 
@@ -254,7 +328,7 @@ class RobustFields(HardwareSpread):
     verification_samples: Optional[Annotated[StrictInt, Field(ge=1, le=MAX_SAMPLES)]] = Field(None, description=(
         "Samples of the independent verification Monte Carlo. Default (null): enough to accept up to 10 failures at "
         "the target (6,279 at 0.27 %); fewer than the zero-failure minimum (1,109 at 0.27 %) are refused."))
-    verification_seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(20250101, description=(
+    verification_seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(DEFAULT_VERIFICATION_SEED, description=(
         "Seed of the verification Monte Carlo; never used during the solve."))
     scenario_seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(1, description=(
         "Seed of the scenario-search Monte Carlos."))
@@ -262,11 +336,19 @@ class RobustFields(HardwareSpread):
         "Seed of the pretension stage's Monte Carlo."))
     pretension_samples: Annotated[StrictInt, Field(ge=0, le=MAX_SAMPLES)] = Field(4000, description=(
         "Samples of the pretension stage (T0 from a Monte Carlo of the final stiffnesses and pulleys); 0: off."))
-    multistart: Annotated[StrictInt, Field(ge=0, le=4096)] = Field(0, description=(
-        "Global search: space-filling starts over the per-CCL stiffnesses (and free pulley scales), the best few "
-        "solved by IPOPT; 0: the one-dimensional start scan only."))
+    scenario_samples: Optional[Annotated[StrictInt, Field(ge=1, le=MAX_SAMPLES)]] = Field(None, description=(
+        "Samples of each scenario-search Monte Carlo. Default (null): enough to show the search target with zero "
+        "failures (1,478 at 0.27 %)."))
+    scenarios_per_round: Optional[Annotated[StrictInt, Field(ge=1, le=1000)]] = Field(None, description=(
+        "New scenarios per round. Default (null): 2 per CCL."))
+    max_rounds: Annotated[StrictInt, Field(ge=1, le=100)] = Field(12, description="Scenario rounds at most.")
+    search_margin: Annotated[fraction(0.5), Field(lt=0.5)] = Field(0.05, description=(
+        "Relative margin of the scenario rows over the search samples' extremes, 0 <= value < 0.5."))
+    robust_starts: Annotated[StrictInt, Field(ge=1, le=32)] = Field(3, description=(
+        "The robust global search: the scenario rounds start from this many of the nominal search's best distinct "
+        "optima, and the lightest design is verified (the best nominal basin need not be the best robust one)."))
     workers: Optional[Annotated[StrictInt, Field(ge=1, le=1024)]] = Field(None, description=(
-        "Local processes for the Monte Carlos of robust sizing. Default (null): every core."))
+        "Local processes for the global search and the Monte Carlos. Default (null): every core."))
 
     @model_validator(mode="after")
     def _robust_seeds(self):
@@ -285,20 +367,25 @@ class RobustFields(HardwareSpread):
                                      f"{self.max_failure_probability:g} at 95 % confidence)")
         return self
 
+    #: RobustOptions fields a study file does not set, with the reason
+    NOT_IN_YAML_ROBUST: ClassVar[dict] = {"checkpoint": "the run's own checkpoint (--resume)", "map": "the run's executor"}
+
     def robust_options(self) -> dict:
-        """Keyword arguments of ccl_opt.size_ccl for robust sizing ({} without tolerances)."""
-        out = {"multistart": self.multistart} if self.multistart else {}
+        """Keyword arguments of ccl_opt.size_ccl for robust sizing ({} without tolerances):
+        every RobustOptions field but those of NOT_IN_YAML_ROBUST (a test checks it)."""
         if self.tolerances is None:
-            return out
+            return {}
+        return dict(tolerances=self.tolerance_model(), pretension_loss=self.pretension_loss,
+                    max_failure_probability=self.max_failure_probability, verification_seed=self.verification_seed,
+                    verification_samples=self.verification_samples, scenario_seed=self.scenario_seed,
+                    scenario_samples=self.scenario_samples, pretension_samples=self.pretension_samples,
+                    pretension_seed=self.pretension_seed, scenarios_per_round=self.scenarios_per_round,
+                    max_rounds=self.max_rounds, search_margin=self.search_margin, robust_starts=self.robust_starts)
+
+    def worker_count(self) -> int:
         import os
 
-        out.update(tolerances=self.tolerance_model(), pretension_loss=self.pretension_loss,
-                   max_failure_probability=self.max_failure_probability, verification_seed=self.verification_seed,
-                   scenario_seed=self.scenario_seed, pretension_seed=self.pretension_seed,
-                   pretension_samples=self.pretension_samples, workers=self.workers or os.cpu_count() or 1)
-        if self.verification_samples is not None:
-            out["verification_samples"] = self.verification_samples
-        return out
+        return self.workers or os.cpu_count() or 1
 
 
 class SizeCase(SizingFields, RobustFields):
