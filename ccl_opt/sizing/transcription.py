@@ -80,7 +80,7 @@ class Structure:
     @property
     def tag(self) -> str:
         return (f"n{self.n}_{self.cable_law}{'_fr' if self.friction else ''}{'_lk' if self.lock else ''}"
-                f"_{'-'.join(self.entries)}_t{self.n_tau}")
+                f"_{''.join(e[0] + e[-1] for e in self.entries)}_t{self.n_tau}")
 
 
 def dynamic_entries(cable_law: str, friction: bool, damped: bool) -> tuple[tuple[str, ...], bool]:
