@@ -53,7 +53,7 @@ import numpy as np
 
 import ccl_opt
 from ccl_opt.ideal import ideal_curve_arrays, ideal_deploy_time, max_sync_torque
-from ccl_opt.integrator import hermite_crossing, hermite_peak, hermite_position_velocity
+from ccl_opt.simulation.hermite import hermite_crossing, hermite_peak, hermite_position_velocity
 from ccl_opt.study.output.folders import write_text_atomic
 from ccl_opt.study.output.provenance import environment, loadavg
 from ccl_opt.simulation import simulate

@@ -232,7 +232,7 @@ def api_modes(samples: int) -> dict:
     monte_carlo(arr, tol, 4, study.seed, lim)  # builds in this process
     monte_carlo(arr, tol, 4, study.seed, lim, engine="simulate")
     res = {}
-    for eng in ("simulate", "batch"):
+    for eng in ("simulate", "ensemble"):
         for w in (1, 2):
             t0 = time.perf_counter()
             mc = monte_carlo(arr, tol, samples, study.seed, lim, workers=w, engine=eng)
@@ -240,14 +240,14 @@ def api_modes(samples: int) -> dict:
             out["modes"][f"{eng}_{w}"] = {"wall_s": wall, "cases_per_s": samples / wall,
                                           "backend": "this process, warm" if w == 1 else "fresh local pool, 2 workers"}
             res[eng] = mc.samples
-    a, b = res["simulate"], res["batch"]
+    a, b = res["simulate"], res["ensemble"]
     flags = [c for c in a.columns if a[c].dtype == bool]
     num = [c for c in a.columns if c.startswith(("max_abs", "t_deploy"))]
     out["identical_flags"] = bool(all((a[c] == b[c]).all() for c in flags))
     out["max_rel_diff"] = float(max(np.nanmax(np.abs(b[c] / a[c] - 1)) for c in num))
-    out["batch_share_of_rows"] = float((b["engine"] == "batch").mean())
+    out["batch_share_of_rows"] = float((b["engine"] == "ensemble").mean())
     for w in (1, 2):
-        out[f"ratio_batch_vs_simulate_{w}"] = out["modes"][f"simulate_{w}"]["wall_s"] / out["modes"][f"batch_{w}"]["wall_s"]
+        out[f"ratio_batch_vs_simulate_{w}"] = out["modes"][f"simulate_{w}"]["wall_s"] / out["modes"][f"ensemble_{w}"]["wall_s"]
     return out
 
 

@@ -77,12 +77,12 @@ def _mc_times(d) -> dict:
     from ccl_opt.sizing.tolerances import monte_carlo
 
     out = {}
-    for eng in ("simulate", "batch"):
+    for eng in ("simulate", "ensemble"):
         monte_carlo(d.array, _tolerances(), 4, 20250101, 2.5, engine=eng)
         t0 = time.perf_counter()
         monte_carlo(d.array, _tolerances(), 256, 20250101, 2.5, engine=eng)
         out[f"{eng}_s"] = time.perf_counter() - t0
-    out["ratio_batch_vs_simulate"] = out["simulate_s"] / out["batch_s"]
+    out["ratio_ensemble_vs_simulate"] = out["simulate_s"] / out["ensemble_s"]
     return out
 
 
@@ -137,8 +137,8 @@ def report(r: dict) -> str:
             L.append(f"  scenario-NLP Jacobian: 1 thread {1e3 * j['threads_1']:.0f} ms, 2 threads "
                      f"{1e3 * j['threads_2']:.0f} ms: {j['ratio']:.2f}x")
         mc = c["montecarlo_256"]
-        L.append(f"  256 verification samples: simulate() per sample {mc['simulate_s']:.2f} s, batch engine "
-                 f"{mc['batch_s']:.2f} s: {mc['ratio_batch_vs_simulate']:.2f}x")
+        L.append(f"  256 verification samples: simulate() per sample {mc['simulate_s']:.2f} s, ensemble engine "
+                 f"{mc['ensemble_s']:.2f} s: {mc['ratio_ensemble_vs_simulate']:.2f}x")
     return "\n".join(L)
 
 

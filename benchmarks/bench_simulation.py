@@ -107,7 +107,8 @@ import numpy as np
 import ccl_opt
 from ccl_opt.array import Array
 from ccl_opt.compile import FastCall, compiled, is_compiled
-from ccl_opt.integrator import chunked_stepper, hermite_crossing, hermite_peak, hermite_position_velocity
+from ccl_opt.integrator import chunked_stepper
+from ccl_opt.simulation.hermite import hermite_crossing, hermite_peak, hermite_position_velocity
 from ccl_opt.model import build_model
 from ccl_opt.simulation import simulate
 

@@ -6,8 +6,8 @@ checks it):
 * core, in this folder: ``array`` (the description, SI) -> ``model`` (CasADi symbolic
   Functions, Eqs. 1-29) -> ``integrator`` (the project's own fixed-step schemes) and
   ``compile`` -> ``ideal`` (ideal synchronization, Eqs. 30-50) and ``simulation`` (the
-  flexible deployment to latch) -> ``batch`` (many deployments at once: the Monte Carlo
-  engine);
+  flexible deployment to latch, one at a time or many at once: the engine of every Monte
+  Carlo);
 * :mod:`ccl_opt.sizing`: the sizing NLP (IPOPT through CasADi) and its verification;
 * :mod:`ccl_opt.study`: study files (schema), their execution (runners, local pool and
   Dask) and their output (results folders, plots);

@@ -128,10 +128,10 @@ def test_stiff_n6_k1e9_meets_rtol_and_the_rigid_deployment_time():
 
 def _probes(arr: Array):
     from ccl_opt.model import build_model
-    from ccl_opt.simulation import _auto
+    from ccl_opt.simulation.step_control import auto
 
     p = build_model(arr.n, "tension_only").layout.pack(arr)
-    (tr, _, _, energy), est, probes = _auto(arr, p, "rk6", 1e-4, 600.0, 128, True, "tension_only")
+    (tr, _, _, energy), est, probes = auto(arr, p, "rk6", 1e-4, 600.0, 128, True, "tension_only")
     return tr, energy, est, probes
 
 
@@ -182,11 +182,12 @@ def test_a_failed_pair_is_refined_by_at_most_a_halving():
 
 
 def test_a_run_over_its_transition_budget_is_given_up():
-    """The probe's guard (simulation._integrate's max_transitions): the paper design at
+    """The probe's guard (the event loop's max_transitions): the paper design at
     n = 6 goes slack under the tension-only law; a budget of one transition stops the
     run at the second, with the steps taken so far."""
     from ccl_opt.model import build_model
-    from ccl_opt.simulation import TransitionBudgetExceeded, _run
+    from ccl_opt.simulation.loop import TransitionBudgetExceeded
+    from ccl_opt.simulation.loop import run as _run
 
     arr = paper_slack_design(6)
     p = build_model(6, "tension_only").layout.pack(arr)

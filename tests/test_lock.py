@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import ccl_opt
-from ccl_opt import simulation as S
+from ccl_opt.simulation import loop, outputs
 from ccl_opt.array import Hinge
 from ccl_opt.model import build_model
 from ccl_opt.simulation import lock_impact, simulate
@@ -123,14 +123,14 @@ def test_energy_balance_with_friction_slack_and_lock_impacts():
     assert r["energy_rel_error"] <= 1e-6
     # the impact losses are real: without them the balance is off by their sum
     p = build_model(6, "tension_only").layout.pack(arr)
-    tr = S._run(arr, p, "rk6", r["dt_s"], 120.0, 128, True, "tension_only", "settled")
+    tr = loop.run(arr, p, "rk6", r["dt_s"], 120.0, 128, True, "tension_only", "settled")
     lost = sum(ev["dE_J"] for ev in tr.events if ev["kind"] == "lock")
     E0 = abs(float(tr.out["E"].ravel()[0]))
-    assert lost / E0 > 1e-3 and S._energy_error(tr) <= 1e-6
+    assert lost / E0 > 1e-3 and outputs.energy_error(tr) <= 1e-6
     for ev in tr.events:
         if ev["kind"] == "lock":
             ev["dE_J"] = 0.0
-    assert S._energy_error(tr) > 0.5 * lost / E0
+    assert outputs.energy_error(tr) > 0.5 * lost / E0
 
 
 def test_convergence_order_through_the_locks():
@@ -141,9 +141,9 @@ def test_convergence_order_through_the_locks():
     p = build_model(3, "tension_only").layout.pack(arr)
 
     def q(h):
-        tr = S._run(arr, p, "rk4", h, 60.0, 128, True, "tension_only", "settled")
+        tr = loop.run(arr, p, "rk4", h, 60.0, 128, True, "tension_only", "settled")
         imp = {ev["index"]: ev["impulse_Nms"] for ev in tr.events if ev["kind"] == "lock"}
-        return np.array([tr.first_contact[i] for i in range(3)] + [imp[i] for i in range(3)]), S._energy_error(tr)
+        return np.array([tr.first_contact[i] for i in range(3)] + [imp[i] for i in range(3)]), outputs.energy_error(tr)
 
     ref, _ = q(0.0005)
     errs, energy = [], []
@@ -171,11 +171,12 @@ def test_latch1_run_holds_hinges_that_lock_before_hinge1():
     assert held.row()["t_deploy_s"] > free.row()["t_deploy_s"]
 
 
-def test_batch_hands_back_arrays_whose_hinges_lock_before_hinge1():
-    from ccl_opt.batch import deploy_batch
+def test_ensemble_hands_back_arrays_whose_hinges_lock_before_hinge1():
+    from ccl_opt.simulation.ensemble import simulate_rows
 
-    res = deploy_batch([locked(ccl_opt.paper_array(3))] * 2)
-    assert res.exact_needed.all()
+    reasons = []
+    assert simulate_rows([locked(ccl_opt.paper_array(3))] * 2, reasons=reasons) == [None, None]
+    assert all("lock" in r for r in reasons)
 
 
 def test_lock_input_errors_name_the_field():

@@ -12,7 +12,7 @@ import pytest
 def builds_per_process(n: int) -> int:
     """Compiled Functions a fresh process builds for flexible simulations of n bodies
     (model, step function, chunked steppers, outputs ...: whatever the simulator and the
-    Monte Carlo study's batch engine, ccl_opt.batch_rows, need), measured in a subprocess.
+    ensemble engine of the Monte Carlos, ccl_opt.simulation.ensemble, need), measured in a subprocess.
     A worker that runs many cases must build no more."""
     import subprocess
     import sys
@@ -20,7 +20,7 @@ def builds_per_process(n: int) -> int:
     code = ("import ccl_opt; from ccl_opt.study.execution.parallel import _cache_builds; "
             f"a = ccl_opt.paper_array({n}, cable_stiffness_N_per_m=3e4, pretension_N=1.0); "
             "ccl_opt.simulate(a); ccl_opt.simulate(a.with_ccls(pretension_N=500.0)); "
-            "from ccl_opt.batch_rows import simulate_rows; simulate_rows([a.with_ccls(pretension_N=500.0)] * 2); "
+            "from ccl_opt.simulation.ensemble import simulate_rows; simulate_rows([a.with_ccls(pretension_N=500.0)] * 2); "
             "print(_cache_builds())")
     return int(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                               cwd=str(__import__("pathlib").Path(__file__).resolve().parents[1])).stdout.split()[-1])

@@ -10,7 +10,7 @@ import pytest
 
 from ccl_opt.array import Array, paper_array
 from ccl_opt.model import build_model
-from ccl_opt import simulation as S
+from ccl_opt.simulation import loop, outputs
 from ccl_opt.simulation import motorization_margin, simulate
 from ccl_opt.sizing import paper_design
 
@@ -32,8 +32,8 @@ def with_stops(arr: Array, k=1000.0, c=50.0) -> Array:
 
 def _q(arr, h, law, stop, locate=True):
     p = build_model(arr.n, law).layout.pack(arr)
-    tr = S._run(arr, p, "rk6", h, 120.0, 128, True, law, stop, locate)
-    pk = S._peaks(tr)
+    tr = loop.run(arr, p, "rk6", h, 120.0, 128, True, law, stop, locate)
+    pk = outputs.peaks(tr)
     return tr, pk
 
 

@@ -242,7 +242,7 @@ def test_derivatives_of_tension_history_match_finite_differences():
 
 def test_refined_peak_beats_node_sampling():
     """The parabolic refinement of a sampled peak: error falls like h^4, the node max's like h^2."""
-    from ccl_opt.simulation import _refined_peak
+    from ccl_opt.simulation.outputs import refined_peak as _refined_peak
     errs_node, errs_ref = [], []
     for h in (0.2, 0.1, 0.05):
         t = np.arange(0.0, 3.0, h) + 0.37 * h  # the true peak at t = 1.5 lies between nodes
@@ -264,15 +264,16 @@ def test_prebuild_simulate_leaves_simulate_nothing_to_compile(monkeypatch, tmp_p
     simulate of a warm cache gives."""
     from ccl_opt import compile as cmod
     from ccl_opt import integrator, simulation
+    from ccl_opt.simulation import deploy, kernels
     if cmod.compiler() is None:
         pytest.skip("no C compiler")
     arr = CASES["paper-n3"]
     ref = simulate(arr).row()
     monkeypatch.setenv("CCL_OPT_CACHE", str(tmp_path))
     monkeypatch.setattr(cmod, "_MEMO", {})
-    monkeypatch.setattr(simulation, "_PREBUILT", {})
-    for f in (integrator.chunked_steppers, simulation._output_functions, simulation._rhs_function,
-              simulation._mass_matrix_map, simulation._fast):
+    monkeypatch.setattr(deploy, "_PREBUILT", {})
+    for f in (integrator.chunked_steppers, kernels.output_functions, kernels.rhs_function,
+              kernels.mass_matrix_map, kernels.fast):
         f.cache_clear()
     simulation.prebuild_simulate(arr)
     assert len(list(tmp_path.glob("*_alias_*.so"))) == 4  # chunks, outputs, rhs, mass-matrix map
@@ -284,13 +285,13 @@ def test_prebuild_simulate_leaves_simulate_nothing_to_compile(monkeypatch, tmp_p
     for k, v in ref.items():
         same = r[k] == v or (isinstance(v, float) and math.isnan(v) and math.isnan(r[k]))
         assert same or k == "wall_s", k
-    for f in (integrator.chunked_steppers, simulation._output_functions, simulation._rhs_function,
-              simulation._mass_matrix_map, simulation._fast):
+    for f in (integrator.chunked_steppers, kernels.output_functions, kernels.rhs_function,
+              kernels.mass_matrix_map, kernels.fast):
         f.cache_clear()
 
 
 def test_a_located_transition_is_not_found_again_at_the_restart(monkeypatch):
-    """After a located transition the run restarts a hair past it (_locate's bracket), where
+    """After a located transition the run restarts a hair past it (locate's bracket), where
     the switching function is ~1e-11 h g' away from 0: recomputed there it can round to the
     old side (seen on an AVX2 machine: n = 6 at k = 1e8-1e10 N/m located the same slack
     transition 2-3 times, which made the probe's runs disagree on their transitions and
@@ -300,16 +301,16 @@ def test_a_located_transition_is_not_found_again_at_the_restart(monkeypatch):
     same times, and the run goes on."""
     arr = ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e5, pretension_N=10.0)  # CCL-2 goes slack
     p = build_model(3, "tension_only").layout.pack(arr)
-    from ccl_opt import simulation as S
-    ref = S._integrate(arr, p, "rk6", 0.01, 600.0, 128, True, "tension_only")
-    orig = S._locate
+    from ccl_opt.simulation import events, loop
+    ref = loop.integrate(arr, p, "rk6", 0.01, 600.0, 128, True, "tension_only")
+    orig = events.locate
 
     def before_side(*a, **k):
         tau, x, lo, hi = orig(*a, **k)
         return (tau, x, lo, (hi[0], lo[1])) if lo is not None else (tau, x, lo, hi)
 
-    monkeypatch.setattr(S, "_locate", before_side)
-    tr = S._integrate(arr, p, "rk6", 0.01, 600.0, 128, True, "tension_only",
+    monkeypatch.setattr(events, "locate", before_side)
+    tr = loop.integrate(arr, p, "rk6", 0.01, 600.0, 128, True, "tension_only",
                       max_transitions=2 * len(ref.events) + 2)
     assert [(e["kind"], e["index"], e["strand"], e["rising"]) for e in tr.events] == \
         [(e["kind"], e["index"], e["strand"], e["rising"]) for e in ref.events]
@@ -322,11 +323,11 @@ def test_a_refinement_that_would_not_fit_in_memory_is_refused(monkeypatch):
     with) would take more than AUTO_MEMORY_FRACTION of the machine's memory, with an error
     that names rtol, the steps tried and the way out (dt_s), instead of halving on until the
     memory is gone. Forced here by a budget of a few bytes: paper n = 3 refines once."""
-    from ccl_opt import simulation as S
+    from ccl_opt.simulation import step_control
     arr = ccl_opt.paper_array(3, cable_stiffness_N_per_m=1e5)
     row = simulate(arr).row()
     assert row["n_probe_steps"] > 1.5 * row["n_steps"]  # it refines
-    monkeypatch.setattr(S, "AUTO_MEMORY_FRACTION", 1e-9)
+    monkeypatch.setattr(step_control, "AUTO_MEMORY_FRACTION", 1e-9)
     with pytest.raises(RuntimeError, match=r"no step met rtol = 0\.0001 .*steps tried.*GB.*pass dt_s"):
         simulate(arr)
     simulate(arr, dt_s=0.01, scheme="rk6")  # a fixed step is the user's choice: not limited

@@ -60,8 +60,8 @@ def test_n2_optimum_beats_dense_grid_search(n2_design):
             if feas:
                 best = min(best, f)
     assert np.isfinite(best)
-    from ccl_opt.simulation import _fastest_mode_rad_s
-    tol = 1 - math.cos(_fastest_mode_rad_s(d.array) * d.stats["dt_nlp_s"] / 2)
+    from ccl_opt.simulation import fastest_mode_rad_s
+    tol = 1 - math.cos(fastest_mode_rad_s(d.array) * d.stats["dt_nlp_s"] / 2)
     print(f"NLP objective {f_nlp:.6f}, best feasible grid point {best:.6f}, "
           f"gap {(f_nlp - best) / best:+.3%}, sampling resolution {tol:.3%}")
     assert f_nlp <= best * (1 + tol)

@@ -41,7 +41,7 @@ import math
 import numpy as np
 
 from ccl_opt.array import Array
-from ccl_opt.integrator import hermite_crossing, hermite_peak, hermite_position_velocity
+from ccl_opt.simulation.hermite import hermite_crossing, hermite_peak, hermite_position_velocity
 
 _INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
 

@@ -81,7 +81,7 @@ from ccl_opt.compile import FastCall, compiled, load_alias, source_fingerprint
 from ccl_opt.ideal import eq50_stiffness, max_sync_torque
 from ccl_opt.integrator import rollout, rollout_sensitivity
 from ccl_opt.model import build_model
-from ccl_opt.simulation import _fastest_mode_rad_s, prebuild_simulate, simulate
+from ccl_opt.simulation import fastest_mode_rad_s, prebuild_simulate, simulate
 
 Mode = Literal["free", "shared", "fixed"]
 #: IPOPT return statuses that count as a solved problem.
@@ -816,7 +816,7 @@ def _sized_array(prob: _Problem, z: np.ndarray) -> Array:
 
 
 def _required_steps(arr: Array, Tf: float) -> int:
-    w = _fastest_mode_rad_s(arr)
+    w = fastest_mode_rad_s(arr)
     return int(math.ceil(Tf * w * NLP_STEPS_PER_FASTEST_PERIOD / (2 * math.pi)))
 
 

@@ -225,8 +225,8 @@ def allowed_failures(p_max: float, n: int, level: float = 0.95) -> int:
 #: samples per saved chunk of a checkpointed Monte Carlo (``monte_carlo(store=...)``)
 STORE_CHUNK = 256
 
-#: samples per task of the batch engine (a pool spreads the tasks over its workers)
-BATCH_TASK = 64
+#: samples per task of the ensemble engine (a pool spreads the tasks over its workers)
+ENSEMBLE_TASK = 64
 
 
 def _row_of(arr: Array, max_async_deg: float, latched: bool, t_deploy: float, dF, asy) -> dict:
@@ -251,38 +251,33 @@ def _with_flags(row: dict, m: int) -> dict:
     return row
 
 
-def evaluate_batch(arg: tuple) -> list[dict]:
+def evaluate_ensemble(arg: tuple) -> list[dict]:
     """Many samples of one design at once, ``arg = (array, list of factor dicts,
-    pretension_loss, max_async_deg, cable_law)``, by :func:`ccl_opt.batch.deploy_batch`
-    (linear law, accuracy-driven step per block: every quantity within 1e-4 of its
-    converged value, as :func:`ccl_opt.simulation.simulate`'s default). A sample the
-    batch engine hands back (a contact with a latch stop before hinge 1 latches, a
-    non-finite state, no latch) and, with ``cable_law="tension_only"``, a sample whose
-    strand goes slack (the two laws part there) is run by :func:`evaluate_sample`
-    instead, so every row is the row of its law. Column ``engine``: ``batch`` or
-    ``simulate``."""
-    from ccl_opt.batch import deploy_batch
+    pretension_loss, max_async_deg, cable_law)``, by the ensemble engine
+    (:func:`ccl_opt.simulation.ensemble.simulate_rows`: simulate's step rule per sample,
+    its rows to rounding). A sample the engine hands back (a strand going slack under the
+    tension-only law, a latch stop or lock reached before hinge 1 latches, a non-finite
+    state, no latch) is run by :func:`evaluate_sample` instead, so every row is
+    simulate's. Column ``engine``: ``ensemble`` or ``simulate``."""
+    from ccl_opt.simulation.ensemble import simulate_rows
 
     array, factors, loss, max_async_deg, cable_law = arg
     arrs = [perturb(array, f, loss) for f in factors]
     try:
-        res = deploy_batch(arrs)
+        rows_e = simulate_rows(arrs, cable_law=cable_law)
     except (FloatingPointError, ValueError):
-        res = None
+        rows_e = [None] * len(arrs)
     rows = []
-    for j, (arr, f) in enumerate(zip(arrs, factors)):
-        row = None
-        if res is not None and not res.exact_needed[j]:
-            row = _row_of(arr, max_async_deg, res.latched[j], res.t_deploy_s[j], res.max_abs_dF_N[j],
-                          res.max_abs_async_deg[j])
-            if cable_law == "tension_only" and any(row[f"slack_ccl{i + 1}"] for i in range(arr.n - 1)):
-                row = None
-        if row is None:
+    m = array.n - 1
+    for arr, f, s in zip(arrs, factors, rows_e):
+        if s is None:
             row = evaluate_sample((array, f, loss, max_async_deg, None, cable_law))
             row["engine"] = "simulate"
         else:
-            row = _with_flags(row, arr.n - 1)
-            row["engine"] = "batch"
+            row = _with_flags(_row_of(arr, max_async_deg, s["latched"], s["t_deploy_s"],
+                                      [s[f"max_abs_dF_ccl{i + 1}_N"] for i in range(m)],
+                                      [s[f"max_abs_async_ccl{i + 1}_deg"] for i in range(m)]), m)
+            row["engine"] = "ensemble"
         rows.append(row)
     return rows
 
@@ -354,12 +349,10 @@ def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_asyn
     law, and identical under both until then, so the failure flags (any failure) do not
     depend on the law; after a strand goes slack only ``tension_only`` is physical.
 
-    ``engine``: ``"batch"`` (the default without ``dt_s``): the samples go in tasks of
-    BATCH_TASK to :func:`evaluate_batch` (:mod:`ccl_opt.batch`, 3-4x the samples per
-    second of one :func:`simulate` per sample, measured by
-    ``benchmarks/bench_montecarlo.py``; a sample it cannot decide, and a slack sample
-    under the tension-only law, is run by simulate). ``"simulate"`` (the default with an
-    explicit ``dt_s``): one :func:`simulate` per sample.
+    ``engine``: ``"ensemble"`` (the default without ``dt_s``): the samples go in tasks of
+    ENSEMBLE_TASK to :func:`evaluate_ensemble` (the ensemble engine, simulate's rows to
+    rounding; a sample it hands back is run by simulate). ``"simulate"`` (the default
+    with an explicit ``dt_s``): one :func:`simulate` per sample.
 
     ``map(fn, iterable)`` runs the tasks (e.g. ``executor.map``); else ``workers`` > 1
     starts a local process pool for this call; else the samples run inline.
@@ -372,11 +365,11 @@ def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_asyn
         raise ValueError(f"monte_carlo: field 'tol' = {tol!r}; expected a Tolerances")
     check_pretension_loss(pretension_loss, "monte_carlo")
     if engine is None:
-        engine = "batch" if dt_s is None else "simulate"
-    if engine not in ("batch", "simulate"):
-        raise ValueError(f"monte_carlo: field 'engine' = {engine!r}; expected 'batch' or 'simulate'")
-    if engine == "batch" and dt_s is not None:
-        raise ValueError(f"monte_carlo: field 'dt_s' = {dt_s!r} with engine 'batch'; the batch engine chooses its "
+        engine = "ensemble" if dt_s is None else "simulate"
+    if engine not in ("ensemble", "simulate"):
+        raise ValueError(f"monte_carlo: field 'engine' = {engine!r}; expected 'ensemble' or 'simulate'")
+    if engine == "ensemble" and dt_s is not None:
+        raise ValueError(f"monte_carlo: field 'dt_s' = {dt_s!r} with engine 'ensemble'; the ensemble engine chooses its "
                          "step for accuracy (expected dt_s = None, or engine = 'simulate')")
     t0 = time.perf_counter()
     factors = sample_factors(tol, array.n, samples, seed)
@@ -395,10 +388,10 @@ def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_asyn
         step = STORE_CHUNK if store is not None else max(len(todo), 1)
         for a in range(0, len(todo), step):
             idx = todo[a: a + step]
-            if engine == "batch":
-                tasks = [(array, [records[j] for j in idx[b: b + BATCH_TASK]], pretension_loss, max_async_deg,
-                          cable_law) for b in range(0, len(idx), BATCH_TASK)]
-                new = [row for rows in run(evaluate_batch, tasks) for row in rows]
+            if engine == "ensemble":
+                tasks = [(array, [records[j] for j in idx[b: b + ENSEMBLE_TASK]], pretension_loss, max_async_deg,
+                          cable_law) for b in range(0, len(idx), ENSEMBLE_TASK)]
+                new = [row for rows in run(evaluate_ensemble, tasks) for row in rows]
             else:
                 new = list(run(evaluate_sample, [args[j] for j in idx]))
                 for row in new:
@@ -433,7 +426,7 @@ def compare_on_samples(designs: dict, tol: Tolerances, samples: int, seed: int, 
 
     Only the probabilities are kept. P(slack) and P(any failure) do not depend on the
     cable law (a sample is identical under both laws until its first slack, see
-    :func:`monte_carlo`), so the default is the linear law, which the batch engine
+    :func:`monte_carlo`), so the default is the linear law, which the ensemble engine
     decides without re-running the slack samples (most samples of a nominal design go
     slack); P(async) then counts, for a sample that went slack first, the linear law's
     async (pass ``cable_law="tension_only"`` for the tension-only law's)."""

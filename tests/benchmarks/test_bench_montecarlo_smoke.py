@@ -52,11 +52,11 @@ def test_bench_montecarlo_quick(tmp_path, capsys):
         assert sc["efficiency"] == pytest.approx(sc["speedup_1_to_2"] / 2, rel=1e-12), name
         assert sc["meets_target"] == (sc["efficiency"] >= mod.TARGET_EFFICIENCY), name
     a = r["api"]
-    assert set(a["modes"]) == {"simulate_1", "simulate_2", "batch_1", "batch_2"} and a["samples"] == 24
+    assert set(a["modes"]) == {"simulate_1", "simulate_2", "ensemble_1", "ensemble_2"} and a["samples"] == 24
     assert a["identical_flags"] and 0 <= a["max_rel_diff"] <= 2e-4
     for w in (1, 2):
         assert a[f"ratio_batch_vs_simulate_{w}"] == pytest.approx(
-            a["modes"][f"simulate_{w}"]["wall_s"] / a["modes"][f"batch_{w}"]["wall_s"], rel=1e-12)
+            a["modes"][f"simulate_{w}"]["wall_s"] / a["modes"][f"ensemble_{w}"]["wall_s"], rel=1e-12)
     env = r["environment"]
     assert env["git_revision"] is None or len(env["git_revision"]) == 40
     assert isinstance(env["git_dirty"], (bool, type(None))) and env["cpu_count"] >= 1

@@ -171,11 +171,11 @@ def _batchable(arg: dict) -> bool:
 
 def deployment_batch(args: list) -> list:
     """:func:`deployment_case` of many cases at once: the cases that
-    :func:`ccl_opt.batch_rows.simulate_rows` decides (accuracy-driven step, latch of
-    hinge 1, linear or tension-only law, no strand at slack, see that module) get their
+    :func:`ccl_opt.simulation.ensemble.simulate_rows` decides (accuracy-driven step, latch of
+    hinge 1, linear or tension-only law, its hand-back rule, see that module) get their
     rows from it, in groups of one n, latch-stop layout and settings; the others get
     None and are run one by one by :func:`deployment_case` (the caller's job)."""
-    from ccl_opt.batch_rows import simulate_rows
+    from ccl_opt.simulation.ensemble import simulate_rows
 
     out: list = [None] * len(args)
     groups: dict = {}

@@ -123,10 +123,10 @@ def _cache_builds() -> int:
     per-process caches that hold them)."""
     from ccl_opt import integrator
     from ccl_opt import model
-    from ccl_opt import simulation
+    from ccl_opt.simulation import kernels
 
     total = 0
-    for f in (model.build_model, integrator.step_function, integrator.chunked_stepper, simulation._output_functions):
+    for f in (model.build_model, integrator.step_function, integrator.chunked_stepper, kernels.output_functions):
         info = getattr(f, "cache_info", None)
         if info is not None:
             total += info().misses

@@ -224,7 +224,7 @@ def mc_plan(case) -> dict:
     nominal, notes = case.nominal()
     factors = mc_factors(case, nominal.n)
     # deployment_case: simulate_case's row without history; a worker runs a chunk of them
-    # together through the batch engine (ccl_opt.batch_rows), the same rows to rounding
+    # together through the ensemble engine (ccl_opt.simulation.ensemble), the same rows to rounding
     tasks = [Task(C.deployment_case, _sim_arg(case, nominal, 0))]
     for f in factors.to_dict("records"):
         tasks.append(Task(C.deployment_case, _sim_arg(case, perturb(nominal, f), 0)))
