@@ -1,13 +1,14 @@
 """The project's own fixed-step integrators, written in CasADi symbolics.
 
-A scheme is a plain step builder: given the model's ``rhs`` Function (x, p) -> xdot it
-returns a Function ``step(x, p, h) -> x_next``. An N-step rollout is composed once into
+A scheme is a step builder: given the model's ``rhs`` Function (x, p) -> xdot it
+gives ``step(x, p, h) -> x_next`` (:func:`step_function`). An N-step rollout is composed once into
 one Function with ``mapaccum`` (no Python loop per step), so a whole deployment is a
 single CasADi Function of the initial state and of every model parameter, including the
 design variables (cable stiffness, pretension, pulley radii, damping), and can be
 differentiated by CasADi's AD.
 
-Schemes (``SCHEMES``):
+Schemes (:data:`SCHEMES`, one :class:`Scheme` subclass each, with its order and the auto
+step of the accuracy-driven step control):
 
 * ``rk4``   classic Runge-Kutta, order 4, explicit.
 * ``rk6``   Butcher's 7-stage Runge-Kutta of order 6, explicit.
@@ -32,6 +33,8 @@ from pathlib import Path
 import casadi as ca
 
 from ccl_opt.compile import Build, compiled_build, compiled_by_key
+from ccl_opt.laws import cable_law as cable_law_of
+from ccl_opt.laws import source_key, valid_name
 from ccl_opt.model import build_model
 
 # Butcher's sixth-order, seven-stage method (Butcher 1964; Hairer-Norsett-Wanner, Sec. II.5)
@@ -58,54 +61,112 @@ def _explicit_step(f, x, p, h, A, b):
     return x + h * sum(bi * k for bi, k in zip(b, ks) if bi != 0)
 
 
-def _rk4(f, x, p, h):
-    k1 = f(x, p)
-    k2 = f(x + h / 2 * k1, p)
-    k3 = f(x + h / 2 * k2, p)
-    k4 = f(x + h * k3, p)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+class Scheme:
+    """A fixed-step scheme: ``step(f, x, p, h)`` -> x_next for the right-hand side f, its
+    theoretical ``order`` and ``auto_step_rad``, the first trial step of the
+    accuracy-driven step control times the fastest linearized mode (calibrated so that the
+    first probe usually succeeds; the probe, not this constant, guarantees the accuracy).
+    A new scheme is one subclass, registered with :func:`register_scheme`."""
+
+    name: str = ""
+    order: int = 0
+    auto_step_rad: float = 0.0
+
+    @property
+    def key(self) -> str:
+        return source_key(self)
+
+    def step(self, f, x, p, h):
+        raise NotImplementedError
 
 
-def _rk6(f, x, p, h):
-    return _explicit_step(f, x, p, h, _RK6_A, _RK6_B)
+class RK4(Scheme):
+    """Classic Runge-Kutta, order 4, explicit."""
+
+    name, order, auto_step_rad = "rk4", 4, 0.15
+
+    def step(self, f, x, p, h):
+        k1 = f(x, p)
+        k2 = f(x + h / 2 * k1, p)
+        k3 = f(x + h / 2 * k2, p)
+        k4 = f(x + h * k3, p)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+class RK6(Scheme):
+    """Butcher's 7-stage Runge-Kutta of order 6, explicit."""
+
+    name, order, auto_step_rad = "rk6", 6, 0.45
+
+    def step(self, f, x, p, h):
+        return _explicit_step(f, x, p, h, _RK6_A, _RK6_B)
 
 
 GL4_NEWTON_ITERS = 3
 
 
-def _gl4(f, x, p, h):
-    """2-stage Gauss-Legendre: K_i = f(x + h sum_j a_ij K_j); x+ = x + h/2 (K1 + K2)."""
-    s3 = math.sqrt(3.0)
-    A = [[0.25, 0.25 - s3 / 6], [0.25 + s3 / 6, 0.25]]
-    nx = x.shape[0]
-    # predictor: the RK4-like explicit stage values
-    K1 = f(x, p)
-    K2 = f(x + h * K1 * (0.5 + s3 / 6), p)
-    K = ca.vertcat(K1, K2)
-    Ks = ca.SX.sym("K", 2 * nx)
-    res = ca.vertcat(
-        Ks[:nx] - f(x + h * (A[0][0] * Ks[:nx] + A[0][1] * Ks[nx:]), p),
-        Ks[nx:] - f(x + h * (A[1][0] * Ks[:nx] + A[1][1] * Ks[nx:]), p),
-    )
-    jac = ca.jacobian(res, Ks)
-    newton = ca.Function("gl4_newton", [Ks, x, p, h], [Ks - ca.solve(jac, res)])
-    for _ in range(GL4_NEWTON_ITERS):
-        K = newton(K, x, p, h)
-    return x + h / 2 * (K[:nx] + K[nx:])
+class GL4(Scheme):
+    """2-stage Gauss-Legendre: K_i = f(x + h sum_j a_ij K_j); x+ = x + h/2 (K1 + K2);
+    order 4, implicit and symplectic, a fixed number of Newton iterations from an explicit
+    predictor (so it stays one differentiable expression graph)."""
+
+    name, order, auto_step_rad = "gl4", 4, 0.15
+
+    def step(self, f, x, p, h):
+        s3 = math.sqrt(3.0)
+        A = [[0.25, 0.25 - s3 / 6], [0.25 + s3 / 6, 0.25]]
+        nx = x.shape[0]
+        # predictor: the RK4-like explicit stage values
+        K1 = f(x, p)
+        K2 = f(x + h * K1 * (0.5 + s3 / 6), p)
+        K = ca.vertcat(K1, K2)
+        Ks = ca.SX.sym("K", 2 * nx)
+        res = ca.vertcat(
+            Ks[:nx] - f(x + h * (A[0][0] * Ks[:nx] + A[0][1] * Ks[nx:]), p),
+            Ks[nx:] - f(x + h * (A[1][0] * Ks[:nx] + A[1][1] * Ks[nx:]), p),
+        )
+        jac = ca.jacobian(res, Ks)
+        newton = ca.Function("gl4_newton", [Ks, x, p, h], [Ks - ca.solve(jac, res)])
+        for _ in range(GL4_NEWTON_ITERS):
+            K = newton(K, x, p, h)
+        return x + h / 2 * (K[:nx] + K[nx:])
 
 
-SCHEMES = {"rk4": (_rk4, 4), "rk6": (_rk6, 6), "gl4": (_gl4, 4)}
+#: the schemes by name
+SCHEMES: dict[str, Scheme] = {}
+
+
+def register_scheme(scheme: Scheme) -> Scheme:
+    """Add a scheme to :data:`SCHEMES` (its ``name`` must be new, or the same class again)."""
+    if not (isinstance(scheme, Scheme) and valid_name(scheme.name) and scheme.order > 0 and scheme.auto_step_rad > 0):
+        raise ValueError(f"register_scheme: {scheme!r} is not a Scheme with a name (letters, digits and single "
+                         "underscores), an order and an auto step")
+    old = SCHEMES.get(scheme.name)
+    if old is not None and type(old) is not type(scheme):
+        raise ValueError(f"register_scheme: a scheme named {scheme.name!r} exists ({type(old).__name__})")
+    SCHEMES[scheme.name] = scheme
+    return scheme
+
+
+for _s in (RK4(), RK6(), GL4()):
+    register_scheme(_s)
+
+
+def scheme_of(scheme: str) -> Scheme:
+    """The registered scheme of that name (ValueError naming the field otherwise)."""
+    s = SCHEMES.get(scheme) if isinstance(scheme, str) else None
+    if s is None:
+        raise ValueError(f"integrator: field 'scheme' = {scheme!r}; expected one of {sorted(SCHEMES)}")
+    return s
 
 
 def scheme_order(scheme: str) -> int:
     """Theoretical order of accuracy of a scheme."""
-    return SCHEMES[check_scheme(scheme)][1]
+    return scheme_of(scheme).order
 
 
 def check_scheme(scheme: str) -> str:
-    if scheme not in SCHEMES:
-        raise ValueError(f"integrator: field 'scheme' = {scheme!r}; expected one of {sorted(SCHEMES)}")
-    return scheme
+    return scheme_of(scheme).name
 
 
 @lru_cache(maxsize=None)
@@ -114,7 +175,7 @@ def step_function(n: int, scheme: str = "rk4", cable_law: str = "linear", contac
     """``step(x, p, h) -> x_next`` for the n-body model with the named scheme (and cable
     law, contact, friction and lock flags, see :func:`ccl_opt.model.build_model`)."""
     model = build_model(n, cable_law, contact, friction, lock)
-    stepper, _ = SCHEMES[check_scheme(scheme)]
+    stepper = scheme_of(scheme).step
     x = ca.SX.sym("x", model.nx)
     p = ca.SX.sym("p", model.layout.size)
     h = ca.SX.sym("h")
@@ -229,7 +290,15 @@ def _simulator_step(n: int, scheme: str, cable_law: str, lock: bool) -> ca.Funct
 
 #: The files that write the simulator's expressions (the keys of its compiled Functions,
 #: :func:`ccl_opt.compile.compiled_by_key`).
-SIMULATOR_SOURCES = tuple(str(Path(__file__).with_name(f)) for f in ("model.py", "integrator.py", "compile.py"))
+SIMULATOR_SOURCES = tuple(str(Path(__file__).with_name(f)) for f in ("model.py", "laws.py", "integrator.py",
+                                                                   "compile.py"))
+
+
+def structure_key(scheme: str, cable_law: str) -> tuple:
+    """The keys of a scheme and a cable law (name and source hash) for the compiled
+    Functions' structure keys: a law or scheme defined outside these files (a user's or a
+    test's) is compiled again when its code changes."""
+    return scheme_of(scheme).key, cable_law_of(cable_law).key
 
 
 def _chunk_function(n: int, scheme: str, K: int, cable_law: str, lock: bool, name: str) -> ca.Function:
@@ -259,7 +328,7 @@ def chunked_stepper(n: int, scheme: str = "rk4", K: int = 256, compile_c: bool =
     def build() -> ca.Function:
         return _chunk_function(n, scheme, K, cable_law, lock, name)
 
-    f = (compiled_by_key(name, build, SIMULATOR_SOURCES, repr(("chunk", n, scheme, K, cable_law, lock)))
+    f = (compiled_by_key(name, build, SIMULATOR_SOURCES, repr(("chunk", n, structure_key(scheme, cable_law), K, lock)))
          if compile_c else build())
     return ChunkedStepper(n, scheme, K, f)
 
@@ -274,7 +343,7 @@ def chunked_steppers_build(n: int, scheme: str, Ks: tuple[int, ...], cable_law: 
         return [_chunk_function(n, scheme, K, cable_law, lock, nm) for K, nm in zip(Ks, names)]
 
     lib = f"chunks_{scheme}_n{n}_K" + "_".join(str(K) for K in Ks) + _law_tag(cable_law, lock)
-    return Build(lib, names, build, SIMULATOR_SOURCES, repr(("chunks", n, scheme, Ks, cable_law, lock)))
+    return Build(lib, names, build, SIMULATOR_SOURCES, repr(("chunks", n, structure_key(scheme, cable_law), Ks, lock)))
 
 
 @lru_cache(maxsize=None)

@@ -19,9 +19,10 @@ Functions (all ``casadi.Function`` with named inputs and outputs, see :class:`Mo
 * ``latch``         (x, p) -> tau_L, pen             latch-stop torque and penetration per hinge
 * ``power_nc``      (x, p) -> P_nc                   power of every non-conservative force
 
-Beyond the paper (issue 10), all optional and off for an array that does not set them:
+Beyond the paper, all optional and off for an array that does not set them (the force
+laws are objects of :mod:`ccl_opt.laws`: the cable laws and the latch model):
 
-* **Cable law** (``build_model(n, cable_law)``). ``"linear"`` is Eq. 29 as the paper
+* **Cable law** (``build_model(n, cable_law)``, a name of :data:`ccl_opt.laws.CABLE_LAWS`). ``"linear"`` is Eq. 29 as the paper
   writes it: strand tensions T0 + dF and T0 - dF, whatever their sign. ``"tension_only"``:
   a strand never pushes, T+- = max(0, T0 +- dF) (dF includes the cable damping); the CCL
   torques are ra (T+ - T-) at hinge i and rb (T+ - T-) at hinge i+1, which is Eq. 29's
@@ -64,6 +65,8 @@ import casadi as ca
 import numpy as np
 
 from ccl_opt.array import Array
+from ccl_opt.laws import CABLE_LAWS, LATCH, SMOOTH_WIDTH_MIN_N, SMOOTH_WIDTH_REL, eq29  # noqa: F401 (re-exported)
+from ccl_opt.laws import cable_law as cable_law_of
 
 
 class ParamLayout:
@@ -75,7 +78,7 @@ class ParamLayout:
     Per CCL (n-1 each): ``kc`` N/m, ``ra`` m (pulley at hinge i), ``rb`` m (pulley at
     hinge i+1), ``T0`` N (pretension), ``cc`` N*s/m (cable damping).
     RHDA (1 each): ``tauA`` N*m, ``cA`` N*m*s/rad.
-    Issue 10, appended so that the earlier positions are unchanged: per hinge ``tauf``
+    Appended after those, so that their positions are unchanged: per hinge ``tauf``
     N*m (constant friction), ``kL`` N*m/rad and ``cL`` N*m*s/rad (latch stop), ``cmode``
     (the stop's contact mode: -1 decided by the state, pen > 0, the default; 0 out of
     contact, 1 in contact: set by the simulator between located transitions, so that no
@@ -289,63 +292,18 @@ def spring_torque_expr(theta, P):
     return P["ks"] * (P["theta0"] - theta)
 
 
-CABLE_LAWS = ("linear", "tension_only", "smooth")
-#: width of the smooth law's softplus: SMOOTH_WIDTH_REL T0 + SMOOTH_WIDTH_MIN_N (N)
-SMOOTH_WIDTH_REL = 1e-3
-SMOOTH_WIDTH_MIN_N = 1e-6
-
-
-def _clip_part(T, P, cable_law: str):
-    """max(0, -T) (tension-only) or its softplus (smooth); the part that keeps a strand
-    from pushing."""
-    if cable_law == "smooth":
-        w = SMOOTH_WIDTH_REL * P["T0"] + SMOOTH_WIDTH_MIN_N
-        y = -T / w
-        return w * (ca.fmax(y, 0) + ca.log1p(ca.exp(-ca.fabs(y))))
-    return ca.fmax(0, -T)
-
-
 def check_cable_law(cable_law: str) -> str:
-    if cable_law not in CABLE_LAWS:
-        raise ValueError(f"model: field 'cable_law' = {cable_law!r}; expected one of {list(CABLE_LAWS)}")
-    return cable_law
-
-
-def strand_expr(dF, P, cable_law: str):
-    """Strand tensions (T+, T-) = (T0 + dF, T0 - dF), each clipped at 0 under the
-    tension-only law. Written as T0 +- dF + max(0, -(T0 +- dF)) so that, with both strands
-    taut, T+ - T- is 2 dF to the last bit (the linear law's torques exactly)."""
-    Tp, Tm = P["T0"] + dF, P["T0"] - dF
-    if cable_law != "linear":
-        Tp = Tp + _clip_part(Tp, P, cable_law)
-        Tm = Tm + _clip_part(Tm, P, cable_law)
-    return Tp, Tm
+    """The name of a registered cable law (:data:`ccl_opt.laws.CABLE_LAWS`), or ValueError."""
+    return cable_law_of(cable_law).name
 
 
 def ccl_expr(theta, dtheta, P, n, cable_law: str = "linear"):
-    """CCL tension changes, joint torques and asynchronous angles, Eq. 29.
-
-    One pulley pair per CCL: ``ra`` at hinge i, ``rb`` at hinge i+1. The paper's ratio
-    theta_{i+1}(0)/theta_i(0) equals -ra/rb by the kinematic synchronization condition
-    (checked by :class:`~ccl_opt.array.Array`), so
-
-        async_i = (theta_{i+1}(0)/theta_i(0)) theta_i - theta_{i+1}
-        dF_i    = k_i rb_i async_i  (+ cable damping c_i rb_i d(async_i)/dt, optional)
-        tau_{i,i}   = 2 ra_i dF_i,   tau_{i+1,i} = 2 rb_i dF_i
-
-    With rho_i = -ra_i/rb_i used for the stretch, the CCL force is exactly the gradient
-    of the cable energy k_i (ra_i theta_i + rb_i theta_{i+1})^2 and does no net work
-    along the ideal motion.
-    """
-    m = n - 1
-    rho = -P["ra"] / P["rb"]
-    asyn = rho * theta[:m] - theta[1:]
-    dasyn = rho * dtheta[:m] - dtheta[1:]
-    dF = P["kc"] * P["rb"] * asyn + P["cc"] * P["rb"] * dasyn
-    if cable_law == "linear":
-        net = 2 * dF
-    else:  # tension-only (or smooth): T+ - T- (see strand_expr); 2 dF exactly while both are taut
-        net = 2 * dF + (_clip_part(P["T0"] + dF, P, cable_law) - _clip_part(P["T0"] - dF, P, cable_law))
+    """CCL tension changes, joint torques and asynchronous angles: Eq. 29
+    (:func:`ccl_opt.laws.eq29`) with the CCL force T+ - T- of the cable law at both
+    pulleys, tau_{i,i} = ra_i (T+ - T-) and tau_{i+1,i} = rb_i (T+ - T-) (2 ra_i dF_i and
+    2 rb_i dF_i while both strands are taut)."""
+    asyn, _, dF = eq29(theta, dtheta, P)
+    net = cable_law_of(cable_law).net(dF, P)
     tau = ca.vertcat(P["ra"] * net, 0) + ca.vertcat(0, P["rb"] * net)
     return dF, tau, asyn
 
@@ -360,18 +318,6 @@ def friction_expr(dtheta, Tp, Tm, P, n):
     F = P["tauf"] + ca.vertcat(Fa, 0) + ca.vertcat(0, Fb)
     tau_f = -F * dtheta / ca.sqrt(dtheta**2 + P["wf"] ** 2)
     return F, tau_f
-
-
-def latch_expr(theta, dtheta, P):
-    """(tau_L, pen, f): the latch-stop torque per hinge (signed, generalized), the
-    penetration past theta_i = 0 and the stop force magnitude f >= 0 (module docstring).
-    Contact is pen > 0, or as the mode parameter ``cmode`` fixes it (:class:`ParamLayout`)."""
-    sgn = ca.sign(P["theta_stow"])
-    pen = -sgn * theta
-    dpen = -sgn * dtheta
-    F = ca.fmax(0, P["kL"] * pen + P["cL"] * dpen)
-    f = ca.if_else(P["cmode"] < 0, ca.if_else(pen > 0, F, 0), P["cmode"] * F)
-    return sgn * f, pen, f
 
 
 @dataclass(frozen=True)
@@ -416,7 +362,7 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True, frictio
     the ``lock`` parameters are ignored, and the default path pays nothing for them."""
     if friction is None:
         friction = contact
-    check_cable_law(cable_law)
+    law = cable_law_of(cable_law)
     lay = ParamLayout(n)
     th = ca.SX.sym("theta", n)
     dth = ca.SX.sym("dtheta", n)
@@ -426,9 +372,9 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True, frictio
     V = bias_expr(th, dth, P, n)  # shares the trig nodes of M (same SX expressions)
     tau_s = spring_torque_expr(th, P)
     dF, tau_c, asyn = ccl_expr(th, dth, P, n, cable_law)
-    Tp, Tm = strand_expr(dF, P, cable_law)
+    Tp, Tm = law.strands(dF, P)
     F_fr, tau_f = friction_expr(dth, Tp, Tm, P, n)
-    tau_L, pen, f_L = latch_expr(th, dth, P)
+    tau_L, pen, f_L = LATCH.torque(th, dth, P)
     # Eq. 26-27 plus the optional dampers: hinge viscous damping and the RHDA at hinge 1
     tau_d = -P["ch"] * dth
     tau_A = P["tauA"] - P["cA"] * dth[0]
@@ -438,11 +384,7 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True, frictio
         tau_L = ca.SX.zeros(n)
     tau = tau_s + tau_c + tau_d + ca.vertcat(tau_A, ca.SX.zeros(n - 1)) + tau_f + tau_L
     if contact and lock:  # perfect locks (module docstring): rows and columns of locked hinges out
-        Lk = P["lock"]
-        Fr = 1 - Lk
-        M_lock = ca.diag(Fr) @ M @ ca.diag(Fr) + ca.diag(Lk)
-        ddth = ldl_solve(M_lock, Fr * (tau - V))  # Eq. 21 for the free hinges
-        lam = Lk * (ca.mtimes(M, ddth) - (tau - V))  # holding torque of the locks
+        ddth, lam = LATCH.hold(M, tau, V, P, ldl_solve)  # Eq. 21 for the free hinges, the locks' torque
         sgn = ca.sign(P["theta_stow"])
         tau_L = tau_L + lam
         f_L = f_L + sgn * lam
@@ -452,15 +394,7 @@ def build_model(n: int, cable_law: str = "linear", contact: bool = True, frictio
     T = 0.5 * ca.dot(dth, ca.mtimes(M, dth))
     U_s = 0.5 * ca.sum1(P["ks"] * (P["theta0"] - th) ** 2)  # Eq. 18
     stretch = P["ra"] * th[: n - 1] + P["rb"] * th[1:]
-    if cable_law == "linear":
-        U_c = ca.sum1(P["kc"] * stretch**2)  # two strands, each (k/2) stretch^2
-    else:  # per strand (1/2k) max(0, T0 +- k s)^2 - T0^2/(2k), s = rb a = -stretch
-        s_el = -stretch
-        up = ca.fmax(0, P["T0"] + P["kc"] * s_el)
-        um = ca.fmax(0, P["T0"] - P["kc"] * s_el)
-        U_c = ca.sum1((up**2 + um**2 - 2 * P["T0"] ** 2) / (2 * P["kc"]))
-    U_L = 0.5 * ca.sum1(P["kL"] * ca.fmax(0, pen) ** 2)
-    U = U_s + U_c + U_L
+    U = U_s + law.energy(stretch, P) + LATCH.energy(pen, P)
     # power of every force that is not -grad U: tau . dtheta + dU/dt
     P_nc = ca.dot(tau, dth) + ca.dot(ca.gradient(U, th), dth)
     return Model(

@@ -24,7 +24,8 @@ import pandas as pd
 from ccl_opt.array import DEG, Array
 from ccl_opt.compile import Prebuilt, compiler, prebuild
 from ccl_opt.integrator import check_scheme, chunked_steppers_build
-from ccl_opt.model import build_model, check_cable_law
+from ccl_opt.laws import cable_law as cable_law_of
+from ccl_opt.model import build_model
 from ccl_opt.simulation import outputs
 from ccl_opt.simulation.kernels import SMALL_CHUNK, mass_matrix_build, output_build, rhs_build
 from ccl_opt.simulation.loop import run
@@ -177,17 +178,18 @@ def simulate(
     Args:
         dt_s: fixed step in s (expert override: the run is taken as is, no error
             control). Default: the accuracy-driven step below.
-        scheme: ``rk4``, ``rk6`` or ``gl4`` (see :mod:`ccl_opt.integrator`). Default
-            ``rk6`` for the accuracy-driven step, ``rk4`` with an explicit ``dt_s``.
+        scheme: a name of :data:`ccl_opt.integrator.SCHEMES` (``rk4``, ``rk6``, ``gl4``, or
+            one registered). Default ``rk6`` for the accuracy-driven step, ``rk4`` with an
+            explicit ``dt_s``.
         t_max_s: give up (``latched=False``) if theta_1 has not reached 0 by then.
         chunk_steps: steps per compiled call.
         compile_c: compile to C (cached); False runs on CasADi's VM.
         rtol: relative accuracy of the accuracy-driven step (ignored with ``dt_s``).
-        cable_law: ``"tension_only"`` (the default: a strand never pushes, see
-            :mod:`ccl_opt.model`) or ``"linear"`` (Eq. 29 as the paper writes it, both
-            strands always carrying T0 +- dF; the paper's reproductions use it so that
-            their numbers stay comparable). With ``"linear"`` the slack intervals are
-            only flagged at the nodes.
+        cable_law: a name of :data:`ccl_opt.laws.CABLE_LAWS`: ``"tension_only"`` (the
+            default: a strand never pushes) or ``"linear"`` (Eq. 29 as the paper writes it,
+            both strands always carrying T0 +- dF; the paper's reproductions use it so that
+            their numbers stay comparable), or one registered. With ``"linear"`` the slack
+            intervals are only flagged at the nodes.
         stop: ``"latch1"`` (default): the run ends when theta_1 reaches 0, as in the
             paper. ``"settled"``: the run goes on through every hinge's latch-up, which
             needs a latch stop (``Hinge.latch_stiffness_Nm_per_rad > 0``) at every hinge,
@@ -206,7 +208,7 @@ def simulate(
     scheme keeps its order (measured in ``tests/test_physics.py``).
 
     **Accuracy-driven step** (no ``dt_s``): a step-halving probe with a Richardson error
-    estimate. Trial step h0 = ``AUTO_STEP_RAD[scheme]`` / w_max (w_max the fastest
+    estimate. Trial step h0 = the scheme's ``auto_step_rad`` / w_max (w_max the fastest
     linearized mode along the ideal path) scaled by (rtol/1e-4)^(1/order). The array is
     run at h and at H = 2h; the quantities of interest Q = (t_deploy, every max |dF_i|,
     every max |async_i|) of the two runs give d = max_i |Q_i(H) - Q_i(h)| / |Q_i(h)| and
@@ -274,9 +276,8 @@ def simulate(
     if scheme is None:
         scheme = "rk4" if dt_s is not None else AUTO_SCHEME
     check_scheme(scheme)
-    check_cable_law(cable_law)
-    if cable_law == "smooth":
-        raise ValueError("simulate: field 'cable_law' = 'smooth' is the sizing NLP's smoothed law; expected "
+    if not cable_law_of(cable_law).simulated:
+        raise ValueError(f"simulate: field 'cable_law' = {cable_law!r} is the sizing NLP's smoothed law; expected "
                          "'tension_only' (exact, the default) or 'linear'")
     if stop not in STOP_MODES:
         raise ValueError(f"simulate: field 'stop' = {stop!r}; expected one of {list(STOP_MODES)}")

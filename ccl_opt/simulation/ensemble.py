@@ -31,8 +31,8 @@ it): an array is handed back when one of its runs meets what simulate would loca
 transition before the latch of hinge 1, or a run the engine cannot finish:
 
 * a strand within ``SLACK_MARGIN`` T0 of slack at a node, under a cable law whose
-  strands go slack (``tension_only``; the linear law's slack intervals are flagged at
-  the nodes, not located, and are computed here);
+  strands go slack (``CableLaw.clips``: ``tension_only``; the linear law's slack
+  intervals are flagged at the nodes, not located, and are computed here);
 * a hinge other than hinge 1 reaching its latch stop or perfect lock (also inside hinge
   1's latch step);
 * a non-finite state, no latch by ``t_max_s``, or no step meeting rtol after
@@ -49,7 +49,9 @@ import numpy as np
 
 from ccl_opt.array import DEG, Array
 from ccl_opt.compile import FastCall, compiled_bundle_by_key, compiled_by_key
-from ccl_opt.integrator import SIMULATOR_SOURCES, chunked_stepper, scheme_order
+from ccl_opt.integrator import SIMULATOR_SOURCES, chunked_stepper, scheme_order, structure_key
+from ccl_opt.laws import CABLE_LAWS
+from ccl_opt.laws import cable_law as cable_law_of
 from ccl_opt.model import build_model
 from ccl_opt.simulation.hermite import hermite_crossing_vec, hermite_step_max
 from ccl_opt.simulation.kernels import OUTPUT_SOURCES, fastest_modes_rad_s, node_expressions
@@ -66,9 +68,6 @@ SIM_CHUNK = 128
 SLACK_MARGIN = 1e-9
 #: motorization-margin factors of simulate's summary (ECSS, see motorization_margin)
 SPRING_FACTOR, MARGIN_FACTOR, FRICTION_FACTOR = 0.8, 2.0, 3.0
-#: the cable laws whose strands go slack as a located transition of simulate
-SLACKING_LAWS = ("tension_only",)
-ROW_LAWS = ("linear", "tension_only")
 
 
 @lru_cache(maxsize=None)
@@ -83,7 +82,7 @@ def steppers(n: int, scheme: str, law: str) -> tuple[FastCall, FastCall]:
                 for K, nm in zip((CHUNK, 1), names)]
 
     fs = compiled_bundle_by_key(f"rows_steps_{scheme}_n{n}_K{CHUNK}_B{BLOCK}_{law}", names, build,
-                                SIMULATOR_SOURCES, repr(("rows_steps", n, scheme, CHUNK, BLOCK, law)))
+                                SIMULATOR_SOURCES, repr(("rows_steps", n, structure_key(scheme, law), CHUNK, BLOCK)))
     return FastCall(fs[0]), FastCall(fs[1])
 
 
@@ -108,7 +107,8 @@ def outputs(n: int, law: str, width: int, names: tuple = OUT_NAMES) -> FastCall:
         f = ca.Function(f"rows_outputs{tag}_n{n}_{law}", [x, p], [e[k] for k in names])
         return f.map(name, "serial", width, [], [])
 
-    fc = FastCall(compiled_by_key(name, build, OUTPUT_SOURCES + (__file__,), repr(("rows_outputs", n, law, width, names))))
+    fc = FastCall(compiled_by_key(name, build, OUTPUT_SOURCES + (__file__,),
+                                  repr(("rows_outputs", n, cable_law_of(law).key, width, names))))
     fc.names = names
     return fc
 
@@ -379,8 +379,10 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
     n = arrays[0].n
     if any(a.n != n for a in arrays):
         raise ValueError("simulate_rows: field 'arrays' mixes body counts; expected one n for all")
-    if cable_law not in ROW_LAWS:
-        raise ValueError(f"simulate_rows: field 'cable_law' = {cable_law!r}; expected one of {list(ROW_LAWS)}")
+    law_c = cable_law_of(cable_law) if isinstance(cable_law, str) and cable_law in CABLE_LAWS else None
+    if law_c is None or not (law_c.simulated and law_c.linear_while_taut):
+        ok = [k for k, v in CABLE_LAWS.items() if v.simulated and v.linear_while_taut]
+        raise ValueError(f"simulate_rows: field 'cable_law' = {cable_law!r}; expected one of {ok}")
     if not (math.isfinite(rtol) and 0 < rtol < 1):
         raise ValueError(f"simulate_rows: field 'rtol' = {rtol!r}; expected 0 < rtol < 1")
     # a stop or a perfect lock at a hinge: handed back when reached before hinge 1 latches
@@ -399,7 +401,7 @@ def simulate_rows(arrays: list[Array], cable_law: str = "tension_only", rtol: fl
     h = trial_step(fastest_modes_rad_s(arrays), scheme, rtol)
     # the probe runs use the linear law: identical to the tension-only law (to the last bit of
     # the torques) while both strands are taut; a run with a strand at slack is handed back
-    law, slack_hands_back = "linear", cable_law in SLACKING_LAWS
+    law, slack_hands_back = "linear", law_c.clips
     t_est = np.array([abs(float(a.stowed_angles_rad[0])) or 1.0 for a in arrays])  # sort key: steps ~ t / h
     fine = run_all(n, scheme, law, P, h, t_max_s, stops, t_est / h, slack_hands_back)
     # simulate's shortcut: no run at 2h for an array whose run at h is over the energy

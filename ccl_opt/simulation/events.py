@@ -6,7 +6,7 @@ Kinds (:data:`EVENT_KINDS`, one :class:`EventKind` each):
 
 * ``end``: s0 theta_1 = 0, the latch of hinge 1 that ends a ``latch1`` run;
 * ``strand``: T0_i +- dF_i = 0, a strand going slack or taut again (a cable law that
-  clips its strands, see :mod:`ccl_opt.model`);
+  clips its strands, :class:`ccl_opt.laws.CableLaw`);
 * ``pen``: the penetration past theta_i = 0 of a hinge with a latch stop (contact and
   separation: the stop's contact mode is switched there);
 * ``force``: kL pen + cL dpen/dt = 0, where the damped stop force's clamp at 0 switches
@@ -22,13 +22,14 @@ state the run restarts from.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from ccl_opt.array import Array
+from ccl_opt.laws import LATCH
+from ccl_opt.laws import cable_law as cable_law_of
 from ccl_opt.simulation.hermite import hermite_crossing
 from ccl_opt.simulation.kernels import mass_matrix_map
 
@@ -55,44 +56,14 @@ class Switching:
 
 
 def switching(array: Array, cable_law: str, stop: str) -> Switching:
-    """The switching functions of ``array`` deployed with ``cable_law`` to ``stop``."""
-    n = array.n
-    rows, b, kind, idx, strand = [], [], [], [], []
-    s0 = math.copysign(1.0, array.stowed_angles_rad[0])
-    if stop == "latch1":
-        r = np.zeros(2 * n)
-        r[0] = s0
-        rows.append(r), b.append(0.0), kind.append("end"), idx.append(0), strand.append(0)
-    if cable_law == "tension_only":
-        for i, c in enumerate(array.ccls):
-            rho = -c.radius_a_m / c.radius_b_m
-            g = np.zeros(2 * n)
-            g[i], g[i + 1] = c.stiffness_N_per_m * c.radius_b_m * rho, -c.stiffness_N_per_m * c.radius_b_m
-            g[n + i], g[n + i + 1] = c.damping_Ns_per_m * c.radius_b_m * rho, -c.damping_Ns_per_m * c.radius_b_m
-            for sg in (+1, -1):
-                rows.append(sg * g), b.append(c.pretension_N), kind.append("strand"), idx.append(i), strand.append(sg)
-    pen_row = {}
-    for i, h in enumerate(array.hinges):
-        if h.latch_lock:  # the lock engages where pen = -sg theta_i crosses 0 upward
-            if i == 0 and stop == "latch1":
-                continue  # hinge 1's latch ends a latch1 run (the "end" row)
-            r = np.zeros(2 * n)
-            r[i] = -math.copysign(1.0, h.stowed_angle_rad)
-            rows.append(r), b.append(0.0), kind.append("lock"), idx.append(i), strand.append(0)
-            continue
-        if not h.has_stop:
-            continue
-        sg = math.copysign(1.0, h.stowed_angle_rad)
-        r = np.zeros(2 * n)
-        r[i] = -sg
-        pen_row[i] = len(rows)
-        rows.append(r), b.append(0.0), kind.append("pen"), idx.append(i), strand.append(0)
-        if h.latch_damping_Nms_per_rad > 0:
-            r = np.zeros(2 * n)
-            r[i], r[n + i] = -sg * h.latch_stiffness_Nm_per_rad, -sg * h.latch_damping_Nms_per_rad
-            rows.append(r), b.append(0.0), kind.append("force"), idx.append(i), strand.append(0)
-    A = np.array(rows).reshape(len(rows), 2 * n)
-    return Switching(A, np.array(b), kind, idx, strand, pen_row)
+    """The switching functions of ``array`` deployed with ``cable_law`` to ``stop``: the
+    latch of hinge 1 that ends a ``latch1`` run, the cable law's strand rows and the latch
+    model's rows of every hinge (:mod:`ccl_opt.laws`)."""
+    rows = LATCH.end_rows(array, stop) + cable_law_of(cable_law).strand_rows(array) + LATCH.hinge_rows(array, stop)
+    A = np.array([r.a for r in rows]).reshape(len(rows), 2 * array.n)
+    pen_row = {r.index: e for e, r in enumerate(rows) if r.kind == "pen"}
+    return Switching(A, np.array([r.b for r in rows], dtype=float), [r.kind for r in rows], [r.index for r in rows],
+                     [r.strand for r in rows], pen_row)
 
 
 def locate(one, rhs, p, sw: Switching, e: int, xa, xb, ta, h, bracket: bool = True):

@@ -24,6 +24,7 @@ import numpy as np
 from ccl_opt.array import Array
 from ccl_opt.compile import Build, FastCall, compiled_build
 from ccl_opt.integrator import SIMULATOR_SOURCES
+from ccl_opt.laws import cable_law as cable_law_of
 from ccl_opt.model import build_model
 
 #: The files that write the node outputs' expressions (:func:`node_expressions`).
@@ -90,6 +91,7 @@ def node_expressions(n: int, cable_law: str = "linear", lock: bool = False) -> t
     tau_c, async_angle, E, P_nc, xdot, the time derivatives dF_dot, async_dot and P_nc_dot
     along the motion (for the cubic Hermite peak refinement and the corrected-trapezoid work
     integral), T (kinetic energy), the strand tensions T_plus, T_minus and their rates, the
+    torque tau_ccl of every CCL at its hinge i (ra (T+ - T-), the cable law's force), the
     spring torque tau_s, the friction capacity F_fr and torque tau_f, the latch-stop force
     f_L and its rate (see :mod:`ccl_opt.model`). Shared by simulate's node outputs and the
     ensemble engine (:mod:`ccl_opt.simulation.ensemble`), which picks a subset."""
@@ -103,7 +105,8 @@ def node_expressions(n: int, cable_law: str = "linear", lock: bool = False) -> t
     F_fr, tau_f = model.friction(x, p)
     _, _, f_L = model.latch(x, p)
     xdot = model.rhs(x, p)
-    e = {"dF": dF, "tau_c": tau_c, "async_angle": asyn, "E": T + U, "P_nc": power, "xdot": xdot,
+    P = model.layout.split(p)
+    e = {"dF": dF, "tau_ccl": P["ra"] * cable_law_of(cable_law).net(dF, P), "tau_c": tau_c, "async_angle": asyn, "E": T + U, "P_nc": power, "xdot": xdot,
          "dF_dot": ca.jtimes(dF, x, xdot), "async_dot": ca.jtimes(asyn, x, xdot),
          "P_nc_dot": ca.jtimes(power, x, xdot), "T": T, "T_plus": Tp, "T_minus": Tm,
          "T_plus_dot": ca.jtimes(Tp, x, xdot), "T_minus_dot": ca.jtimes(Tm, x, xdot),
@@ -117,7 +120,7 @@ def node_expressions(n: int, cable_law: str = "linear", lock: bool = False) -> t
 
 #: the node outputs (see :func:`output_functions`)
 OUTPUT_NAMES = ("dF", "async_angle", "E", "P_nc", "dF_dot", "async_dot", "P_nc_dot", "T", "T_plus", "T_minus",
-                "T_plus_dot", "T_minus_dot", "tau_s", "F_fr", "tau_f", "f_L", "f_L_dot")
+                "T_plus_dot", "T_minus_dot", "tau_ccl", "tau_s", "F_fr", "tau_f", "f_L", "f_L_dot")
 
 
 def output_build(n: int, cable_law: str = "linear", lock: bool = False) -> Build:
@@ -128,15 +131,15 @@ def output_build(n: int, cable_law: str = "linear", lock: bool = False) -> Build
         x, p, e = node_expressions(n, cable_law, lock)
         return [ca.Function(fname, [x, p], [e[k] for k in names], ["x", "p"], names)]
 
-    return Build(fname, (fname,), build, OUTPUT_SOURCES, repr(("node_outputs", n, cable_law, lock)))
+    return Build(fname, (fname,), build, OUTPUT_SOURCES, repr(("node_outputs", n, cable_law_of(cable_law).key, lock)))
 
 
 @lru_cache(maxsize=None)
 def output_functions(n: int, compile_c: bool, cable_law: str = "linear", lock: bool = False):
     """Per-node outputs (:func:`node_expressions`), mapped over columns: every one the
     summary, the peaks and the history read over all nodes. Not ``xdot`` (its angle rows
-    are the state's rates, its accelerations are read by nobody) nor ``tau_c`` (the history's
-    CCL torque comes from dF): 18 of 92 rows at n = 6, arrays of up to 10^5-10^6 nodes."""
+    are the state's rates, its accelerations are read by nobody) nor ``tau_c`` (the hinge
+    sums; the history reads ``tau_ccl``): arrays of up to 10^5-10^6 nodes."""
     b = output_build(n, cable_law, lock)
     return compiled_build(b)[0] if compile_c else b.build()[0]
 
@@ -144,7 +147,7 @@ def output_functions(n: int, compile_c: bool, cable_law: str = "linear", lock: b
 def rhs_build(n: int, cable_law: str, lock: bool = False) -> Build:
     # the model's rhs is named "rhs" for every n and law: the key tells them apart
     return Build("rhs", ("rhs",), lambda: [build_model(n, cable_law, lock=lock).rhs], SIMULATOR_SOURCES,
-                 repr(("rhs", n, cable_law, lock)))
+                 repr(("rhs", n, cable_law_of(cable_law).key, lock)))
 
 
 @lru_cache(maxsize=None)

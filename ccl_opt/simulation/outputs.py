@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from ccl_opt.array import DEG, Array
+from ccl_opt.laws import cable_law as cable_law_of
 from ccl_opt.simulation.hermite import hermite_peak, hermite_peaks, hermite_value
 from ccl_opt.simulation.loop import Trajectory
 
@@ -93,17 +94,6 @@ def energy_error(tr: Trajectory) -> float:
     return float(np.max(np.abs(E - E[0] - W + lost)) / abs(E[0]))
 
 
-def ccl_torque(array: Array, tr: Trajectory) -> np.ndarray:
-    """tau_ii of every CCL at the nodes: ra (T+ - T-), written as the model writes it
-    (2 ra dF to the last bit while both strands are taut)."""
-    dF = tr.out["dF"]
-    ra = np.array([c.radius_a_m for c in array.ccls])[:, None]
-    if tr.cable_law == "linear":
-        return 2 * ra * dF
-    T0 = np.array([c.pretension_N for c in array.ccls])[:, None]
-    return ra * (2 * dF + np.maximum(0, -(T0 + dF)) - np.maximum(0, -(T0 - dF)))
-
-
 def history(array: Array, tr: Trajectory) -> pd.DataFrame:
     n, X, o = array.n, tr.X, tr.out
     m = n - 1
@@ -112,7 +102,7 @@ def history(array: Array, tr: Trajectory) -> pd.DataFrame:
              + ["E_J"]
              + [f"T_{s}_ccl{i + 1}_N" for i in range(m) for s in ("plus", "minus")]
              + [f"{q}{i + 1}_Nm" for i in range(n) for q in ("tau_spring", "F_fric", "tau_fric", "tau_latch")])
-    ccl = np.stack([o["dF"], ccl_torque(array, tr), o["async_angle"] / DEG], axis=1).reshape(3 * m, -1)
+    ccl = np.stack([o["dF"], o["tau_ccl"], o["async_angle"] / DEG], axis=1).reshape(3 * m, -1)
     strands = np.stack([o["T_plus"], o["T_minus"]], axis=1).reshape(2 * m, -1)
     hinge = np.stack([o["tau_s"], o["F_fr"], o["tau_f"], o["f_L"]], axis=1).reshape(4 * n, -1)
     data = np.vstack([tr.t[None, :], X[:n] / DEG, X[n:], ccl, o["E"].reshape(1, -1), strands, hinge])
@@ -124,17 +114,18 @@ SLACK_COLUMNS = ["ccl", "strand", "t_start_s", "t_end_s", "max_excess_N", "max_a
 
 
 def slack_intervals(array: Array, tr: Trajectory) -> list[dict]:
-    """Every interval in which a strand is slack (rows with ``SLACK_COLUMNS``, by CCL and start). Tension-only law: from the located
+    """Every interval in which a strand is slack (rows with ``SLACK_COLUMNS``, by CCL and
+    start). A cable law that clips its strands (tension-only): from the located
     transitions (strand '+' carries T0 + dF, '-' T0 - dF); ``peak_tension_after_N`` is
     that strand's largest tension from its re-tautening to its next slack interval or
-    the end (NaN while still slack at the end). Linear law: the intervals with
+    the end (NaN while still slack at the end). The linear law: the intervals with
     |dF_i| > T0_i at the integrator nodes (the law is kept, the slack only flagged).
     ``max_excess_N`` = max |dF_i| - T0_i over the interval, ``max_abs_async_deg`` the
     largest |async_i| in it."""
     rows = []
     t, o = tr.t, tr.out
     end = len(t) - 1
-    if tr.cable_law == "tension_only":
+    if cable_law_of(tr.cable_law).clips:
         spans = {}
         opened = {}
         for ev in tr.events:

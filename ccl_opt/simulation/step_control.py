@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from ccl_opt.integrator import scheme_order
+from ccl_opt.integrator import scheme_of, scheme_order
 from ccl_opt.simulation.kernels import fastest_mode_rad_s, out_layout, output_functions
 from ccl_opt.simulation.loop import TransitionBudgetExceeded, run
 from ccl_opt.simulation.outputs import energy_error, peaks, quantities
@@ -30,11 +30,6 @@ from ccl_opt.simulation.outputs import energy_error, peaks, quantities
 #: on these non-stiff-in-practice problems, see the ``simulate`` docstring).
 AUTO_SCHEME = "rk6"
 DEFAULT_RTOL = 1e-4
-#: First trial step h0 = AUTO_STEP_RAD / w_max * (rtol / 1e-4)^(1/order), w_max the fastest
-#: linearized mode (:func:`ccl_opt.simulation.kernels.fastest_mode_rad_s`). Calibrated so
-#: that the first probe usually succeeds; the probe, not this constant, guarantees the
-#: accuracy.
-AUTO_STEP_RAD = {"rk6": 0.45, "rk4": 0.15, "gl4": 0.15}
 #: Order assumed in the Richardson estimate: the smaller of the scheme's order and the
 #: cubic Hermite peak refinement's 4 (the conservative choice).
 PEAK_ORDER = 4
@@ -71,9 +66,11 @@ def rel_diff(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def trial_step(w_max, scheme: str, rtol: float):
-    """First trial step, elementwise: AUTO_STEP_RAD[scheme] / w_max scaled by
-    (rtol/1e-4)^(1/order), capped at AUTO_DT_MAX_S."""
-    return np.minimum(AUTO_DT_MAX_S, AUTO_STEP_RAD[scheme] / w_max * (rtol / 1e-4) ** (1.0 / scheme_order(scheme)))
+    """First trial step, elementwise: the scheme's ``auto_step_rad`` / w_max (w_max the
+    fastest linearized mode, :func:`ccl_opt.simulation.kernels.fastest_mode_rad_s`) scaled
+    by (rtol/1e-4)^(1/order), capped at AUTO_DT_MAX_S."""
+    s = scheme_of(scheme)
+    return np.minimum(AUTO_DT_MAX_S, s.auto_step_rad / w_max * (rtol / 1e-4) ** (1.0 / s.order))
 
 
 def judge(d, ratio, order: int, energy_coarse, energy_fine, rtol: float, e_tol: float):
