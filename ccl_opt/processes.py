@@ -1,13 +1,11 @@
-"""Worker processes for the many-case computations of every layer (a Monte Carlo of a
-design in :mod:`ccl_opt.sizing`, the cases of a study in :mod:`ccl_opt.study`).
+"""Worker processes for the many-case computations of every layer (the pool primitives of
+:mod:`ccl_opt.executor`).
 
 :func:`mp_context` is the multiprocessing context they all use: ``forkserver`` where
 the platform has it (``spawn`` elsewhere), so no worker inherits the threads of the
-calling process (CasADi, BLAS, Dask). :func:`process_map` is a process-pool ``map``
-that never leaves a worker behind: on any exit from its ``with`` block, an exception or
-an interrupt (KeyboardInterrupt, or SystemExit from a signal handler) included, the
-pending work is cancelled and the workers are terminated, then killed after a grace
-period.
+calling process (CasADi, BLAS, Dask). :func:`stop_workers` stops a pool so that it
+never leaves a worker behind: the pending work is cancelled and the workers are
+terminated, then killed after a grace period.
 
 **Signals and the pool's locks.** An exception raised by a signal handler lands at any
 bytecode of the main thread. Inside ``concurrent.futures`` (``wait``, ``Future.result``,
@@ -15,7 +13,7 @@ bytecode of the main thread. Inside ``concurrent.futures`` (``wait``, ``Future.r
 the lock stays held, the pool's manager thread blocks on it for ever when it cancels or
 fails that future, and the interpreter hangs at exit joining that thread (seen in CI: a
 study interrupted by SIGINT printed its message and never exited). So the pool loops of
-this module and of :mod:`ccl_opt.study.execution.parallel` run :func:`shielded`: a
+:mod:`ccl_opt.executor` run :func:`shielded`: a
 cooperating handler (:mod:`ccl_opt.study.execution.interrupt`) hands its exception to
 :func:`defer` instead of raising it, and :func:`finished` raises it between two waits of
 at most ``POLL_S``, where no lock is held. And :func:`stop_workers` closes this
@@ -30,7 +28,7 @@ import multiprocessing as mp
 import signal
 import threading
 from contextlib import contextmanager
-from typing import Callable, Iterable, Iterator, Sequence
+from typing import Iterable, Iterator, Sequence
 
 #: Seconds a worker gets to exit after terminate() before it is killed.
 GRACE_S = 2.0
@@ -141,38 +139,3 @@ def stop_workers(executor, grace_s: float = GRACE_S) -> None:
                 p.join(1.0)
         except (OSError, ValueError, AssertionError, AttributeError):
             pass
-
-
-def _call_chunk(fn: Callable, chunk: list) -> list:
-    return [fn(x) for x in chunk]
-
-
-@contextmanager
-def process_map(workers: int, preload: Sequence[str] = ()) -> Iterator[Callable[[Callable, Iterable], list]]:
-    """``with process_map(2) as pmap: rows = pmap(fn, items)``: ``fn`` (a module-level
-    function) over ``items`` on ``workers`` processes, results in order; the items are
-    sent in chunks of about a quarter of an even share."""
-    from concurrent.futures import ProcessPoolExecutor
-
-    with shielded():
-        ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp_context(preload))
-
-    def pmap(fn: Callable, items: Iterable) -> list:
-        items = list(items)
-        size = max(1, len(items) // (4 * workers))
-        starts = range(0, len(items), size)
-        parts: list = [None] * len(starts)
-        with shielded():
-            futs = {ex.submit(_call_chunk, fn, items[s:s + size]): j for j, s in enumerate(starts)}
-            for f in finished(futs):
-                parts[futs[f]] = f.result()
-        return [r for part in parts for r in part]
-
-    try:
-        yield pmap
-    except BaseException:
-        stop_workers(ex)
-        raise
-    else:
-        with shielded():  # joins the manager thread: a signal is raised after it
-            ex.shutdown(wait=True)

@@ -49,7 +49,7 @@ def _managers(known: set) -> list:
 
 
 def _one(mode: str, delay_s: float) -> bool:
-    from ccl_opt.processes import process_map
+    from ccl_opt.executor import process_map
     from ccl_opt.study.execution import interrupt
     from ccl_opt.study.execution.parallel import Task, run_tasks
 

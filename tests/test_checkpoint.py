@@ -13,7 +13,8 @@ import pandas as pd
 import pytest
 
 from ccl_opt.cli import main
-from ccl_opt.study.execution import interrupt, parallel
+from ccl_opt import executor
+from ccl_opt.study.execution import interrupt
 from ccl_opt.study.execution.checkpoint import Checkpoint, CheckpointMismatch, first_difference, partial_folder
 from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
 from ccl_opt.study.execution.run import execute
@@ -65,7 +66,7 @@ def test_first_difference_names_the_field():
 def _interrupt_after(monkeypatch, chunks: int, signum=signal.SIGTERM):
     """Make run_tasks raise Interrupted(signum) after ``chunks`` finished chunks (as the
     signal handler would)."""
-    orig = parallel._finished
+    orig = executor._finished
     count = [0]
 
     def finished(rep, reports, bar, save):
@@ -75,7 +76,7 @@ def _interrupt_after(monkeypatch, chunks: int, signum=signal.SIGTERM):
             interrupt._received = int(signum)
             raise interrupt.Interrupted(signum)
 
-    monkeypatch.setattr(parallel, "_finished", finished)
+    monkeypatch.setattr(executor, "_finished", finished)
 
 
 def test_interrupted_study_keeps_its_chunks_and_resume_completes_identically(tmp_path, monkeypatch, capsys):
@@ -138,14 +139,14 @@ def test_pool_workers_are_stopped_on_an_interrupt(monkeypatch):
     """The local pool: an interrupt while its workers are busy terminates them at once
     (they do not finish their chunks)."""
     pids = []
-    orig = parallel._stop_pool
+    orig = executor._stop_pool
 
     def spy(ex):
         pids.extend(p.pid for p in (ex._processes or {}).values())
         orig(ex)
 
-    monkeypatch.setattr(parallel, "_stop_pool", spy)
-    monkeypatch.setattr(parallel, "finished", lambda *a, **k: (_ for _ in ()).throw(interrupt.Interrupted(signal.SIGINT)))
+    monkeypatch.setattr(executor, "_stop_pool", spy)
+    monkeypatch.setattr(executor, "finished", lambda *a, **k: (_ for _ in ()).throw(interrupt.Interrupted(signal.SIGINT)))
     t0 = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
         run_tasks([Task(sleepy, 30.0) for _ in range(4)], workers=2, chunk_size=1)

@@ -13,6 +13,7 @@ distributed = pytest.importorskip("distributed")
 
 import ccl_opt  # noqa: E402
 from ccl_opt import study as studies  # noqa: E402
+from ccl_opt import executor  # noqa: E402
 from ccl_opt.study.execution import parallel  # noqa: E402
 from ccl_opt.cli import main  # noqa: E402
 from ccl_opt.study.schema.loader import validate_study  # noqa: E402
@@ -113,13 +114,13 @@ def test_task_order_chunking_and_failures(cluster):
 
 
 def test_worker_with_another_version_is_refused(cluster, monkeypatch):
-    monkeypatch.setattr(parallel, "_expected_versions", lambda: {"ccl_opt": "0.0.0-other", "casadi": "0"})
+    monkeypatch.setattr(executor, "expected_versions", lambda: {"ccl_opt": "0.0.0-other", "casadi": "0"})
     with pytest.raises(ExecutionError, match=f"runs ccl_opt {ccl_opt.__version__}"):
         run_tasks([Task(_square, 2)], scheduler=cluster.scheduler_address)
 
 
 def test_unreachable_scheduler_is_bad_input(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(parallel, "CONNECT_TIMEOUT_S", 2)
+    monkeypatch.setattr(executor, "CONNECT_TIMEOUT_S", 2)
     p = tmp_path / "mc.yaml"
     p.write_text(json.dumps({**_mc(2).model_dump(mode="json"), "out": str(tmp_path / "r")}), encoding="utf-8")
     assert main(["run", str(p), "--scheduler", "tcp://127.0.0.1:9"]) == 2

@@ -19,7 +19,8 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from ccl_opt.study.execution import interrupt, parallel  # noqa: E402
+from ccl_opt import executor  # noqa: E402
+from ccl_opt.study.execution import interrupt  # noqa: E402
 from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks  # noqa: E402
 from ccl_opt.study.execution.run import execute  # noqa: E402
 from ccl_opt.study.schema.loader import load_study  # noqa: E402
@@ -109,4 +110,4 @@ def test_an_interrupted_client_stops_its_chunks_on_the_workers(client):
     distributed.wait(futs, timeout=10)
     took = time.monotonic() - t0
     assert all(f.status == "finished" for f in futs)
-    assert took < parallel.CANCEL_POLL_S + 2.0, f"chunks kept running {took:.1f} s after the interrupt"
+    assert took < executor.CANCEL_POLL_S + 2.0, f"chunks kept running {took:.1f} s after the interrupt"

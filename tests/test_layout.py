@@ -16,7 +16,8 @@ PKG = Path(__file__).resolve().parents[1] / "ccl_opt"
 
 #: Layers, lowest first. A module may import only its own layer and the layers listed
 #: in ALLOWED for it. The facade (ccl_opt/__init__.py), the CLI and _version are "top".
-CORE = {"array", "laws", "model", "integrator", "compile", "ideal", "simulation", "processes", "_version"}
+CORE = {"array", "laws", "model", "integrator", "compile", "ideal", "simulation", "processes", "executor",
+        "_version"}
 ALLOWED = {
     "core": {"core"},
     "sizing": {"core", "sizing"},

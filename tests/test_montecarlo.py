@@ -17,11 +17,11 @@ def builds_per_process(n: int) -> int:
     import subprocess
     import sys
 
-    code = ("import ccl_opt; from ccl_opt.study.execution.parallel import _cache_builds; "
+    code = ("import ccl_opt; from ccl_opt.executor import cache_builds; "
             f"a = ccl_opt.paper_array({n}, cable_stiffness_N_per_m=3e4, pretension_N=1.0); "
             "ccl_opt.simulate(a); ccl_opt.simulate(a.with_ccls(pretension_N=500.0)); "
             "from ccl_opt.simulation.ensemble import simulate_rows; simulate_rows([a.with_ccls(pretension_N=500.0)] * 2); "
-            "print(_cache_builds())")
+            "print(cache_builds())")
     return int(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                               cwd=str(__import__("pathlib").Path(__file__).resolve().parents[1])).stdout.split()[-1])
 

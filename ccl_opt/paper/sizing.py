@@ -29,6 +29,7 @@ from pydantic import Field, StrictBool, StrictInt, model_validator
 from ccl_opt.array import DEG, paper_array
 from ccl_opt.paper.text import fmt_value, value_range
 from ccl_opt.study.execution import cases as C
+from ccl_opt.executor import cluster_map
 from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
 from ccl_opt.study.execution.progress import ignore
 from ccl_opt.study.execution.runners import checkpoint_stage, execution_options, size_failures
@@ -316,6 +317,8 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
                     opts["pulley"] = "fixed"
                 if m == "nlp_robust":  # one process per design: the cases run side by side on the pool
                     opts.update(study.robust_options(), workers=1)
+                    if ex["scheduler"] is not None:  # on a cluster its Monte Carlos run there too
+                        opts["map"] = cluster_map(ex["scheduler"])
                     if ex["checkpoint"] is not None:  # its Monte Carlos resume too
                         opts["checkpoint"] = ex["checkpoint"].stage
                 elif study.multistart:

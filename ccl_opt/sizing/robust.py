@@ -77,7 +77,7 @@ import pandas as pd
 from ccl_opt.sizing import nlp as S
 from ccl_opt.array import DEG, Array
 from ccl_opt.model import build_model
-from ccl_opt.processes import process_map
+from ccl_opt.executor import process_map
 from ccl_opt.sizing.tolerances import (Tolerances, allowed_failures, check_pretension_loss, cp_upper, factor_names,
                                       monte_carlo, perturb, samples_for_failures,
                          samples_needed)

@@ -331,36 +331,57 @@ class MonteCarloResult:
         return self.probabilities["P_any"]["upper95"]
 
 
-def _probability(k: int, n: int) -> dict:
-    lo, hi = clopper_pearson(k, n) if n else (math.nan, math.nan)
+def probability(k: int, n: int, level: float = 0.95) -> dict:
+    """The one statistics of an event seen k times in n samples: ``count``, ``samples``,
+    ``p`` = k / n, the exact two-sided Clopper-Pearson interval ``ci95`` at ``level`` and
+    the exact one-sided upper bound ``upper95`` at ``level`` (NaN for n = 0)."""
+    lo, hi = clopper_pearson(k, n, level) if n else (math.nan, math.nan)
     return {"count": int(k), "samples": int(n), "p": k / n if n else math.nan, "ci95": (lo, hi),
-            "upper95": cp_upper(k, n)}
+            "upper95": cp_upper(k, n, level)}
 
 
-def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_async_deg: float,
-                pretension_loss: float = 0.0, dt_s: float | None = None,
-                map: Callable[[Callable, Iterable], Iterable] | None = None,
-                workers: int = 1, cable_law: str = "tension_only", store=None,
-                engine: str | None = None) -> MonteCarloResult:
-    """Monte Carlo of the design ``array`` (its k, T0 and pulleys fixed) under ``tol``:
-    ``samples`` draws of :func:`sample_factors` with ``seed``, each deployed by
-    :func:`ccl_opt.simulation.simulate` (its default step unless ``dt_s``) with
-    ``cable_law``. A sample is slack at its first |dF_i| > installed T0_i under either
-    law, and identical under both until then, so the failure flags (any failure) do not
-    depend on the law; after a strand goes slack only ``tension_only`` is physical.
+#: the percentiles of :func:`quantiles`
+PERCENTILES = (1, 5, 50, 95, 99)
 
-    ``engine``: ``"ensemble"`` (the default without ``dt_s``): the samples go in tasks of
-    ENSEMBLE_TASK to :func:`evaluate_ensemble` (the ensemble engine, simulate's rows to
-    rounding; a sample it hands back is run by simulate). ``"simulate"`` (the default
-    with an explicit ``dt_s``): one :func:`simulate` per sample.
 
-    ``map(fn, iterable)`` runs the tasks (e.g. ``executor.map``); else ``workers`` > 1
-    starts a local process pool for this call; else the samples run inline.
+def quantiles(x, percentiles=PERCENTILES) -> dict | None:
+    """``count``, ``mean``, ``std`` (ddof 1), ``min``, ``p{q}`` per percentile, ``max`` of the
+    finite values of x (None if there are none)."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return None
+    d = {"count": int(x.size), "mean": float(x.mean()), "std": float(x.std(ddof=1)) if x.size > 1 else 0.0,
+         "min": float(x.min())}
+    for q in percentiles:
+        d[f"p{q}"] = float(np.percentile(x, q))
+    d["max"] = float(x.max())
+    return d
 
-    ``store``: an optional checkpoint of this Monte Carlo, any object with ``done`` (a
-    mapping sample index -> row of an earlier, interrupted run) and ``save(pairs)``
-    (records finished (index, row) pairs). Only the missing samples are computed, in
-    chunks of STORE_CHUNK, each saved when done; the rows are the same either way."""
+
+@dataclass(frozen=True)
+class MonteCarloPlan:
+    """What a Monte Carlo of a design computes: the sample factors (drawn in this process
+    from the seed, so every backend gives the same rows), and the tasks: ``ENSEMBLE_TASK``
+    consecutive samples per task of the ensemble engine, or one per task of simulate."""
+
+    array: Array
+    factors: pd.DataFrame
+    engine: str
+    tasks: list
+    samples_of: list  # per task, the sample indices it computes
+
+    @property
+    def samples(self) -> int:
+        return len(self.factors)
+
+
+def plan_monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_async_deg: float,
+                     pretension_loss: float = 0.0, dt_s: float | None = None, cable_law: str = "tension_only",
+                     engine: str | None = None) -> MonteCarloPlan:
+    """The plan of :func:`monte_carlo` (its arguments)."""
+    from ccl_opt.executor import Task
+
     if not isinstance(tol, Tolerances):
         raise ValueError(f"monte_carlo: field 'tol' = {tol!r}; expected a Tolerances")
     check_pretension_loss(pretension_loss, "monte_carlo")
@@ -371,54 +392,137 @@ def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_asyn
     if engine == "ensemble" and dt_s is not None:
         raise ValueError(f"monte_carlo: field 'dt_s' = {dt_s!r} with engine 'ensemble'; the ensemble engine chooses its "
                          "step for accuracy (expected dt_s = None, or engine = 'simulate')")
-    t0 = time.perf_counter()
     factors = sample_factors(tol, array.n, samples, seed)
     records = factors.to_dict("records")
-    args = [(array, f, pretension_loss, max_async_deg, dt_s, cable_law) for f in records]
+    if engine == "ensemble":
+        groups = [list(range(b, min(b + ENSEMBLE_TASK, samples))) for b in range(0, samples, ENSEMBLE_TASK)]
+        tasks = [Task(evaluate_ensemble, (array, [records[j] for j in g], pretension_loss, max_async_deg, cable_law))
+                 for g in groups]
+    else:
+        groups = [[j] for j in range(samples)]
+        tasks = [Task(evaluate_simulate, (array, records[j], pretension_loss, max_async_deg, dt_s, cable_law))
+                 for j in range(samples)]
+    return MonteCarloPlan(array, factors, engine, tasks, groups)
+
+
+def evaluate_simulate(arg: tuple) -> list[dict]:
+    """:func:`evaluate_sample` of one sample as a task's list of rows (``engine`` column set)."""
+    row = evaluate_sample(arg)
+    row["engine"] = "simulate"
+    return [row]
+
+
+class _SampleStore:
+    """A Monte Carlo's sample checkpoint (``done``: sample -> row, ``save(pairs)``) seen as
+    the executor's task checkpoint: a task is done when all its samples are."""
+
+    def __init__(self, store, plan: MonteCarloPlan):
+        self.store, self.plan = store, plan
+        rows = dict(store.done)
+        self.done = {t: [rows[j] for j in g] for t, g in enumerate(plan.samples_of) if all(j in rows for j in g)}
+
+    def save(self, pairs) -> None:
+        self.store.save([(j, row) for t, rows in pairs if isinstance(rows, list)
+                         for j, row in zip(self.plan.samples_of[t], rows)])
+
+
+def run_monte_carlo(plan: MonteCarloPlan, executor=None, map: Callable | None = None, workers: int = 1,
+                    store=None) -> list[dict]:
+    """The rows of a plan, in sample order: on ``executor`` (an :class:`ccl_opt.executor.Executor`,
+    its checkpoint the ``store``), else by ``map(fn, tasks)`` (e.g. ``executor.map``), else
+    on a local pool of ``workers`` processes for this call, else inline. ``store``: the
+    checkpoint of :func:`monte_carlo`."""
+    from ccl_opt.executor import Executor, TaskFailure
+
     done = dict(store.done) if store is not None else {}
-    todo = [j for j in range(samples) if j not in done]
+    if executor is not None:
+        res, _ = executor.run(plan.tasks, desc="Monte Carlo samples",
+                              checkpoint=_SampleStore(store, plan) if store is not None else None)
+        bad = [r for r in res if isinstance(r, TaskFailure)]
+        if bad:
+            raise RuntimeError(f"monte_carlo: {bad[0].line()}\n{bad[0].traceback}")
+        for g, rows in zip(plan.samples_of, res):
+            done.update(zip(g, rows))
+        return [done[j] for j in range(plan.samples)]
+    todo = [t for t, g in enumerate(plan.samples_of) if not all(j in done for j in g)]
     with ExitStack() as stack:
         run = map
         if run is None and workers > 1 and len(todo) > 1:
-            from ccl_opt.processes import process_map
-
-            run = stack.enter_context(process_map(workers, ["ccl_opt.sizing.tolerances"]))
+            run = stack.enter_context(Executor(workers=workers, force_pool=True)).map
         if run is None:
             run = lambda fn, items: [fn(a) for a in items]  # noqa: E731
-        step = STORE_CHUNK if store is not None else max(len(todo), 1)
+        per = max(1, STORE_CHUNK // max(1, len(plan.samples_of[0]) if plan.samples_of else 1))
+        step = per if store is not None else max(len(todo), 1)
         for a in range(0, len(todo), step):
-            idx = todo[a: a + step]
-            if engine == "ensemble":
-                tasks = [(array, [records[j] for j in idx[b: b + ENSEMBLE_TASK]], pretension_loss, max_async_deg,
-                          cable_law) for b in range(0, len(idx), ENSEMBLE_TASK)]
-                new = [row for rows in run(evaluate_ensemble, tasks) for row in rows]
-            else:
-                new = list(run(evaluate_sample, [args[j] for j in idx]))
-                for row in new:
-                    row["engine"] = "simulate"
-            done.update(zip(idx, new))
+            ts = todo[a: a + step]
+            fn = plan.tasks[ts[0]].fn
+            new = [(j, row) for t, rows in zip(ts, run(fn, [plan.tasks[t].arg for t in ts]))
+                   for j, row in zip(plan.samples_of[t], rows)]
+            done.update(new)
             if store is not None:
-                store.save(list(zip(idx, new)))
-    rows = [done[j] for j in range(samples)]
+                store.save(new)
+    return [done[j] for j in range(plan.samples)]
+
+
+def monte_carlo_result(plan: MonteCarloPlan, rows: list[dict], seed: int, max_async_deg: float,
+                       wall_s: float) -> MonteCarloResult:
+    """The statistics of a Monte Carlo's rows: the samples table (factors, rows, score) and
+    the probabilities of slack, async and any failure (:func:`probability`)."""
+    samples = plan.samples
     res = pd.DataFrame(rows)
-    m = array.n - 1
+    m = plan.array.n - 1
     ratio = np.max(np.stack([res[f"max_abs_dF_ccl{i + 1}_N"] / res[f"T0_installed_ccl{i + 1}_N"].where(
         res[f"T0_installed_ccl{i + 1}_N"] > 0, 1e-300) for i in range(m)]), axis=0)
     asy = np.max(np.stack([res[f"max_abs_async_ccl{i + 1}_deg"] for i in range(m)]), axis=0) / max_async_deg
     score = np.maximum(ratio, asy)
     res["score"] = np.where(np.isfinite(score) & (res["error"] == ""), score, np.inf)
-    df = pd.concat([pd.DataFrame({"sample": np.arange(1, samples + 1)}), factors, res], axis=1)
-    probs = {"P_slack": _probability(int(df["slack"].sum()), samples),
-             "P_async": _probability(int(df["async"].sum()), samples),
-             "P_any": _probability(int(df["any_failure"].sum()), samples)}
+    df = pd.concat([pd.DataFrame({"sample": np.arange(1, samples + 1)}), plan.factors, res], axis=1)
+    probs = {"P_slack": probability(int(df["slack"].sum()), samples),
+             "P_async": probability(int(df["async"].sum()), samples),
+             "P_any": probability(int(df["any_failure"].sum()), samples)}
     by = pd.DataFrame([{"ccl": i + 1, "slack": int(df[f"slack_ccl{i + 1}"].sum()),
                         "async": int(df[f"async_ccl{i + 1}"].sum())} for i in range(m)])
-    return MonteCarloResult(df, probs, int(seed), int(samples), time.perf_counter() - t0, by)
+    return MonteCarloResult(df, probs, int(seed), int(samples), wall_s, by)
+
+
+def monte_carlo(array: Array, tol: Tolerances, samples: int, seed: int, max_async_deg: float,
+                pretension_loss: float = 0.0, dt_s: float | None = None,
+                map: Callable[[Callable, Iterable], Iterable] | None = None,
+                workers: int = 1, cable_law: str = "tension_only", store=None,
+                engine: str | None = None, executor=None) -> MonteCarloResult:
+    """Monte Carlo of the design ``array`` (its k, T0 and pulleys fixed) under ``tol``:
+    ``samples`` draws of :func:`sample_factors` with ``seed``, each deployed by
+    :func:`ccl_opt.simulation.simulate` (its default step unless ``dt_s``) with
+    ``cable_law``. A sample is slack at its first |dF_i| > installed T0_i under either
+    law, and identical under both until then, so the failure flags (any failure) do not
+    depend on the law; after a strand goes slack only ``tension_only`` is physical.
+
+    Plan, run, statistics: :func:`plan_monte_carlo`, :func:`run_monte_carlo`,
+    :func:`monte_carlo_result`.
+
+    ``engine``: ``"ensemble"`` (the default without ``dt_s``): the samples go in tasks of
+    ENSEMBLE_TASK to :func:`evaluate_ensemble` (the ensemble engine, simulate's rows to
+    rounding; a sample it hands back is run by simulate). ``"simulate"`` (the default
+    with an explicit ``dt_s``): one :func:`simulate` per sample.
+
+    Where the tasks run: ``executor`` (a :class:`ccl_opt.executor.Executor`: its local pool
+    or Dask cluster, kept across calls); else ``map(fn, iterable)`` (e.g. ``executor.map``);
+    else ``workers`` > 1 starts a local process pool for this call; else inline. The rows
+    are the same on every backend.
+
+    ``store``: an optional checkpoint of this Monte Carlo, any object with ``done`` (a
+    mapping sample index -> row of an earlier, interrupted run) and ``save(pairs)``
+    (records finished (index, row) pairs). Only the missing samples are computed, each
+    chunk saved when done; the rows are the same either way."""
+    t0 = time.perf_counter()
+    plan = plan_monte_carlo(array, tol, samples, seed, max_async_deg, pretension_loss, dt_s, cable_law, engine)
+    rows = run_monte_carlo(plan, executor, map, workers, store)
+    return monte_carlo_result(plan, rows, seed, max_async_deg, time.perf_counter() - t0)
 
 
 def compare_on_samples(designs: dict, tol: Tolerances, samples: int, seed: int, max_async_deg: float,
                        pretension_loss: float = 0.0, map=None, workers: int = 1,
-                       cable_law: str = "linear") -> pd.DataFrame:
+                       cable_law: str = "linear", executor=None) -> pd.DataFrame:
     """The failure probabilities of several designs (name -> Array) on the *same* Monte
     Carlo samples (same seed, same factors): one row per design with ``sum_T0_N`` and,
     per event (slack, async, any), the count, p, the two-sided 95 % CP interval and the
@@ -433,7 +537,7 @@ def compare_on_samples(designs: dict, tol: Tolerances, samples: int, seed: int, 
     rows = []
     for name, arr in designs.items():
         mc = monte_carlo(arr, tol, samples, seed, max_async_deg, pretension_loss, map=map, workers=workers,
-                         cable_law=cable_law)
+                         cable_law=cable_law, executor=executor)
         rows.append(probability_row(name, arr, mc.probabilities, samples, seed))
     return pd.DataFrame(rows)
 

@@ -57,7 +57,7 @@ def partial_folder(target: Path) -> Path:
 
 def fingerprint(resolved: Mapping[str, Any]) -> dict:
     """What must be equal for checkpointed results to be reused."""
-    from ccl_opt.study.execution.parallel import _expected_versions
+    from ccl_opt.executor import expected_versions as _expected_versions
 
     study = {k: v for k, v in dict(resolved).items() if k not in _IGNORED}
     return {"study": json.loads(json.dumps(study, default=str)), "versions": _expected_versions()}

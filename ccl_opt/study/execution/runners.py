@@ -27,6 +27,7 @@ number of samples > i and any tolerances.
 from __future__ import annotations
 
 import math
+from contextlib import ExitStack
 from typing import Any
 
 import numpy as np
@@ -36,7 +37,7 @@ from ccl_opt.array import DEG, Array
 from ccl_opt.sizing import tolerances as _tol
 from ccl_opt.study.execution import cases as C
 from ccl_opt.study.execution import interrupt
-from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
+from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks, study_executor
 from ccl_opt.study.execution.progress import ignore, iteration_reporter
 from ccl_opt.study.output.folders import ResultsFolder
 from ccl_opt.study.output.plots import (
@@ -55,7 +56,7 @@ from ccl_opt.study.schema.kinds import IdealStudy, MonteCarloStudy, SimulateStud
 
 #: Probabilities' confidence intervals: two-sided Clopper-Pearson at this level.
 CONFIDENCE = 0.95
-PERCENTILES = (1, 5, 50, 95, 99)
+PERCENTILES = _tol.PERCENTILES
 MC_METRICS = ("max_tension_N", "max_abs_dF_N", "max_abs_async_deg", "t_deploy_s", "min_slack_margin_N")
 
 
@@ -192,10 +193,13 @@ def run_size(study, rf: ResultsFolder) -> list[str]:
     arg["options"] = {**arg["options"], "progress": reporter}
     if study.tolerances is not None and ex["checkpoint"] is not None:  # robust sizing's Monte Carlos resume
         arg["options"]["checkpoint"] = ex["checkpoint"].stage
-    try:
-        res = C.size_case(arg)
-    finally:
-        getattr(reporter, "close", lambda: None)()
+    with ExitStack() as stack:
+        if study.tolerances is not None and ex["scheduler"] is not None:  # robust sizing's Monte Carlos there
+            arg["options"]["map"] = stack.enter_context(study_executor(ex["scheduler"])).map
+        try:
+            res = C.size_case(arg)
+        finally:
+            getattr(reporter, "close", lambda: None)()
     interrupt.check()  # a signal that stopped IPOPT (User_Requested_Stop): stop here, write nothing
     row = res["row"]
     rf.write_csv("summary.csv", pd.DataFrame([row]))
@@ -260,15 +264,10 @@ def mc_statistics(samples: pd.DataFrame, has_load: bool) -> tuple[pd.DataFrame, 
     for col in list(MC_METRICS) + per_ccl:
         if col not in good:
             continue
-        x = good[col].astype(float).to_numpy()
-        x = x[np.isfinite(x)]
-        if not x.size:
+        q = _tol.quantiles(good[col].astype(float).to_numpy(), PERCENTILES)
+        if q is None:
             continue
-        d = {"metric": col, "count": int(x.size), "mean": float(x.mean()), "std": float(x.std(ddof=1)) if x.size > 1 else 0.0,
-             "min": float(x.min())}
-        for p in PERCENTILES:
-            d[f"p{p}"] = float(np.percentile(x, p))
-        d["max"] = float(x.max())
+        d = {"metric": col, **q}
         stats.append(d)
         if col in MC_METRICS:
             for key in ("mean", "std", "p5", "p50", "p95", "max"):
@@ -285,11 +284,11 @@ def mc_statistics(samples: pd.DataFrame, has_load: bool) -> tuple[pd.DataFrame, 
     events["any_failure"] = pd.Series(anyf, index=samples.index)
     probs = []
     for name, ev in events.items():
-        k = int(ev.sum())
-        lo, hi = clopper_pearson(k, N) if N else (math.nan, math.nan)
-        probs.append({"event": name, "count": k, "samples": N, "probability": k / N if N else math.nan,
+        pr = _tol.probability(int(ev.sum()), N, CONFIDENCE)
+        lo, hi = pr["ci95"]
+        probs.append({"event": name, "count": pr["count"], "samples": N, "probability": pr["p"],
                       f"ci{int(CONFIDENCE * 100)}_low": lo, f"ci{int(CONFIDENCE * 100)}_high": hi})
-        flat[f"p_{name}"] = k / N if N else math.nan
+        flat[f"p_{name}"] = pr["p"]
         flat[f"p_{name}_ci_high"] = hi
     return pd.DataFrame(stats), pd.DataFrame(probs), flat
 
