@@ -143,3 +143,137 @@ def test_the_symbolic_model_knows_no_solver():
     text = (PKG / "model.py").read_text(encoding="utf-8")
     for word in ("nlpsol", "ipopt", "integrator(", "rootfinder"):
         assert word not in text.lower(), f"model.py mentions {word!r}: the model must know no solver"
+
+
+# -- private names and the order inside core ------------------------------------------------
+#: private names imported across modules today, in files of other work in progress: this
+#: list may only shrink (a test below fails on an entry that no longer occurs, and on any
+#: new private import)
+KNOWN_PRIVATE = {
+    ("ccl_opt.paper.table45", "ccl_opt.study.schema.base", "_Strict"),
+    ("ccl_opt.study.schema.kinds", "ccl_opt.study.schema.base", "_Strict"),
+    ("ccl_opt.study.schema.loader", "ccl_opt.study.schema.base", "_Strict"),
+    ("ccl_opt.study.schema.loader", "ccl_opt.study.schema.base", "_not_bool"),
+    ("ccl_opt.study.schema.loader", "ccl_opt.study.schema.base", "_path_str"),
+    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_LABELS"),
+    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_Problem"),
+    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_latch_time"),
+    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_refs"),
+    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_required_steps"),
+    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_sized_array"),
+    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_trajectory_functions"),
+    ("ccl_opt.sizing.search", "ccl_opt.sizing.nlp", "_Problem"),
+    ("ccl_opt.sizing.search", "ccl_opt.sizing.nlp", "_latch_time"),
+    ("ccl_opt.sizing.search", "ccl_opt.sizing.nlp", "_solve_with_refinement"),
+}
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_uses(source: str, mod: str, modules: set[str]) -> set[tuple[str, str, str]]:
+    """(importer, module, name) of every private name of another ccl_opt module that
+    ``source`` (the text of module ``mod``) imports (``from M import _x``) or reads
+    through an imported module (``import ccl_opt.m as M; M._x``)."""
+    tree = ast.parse(source)
+    pkg = mod if mod in PACKAGES else mod.rpartition(".")[0]
+    aliases: dict[str, str] = {}
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            target = node.module or ""
+            if node.level:
+                base = pkg.split(".")
+                target = ".".join(base[: len(base) - node.level + 1] + ([node.module] if node.module else []))
+            if target.split(".")[0] != "ccl_opt":
+                continue
+            for a in node.names:
+                if f"{target}.{a.name}" in modules:
+                    aliases[a.asname or a.name] = f"{target}.{a.name}"
+                elif _private(a.name) and target != mod:
+                    out.add((mod, target, a.name))
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] == "ccl_opt" and a.asname:
+                    aliases[a.asname] = a.name
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases
+                and _private(node.attr) and aliases[node.value.id] != mod):
+            out.add((mod, aliases[node.value.id], node.attr))
+    return out
+
+
+PACKAGES = {module_name(p) for p in PKG.rglob("__init__.py")}
+
+
+def all_private_uses() -> set[tuple[str, str, str]]:
+    files = {module_name(p): p for p in PKG.rglob("*.py")}
+    out = set()
+    for mod, path in files.items():
+        out |= private_uses(path.read_text(encoding="utf-8"), mod, set(files))
+    return out
+
+
+def test_the_private_name_check_finds_planted_uses():
+    mods = {"ccl_opt.a", "ccl_opt.b", "ccl_opt.p"}
+    src = ("from ccl_opt.b import _hidden, shown\nfrom ccl_opt import b as B\nimport ccl_opt.p as P\n"
+           "B._inner()\nP._x\nB.__name__\n")
+    assert private_uses(src, "ccl_opt.a", mods) == {("ccl_opt.a", "ccl_opt.b", "_hidden"),
+                                                     ("ccl_opt.a", "ccl_opt.b", "_inner"),
+                                                     ("ccl_opt.a", "ccl_opt.p", "_x")}
+    assert private_uses("from ccl_opt.a import _own\n", "ccl_opt.a", mods) == set()
+
+
+def test_no_private_name_is_imported_across_modules():
+    found = all_private_uses()
+    new = sorted(found - KNOWN_PRIVATE)
+    assert not new, f"private names used across modules (make them public or keep them inside): {new}"
+    gone = sorted(KNOWN_PRIVATE - found)
+    assert not gone, f"no longer used across modules, remove from KNOWN_PRIVATE: {gone}"
+
+
+#: the core modules, lowest first: a core module imports only core modules below it (the
+#: modules of the simulation package in the order of SIMULATION, its facade on top)
+CORE_ORDER = ["_version", "array", "compile", "processes", "laws", "model", "integrator", "ideal", "simulation",
+              "executor"]
+SIMULATION = ["hermite", "kernels", "events", "loop", "outputs", "step_control", "deploy", "ensemble"]
+
+
+def _core_rank(mod: str) -> tuple[int, int]:
+    parts = mod.split(".")
+    top = CORE_ORDER.index(parts[1])
+    if parts[1] == "simulation":
+        return top, (SIMULATION.index(parts[2]) if len(parts) > 2 else len(SIMULATION))
+    return top, 0
+
+
+def test_the_order_inside_core():
+    assert set(CORE_ORDER) == CORE
+    g = graph()
+    for mod, targets in sorted(g.items()):
+        if layer(mod) != "core" or mod == "ccl_opt":
+            continue
+        for t in targets:
+            if layer(t) == "core" and t != "ccl_opt":
+                assert _core_rank(t) < _core_rank(mod), (
+                    f"{mod} imports {t}: in core, a module imports only the modules below it "
+                    f"({' < '.join(CORE_ORDER)}; simulation: {' < '.join(SIMULATION)})")
+
+
+def test_no_module_of_the_simulation_package_is_over_600_lines():
+    for p in (PKG / "simulation").glob("*.py"):
+        lines = len(p.read_text(encoding="utf-8").splitlines())
+        assert lines <= 600, f"{p.name}: {lines} lines; expected <= 600 (one job per module)"
+    assert {p.stem for p in (PKG / "simulation").glob("*.py")} == set(SIMULATION) | {"__init__"}
+
+
+def test_no_duplicated_code_inside_the_simulation_package():
+    import shutil
+    import subprocess
+
+    if shutil.which("duplicates") is None:
+        pytest.skip("the duplicates tool is not installed here")
+    out = subprocess.run(["duplicates", "--repo", str(PKG / "simulation")], capture_output=True, text=True,
+                         timeout=120).stdout
+    assert out.splitlines()[0].startswith("no duplicates"), out
