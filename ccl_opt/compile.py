@@ -35,8 +35,31 @@ import numpy as np
 
 _LOCK = threading.Lock()
 _MEMO: dict[str, ca.Function] = {}
-#: Optimization flags. No -ffast-math: it would change results at the 1e-12 level.
-CFLAGS = ("-O2",)
+#: Optimization flags. No -ffast-math, and no contraction of a multiply and an add into an
+#: FMA (-ffp-contract=off, which -march=native would otherwise allow): the same IEEE
+#: operations as -O2 for the baseline x86-64, so the same values to the last bit, 15-20 %
+#: faster (n = 6 rk6 chunk: 2.18 -> 1.77 us per step). -march=native makes a library
+#: specific to this machine's instruction set: its key carries :func:`machine_tag`.
+CFLAGS = ("-O3", "-march=native", "-ffp-contract=off")
+
+
+@lru_cache(maxsize=None)
+def machine_tag() -> str:
+    """The instruction-set extensions of this CPU (a hash of /proc/cpuinfo's ``flags``):
+    part of every library key, so that a cache shared by machines of other CPUs (a cluster's
+    home folder) never hands one of them code for instructions it lacks."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            flags = next((ln.split(":", 1)[1] for ln in f if ln.startswith(("flags", "Features"))), "")
+    except OSError:
+        import platform
+
+        flags = platform.machine() + platform.processor()
+    return hashlib.sha256(" ".join(sorted(flags.split())).encode()).hexdigest()[:12]
+
+
+def _flags_key(cflags: tuple) -> str:
+    return " ".join(cflags) + (" @" + machine_tag() if "-march=native" in cflags else "")
 
 
 def cache_dir() -> Path:
@@ -81,7 +104,7 @@ def source_fingerprint(*paths: str | Path) -> str:
     h = hashlib.sha256()
     for p in paths:
         h.update(Path(p).read_bytes())
-    h.update(ca.__version__.encode() + " ".join(CFLAGS).encode())
+    h.update(ca.__version__.encode() + _flags_key(CFLAGS).encode())
     return h.hexdigest()[:20]
 
 
@@ -167,7 +190,7 @@ def _generate(fs: list, name: str, extra: list) -> bytes:
 
 
 def _source_key(src: bytes, cflags: tuple) -> str:
-    return hashlib.sha256(src + " ".join(cflags).encode() + ca.__version__.encode()).hexdigest()[:20]
+    return hashlib.sha256(src + _flags_key(cflags).encode() + ca.__version__.encode()).hexdigest()[:20]
 
 
 def _compile_library(fs: list[ca.Function], name: str, extra: list, flags: tuple[str, ...] | None,

@@ -276,16 +276,32 @@ class ChunkedStepper:
 
 
 @lru_cache(maxsize=None)
-def _simulator_step(n: int, scheme: str, cable_law: str, lock: bool) -> ca.Function:
+def simulator_step(n: int, scheme: str, cable_law: str, lock: bool, fsal: bool = False,
+                   contact: bool = True) -> ca.Function:
     """:func:`step_function` with its common subexpressions merged (casadi.cse): the stages
     repeat the parameter-only parts of the model (mass-matrix coefficients, spring and
     cable constants). The same operations on the same operands, so the same values to the
-    last bit; n = 6, rk6: 8142 -> 6441 instructions, 2.29 -> 1.91 us per step. Only for the
-    simulator's chunks: the NLP's rollouts keep step_function as it is (their derivatives
-    are built from it)."""
-    base = step_function(n, scheme, cable_law, lock=lock)
+    last bit; n = 6, rk6: 8142 -> 6441 instructions. Only for the simulator's chunks: the
+    NLP's rollouts keep step_function as it is (their derivatives are built from it).
+
+    ``fsal``: ``(x, xdot, p, h) -> x_next`` with the first stage's rhs(x) given as
+    ``xdot`` (first same as last: the node outputs at x computed it already), for the
+    schemes whose first stage evaluates f at x itself (all three); the same values.
+    ``contact=False``: without the latch-stop torques, friction kept (the ensemble
+    engine's runs, which end at a stop's first contact: the same values, the stop force
+    being 0 before it)."""
+    base = step_function(n, scheme, cable_law, contact, True, lock)
     xs, ps, hs = ca.SX.sym("x", base.size1_in(0)), ca.SX.sym("p", base.size1_in(1)), ca.SX.sym("h")
-    return ca.Function(base.name(), [xs, ps, hs], [ca.cse(base(xs, ps, hs))], ["x", "p", "h"], ["x_next"])
+    if not fsal:
+        return ca.Function(base.name(), [xs, ps, hs], [ca.cse(base(xs, ps, hs))], ["x", "p", "h"], ["x_next"])
+    rhs = build_model(n, cable_law, contact, True, lock).rhs
+    xd = ca.SX.sym("xdot", base.size1_in(0))
+
+    def f(xx, pp):
+        return xd if xx is xs else rhs(xx, pp)
+
+    xn = scheme_of(scheme).step(f, xs, ps, hs)
+    return ca.Function(base.name() + "_fsal", [xs, xd, ps, hs], [ca.cse(xn)], ["x", "xdot", "p", "h"], ["x_next"])
 
 
 #: The files that write the simulator's expressions (the keys of its compiled Functions,
@@ -302,7 +318,7 @@ def structure_key(scheme: str, cable_law: str) -> tuple:
 
 
 def _chunk_function(n: int, scheme: str, K: int, cable_law: str, lock: bool, name: str) -> ca.Function:
-    step = _simulator_step(n, scheme, cable_law, lock)
+    step = simulator_step(n, scheme, cable_law, lock)
     # MX wrapper: the K steps stay a loop over one step Function in the generated C
     x0 = ca.MX.sym("x0", 2 * n)
     p = ca.MX.sym("p", step.size1_in(1))

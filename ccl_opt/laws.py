@@ -29,6 +29,7 @@ import hashlib
 import inspect
 import math
 import re
+from functools import lru_cache
 from typing import NamedTuple
 
 import casadi as ca
@@ -87,15 +88,27 @@ class SwitchRow(NamedTuple):
     strand: int
 
 
+#: the modules whose files are among the compiled Functions' sources already
+#: (:data:`ccl_opt.integrator.SIMULATOR_SOURCES`): their classes need no source hash
+_KEYED_MODULES = ("ccl_opt.laws", "ccl_opt.integrator")
+
+
+@lru_cache(maxsize=None)
+def _class_source(cls) -> str:
+    try:
+        return inspect.getsource(cls)
+    except (OSError, TypeError):  # defined where no source is kept (an interactive session)
+        return repr(sorted(vars(cls)))
+
+
 def source_key(obj) -> str:
     """The object's name and a hash of its class's source and its own attributes: part of
     the compiled Functions' keys, so that a law or scheme changed under the same name is
-    compiled again."""
-    try:
-        src = inspect.getsource(type(obj))
-    except (OSError, TypeError):  # defined where no source is kept (an interactive session)
-        src = repr(sorted(vars(type(obj))))
-    src += repr(sorted(vars(obj).items()))
+    compiled again (the built-in ones: the name, their files key the Functions)."""
+    cls = type(obj)
+    if cls.__module__ in _KEYED_MODULES and not vars(obj):
+        return obj.name
+    src = _class_source(cls) + repr(sorted(vars(obj).items()))
     return f"{obj.name}:{hashlib.sha1(src.encode()).hexdigest()[:10]}"
 
 

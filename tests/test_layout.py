@@ -237,7 +237,7 @@ def test_no_private_name_is_imported_across_modules():
 #: modules of the simulation package in the order of SIMULATION, its facade on top)
 CORE_ORDER = ["_version", "array", "compile", "processes", "laws", "model", "integrator", "ideal", "simulation",
               "executor"]
-SIMULATION = ["hermite", "kernels", "events", "loop", "outputs", "step_control", "deploy", "ensemble"]
+SIMULATION = ["hermite", "kernels", "events", "loop", "outputs", "step_control", "deploy", "lockstep", "ensemble"]
 
 
 def _core_rank(mod: str) -> tuple[int, int]:

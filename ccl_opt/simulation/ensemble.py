@@ -48,142 +48,101 @@ import casadi as ca
 import numpy as np
 
 from ccl_opt.array import DEG, Array
-from ccl_opt.compile import FastCall, compiled_bundle_by_key, compiled_by_key
+from ccl_opt.compile import FastCall, compiled_by_key
 from ccl_opt.integrator import SIMULATOR_SOURCES, chunked_stepper, scheme_order, structure_key
 from ccl_opt.laws import CABLE_LAWS
 from ccl_opt.laws import cable_law as cable_law_of
 from ccl_opt.model import build_model
 from ccl_opt.simulation.hermite import hermite_crossing_vec, hermite_step_max
 from ccl_opt.simulation.kernels import OUTPUT_SOURCES, fastest_modes_rad_s, node_expressions
+from ccl_opt.simulation.lockstep import (FRICTION_FACTOR, MARGIN_FACTOR, SLACK_MARGIN, SPRING_FACTOR, fields, kernel,
+                                         layout)
 from ccl_opt.simulation.step_control import (AUTO_SCHEME, DEFAULT_RTOL, ENERGY_TOL_PER_RTOL, MAX_HALVINGS,
                                              PEAK_ORDER, judge, refine_factor, trial_step)
 
 #: arrays per compiled call (a partial block is padded with copies of its last array)
 BLOCK = 32
-#: steps per compiled call; divides simulate's default chunk of 128 steps (node times).
+#: the block of the last arrays of a run when they are few (a refinement round's): less padding
+SMALL_BLOCK = 8
+#: steps per compiled call; divides simulate's default chunk of 128 steps (node times)
 CHUNK = 64
 #: simulate's default chunk_steps: its node times restart from the chunk's last node
 SIM_CHUNK = 128
-#: a strand is treated as slack (hand-back) once min(T0 +- dF) <= SLACK_MARGIN * T0
-SLACK_MARGIN = 1e-9
-#: motorization-margin factors of simulate's summary (ECSS, see motorization_margin)
-SPRING_FACTOR, MARGIN_FACTOR, FRICTION_FACTOR = 0.8, 2.0, 3.0
 
 
 @lru_cache(maxsize=None)
-def steppers(n: int, scheme: str, law: str) -> tuple[FastCall, FastCall]:
-    """CHUNK steps of BLOCK arrays, each with its own step: (x (2n,B), p (np,B), h (1,B)),
-    and one step of each; one library (the two share their step Function's C,
-    :func:`ccl_opt.compile.compiled_bundle`)."""
-    names = (f"rows_chunk_{scheme}_n{n}_K{CHUNK}_B{BLOCK}_{law}", f"rows_one_{scheme}_n{n}_B{BLOCK}_{law}")
+def one_step(n: int, scheme: str, law: str, B: int) -> FastCall:
+    """One step of its own length per array of a block: (x (2n, B), p (np, B), h (1, B)) ->
+    x+ (the latch location's partial steps; the same step as the kernel's)."""
+    name = f"ens_one_{scheme}_n{n}_B{B}_{law}"
 
-    def build() -> list:
-        return [chunked_stepper(n, scheme, K, False, law).chunk.map(nm, "serial", BLOCK, [], [])
-                for K, nm in zip((CHUNK, 1), names)]
+    def build() -> ca.Function:
+        return chunked_stepper(n, scheme, 1, False, law).chunk.map(name, "serial", B, [], [])
 
-    fs = compiled_bundle_by_key(f"rows_steps_{scheme}_n{n}_K{CHUNK}_B{BLOCK}_{law}", names, build,
-                                SIMULATOR_SOURCES, repr(("rows_steps", n, structure_key(scheme, law), CHUNK, BLOCK)))
-    return FastCall(fs[0]), FastCall(fs[1])
+    return FastCall(compiled_by_key(name, build, SIMULATOR_SOURCES, repr(("ens_one", n, structure_key(scheme, law),
+                                                                          B))))
 
 
-#: the outputs at every node of a chunk; ``pk``, ``pk_dot``: (dF, async) stacked, and their
-#: rates (the peaks of both in one pass; dF_i is ``pk[i]``, i < n - 1)
-NODE_NAMES = ("pk", "pk_dot", "E", "P_nc", "P_nc_dot", "tau_s", "F_fr", "tau_f")
-#: the outputs at release and at the latch node: the node outputs and the latch's own
-OUT_NAMES = NODE_NAMES + ("T", "T_plus", "T_minus")
+#: the outputs at release and at the latch node
+OUT_NAMES = ("xdot", "pk", "pk_dot", "E", "P_nc", "P_nc_dot", "tau_s", "F_fr", "tau_f", "T", "T_plus", "T_minus")
 
 
 @lru_cache(maxsize=None)
-def outputs(n: int, law: str, width: int, names: tuple = OUT_NAMES) -> FastCall:
-    """The node outputs simulate uses for the summary (``names`` of
-    :func:`ccl_opt.simulation.kernels.node_expressions`), mapped over ``width`` columns of
-    x and p."""
-    tag = "" if names == OUT_NAMES else "_nodes"
-    name = f"rows_outputs{tag}_n{n}_{law}_W{width}"
+def outputs(n: int, law: str, width: int) -> FastCall:
+    """The node outputs of the release and latch nodes (:data:`OUT_NAMES`, from
+    :func:`ccl_opt.simulation.kernels.node_expressions`), mapped over ``width`` columns."""
+    name = f"ens_outputs_n{n}_{law}_W{width}"
 
     def build() -> ca.Function:
         x, p, e = node_expressions(n, law)
         e = {**e, "pk": ca.vertcat(e["dF"], e["async_angle"]), "pk_dot": ca.vertcat(e["dF_dot"], e["async_dot"])}
-        f = ca.Function(f"rows_outputs{tag}_n{n}_{law}", [x, p], [e[k] for k in names])
+        f = ca.Function(f"ens_outputs_n{n}_{law}", [x, p], [e[k] for k in OUT_NAMES])
         return f.map(name, "serial", width, [], [])
 
     fc = FastCall(compiled_by_key(name, build, OUTPUT_SOURCES + (__file__,),
-                                  repr(("rows_outputs", n, cable_law_of(law).key, width, names))))
-    fc.names = names
+                                  repr(("ens_outputs", n, cable_law_of(law).key, width))))
     return fc
 
 
-def _eval(fc: FastCall, X: np.ndarray, P: np.ndarray, shape: tuple) -> dict:
-    """Outputs at the columns of X (reshaped to (rows,) + shape), by name."""
-    return {k: v.T.reshape((-1,) + shape) for k, v in zip(fc.names, fc(X, P))}
+def _eval(fc: FastCall, X: np.ndarray, P: np.ndarray) -> dict:
+    """Outputs at the columns of X, by name: (rows, B) arrays."""
+    return {k: v.T for k, v in zip(OUT_NAMES, fc(X, P))}
 
 
-class RunningPeak:
-    """Running max |y| over the steps (cubic Hermite with the node rates), with its time."""
-
-    def __init__(self, y0: np.ndarray, t0: np.ndarray, timed: bool):
-        self.v = np.abs(y0)
-        self.t = np.broadcast_to(t0, y0.shape).copy() if timed else None
-
-    def add(self, hs, ta, y0, y1, d0, d1, ok):
-        """Steps (..., K): length hs, start time ta, end values and rates; ok: steps to count."""
-        hs, ta, ok = (np.broadcast_to(v, y0.shape) for v in (hs, ta, ok))
-        node = np.maximum(np.abs(y0), np.abs(y1))
-        vals = np.where(ok, node, -np.inf)
-        s = np.where(np.abs(y1) > np.abs(y0), 1.0, 0.0)
-        # only steps whose bound can beat both the running peak and this chunk's largest
-        # node (hermite_peak's rule): the others cannot change it
-        lb = np.maximum(self.v, np.max(vals, axis=-1))[..., None]
-        cand = np.nonzero(ok & (node + (4.0 / 27.0) * hs * (np.abs(d0) + np.abs(d1)) > lb))
-        if cand[0].size:
-            v, sv = hermite_step_max(hs[cand], y0[cand], y1[cand], d0[cand], d1[cand])
-            vals[cand], s[cand] = v, sv
-        k = np.argmax(vals, axis=-1)
-        best = np.take_along_axis(vals, k[..., None], -1)[..., 0]
-        up = best > self.v
-        self.v = np.where(up, best, self.v)
-        if self.t is not None:
-            sk = np.take_along_axis(s, k[..., None], -1)[..., 0]
-            hk = np.take_along_axis(hs, k[..., None], -1)[..., 0]
-            tk = np.take_along_axis(ta, k[..., None], -1)[..., 0]
-            self.t = np.where(up, tk + sk * hk, self.t)
-
-
-def _margin(sg, oo) -> np.ndarray:
-    """The motorization margin MoS at nodes (simulate's summary factors, no T_D, T_L)."""
-    drive = -sg.reshape(sg.shape + (1,) * (oo["tau_s"].ndim - 2)) * oo["tau_s"]
-    resist = MARGIN_FACTOR * FRICTION_FACTOR * oo["F_fr"] + 1.25 * 0.0 + 0.0
+def _margin(sg, o) -> np.ndarray:
+    """The motorization margin MoS at a node (simulate's summary factors, no T_D, T_L)."""
+    drive = -sg * o["tau_s"]
+    resist = MARGIN_FACTOR * FRICTION_FACTOR * o["F_fr"]
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(resist > 0, SPRING_FACTOR * drive / np.where(resist > 0, resist, 1.0) - 1.0, np.inf)
 
 
 def run_block(n, scheme, law, P, h, t_max_s, stops, slack_hands_back: bool) -> dict:
-    """Integrate BLOCK arrays (columns of P), array j at step h[j], to the latch of hinge 1."""
-    B, K = BLOCK, CHUNK
-    m = n - 1
-    chunk, one = steppers(n, scheme, law)
-    outK, out1 = outputs(n, law, K * B, NODE_NAMES), outputs(n, law, B)
+    """Integrate a block of arrays (the B columns of P, B = BLOCK or SMALL_BLOCK), array j
+    at step h[j], to the latch of hinge 1: the kernel
+    (:func:`ccl_opt.simulation.lockstep.kernel`) chunk by chunk, then the latch step of
+    every array that crossed it."""
+    B, K, m = P.shape[1], CHUNK, n - 1
+    f, one, out1 = kernel(n, scheme, law, K, B), one_step(n, scheme, law, B), outputs(n, law, B)
     lay = build_model(n).layout
+    L = layout(n)
+    nA = sum(sz for _, sz in fields(n))
     x = np.vstack([P[lay.slices["theta_stow"]], np.zeros((n, B))])  # released at rest from the stowed angles
     s0 = np.sign(x[0])
     sg = np.where(x[:n] < 0, -1.0, 1.0)  # math.copysign(1, stowed angle)
     T0 = P[lay.slices["T0"]]
-    PK = np.repeat(P, K, axis=1)
-    o = _eval(out1, x, P, (B,))
-    prev = {"x": x.copy(), "t": np.zeros(B), **o}
-    E0 = o["E"][0].copy()
-    pk = RunningPeak(o["pk"], np.zeros(B), True)  # rows: max |dF_i| (and its time), then max |async_i|
-    W = np.zeros(B)
-    eerr = np.abs(o["E"][0] - E0 - W)
-    Wf = np.zeros(B)
-    mos = _margin(sg, o)
-    margin = SLACK_MARGIN * T0
-    slack = np.any(T0 - np.abs(o["pk"][:m]) <= margin, axis=0)
-    # the linear law's slack intervals at the nodes (|dF_i| > T0_i): their time and largest |async|
+    o = _eval(out1, x, P)
+    A = np.zeros((nA, B))
+    A[L["x_valid"]], A[L["y_prev"]], A[L["yd_prev"]] = x, o["pk"], o["pk_dot"]
+    A[L["peak"]], A[L["P_prev"]], A[L["dP_prev"]] = np.abs(o["pk"]), o["P_nc"], o["P_nc_dot"]
+    A[L["Pf_prev"]] = np.sum(o["tau_f"] * x[n:], axis=0)
+    A[L["mos"]] = _margin(sg, o)
+    A[L["slack_min"]] = np.min(T0 - np.abs(o["pk"][:m]) - SLACK_MARGIN * T0, axis=0)
     over = np.abs(o["pk"][:m]) > T0
-    slack_t = np.zeros((m, B))
-    slack_as = np.where(over, np.abs(o["pk"][m:]), -np.inf)
-    done = np.zeros(B, bool)
+    A[L["over_prev"]], A[L["slack_as"]] = over, np.where(over, np.abs(o["pk"][m:]), -np.inf)
+    A[L["live"]], A[L["E0"]] = 1.0, o["E"][0]
+    z = np.vstack([x, o["xdot"], A])
+    stops_b = np.repeat(stops.astype(float)[:, None], B, axis=1)
     hand = np.zeros(B, bool)
     why = np.zeros(B, int)  # the hand-back reason (HAND_BACK), 0: none
 
@@ -192,131 +151,77 @@ def run_block(n, scheme, law, P, h, t_max_s, stops, slack_hands_back: bool) -> d
         why[:] = np.where(mask & ~hand & (why == 0), code, why)
         hand = hand | mask
 
-    t_lat = np.full(B, np.nan)
-    xl = np.full((2 * n, B), np.nan)
-    lat_o = {k: np.full(v.shape, np.nan) for k, v in o.items()}
-    steps = np.zeros(B, int)
     base = np.zeros(B)
     g = 0
-    r = np.arange(1, SIM_CHUNK + 1, dtype=float)
-    while not (done | hand).all():
-        X = chunk(x, P, h[None, :])[0].T.reshape(2 * n, B, K)
-        fin = np.isfinite(X).all(axis=(0, 2))
-        give_back(~fin & ~done, 1)
-        X = np.where(fin[None, :, None], X, x[:, :, None])
-        tk = base[:, None] + h[:, None] * r[None, g % SIM_CHUNK: g % SIM_CHUNK + K]  # simulate's node times
-        oK = _eval(outK, X.reshape(2 * n, B * K), PK, (B, K))
-        th1 = np.concatenate([prev["x"][0][:, None], X[0]], axis=1) * s0[:, None]
-        cross = (th1[:, 1:] <= 0) & ~done[:, None] & ~hand[:, None]
-        any_c = cross.any(axis=1)
-        first = np.where(any_c, np.argmax(cross, axis=1), K)
-        kk = np.arange(K)[None, :]
-        upto = kk <= first[:, None]  # nodes up to the crossing step's end node
-        # a hinge with a stop other than hinge 1 at theta_i = 0: contact (simulate locates it)
-        pen = (X[1:n] * sg[1:n, :, None] <= 0) & stops[1:, None, None]
-        give_back((pen & upto[None]).any(axis=(0, 2)) & ~done, 2)
-        # strands: at the nodes before the crossing step (in that step: at the latch node, below)
-        slack |= (np.any(T0[:, :, None] - np.abs(oK["pk"][:m]) <= margin[:, :, None], axis=0)
-                  & (kk < first[:, None])).any(axis=1) & ~done
+    while True:
+        a = z[4 * n:]
+        fin = np.isfinite(a[L["x_valid"]]).all(axis=0) & np.isfinite(a[L["W"]][0]) & np.isfinite(a[L["Wf"]][0])
+        give_back(~fin, 1)
+        give_back(a[L["contact"]][0] > 0, 2)
         if slack_hands_back:
-            give_back(slack & ~done, 4)
-        give_back((tk[:, -1] > t_max_s * (1 - 1e-12)) & ~any_c & ~done, 3)
-        live = ~done & ~hand
-        ok = (kk < first[:, None]) & live[:, None]  # full steps before the crossing step
-        ta = np.concatenate([prev["t"][:, None], tk[:, :-1]], axis=1)
-        hs = tk - ta
-
-        def y0(key):
-            return np.concatenate([prev[key][:, :, None], oK[key][:, :, :-1]], axis=2)
-
-        pk.add(hs[None], ta[None], y0("pk"), oK["pk"], y0("pk_dot"), oK["pk_dot"], ok[None])
-        Pn, dPn = oK["P_nc"][0], oK["P_nc_dot"][0]
-        P0, dP0 = y0("P_nc")[0], y0("P_nc_dot")[0]
-        dW = np.where(ok, 0.5 * hs * (Pn + P0) + hs**2 / 12.0 * (dP0 - dPn), 0.0)
-        Wn = np.cumsum(np.concatenate([W[:, None], dW], axis=1), axis=1)[:, 1:]
-        eerr = np.maximum(eerr, np.max(np.where(ok, np.abs(oK["E"][0] - E0[:, None] - Wn), 0.0), axis=1))
-        Pf = np.sum(oK["tau_f"] * X[n:], axis=0)
-        Pf0 = np.concatenate([np.sum(prev["tau_f"] * prev["x"][n:], axis=0)[:, None], Pf[:, :-1]], axis=1)
-        Wfn = np.cumsum(np.concatenate([Wf[:, None], np.where(ok, 0.5 * hs * (Pf + Pf0), 0.0)], axis=1), axis=1)[:, 1:]
-        mos = np.minimum(mos, np.min(np.where(ok[None], _margin(sg, oK), np.inf), axis=2))
-        overK = np.abs(oK["pk"][:m]) > T0[:, :, None]
-        over0 = np.concatenate([over[:, :, None], overK[:, :, :-1]], axis=2)
-        slack_t += np.sum(np.where(ok[None] & overK & over0, hs[None], 0.0), axis=2)
-        slack_as = np.maximum(slack_as, np.max(np.where(ok[None] & overK, np.abs(oK["pk"][m:]), -np.inf), axis=2))
-        # the latch step of the arrays that cross here
-        cidx = np.nonzero(any_c & live)[0]
-        if cidx.size:
-            XX = np.concatenate([prev["x"][:, :, None], X], axis=2)
-            TT = np.concatenate([prev["t"][:, None], tk], axis=1)
-            f_ = np.minimum(first, K - 1)
-            cols = np.arange(B)
-            xa, xb, t_a = XX[:, cols, f_], XX[:, cols, f_ + 1], TT[cols, f_]
-            tau = h.copy()
-            tau[cidx] = hermite_crossing_vec(h[cidx], s0[cidx] * xa[0, cidx], s0[cidx] * xb[0, cidx],
-                                             s0[cidx] * xa[n, cidx], s0[cidx] * xb[n, cidx])
-            xx = one(xa, P, tau[None, :])[0].T
-            gg = s0 * xx[0] + 0.0
-            act = any_c & live
-            for _ in range(4):  # simulate's Newton loop (ccl_opt.simulation.events.locate)
-                dg = s0 * xx[n]
-                act = act & ~((dg == 0.0) | (gg == 0.0))
-                if not act.any():
-                    break
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    new = np.minimum(np.maximum(tau - gg / dg, 0.0), h)
-                conv = act & (np.abs(new - tau) <= 1e-15 * np.maximum(h, 1.0))
-                tau = np.where(act, new, tau)
-                act = act & ~conv
-                if act.any():
-                    x2 = one(xa, P, tau[None, :])[0].T
-                    xx = np.where(act[None], x2, xx)
-                    gg = np.where(act, s0 * x2[0] + 0.0, gg)
-            xL = xx.copy()
-            xL[0] = 0.0
-            tL = t_a + tau
-            # a stop or lock reached inside the latch step, before hinge 1: handed back as well
-            give_back((any_c & live) & ((xx[1:n] * sg[1:n] <= 0) & stops[1:, None]).any(axis=0), 2)
-            oL = _eval(out1, xL, P, (B,))
-            oA = {k: np.take_along_axis(np.concatenate([prev[k][:, :, None], oK[k]], axis=2),
-                                        f_[None, :, None], 2)[:, :, 0] for k in NODE_NAMES}
-            sel = np.zeros(B, bool)
-            sel[cidx] = True
-            hl = tL - t_a
-            okl = sel[None, :, None]
-            pk.add(hl[None, :, None], t_a[None, :, None], oA["pk"][..., None], oL["pk"][..., None],
-                   oA["pk_dot"][..., None], oL["pk_dot"][..., None], okl)
-            Wa = np.where(f_ > 0, np.take_along_axis(Wn, np.maximum(f_ - 1, 0)[:, None], 1)[:, 0], W)
-            WL = Wa + (0.5 * hl * (oL["P_nc"][0] + oA["P_nc"][0]) + hl**2 / 12.0 * (oA["P_nc_dot"][0] - oL["P_nc_dot"][0]))
-            eerr = np.where(sel, np.maximum(eerr, np.abs(oL["E"][0] - E0 - WL)), eerr)
-            Wfa = np.where(f_ > 0, np.take_along_axis(Wfn, np.maximum(f_ - 1, 0)[:, None], 1)[:, 0], Wf)
-            PfL = np.sum(oL["tau_f"] * xL[n:], axis=0)
-            PfA = np.sum(oA["tau_f"] * xa[n:], axis=0)
-            WfL = Wfa + 0.5 * hl * (PfL + PfA)
-            mos = np.where(sel[None], np.minimum(mos, _margin(sg, oL)), mos)
-            slack |= sel & np.any(T0 - np.abs(oL["pk"][:m]) <= margin, axis=0)
-            if slack_hands_back:
-                give_back(sel & slack, 4)
-            overL = np.abs(oL["pk"][:m]) > T0
-            overA = np.take_along_axis(np.concatenate([over[:, :, None], overK], axis=2), f_[None, :, None], 2)[:, :, 0]
-            slack_t = np.where(sel[None], slack_t + np.where(overL & overA, hl[None], 0.0), slack_t)
-            slack_as = np.where(sel[None] & overL, np.maximum(slack_as, np.abs(oL["pk"][m:])), slack_as)
-            t_lat[sel] = tL[sel]
-            xl[:, sel] = xL[:, sel]
-            for k in OUT_NAMES:
-                lat_o[k][:, sel] = oL[k][:, sel]
-            steps[sel] = g + first[sel] + 1
-            Wf = np.where(sel, WfL, Wf)
-            done |= sel
-        W = np.where(done, W, Wn[:, -1])
-        Wf = np.where(done, Wf, Wfn[:, -1])
-        over = np.where(done[None], over, overK[:, :, -1])
-        x = X[:, :, -1].copy()
-        prev = {"x": x.copy(), "t": tk[:, -1].copy(), **{k: v[:, :, -1] for k, v in oK.items()}}
+            give_back(a[L["slack_min"]][0] <= 0, 4)
+        live = a[L["live"]][0] > 0
+        give_back(live & (g > 0) & (a[L["t_prev"]][0] > t_max_s * (1 - 1e-12)), 3)
+        if not (live & ~hand).any():
+            break
+        r = np.arange(g % SIM_CHUNK + 1, g % SIM_CHUNK + K + 1, dtype=float)
+        z = f(z, P, h[None, :], base[None, :], stops_b, r[None, :])[0].T
         g += K
         if g % SIM_CHUNK == 0:
-            base = tk[:, -1].copy()
-    return {"t": t_lat, "dF": pk.v[:m], "t_dF": pk.t[:m], "as": pk.v[m:], "E_err": eerr / np.abs(E0), "Wf": Wf,
-            "mos": mos, "x": xl, "o": lat_o, "steps": steps, "hand": hand | ~done, "why": why, "slack": slack,
+            base = base + h * r[-1]  # simulate's node time of the chunk's last node
+    a = {k: z[4 * n:][sl] for k, sl in L.items()}
+    # the latch step of every array that crossed (cubic Hermite of theta_1, then simulate's
+    # Newton loop on the step fraction with the run's own integrator, ccl_opt.simulation.events.locate)
+    sel = ~hand & (a["live"][0] == 0)
+    xa, xb, t_a = a["x_valid"], a["xb"], a["t_prev"][0]
+    tau = h.copy()
+    if sel.any():
+        tau[sel] = hermite_crossing_vec(h[sel], s0[sel] * xa[0, sel], s0[sel] * xb[0, sel], s0[sel] * xa[n, sel],
+                                        s0[sel] * xb[n, sel])
+    xx = one(xa, P, tau[None, :])[0].T
+    gg = s0 * xx[0] + 0.0
+    act = sel.copy()
+    for _ in range(4):
+        dg = s0 * xx[n]
+        act = act & ~((dg == 0.0) | (gg == 0.0))
+        if not act.any():
+            break
+        with np.errstate(divide="ignore", invalid="ignore"):
+            new = np.minimum(np.maximum(tau - gg / dg, 0.0), h)
+        conv = act & (np.abs(new - tau) <= 1e-15 * np.maximum(h, 1.0))
+        tau = np.where(act, new, tau)
+        act = act & ~conv
+        if act.any():
+            x2 = one(xa, P, tau[None, :])[0].T
+            xx = np.where(act[None], x2, xx)
+            gg = np.where(act, s0 * x2[0] + 0.0, gg)
+    xL = xx.copy()
+    xL[0] = 0.0
+    tL = t_a + tau
+    # a stop or lock reached inside the latch step, before hinge 1: handed back as well
+    give_back(sel & ((xx[1:n] * sg[1:n] <= 0) & stops[1:, None]).any(axis=0), 2)
+    oL = _eval(out1, xL, P)
+    hl = tL - t_a
+    v, sv = hermite_step_max(hl[None, :], a["y_prev"], oL["pk"], a["yd_prev"], oL["pk_dot"])
+    up = sel[None] & (v > a["peak"])
+    peak = np.where(up, v, a["peak"])
+    t_peak = np.where(up[:m], t_a + sv[:m] * hl, a["t_peak"])
+    WL = a["W"][0] + (0.5 * hl * (oL["P_nc"][0] + a["P_prev"][0])
+                      + hl**2 / 12.0 * (a["dP_prev"][0] - oL["P_nc_dot"][0]))
+    eerr = np.where(sel, np.maximum(a["eerr"][0], np.abs(oL["E"][0] - a["E0"][0] - WL)), a["eerr"][0])
+    PfL = np.sum(oL["tau_f"] * xL[n:], axis=0)
+    Wf = a["Wf"][0] + 0.5 * hl * (PfL + a["Pf_prev"][0])
+    mos = np.where(sel[None], np.minimum(a["mos"], _margin(sg, oL)), a["mos"])
+    slack_min = np.minimum(a["slack_min"][0], np.min(T0 - np.abs(oL["pk"][:m]) - SLACK_MARGIN * T0, axis=0))
+    if slack_hands_back:
+        give_back(sel & (slack_min <= 0), 4)
+    overL = np.abs(oL["pk"][:m]) > T0
+    slack_t = a["slack_t"] + np.where(overL & (a["over_prev"] > 0), hl[None], 0.0)
+    slack_as = np.where(overL, np.maximum(a["slack_as"], np.abs(oL["pk"][m:])), a["slack_as"])
+    done = sel & ~hand
+    return {"t": np.where(done, tL, np.nan), "dF": peak[:m], "t_dF": t_peak, "as": peak[m:],
+            "E_err": eerr / np.abs(a["E0"][0]), "Wf": Wf, "mos": mos, "x": xL, "o": oL,
+            "steps": (a["steps"][0] + 1).astype(int), "hand": ~done, "why": why, "slack": slack_min <= 0,
             "slack_t": slack_t, "slack_as": slack_as}
 
 
@@ -331,9 +236,12 @@ def run_all(n, scheme, law, P, h, t_max_s, stops, key, slack_hands_back) -> dict
     B = P.shape[1]
     order = np.argsort(key, kind="stable")
     parts, where = [], []
-    for a in range(0, B, BLOCK):
-        cols = order[a: a + BLOCK]
-        pad = np.r_[cols, np.full(BLOCK - cols.size, cols[-1])]
+    a = 0
+    while a < B:
+        width = BLOCK if B - a > BLOCK - SMALL_BLOCK else SMALL_BLOCK
+        cols = order[a: a + width]
+        a += cols.size
+        pad = np.r_[cols, np.full(width - cols.size, cols[-1])]
         r = run_block(n, scheme, law, P[:, pad], h[pad], t_max_s, stops, slack_hands_back)
         parts.append(_take(r, slice(0, cols.size)))
         where.append(cols)

@@ -187,8 +187,9 @@ def _lock(run, c: Crossing) -> bool:
     run.locked.append(i)
     plus, iota, dE = lock_impact(M, x_pre[n:], run.locked)
     x_post = np.r_[x_pre[:n], plus]
+    run.add_nodes([t_ev], x_pre[:, None])  # the pre-impact node: the locks engaged before
     run.p[run.lock_slice.start + i] = 1.0
-    run.add_nodes([t_ev, t_ev], np.column_stack([x_pre, x_post]))
+    run.add_nodes([t_ev], x_post[:, None])
     run.events.append(dict(kind="lock", index=i, strand=0, t_s=t_ev, node=run.N - 1, rising=True,
                            impulse_Nms=float(abs(iota[-1])), dE_J=dE,
                            impulses_Nms={j: float(v) for j, v in zip(run.locked, iota)}))

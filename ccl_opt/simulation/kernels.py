@@ -23,7 +23,7 @@ import numpy as np
 
 from ccl_opt.array import Array
 from ccl_opt.compile import Build, FastCall, compiled_build
-from ccl_opt.integrator import SIMULATOR_SOURCES
+from ccl_opt.integrator import SIMULATOR_SOURCES, simulator_step, structure_key
 from ccl_opt.laws import cable_law as cable_law_of
 from ccl_opt.model import build_model
 
@@ -86,7 +86,7 @@ def default_step(array: Array) -> float:
     return min(DT_MAX_S, 2 * math.pi / w / STEPS_PER_FASTEST_PERIOD)
 
 
-def node_expressions(n: int, cable_law: str = "linear", lock: bool = False) -> tuple:
+def node_expressions(n: int, cable_law: str = "linear", lock: bool = False, contact: bool = True) -> tuple:
     """(x, p, expressions): the symbolic per-node quantities of a deployment, by name: dF,
     tau_c, async_angle, E, P_nc, xdot, the time derivatives dF_dot, async_dot and P_nc_dot
     along the motion (for the cubic Hermite peak refinement and the corrected-trapezoid work
@@ -94,8 +94,9 @@ def node_expressions(n: int, cable_law: str = "linear", lock: bool = False) -> t
     torque tau_ccl of every CCL at its hinge i (ra (T+ - T-), the cable law's force), the
     spring torque tau_s, the friction capacity F_fr and torque tau_f, the latch-stop force
     f_L and its rate (see :mod:`ccl_opt.model`). Shared by simulate's node outputs and the
-    ensemble engine (:mod:`ccl_opt.simulation.ensemble`), which picks a subset."""
-    model = build_model(n, cable_law, lock=lock)
+    ensemble engine (:mod:`ccl_opt.simulation.ensemble`), which picks a subset (and
+    ``contact=False``: no latch-stop terms, see :func:`ccl_opt.integrator.simulator_step`)."""
+    model = build_model(n, cable_law, contact, True, lock)
     x = ca.SX.sym("x", 2 * n)
     p = ca.SX.sym("p", model.layout.size)
     dF, tau_c, asyn = model.ccl(x[:n], x[n:], p)
@@ -155,6 +156,57 @@ def rhs_function(n: int, compile_c: bool, cable_law: str, lock: bool = False) ->
     if not compile_c:
         return FastCall(build_model(n, cable_law, lock=lock).rhs)
     return FastCall(compiled_build(rhs_build(n, cable_law, lock))[0])
+
+
+def fused_chunk_function(n: int, scheme: str, K: int, cable_law: str, lock: bool, name: str) -> ca.Function:
+    """K steps and the node outputs at their nodes in one call: ``(x0, p, h) -> (X, O)``,
+    X the states after each step (nx x K), O the outputs of :data:`OUTPUT_NAMES` stacked
+    (rows of :func:`output_rows`) at those nodes. The outputs at a node compute its
+    right-hand side, which is the next step's first stage (first same as last,
+    :func:`ccl_opt.integrator.simulator_step`): a node's outputs cost what they add to one
+    rhs, not a second pass over the nodes. The same states and outputs, bit for bit, as
+    the chunk and :func:`output_functions` apart (the same operations on the same values)."""
+    x, p, e = node_expressions(n, cable_law, lock)
+    out = ca.Function("node_outputs", [x, p], [e["xdot"], ca.vertcat(*[ca.vec(e[k]) for k in OUTPUT_NAMES])])
+    step = simulator_step(n, scheme, cable_law, lock, fsal=True)
+    xx, hs = ca.SX.sym("xx", 4 * n), ca.SX.sym("h")
+    x_next = step(xx[:2 * n], xx[2 * n:], p, hs)
+    xdot_next, o_next = out(x_next, p)
+    aug = ca.Function("fused_step", [xx, p, hs], [ca.vertcat(x_next, xdot_next), o_next])
+    x0, pm, h = ca.MX.sym("x0", 2 * n), ca.MX.sym("p", p.numel()), ca.MX.sym("h")
+    acc = aug.mapaccum("acc", K, [0], [0])
+    XX, O = acc(ca.vertcat(x0, build_model(n, cable_law, lock=lock).rhs(x0, pm)), ca.repmat(pm, 1, K),
+                ca.repmat(h, 1, K))
+    return ca.Function(name, [x0, pm, h], [XX[:2 * n, :], O], ["x0", "p", "h"], ["X", "O"])
+
+
+def fused_chunks_build(n: int, scheme: str, Ks: tuple, cable_law: str, lock: bool) -> Build:
+    """One library: the fused chunks of ``Ks`` steps and the plain one-step chunk (the
+    event location's partial steps)."""
+    Ks = tuple(dict.fromkeys(int(K) for K in Ks))
+    tag = ("" if cable_law == "linear" else f"_{cable_law}") + ("_lock" if lock else "")
+    names = tuple(f"fused_{scheme}_n{n}_K{K}{tag}" for K in Ks) + (f"one_{scheme}_n{n}{tag}",)
+
+    def build() -> list:
+        one = simulator_step(n, scheme, cable_law, lock)
+        x0, pm, h = ca.MX.sym("x0", 2 * n), ca.MX.sym("p", one.size1_in(1)), ca.MX.sym("h")
+        return ([fused_chunk_function(n, scheme, K, cable_law, lock, nm) for K, nm in zip(Ks, names)]
+                + [ca.Function(names[-1], [x0, pm, h], [one(x0, pm, h)], ["x0", "p", "h"], ["X"])])
+
+    lib = f"fused_{scheme}_n{n}_K" + "_".join(str(K) for K in Ks) + tag
+    return Build(lib, names, build, OUTPUT_SOURCES, repr(("fused", n, structure_key(scheme, cable_law), Ks, lock)))
+
+
+@lru_cache(maxsize=None)
+def fused_chunks(n: int, scheme: str, Ks: tuple, compile_c: bool, cable_law: str, lock: bool) -> tuple:
+    """The FastCalls of :func:`fused_chunks_build`: one per K, then the one-step chunk."""
+    b = fused_chunks_build(n, scheme, Ks, cable_law, lock)
+    return tuple(FastCall(f) for f in (compiled_build(b) if compile_c else b.build()))
+
+
+def output_rows(n: int, compile_c: bool, cable_law: str = "linear", lock: bool = False) -> tuple:
+    """(names, rows) of the node outputs (:data:`OUTPUT_NAMES`) of n bodies."""
+    return out_layout(output_functions(n, compile_c, cable_law, lock))
 
 
 @lru_cache(maxsize=None)

@@ -6,8 +6,9 @@ After each chunk the switching functions (:mod:`ccl_opt.simulation.events`) are
 evaluated at its nodes; in the first step where one changes sign the crossing is located,
 its kind's handler stores the located nodes and sets the restart state, and the rest of
 the chunk is discarded. So no step straddles a transition and the scheme keeps its order
-(measured in ``tests/test_physics.py``). :func:`run` adds the node outputs
-(:func:`ccl_opt.simulation.kernels.eval_outputs`) to the trajectory.
+(measured in ``tests/test_physics.py``). The chunks are fused: each also gives the node
+outputs at its nodes (:func:`ccl_opt.simulation.kernels.fused_chunk_function`); the
+located nodes get theirs at the end.
 """
 
 from __future__ import annotations
@@ -18,11 +19,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ccl_opt.array import Array
-from ccl_opt.integrator import chunked_steppers
 from ccl_opt.model import build_model
 from ccl_opt.simulation import events
 from ccl_opt.simulation.events import EVENT_KINDS, Crossing, Switching
-from ccl_opt.simulation.kernels import SMALL_CHUNK, eval_outputs, fast, output_functions, rhs_function
+from ccl_opt.simulation.kernels import SMALL_CHUNK, eval_outputs, fused_chunks, output_functions, output_rows, rhs_function
 
 #: Settling (stop="settled"): every hinge has latched and, over a trailing window of
 #: SETTLE_PERIODS periods of the slowest mode of the latched array, every |dtheta_i| stays
@@ -106,9 +106,14 @@ class RunState:
     chunk_t: np.ndarray | None = None  # the current chunk's kept node times and states
     chunk_X: np.ndarray | None = None
 
-    def add_nodes(self, t, X) -> None:
+    Os: list = field(default_factory=list)  # per block of nodes: its outputs, or None (computed at the end)
+
+    def add_nodes(self, t, X, O=None) -> None:
+        """Store nodes (times, states and, from a fused chunk, their outputs; located nodes
+        get theirs at the end, with the locks engaged at them, see :func:`integrate`)."""
         self.Ts.append(np.asarray(t, dtype=float))
         self.Xs.append(X)
+        self.Os.append(O if O is not None else tuple(self.p[self.lock_slice]))
         self.N += X.shape[1]
 
 
@@ -125,9 +130,10 @@ def integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: fl
     large a step, see :func:`ccl_opt.simulation.step_control.auto`)."""
     n = array.n
     lock = any(h.latch_lock for h in array.hinges)  # the lock mask is compiled only where needed
-    st = chunked_steppers(n, scheme, (chunk_steps, min(SMALL_CHUNK, chunk_steps), 1), compile_c, cable_law, lock)
-    by_k = {s.K: fast(s.chunk) for s in st}
-    big, small, one = by_k[chunk_steps], by_k[min(SMALL_CHUNK, chunk_steps)], by_k[1]
+    Ks = tuple(dict.fromkeys((chunk_steps, min(SMALL_CHUNK, chunk_steps))))
+    st = fused_chunks(n, scheme, Ks, compile_c, cable_law, lock)
+    by_k = dict(zip(Ks, st))
+    big, small, one = by_k[chunk_steps], by_k[min(SMALL_CHUNK, chunk_steps)], st[-1]
     rhs = rhs_function(n, compile_c, cable_law, lock)
     sw = events.switching(array, cable_law, stop)
     if not locate:
@@ -147,11 +153,12 @@ def integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: fl
         f = small if run.quick > 0 else big
         K = SMALL_CHUNK if run.quick > 0 else chunk_steps
         run.quick = max(run.quick - 1, 0)
-        X = f(run.x, run.p, dt_s)[0].T
+        X, O = f(run.x, run.p, dt_s)
+        X, O = X.T, O.T
         tk = run.t + dt_s * np.arange(1, K + 1)
         take = int(np.searchsorted(tk, t_max_s * (1 + 1e-12), side="right"))
         take = max(min(take, K), 1)
-        X, tk = X[:, :take], tk[:take]
+        X, O, tk = X[:, :take], O[:, :take], tk[:take]
         if not np.all(np.isfinite(X)):
             raise FloatingPointError(
                 f"simulate: the state became non-finite near t = {tk[-1]:.4g} s "
@@ -172,7 +179,7 @@ def integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: fl
             if cols.size:
                 j_ev = int(cols[0])
         if j_ev is None:
-            run.add_nodes(tk, X)
+            run.add_nodes(tk, X, O)
             steps += take
             run.x, run.t = X[:, -1], tk[-1]
             run.pos_x = pos[:, -1].copy() if len(sw.kind) else None
@@ -181,7 +188,7 @@ def integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: fl
             xa = run.x if j_ev == 0 else X[:, j_ev - 1]
             ta = run.t if j_ev == 0 else tk[j_ev - 1]
             xb = X[:, j_ev]
-            run.add_nodes(tk[:j_ev], X[:, :j_ev])
+            run.add_nodes(tk[:j_ev], X[:, :j_ev], O[:, :j_ev])
             steps += j_ev + 1
             run.chunk_t, run.chunk_X = tk, X
             cands = []
@@ -213,34 +220,47 @@ def integrate(array: Array, p: np.ndarray, scheme: str, dt_s: float, t_max_s: fl
                 break
     T = np.concatenate(run.Ts)
     Xall = np.hstack(run.Xs)
+    out = _node_outputs(run, Xall, p, compile_c, cable_law, lock)
     if run.settled:  # cut at the first settled node
         kcut = int(np.searchsorted(T, run.t_settled, side="right"))
-        T, Xall = T[:kcut], Xall[:, :kcut]
-    return Trajectory(T, Xall, run.latched, steps, dt_s, scheme, events=run.events, k_latch1=run.k_latch1,
-                      settled=run.settled, cable_law=cable_law, first_contact=run.first_contact)
+        T, Xall, out = T[:kcut], Xall[:, :kcut], {k: v[:, :kcut] for k, v in out.items()}
+    return Trajectory(T, Xall, run.latched, steps, dt_s, scheme, out=out, events=run.events,
+                      k_latch1=run.k_latch1, settled=run.settled, cable_law=cable_law,
+                      first_contact=run.first_contact)
+
+
+def _node_outputs(run: RunState, Xall: np.ndarray, p: np.ndarray, compile_c: bool, cable_law: str,
+                  lock: bool) -> dict:
+    """The outputs of every node (:data:`ccl_opt.simulation.kernels.OUTPUT_NAMES`): those of
+    the fused chunks as computed there, those of the located nodes (and the release) by
+    the output Function with the parameters as packed (the stops' contact decided by the
+    state) and the locks engaged at the node (a pre-impact node still the old set, the
+    post-impact node the new one). A chunk's node sees the contact mode the loop set,
+    which the state agrees with at every node it keeps: the same outputs."""
+    names, rows = output_rows(run.n, compile_c, cable_law, lock)
+    O = np.empty((sum(rows), Xall.shape[1]))
+    pending: dict = {}  # lock mask -> node indices
+    k = 0
+    for Xb, Ob in zip(run.Xs, run.Os):
+        m = Xb.shape[1]
+        if isinstance(Ob, tuple):
+            pending.setdefault(Ob, []).extend(range(k, k + m))
+        else:
+            O[:, k:k + m] = Ob
+        k += m
+    if pending:
+        outs = output_functions(run.n, compile_c, cable_law, lock)
+        for mask, idx in pending.items():
+            pj = np.array(p, dtype=float)
+            pj[run.lock_slice] = mask
+            o = eval_outputs(outs, Xall[:, idx], pj, SMALL_CHUNK)
+            O[:, idx] = np.vstack([o[q] for q in names])
+    cuts = np.cumsum((0,) + rows)
+    return {q: O[cuts[i]:cuts[i + 1]] for i, q in enumerate(names)}
 
 
 def run(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law="linear", stop="latch1",
         locate=True, max_transitions=None) -> Trajectory:
-    """:func:`integrate`, then the node outputs: the nodes between two lock events see the
-    locks engaged so far (the pre-impact node still the old set, the post-impact node the
-    new one)."""
-    tr = integrate(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law, stop, locate,
-                   max_transitions)
-    outs = output_functions(array.n, compile_c, cable_law, any(h.latch_lock for h in array.hinges))
-    locks = [ev for ev in tr.events if ev["kind"] == "lock" and ev["node"] < tr.X.shape[1]]
-    if not locks:
-        tr.out = eval_outputs(outs, tr.X, p, chunk_steps)
-        return tr
-    lk = build_model(array.n).layout.slices["lock"]
-    pj = np.array(p, dtype=float)
-    parts, start = [], 0
-    for ev in locks + [None]:
-        stop_node = ev["node"] if ev is not None else tr.X.shape[1]
-        parts.append(eval_outputs(outs, tr.X[:, start:stop_node], pj, chunk_steps))
-        if ev is not None:
-            pj = pj.copy()
-            pj[lk.start + ev["index"]] = 1.0
-            start = stop_node
-    tr.out = {k: np.hstack([q[k] for q in parts]) for k in parts[0]}
-    return tr
+    """:func:`integrate` (the trajectory with its node outputs)."""
+    return integrate(array, p, scheme, dt_s, t_max_s, chunk_steps, compile_c, cable_law, stop, locate,
+                     max_transitions)
