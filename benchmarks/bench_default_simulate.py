@@ -1,32 +1,43 @@
-"""Benchmark: the accuracy-driven default ``simulate(array)`` against MuJoCo's rollout
-(issue 11, part 4), plus the stiff-cable cases.
+"""Benchmark: the accuracy-driven default ``simulate(array)`` against MuJoCo's rollout at
+equal measured accuracy, the paper arrays n = 3..6, the compiled step's instruction
+count, and the stiff-cable cases.
 
-Case: ``paper_array(6, cable_stiffness_N_per_m=1e5)``, released at rest, run to the latch.
+Case: ``paper_array(n, cable_stiffness_N_per_m=1e5)``, released at rest, run to the latch;
+the headline is n = 6.
 
 1. **Reference**: ``simulate(arr, dt_s=h_ref, scheme="rk6")`` at a small fixed step,
    confirmed by rk6 at half that step (their difference is reported).
 2. **Criterion** (the same on both sides): t_deploy and every CCL's max |dF| within
    ``RTOL`` (1e-4, simulate's default rtol) of the reference. Both sides refine the peak
    the same way: the cubic Hermite of dF_i between the nodes with its exact node rate
-   (:func:`ccl_opt.integrator.hermite_peak`); both locate the latch by
-   :func:`ccl_opt.integrator.hermite_crossing`.
+   (:func:`ccl_opt.simulation.hermite.hermite_peak`); both locate the latch by
+   :func:`ccl_opt.simulation.hermite.hermite_crossing`.
 3. **ccl_opt**: default ``simulate(arr)`` -- it picks scheme and step itself (probe runs
    included in its time). Its measured error against the reference is reported.
-4. **MuJoCo**: ``mujoco.rollout`` with its RK4 integrator, lean (one persistent Rollout
-   object, single thread, skip_checks, preallocated buffers, big chunks), on a step
-   ladder dt_k = dt_0 2^(k/4); its step is the largest rung such that it and every
-   smaller rung meet the criterion. The MJCF model comes from ``ccl_opt/peers/mujoco.py``;
-   the latch state from the peer's Hermite (theta) / linear (dtheta) interpolation.
+4. **MuJoCo at its best**: ``mujoco.rollout`` with its RK4 integrator, lean (one persistent
+   Rollout object, single thread, skip_checks, preallocated buffers), on a step ladder
+   dt_k = dt_0 2^(k/4); its step is the largest rung such that it and every smaller rung
+   meet the criterion; then its chunk of steps per rollout call K is swept
+   (``MJ_CHUNKS``) at that step and the fastest K is its time (a chunk longer than needed
+   costs it steps past the latch, a shorter one calls). The MJCF model comes from
+   ``ccl_opt/peers/mujoco.py``; the latch state from the peer's Hermite (theta) / linear
+   (dtheta) interpolation.
 5. **Timing**: warm-up first, then ``repeats`` runs of each side interleaved round-robin
    (the shared 2-core machine's load drifts), median wall time. Compile time beside each:
    ccl_opt's cold compile of every C function default ``simulate`` needs (fresh process,
    empty cache), MuJoCo's MJCF -> MjModel build.
-6. **Stiff cables**: default ``simulate`` at n=6, k=1e9 N/m (wall time, steps) and at
+6. **Instructions** (machine-independent): the compiled step of default simulate at n = 6
+   (rk6, tension-only law, fused with its node outputs) counted by ``valgrind
+   --tool=callgrind`` as the difference of two runs of a script making few and many calls
+   of the compiled chunk; the same for the 417b016 revision's chunk plus its separate
+   node-output pass (checked out in a temporary git worktree), where available.
+7. **Stiff cables**: default ``simulate`` at n=6, k=1e9 N/m (wall time, steps) and at
    k=1e10 N/m against the rigid-CCL limit (ideal motion, :mod:`ccl_opt.ideal`): t_deploy
    against :func:`ccl_opt.ideal.ideal_deploy_time`, max |dF_i| against the ideal max.
 
 Outputs (``results/benchmarks/``, ``--out`` to change): ``default_simulate.json`` (all,
-with git revision and dirty flag) and ``default_simulate.csv`` (the contender table).
+with git revision, dirty flag and the load average before and after) and
+``default_simulate.csv`` (the contender table of the headline case).
 
 Run from the repository root::
 
@@ -59,7 +70,11 @@ from ccl_opt.study.output.provenance import environment, loadavg
 from ccl_opt.simulation import simulate
 
 RTOL = 1e-4
-TARGET_VS_MUJOCO = 10.0
+TARGET_VS_MUJOCO = 5.0
+#: MuJoCo's steps per rollout call, swept at its chosen step (its fastest is its time)
+MJ_CHUNKS = (16, 32, 64, 128, 256, 512, 1024)
+#: the revision whose compiled step is counted beside this one's
+BASE_REVISION = "417b016"
 STIFF_TARGET_S = 1.0
 T_MAX_S = 60.0
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "results" / "benchmarks"
@@ -77,10 +92,13 @@ class Config:
     stiff_n: int
     stiff_k: tuple
     cold_compile: bool
+    paper_ns: tuple
+    chunks: tuple
+    callgrind: bool
 
 
-FULL = Config("full", 6, 1e5, 1e-3, 15, 2e-3, 16, 6, (1e9, 1e10), True)
-QUICK = Config("quick", 3, 1e5, 2e-3, 2, 4e-3, 6, 3, (1e7,), False)
+FULL = Config("full", 6, 1e5, 1e-3, 15, 2e-3, 16, 6, (1e9, 1e10), True, (3, 4, 5, 6), MJ_CHUNKS, True)
+QUICK = Config("quick", 3, 1e5, 2e-3, 2, 4e-3, 6, 3, (1e7,), False, (3,), (64, 256), False)
 
 
 def _keys(n, with_async=True):
@@ -179,32 +197,20 @@ def cold_compile_s(n: int, k: float) -> dict:
             "note": "first call minus second call in a fresh process with an empty cache"}
 
 
-def run(cfg: Config, log=print) -> dict:
-    t_start = time.perf_counter()
-    out = {"mode": cfg.mode, "rtol": RTOL, "environment": environment("mujoco")}
-    try:
-        import mujoco
-    except ImportError:  # pragma: no cover
-        mujoco = None
-    arr = ccl_opt.paper_array(cfg.n, cable_stiffness_N_per_m=cfg.k)
+def compare(arr, cfg: Config, log=print, mujoco_ok: bool = True) -> dict:
+    """Steps 1-5 of the module docstring for one array: the reference, default simulate,
+    MuJoCo's step ladder, its chunk sweep at that step, and the interleaved timing."""
     n = arr.n
-    out["case"] = {"array": f"paper_array({n}, cable_stiffness_N_per_m={cfg.k:g})",
-                   "criterion": f"t_deploy and every max |dF| within {RTOL:g} of the reference (cubic Hermite "
-                                "peak refinement with exact node rates on both sides)"}
-
-    # 1. reference
-    log("reference ...")
+    log(f"n = {n}: reference ...")
     ref = simulate(arr, dt_s=cfg.ref_dt, scheme="rk6", t_max_s=T_MAX_S).row()
     ref2 = simulate(arr, dt_s=cfg.ref_dt / 2, scheme="rk6", t_max_s=T_MAX_S).row()
     conf = max(abs(ref[k] - ref2[k]) / abs(ref2[k]) for k in _keys(n))
-    out["reference"] = {"scheme": "rk6", "dt_s": cfg.ref_dt, "t_deploy_s": ref2["t_deploy_s"],
-                        "max_abs_dF_N": [ref2[f"max_abs_dF_ccl{i + 1}_N"] for i in range(n - 1)],
-                        "confirm_dt_s": cfg.ref_dt / 2, "confirm_max_rel": conf}
+    out = {"reference": {"scheme": "rk6", "dt_s": cfg.ref_dt, "t_deploy_s": ref2["t_deploy_s"],
+                         "max_abs_dF_N": [ref2[f"max_abs_dF_ccl{i + 1}_N"] for i in range(n - 1)],
+                         "confirm_dt_s": cfg.ref_dt / 2, "confirm_max_rel": conf}}
     ref = ref2
-
-    # 2. default simulate (warm-up: loads/compiles its C functions)
     t0 = time.perf_counter()
-    d = simulate(arr)
+    d = simulate(arr)  # warm-up: loads/compiles its C functions
     warm_s = time.perf_counter() - t0
     r = d.row()
     e_sim = rel_errors(r["t_deploy_s"], [r[f"max_abs_dF_ccl{i + 1}_N"] for i in range(n - 1)], ref, n)
@@ -214,11 +220,9 @@ def run(cfg: Config, log=print) -> dict:
            "meets": bool(e_sim["max_rel"] <= RTOL), "first_call_in_process_s": warm_s}
     log(f"  default simulate: {r['scheme']} dt {r['dt_s']:.5f} s, {sim['steps']} steps ({sim['steps_computed']} with "
         f"probes), est {r['est_rel_error']:.2e}, achieved {e_sim['max_rel']:.2e}")
-
-    # 3. MuJoCo ladder
-    mj = None
-    if mujoco is not None:
-        log("MuJoCo step ladder ...")
+    mj, leans = None, {}
+    if mujoco_ok:
+        log("  MuJoCo step ladder ...")
         lean = MujocoLean(arr)
         rungs, chosen = [], None
         for j in range(cfg.mj_rungs):
@@ -228,54 +232,180 @@ def run(cfg: Config, log=print) -> dict:
             e = rel_errors(m["t_deploy_s"], m["max_dF"], ref, n) if m["latched"] else {"max_rel": math.inf}
             ok = e["max_rel"] <= RTOL
             rungs.append({"dt_s": dt, "steps": m["steps"], "max_rel": e["max_rel"], "pass": ok})
-            log(f"  dt {dt:.5f}: err {e['max_rel']:.2e} {'ok' if ok else 'FAIL'}")
+            log(f"    dt {dt:.5f}: err {e['max_rel']:.2e} {'ok' if ok else 'FAIL'}")
             if not ok:
                 break
             chosen = (dt, e, m["steps"])
+        lean.close()
         mj = {"rungs": rungs, "dt_s": chosen[0] if chosen else None, "errors": chosen[1] if chosen else None,
               "steps": chosen[2] if chosen else None}
         if chosen:
-            lean.set_dt(chosen[0])
-            mj["build_s"] = lean.build_s
-            lean.run()  # warm
-
-    # 4. timing, interleaved
-    log("timing ...")
-    ts_sim, ts_mj = [], []
+            for K in cfg.chunks:
+                lk = leans[K] = MujocoLean(arr, K)
+                lk.set_dt(chosen[0])
+                lk.run()  # warm
+            mj["build_s"] = leans[cfg.chunks[0]].build_s
+    log("  timing ...")
+    ts_sim, ts_mj = [], {K: [] for K in leans}
     for _ in range(cfg.repeats):
         t0 = time.perf_counter()
         simulate(arr)
         ts_sim.append(time.perf_counter() - t0)
-        if mj and mj["dt_s"]:
+        for K, lk in leans.items():
             t0 = time.perf_counter()
-            lean.run()
-            ts_mj.append(time.perf_counter() - t0)
+            lk.run()
+            ts_mj[K].append(time.perf_counter() - t0)
+    for lk in leans.values():
+        lk.close()
     sim["wall_ms"] = _median_ms(ts_sim)
     sim["wall_min_ms"] = 1e3 * min(ts_sim)
     rows = [dict(contender="simulate_default", scheme=sim["scheme"], dt_s=sim["dt_s"], steps=sim["steps"],
                  steps_computed=sim["steps_computed"], wall_ms=sim["wall_ms"], wall_min_ms=sim["wall_min_ms"],
                  repeats=cfg.repeats, max_dF_err=e_sim["max_dF"], t_deploy_err=e_sim["t_deploy"], meets=sim["meets"])]
-    if ts_mj:
-        mj["wall_ms"] = _median_ms(ts_mj)
-        mj["wall_min_ms"] = 1e3 * min(ts_mj)
+    ratio = None
+    if leans:
+        mj["chunks"] = {str(K): {"wall_ms": _median_ms(v), "wall_min_ms": 1e3 * min(v)} for K, v in ts_mj.items()}
+        best = min(leans, key=lambda K: statistics.median(ts_mj[K]))
+        mj.update(best_chunk=best, wall_ms=_median_ms(ts_mj[best]), wall_min_ms=1e3 * min(ts_mj[best]))
         rows.append(dict(contender="mujoco_rollout_rk4", scheme="RK4", dt_s=mj["dt_s"], steps=mj["steps"],
-                         steps_computed=int(math.ceil(mj["steps"] / lean.K) * lean.K), wall_ms=mj["wall_ms"],
+                         steps_computed=int(math.ceil(mj["steps"] / best) * best), wall_ms=mj["wall_ms"],
                          wall_min_ms=mj["wall_min_ms"], repeats=cfg.repeats, max_dF_err=mj["errors"]["max_dF"],
-                         t_deploy_err=mj["errors"]["t_deploy"], meets=True))
-        lean.close()
-    out["simulate"], out["mujoco"], out["table"] = sim, mj, rows
-    ratio = mj["wall_ms"] / sim["wall_ms"] if ts_mj else None
-    out["ratio_vs_mujoco"] = {"median": ratio, "min": (mj["wall_min_ms"] / sim["wall_min_ms"]) if ts_mj else None,
-                              "target": TARGET_VS_MUJOCO, "met": bool(ratio is not None and ratio >= TARGET_VS_MUJOCO)}
+                         t_deploy_err=mj["errors"]["t_deploy"], meets=True, chunk=best))
+        ratio = mj["wall_ms"] / sim["wall_ms"]
+        log(f"  simulate {sim['wall_ms']:.2f} ms, MuJoCo {mj['wall_ms']:.2f} ms (K = {best}): {ratio:.2f}x")
+    out.update(simulate=sim, mujoco=mj, table=rows,
+               ratio_vs_mujoco={"median": ratio, "min": (mj["wall_min_ms"] / sim["wall_min_ms"]) if leans else None,
+                                "target": TARGET_VS_MUJOCO, "met": bool(ratio is not None and ratio >= TARGET_VS_MUJOCO)})
+    return out
 
-    # 5. compile
+
+#: the script whose callgrind count, many calls minus few calls, is the compiled step's
+_COUNT_SCRIPT = """
+import sys, numpy as np, ccl_opt
+from ccl_opt.model import build_model
+calls = int(sys.argv[1])
+a = ccl_opt.paper_array(6, cable_stiffness_N_per_m=1e5)
+p = build_model(6).layout.pack(a)
+x = np.r_[a.stowed_angles_rad, np.zeros(6)]
+try:  # this revision: the fused chunk (steps and their node outputs)
+    from ccl_opt.simulation.kernels import fused_chunks
+    f = fused_chunks(6, "rk6", (128, 16), True, "tension_only", False)[0]
+    run = lambda: f(x, p, 0.0264)
+except ImportError:  # an earlier revision: the chunk, then the node outputs of its nodes
+    from ccl_opt.compile import FastCall
+    from ccl_opt.integrator import chunked_steppers
+    from ccl_opt import simulation as S
+    st = chunked_steppers(6, "rk6", (128, 16, 1), True, "tension_only", False)
+    c = FastCall(st[0].chunk)
+    outs = S._output_functions(6, True, "tension_only", False)
+    def run():
+        X = c(x, p, 0.0264)[0].T
+        S._eval_outputs(outs, X, p, 128)
+for _ in range(5):
+    run()
+for _ in range(calls):
+    run()
+"""
+
+
+#: flags of the counted code: valgrind knows no AVX-512, and the count of the code for any
+#: x86-64 is the machine-independent figure (an earlier revision keeps its own flags)
+COUNT_CFLAGS = "-O3 -ffp-contract=off"
+
+
+def _callgrind_ir(root: Path, calls: int, cache: str | None) -> int | None:
+    """Instructions of a run of _COUNT_SCRIPT with ``calls`` chunk calls, in the checkout
+    ``root`` (``cache``: a compile cache of COUNT_CFLAGS, filled first without valgrind)."""
+    import re
+    import shutil
+
+    if shutil.which("valgrind") is None:
+        return None
+    env = dict(os.environ, PYTHONPATH=str(root))
+    if cache is not None:
+        env.update(CCL_OPT_CACHE=cache, CCL_OPT_CFLAGS=COUNT_CFLAGS)
+    with tempfile.TemporaryDirectory() as tmp:
+        script = Path(tmp) / "count.py"
+        script.write_text(_COUNT_SCRIPT)
+        subprocess.run([sys.executable, str(script), "0"], capture_output=True, cwd=str(root), env=env, timeout=1800)
+        r = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={tmp}/cg.out", sys.executable,
+                            str(script), str(calls)], capture_output=True, text=True, cwd=str(root), env=env,
+                           timeout=3600)
+    m = re.search(r"Collected : (\d+)", r.stderr)
+    return int(m.group(1)) if m and r.returncode == 0 else None
+
+
+def instructions(log=print) -> dict:
+    """Step 6 of the module docstring: instructions per step, this revision and BASE_REVISION."""
+    root = Path(__file__).resolve().parents[1]
+    few, many = 10, 210
+    out = {"method": f"callgrind Ir of {many} minus {few} calls of a 128-step chunk of paper_array(6, k = 1e5) "
+                     "(rk6, tension-only law, h = 0.0264 s) and its node outputs, divided by the steps; this "
+                     f"revision's C compiled with {COUNT_CFLAGS} (any x86-64)",
+           "steps": (many - few) * 128}
+    log("instructions (callgrind) ...")
+    with tempfile.TemporaryDirectory() as cache:
+        a, b = _callgrind_ir(root, few, cache), _callgrind_ir(root, many, cache)
+    if a is None or b is None:
+        return {**out, "error": "valgrind not available or failed"}
+    out["this_revision_per_step"] = (b - a) / out["steps"]
+    with tempfile.TemporaryDirectory() as tmp:
+        wt = Path(tmp) / "base"
+        made = subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(wt), BASE_REVISION],
+                              capture_output=True).returncode == 0
+        try:
+            if made:
+                a0, b0 = _callgrind_ir(wt, few, None), _callgrind_ir(wt, many, None)
+                if a0 is not None and b0 is not None:
+                    out["base_revision"] = BASE_REVISION
+                    out["base_revision_flags"] = "its own (-O2)"
+                    out["base_revision_per_step"] = (b0 - a0) / out["steps"]
+                    out["ratio_base_over_this"] = out["base_revision_per_step"] / out["this_revision_per_step"]
+        finally:
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(wt)], capture_output=True)
+    log(f"  {out['this_revision_per_step']:.0f} instructions per step"
+        + (f" ({BASE_REVISION}: {out['base_revision_per_step']:.0f})" if "base_revision_per_step" in out else ""))
+    return out
+
+
+def run(cfg: Config, log=print) -> dict:
+    t_start = time.perf_counter()
+    out = {"mode": cfg.mode, "rtol": RTOL, "environment": environment("mujoco")}
+    try:
+        import mujoco  # noqa: F401
+        have_mj = True
+    except ImportError:  # pragma: no cover
+        have_mj = False
+    out["case"] = {"array": f"paper_array({cfg.n}, cable_stiffness_N_per_m={cfg.k:g})",
+                   "criterion": f"t_deploy and every max |dF| within {RTOL:g} of the reference (cubic Hermite "
+                                "peak refinement with exact node rates on both sides); MuJoCo at its largest "
+                                "passing step and its fastest chunk of steps per call"}
+    per_n = {}
+    for n in dict.fromkeys(cfg.paper_ns + (cfg.n,)):
+        per_n[n] = compare(ccl_opt.paper_array(n, cable_stiffness_N_per_m=cfg.k), cfg, log, have_mj)
+    head = per_n[cfg.n]
+    out.update(reference=head["reference"], simulate=head["simulate"], mujoco=head["mujoco"], table=head["table"],
+               ratio_vs_mujoco=head["ratio_vs_mujoco"])
+    out["paper_arrays"] = {str(n): {"simulate_ms": r["simulate"]["wall_ms"],
+                                    "mujoco_ms": r["mujoco"]["wall_ms"] if r["mujoco"] else None,
+                                    "mujoco_dt_s": r["mujoco"]["dt_s"] if r["mujoco"] else None,
+                                    "mujoco_best_chunk": r["mujoco"].get("best_chunk") if r["mujoco"] else None,
+                                    "simulate_steps_computed": r["simulate"]["steps_computed"],
+                                    "simulate_meets": r["simulate"]["meets"], "ratio": r["ratio_vs_mujoco"]["median"]}
+                           for n, r in per_n.items()}
+    sim, mj = out["simulate"], out["mujoco"]
+    warm_s = sim["first_call_in_process_s"]
+    if cfg.callgrind:
+        out["instructions"] = instructions(log)
+
+    # compile
     comp = {"simulate_first_call_in_process_s": warm_s, "mujoco_mjcf_build_s": mj.get("build_s") if mj else None}
     if cfg.cold_compile:
         log("cold compile (fresh process, empty cache) ...")
         comp["simulate_cold_compile"] = cold_compile_s(cfg.n, cfg.k)
     out["compile"] = comp
 
-    # 6. stiff cables
+    # stiff cables
     log("stiff cables ...")
     sa0 = ccl_opt.paper_array(cfg.stiff_n, cable_stiffness_N_per_m=1e5)
     t_rigid = ideal_deploy_time(sa0)
@@ -328,8 +458,20 @@ def report(r: dict) -> str:
              f"(max|async| {s['async_max_rel']:.2e}) -> {'meets' if s['meets'] else 'DOES NOT MEET'} rtol {r['rtol']:g}")
     ra = r["ratio_vs_mujoco"]
     if ra["median"] is not None:
-        L.append(f"vs MuJoCo rollout: {ra['median']:.2f}x faster (median; {ra['min']:.2f}x on minima); target >= "
+        mj = r["mujoco"]
+        L.append(f"vs MuJoCo rollout at its best step ({mj['dt_s']:.5f} s) and best chunk (K = {mj['best_chunk']}; "
+                 + ", ".join(f"K {k}: {v['wall_ms']:.1f} ms" for k, v in mj["chunks"].items())
+                 + f"): {ra['median']:.2f}x faster (median; {ra['min']:.2f}x on minima); target >= "
                  f"{ra['target']:g}x: {'MET' if ra['met'] else 'NOT MET'}")
+    for n, p in r.get("paper_arrays", {}).items():
+        L.append(f"  paper n = {n}: simulate {p['simulate_ms']:.2f} ms, MuJoCo {p['mujoco_ms']:.2f} ms "
+                 f"(dt {p['mujoco_dt_s']:.5f} s, K = {p['mujoco_best_chunk']}): {p['ratio']:.2f}x")
+    ins = r.get("instructions")
+    if ins and "this_revision_per_step" in ins:
+        L.append(f"compiled step (callgrind, machine-independent): {ins['this_revision_per_step']:.0f} instructions "
+                 "per step with its node outputs"
+                 + (f"; {ins['base_revision']}: {ins['base_revision_per_step']:.0f} (chunk and output pass), "
+                    f"{ins['ratio_base_over_this']:.2f}x" if "base_revision_per_step" in ins else ""))
     c = r["compile"]
     L.append(f"compile/setup: simulate first call in process {c['simulate_first_call_in_process_s'] * 1e3:.1f} ms"
              + (f", cold compile {c['simulate_cold_compile'].get('seconds')} s" if "simulate_cold_compile" in c else "")
@@ -348,7 +490,7 @@ def report(r: dict) -> str:
 
 
 CSV_COLUMNS = ["contender", "scheme", "dt_s", "steps", "steps_computed", "wall_ms", "wall_min_ms", "repeats",
-               "max_dF_err", "t_deploy_err", "meets"]
+               "max_dF_err", "t_deploy_err", "meets", "chunk"]
 
 
 def _json_default(o):

@@ -11,7 +11,7 @@ generated and compiled once). A library can be found by a structure key (``Build
 ``compiled_build``, ``compiled_by_key``) without building its symbolic Functions, and
 several can be compiled with their gcc processes side by side (``prebuild``).
 
-Cache folder: ``$CCL_OPT_CACHE`` or ``~/.cache/ccl_opt``.
+Cache folder: ``$CCL_OPT_CACHE`` or ``~/.cache/ccl_opt``; compiler flags: :data:`CFLAGS`.
 """
 
 from __future__ import annotations
@@ -40,7 +40,9 @@ _MEMO: dict[str, ca.Function] = {}
 #: operations as -O2 for the baseline x86-64, so the same values to the last bit, 15-20 %
 #: faster (n = 6 rk6 chunk: 2.18 -> 1.77 us per step). -march=native makes a library
 #: specific to this machine's instruction set: its key carries :func:`machine_tag`.
-CFLAGS = ("-O3", "-march=native", "-ffp-contract=off")
+#: ``$CCL_OPT_CFLAGS`` replaces them (e.g. "-O3 -ffp-contract=off" for code that runs on
+#: any x86-64, or under valgrind, which does not know every AVX-512 instruction).
+CFLAGS = tuple(os.environ.get("CCL_OPT_CFLAGS", "-O3 -march=native -ffp-contract=off").split())
 
 
 @lru_cache(maxsize=None)
