@@ -249,7 +249,7 @@ def mujoco_step(nominal, log=print) -> dict:
         r, _ = mujoco_batch([nominal], dt, 4096, 1)
         got = [r["t_deploy_s"][0]] + list(r["max_abs_dF_N"][0])
         err = max(abs(g - ref[k]) / abs(ref[k]) for g, k in zip(got, keys)) if np.isfinite(got[0]) else math.inf
-        ladder.append({"dt_s": dt, "max_rel": err, "pass": err <= RTOL})
+        ladder.append({"dt_s": dt, "max_rel": float(err), "pass": bool(err <= RTOL)})
         if err > RTOL:
             break
         chosen = dt
@@ -381,6 +381,16 @@ def report(r: dict) -> str:
     return "\n".join(L)
 
 
+def _json_default(o):
+    if isinstance(o, np.bool_):
+        return bool(o)
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small counts, no base revision; no file unless --out")
@@ -394,7 +404,7 @@ def main(argv=None) -> int:
     out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
     if out is not None:
         path = Path(out) / "montecarlo.json"
-        write_text_atomic(path, json.dumps(r, indent=2) + "\n")
+        write_text_atomic(path, json.dumps(r, indent=2, default=_json_default) + "\n")
         print(f"wrote {path}")
     return 0 if r["robust_verification"]["identical_rows"] else 1
 

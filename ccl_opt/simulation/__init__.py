@@ -14,6 +14,8 @@ Modules, one job each (lowest first):
 * ``step_control``: the one accuracy-driven step rule (trial step, acceptance, refinement
   factor), applied to one run or elementwise to many;
 * ``deploy``: :func:`simulate` and its result :class:`Deployment`;
+* ``lockstep``: the ensemble's compiled kernel (K steps of B deployments, every summary
+  quantity accumulated in the compiled code);
 * ``ensemble``: many deployments in lockstep, each with its own step, rows equal to
   simulate's (the Monte Carlo API and the ``montecarlo`` study).
 

@@ -6,7 +6,9 @@ studies).
 hinge 1 and returns, per array, the summary values of :func:`ccl_opt.simulation.simulate`
 (its ``Deployment.row()`` but the wall time and the latch-up columns of a ``settled``
 run), or None for an array it hands back. The arrays are integrated in lockstep,
-``BLOCK`` per compiled call, each with **its own step**: the step rule is simulate's own
+``BLOCK`` per compiled call (:mod:`ccl_opt.simulation.lockstep`: every summary quantity
+accumulated step by step in the compiled code), each with **its own step**: the step
+rule is simulate's own
 (:mod:`ccl_opt.simulation.step_control`: trial step from the array's fastest linearized
 mode, runs at h and 2h -- no run at 2h where the run at h misses the energy criterion --,
 the same acceptance and the same refinement factor), applied per array, so an array's
@@ -22,9 +24,10 @@ chunking of a study) and equals simulate's row to rounding:
   plain one, the motorization margin and (linear law) the slack intervals at every node,
   as simulate computes them.
 
-What differs is the evaluation order of some sums and roots (vector against scalar
-forms): the rows agree with simulate's to about 1e-12 relative, measured in
-``tests/test_ensemble.py``.
+What differs is the evaluation order of some sums and roots (compiled and vector against
+scalar forms): the values agree with simulate's to about 1e-12 relative, the step (dt_s)
+to 1e-9 where it was refined (its factor comes from the difference of two runs, which
+amplifies their rounding), measured in ``tests/test_ensemble.py``.
 
 **The hand-back rule** (None; the caller runs the array through simulate, which models
 it): an array is handed back when one of its runs meets what simulate would locate as a
