@@ -34,7 +34,7 @@ import casadi as ca
 
 from ccl_opt.compile import Build, compiled_build, compiled_by_key
 from ccl_opt.laws import cable_law as cable_law_of
-from ccl_opt.laws import source_key, valid_name
+from ccl_opt.laws import lookup, register, source_key
 from ccl_opt.model import build_model
 
 # Butcher's sixth-order, seven-stage method (Butcher 1964; Hairer-Norsett-Wanner, Sec. II.5)
@@ -137,15 +137,9 @@ SCHEMES: dict[str, Scheme] = {}
 
 
 def register_scheme(scheme: Scheme) -> Scheme:
-    """Add a scheme to :data:`SCHEMES` (its ``name`` must be new, or the same class again)."""
-    if not (isinstance(scheme, Scheme) and valid_name(scheme.name) and scheme.order > 0 and scheme.auto_step_rad > 0):
-        raise ValueError(f"register_scheme: {scheme!r} is not a Scheme with a name (letters, digits and single "
-                         "underscores), an order and an auto step")
-    old = SCHEMES.get(scheme.name)
-    if old is not None and type(old) is not type(scheme):
-        raise ValueError(f"register_scheme: a scheme named {scheme.name!r} exists ({type(old).__name__})")
-    SCHEMES[scheme.name] = scheme
-    return scheme
+    """Add a scheme with an order and an auto step to :data:`SCHEMES` (:func:`ccl_opt.laws.register`)."""
+    return register(SCHEMES, scheme, "scheme",
+                    isinstance(scheme, Scheme) and scheme.order > 0 and scheme.auto_step_rad > 0)
 
 
 for _s in (RK4(), RK6(), GL4()):
@@ -153,11 +147,8 @@ for _s in (RK4(), RK6(), GL4()):
 
 
 def scheme_of(scheme: str) -> Scheme:
-    """The registered scheme of that name (ValueError naming the field otherwise)."""
-    s = SCHEMES.get(scheme) if isinstance(scheme, str) else None
-    if s is None:
-        raise ValueError(f"integrator: field 'scheme' = {scheme!r}; expected one of {sorted(SCHEMES)}")
-    return s
+    """The registered scheme of that name."""
+    return lookup(SCHEMES, scheme, "integrator", "scheme")
 
 
 def scheme_order(scheme: str) -> int:

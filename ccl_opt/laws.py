@@ -222,30 +222,41 @@ class SmoothLaw(CableLaw):
 CABLE_LAWS: dict[str, CableLaw] = {}
 
 
+def register(registry: dict, obj, what: str, ok: bool):
+    """Add ``obj`` to ``registry`` under its name: ``ok`` (its own checks) and a name of
+    lower-case letters, digits and single underscores (it names compiled Functions), new
+    or of the same class again; ValueError naming ``what`` otherwise."""
+    if not (ok and valid_name(getattr(obj, "name", None))):
+        raise ValueError(f"register_{what.replace(' ', '_')}: {obj!r} is not a valid {what} named by letters, digits "
+                         f"and single underscores (name {getattr(obj, 'name', None)!r})")
+    old = registry.get(obj.name)
+    if old is not None and type(old) is not type(obj):
+        raise ValueError(f"register_{what.replace(' ', '_')}: a {what} named {obj.name!r} exists ({type(old).__name__})")
+    registry[obj.name] = obj
+    return obj
+
+
 def register_cable_law(law: CableLaw) -> CableLaw:
-    """Add a law to :data:`CABLE_LAWS` (its ``name`` must be new, or the same class again,
-    and a name of lower-case letters, digits and single underscores: it names compiled
-    Functions)."""
-    if not (isinstance(law, CableLaw) and valid_name(law.name)):
-        raise ValueError(f"register_cable_law: {law!r} is not a CableLaw named by letters, digits and single "
-                         f"underscores (name {getattr(law, 'name', None)!r})")
-    old = CABLE_LAWS.get(law.name)
-    if old is not None and type(old) is not type(law):
-        raise ValueError(f"register_cable_law: a cable law named {law.name!r} exists ({type(old).__name__})")
-    CABLE_LAWS[law.name] = law
-    return law
+    """Add a law to :data:`CABLE_LAWS` (:func:`register`)."""
+    return register(CABLE_LAWS, law, "cable law", isinstance(law, CableLaw))
 
 
 for _law in (LinearLaw(), TensionOnlyLaw(), SmoothLaw()):
     register_cable_law(_law)
 
 
+def lookup(registry: dict, name, where: str, field: str):
+    """The registered object of that name (ValueError naming the field, the value and the
+    names registered otherwise)."""
+    obj = registry.get(name) if isinstance(name, str) else None
+    if obj is None:
+        raise ValueError(f"{where}: field '{field}' = {name!r}; expected one of {list(registry)}")
+    return obj
+
+
 def cable_law(name: str) -> CableLaw:
-    """The registered law of that name (ValueError naming the field otherwise)."""
-    law = CABLE_LAWS.get(name) if isinstance(name, str) else None
-    if law is None:
-        raise ValueError(f"model: field 'cable_law' = {name!r}; expected one of {list(CABLE_LAWS)}")
-    return law
+    """The registered law of that name."""
+    return lookup(CABLE_LAWS, name, "model", "cable_law")
 
 
 class LatchModel:

@@ -16,20 +16,11 @@ import ccl_opt  # noqa: E402
 from ccl_opt.cli import main  # noqa: E402
 from ccl_opt.executor import Executor  # noqa: E402
 from ccl_opt.sizing.tolerances import Tolerances, monte_carlo  # noqa: E402
+from tests.test_dask import cluster  # noqa: E402,F401  (the loopback LocalCluster fixture)
 
 TOL = {"mass": "3 %", "inertia": "5 %", "spring": "10 %", "cable_stiffness": "10 %", "pretension": "10 %"}
 #: wall-time columns: the only ones that may differ between two runs
 TIMES = ("wall_s", "_s_", "ipopt_wall_s", "size_wall_s")
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    cl = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None, silence_logs=40)
-    try:
-        yield cl
-    finally:
-        cl.close()
 
 
 def _study(tmp_path, out: str) -> str:
