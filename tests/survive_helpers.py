@@ -116,9 +116,10 @@ def wait_for(cond, timeout: float, poll: float = 0.05) -> bool:
 def interrupt_after(monkeypatch, chunks: int, signum=signal.SIGTERM) -> None:
     """In this process: make run_tasks raise Interrupted(signum) after ``chunks``
     finished chunks (as the signal handler would)."""
-    from ccl_opt.study.execution import interrupt, parallel
+    from ccl_opt import executor
+    from ccl_opt.study.execution import interrupt
 
-    orig = parallel._finished
+    orig = executor._finished
     count = [0]
 
     def finished(rep, reports, bar, save):
@@ -128,4 +129,4 @@ def interrupt_after(monkeypatch, chunks: int, signum=signal.SIGTERM) -> None:
             interrupt._received = int(signum)
             raise interrupt.Interrupted(signum)
 
-    monkeypatch.setattr(parallel, "_finished", finished)
+    monkeypatch.setattr(executor, "_finished", finished)

@@ -13,7 +13,8 @@ import pandas as pd
 import pytest
 
 from ccl_opt.cli import main
-from ccl_opt.study.execution import interrupt, parallel
+from ccl_opt import executor
+from ccl_opt.study.execution import interrupt
 from ccl_opt.study.execution.checkpoint import Checkpoint, CheckpointMismatch, first_difference, partial_folder
 from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
 from ccl_opt.study.execution.run import execute
@@ -122,14 +123,14 @@ def test_pool_workers_are_stopped_on_an_interrupt(monkeypatch):
     """The local pool: an interrupt while its workers are busy terminates them at once
     (they do not finish their chunks)."""
     pids = []
-    orig = parallel._stop_pool
+    orig = executor._stop_pool
 
     def spy(ex):
         pids.extend(p.pid for p in (ex._processes or {}).values())
         orig(ex)
 
-    monkeypatch.setattr(parallel, "_stop_pool", spy)
-    monkeypatch.setattr(parallel, "finished", lambda *a, **k: (_ for _ in ()).throw(interrupt.Interrupted(signal.SIGINT)))
+    monkeypatch.setattr(executor, "_stop_pool", spy)
+    monkeypatch.setattr(executor, "finished", lambda *a, **k: (_ for _ in ()).throw(interrupt.Interrupted(signal.SIGINT)))
     t0 = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
         run_tasks([Task(sleepy, 30.0) for _ in range(4)], workers=2, chunk_size=1)

@@ -393,7 +393,7 @@ class SizingProblem:
         sign * y over every step of scenario j (cubic Hermite of the node values and
         rates, :func:`ccl_opt.integrator.hermite_step_argmax`); steps across an impact
         get -inf. Returns (values (R, steps), s (R, steps)) over node pairs (k, k+1)."""
-        from ccl_opt.integrator import hermite_step_argmax
+        from ccl_opt.simulation.hermite import hermite_step_argmax
 
         Y, dY, t = ev["Y"], ev["dY"], ev["t"]
         phase, _ = self._phase_of_nodes(j)
@@ -569,7 +569,7 @@ class SizingProblem:
     def _window_peaks(self, win: np.ndarray, t: np.ndarray, Y: np.ndarray, dY: np.ndarray, pos: np.ndarray):
         """Per window: (value, step start node l, s, h) of the largest sign * y inside it
         (all windows at once; ``pos`` maps a node number to its column of Y and dY)."""
-        from ccl_opt.integrator import hermite_step_argmax
+        from ccl_opt.simulation.hermite import hermite_step_argmax
 
         R = len(win)
         sig, sg = win[:, 0].astype(int), win[:, 1]
@@ -593,7 +593,7 @@ class SizingProblem:
 
     def rows(self, w: np.ndarray, lay: dict, jac: bool):
         """The scaled rows g(w) of ``lay`` and, with ``jac``, their Jacobian (ng, nw)."""
-        from ccl_opt.integrator import hermite_basis
+        from ccl_opt.simulation.hermite import hermite_basis
 
         g = np.empty(lay["ng"])
         J = np.zeros((lay["ng"], self.nw)) if jac else None

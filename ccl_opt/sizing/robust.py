@@ -245,7 +245,7 @@ def _grid_for_all(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
     return w
 
 
-def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict, ropt: RobustOptions, mapper,
+def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict, ropt: RobustOptions, mc: dict,
             timing: dict) -> dict:
     """The scenario rounds from the design z (module docstring, stage 2)."""
     m = array.n - 1
@@ -264,25 +264,25 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         seed = search_seed(ropt.scenario_seed, rnd)
         # search Monte Carlos on the linear law: identical while taut, and what a sample lacks
         # in T0 is read off its taut-strand tension change (max|dF| / T0_installed)
-        mc = monte_carlo(sized, tol, r["scenario_samples"], seed, opt.max_async_deg, loss, map=mapper,
-                         cable_law="linear", store=_store(ropt, "search", sized, seed, r["scenario_samples"], loss,
-                                                          "linear"))
+        res = monte_carlo(sized, tol, r["scenario_samples"], seed, opt.max_async_deg, loss, **mc,
+                          cable_law="linear", store=_store(ropt, "search", sized, seed, r["scenario_samples"], loss,
+                                                           "linear"))
         timing["scenario_mc_s"] += time.perf_counter() - t0
-        k_all = int((mc.samples["score"] > thr).sum())
-        k_fail = int(_search_failing(mc.samples, thr, m, opt.max_async_deg, r["pre_stage"]).sum())
+        k_all = int((res.samples["score"] > thr).sum())
+        k_fail = int(_search_failing(res.samples, thr, m, opt.max_async_deg, r["pre_stage"]).sum())
         history.append(dict(round=rnd, sum_T0_N=float(np.sum([c.pretension_N for c in sized.ccls])), status=status,
                             n_scenarios=len(scen_factors), search_failures=k_all,
-                            search_failures_unmargined=int(mc.samples["any_failure"].sum()),
+                            search_failures_unmargined=int(res.samples["any_failure"].sum()),
                             search_failures_counted=k_fail, search_upper95=cp_upper(k_fail, r["scenario_samples"]),
                             search_target=r["search_target"]))
         if cp_upper(k_fail, r["scenario_samples"]) <= r["search_target"] or rnd == ropt.max_rounds:
             break
         if rnd > 0 and status not in ROUND_OK:
             break
-        new = _select(mc, thr, m, opt.max_async_deg, per_round)
+        new = _select(res, thr, m, opt.max_async_deg, per_round)
         if not new:
             break
-        facts = [mc.samples[factor_names(array.n)].iloc[i].to_dict() for i in new]
+        facts = [res.samples[factor_names(array.n)].iloc[i].to_dict() for i in new]
         scen_factors += facts
         rounds += 1
         tb = time.perf_counter()
@@ -405,11 +405,12 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
     timing = {"nominal_s": 0.0, "solve_s": 0.0, "scenario_mc_s": 0.0, "pretension_mc_s": 0.0, "final_mc_s": 0.0,
               "build_s": 0.0}
     stack = ExitStack()
-    mapper = ropt.map
-    if mapper is None and opt.workers > 1:
-        from ccl_opt.processes import process_map
+    mapper, executor = ropt.map, None
+    if mapper is None and opt.workers > 1:  # one local pool for every Monte Carlo of the run
+        from ccl_opt.executor import Executor
 
-        mapper = stack.enter_context(process_map(opt.workers, ["ccl_opt.sizing.tolerances"]))
+        executor = stack.enter_context(Executor(workers=opt.workers, force_pool=True))
+    mc = {"map": mapper, "executor": executor}
     with stack:
         t0 = time.perf_counter()
         nominal = size_nominal(array, opt)
@@ -418,14 +419,14 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
         prob0 = SizingProblem(array, opt, refs, [nominal_scenario(array)])
         tried = []
         for z in _starts(nominal, prob0, ropt.robust_starts):
-            out = _rounds(array, opt, refs, z, r, ropt, mapper, timing)
+            out = _rounds(array, opt, refs, z, r, ropt, mc, timing)
             prob, w = out["prob"], out["w"]
             pre_info = None
             if r["pre_stage"] and out["solved_any"]:
                 t0 = time.perf_counter()
                 sized = prob.sized_array(w)
                 pmc = monte_carlo(sized, tol, ropt.pretension_samples, ropt.pretension_seed, opt.max_async_deg, loss,
-                                  map=mapper, cable_law="linear",
+                                  **mc, cable_law="linear",
                                   store=_store(ropt, "pretension", sized, ropt.pretension_seed,
                                                ropt.pretension_samples, loss, "linear"))
                 T0_new, pre_info = pretension_from_samples(sized, pmc.samples, tol, loss, PRETENSION_STAGE_SHARE * pmax)
@@ -441,7 +442,7 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
         sized = prob.sized_array(w)
         t0 = time.perf_counter()
         ver = monte_carlo(sized, tol, r["verification_samples"], ropt.verification_seed, opt.max_async_deg, loss,
-                          map=mapper, store=_store(ropt, "verification", sized, ropt.verification_seed,
+                          **mc, store=_store(ropt, "verification", sized, ropt.verification_seed,
                                                    r["verification_samples"], loss, "tension_only"))
         timing["final_mc_s"] = time.perf_counter() - t0
     wall = time.perf_counter() - t_start

@@ -98,7 +98,7 @@ def scan_score(prob: SizingProblem, z: np.ndarray):
     deployment run past its reference time on a coarse grid, the latch located by the
     cubic Hermite of theta_1 between nodes, the peaks taken up to it. Returns (w with the
     latch time and T0 set, objective or inf, async ratio)."""
-    from ccl_opt.integrator import hermite_crossing
+    from ccl_opt.simulation.hermite import hermite_crossing
 
     if prob.lock_hinges or prob.opt.n_steps is not None:
         return score(prob, z)
@@ -270,7 +270,7 @@ def _map(workers: int):
 
     if workers <= 1:
         return nullcontext(lambda fn, it: [fn(a) for a in it])
-    from ccl_opt.processes import process_map
+    from ccl_opt.executor import process_map
 
     return process_map(workers, ["ccl_opt.sizing.search"])
 
