@@ -37,7 +37,7 @@ import numpy as np
 
 from ccl_opt.array import Array
 from ccl_opt.compile import Build, FastCall, compiled_build
-from ccl_opt.integrator import step_function
+from ccl_opt.integrator import scheme_of
 from ccl_opt.model import build_model
 
 #: steps per compiled chunk: a phase runs chunks of BIG_CHUNK steps, then of CHUNK; its step
@@ -105,35 +105,57 @@ def _seed(st: Structure) -> ca.DM:
 
 
 def _pieces(st: Structure) -> list[ca.Function]:
-    """The compiled pieces of one structure (see :class:`Transcription`)."""
+    """The compiled pieces of one structure (see :class:`Transcription`).
+
+    Time is scaled by the phase duration tau (the deployment runs over s in [0, 1] with
+    dx/ds = tau f(x, p)), so tau is a parameter of the right-hand side and the scheme
+    applied to the augmented system (x, S), with S' = tau (f_x S + f_p seed) + f e_tau,
+    gives the exact sensitivities of the discrete rollout (an explicit Runge-Kutta method
+    differentiated is the method applied to its variational equations). f_x S + f_p seed
+    is one forward derivative of the model's right-hand side, mapped over the directions:
+    the generated C holds the right-hand side and one derivative direction, not d of them
+    (n = 6: 8x less C than the derivative of the whole step in every direction)."""
     n, m, d = st.n, st.m, st.d
     nx = 2 * n
-    step = step_function(n, "rk4", st.cable_law, contact=False, friction=st.friction, lock=st.lock)
+    scheme = scheme_of("rk4")
     model = build_model(n, st.cable_law, contact=False, friction=st.friction, lock=st.lock)
     npar = model.layout.size
     seed = _seed(st)
+    rhs = model.rhs
+    fwd = rhs.forward(1).map(d)  # (x, p, out, dx, dp) -> d f along each column
+
+    def sens_rate(xa, pa):
+        x, S = xa[:nx], ca.reshape(xa[nx:], nx, d)
+        p, tau, e = pa[:npar], pa[npar], ca.reshape(pa[npar + 1:], 1, d)
+        f = rhs(x, p)
+        dS = tau * fwd(x, p, f, S, seed) + ca.mtimes(f, e)
+        return ca.vertcat(tau * f, ca.vec(dS))
+
+    def rate(x, pa):
+        return pa[npar] * rhs(x, pa[:npar])
+
+    def one_fn(fun, size, extra, name):
+        a = ca.MX.sym("a", size)
+        pa = ca.MX.sym("pa", npar + 1 + extra)
+        ds = ca.MX.sym("ds")
+        return ca.Function(name, [a, pa, ds], [scheme.step(fun, a, pa, ds)])
+
+    one = one_fn(rate, nx, 0, "one")
+    one_s = one_fn(sens_rate, nx * (1 + d), d, "one_s")
+
+    def chunk(f, size, extra, name, K):
+        a0 = ca.MX.sym("a0", size)
+        pa = ca.MX.sym("pa", npar + 1 + extra)
+        ds = ca.MX.sym("ds")
+        acc = f.mapaccum("acc", K, [0], [0])
+        A = acc(a0, ca.repmat(pa, 1, K), ca.repmat(ds, 1, K))
+        return ca.Function(name, [a0, pa, ds], [ca.densify(A)])
+
+    chunks = [chunk(one, nx, 0, f"trx{K}_{st.tag}", K) for K in (BIG_CHUNK, CHUNK)]
+    chunks += [chunk(one_s, nx * (1 + d), d, f"trs{K}_{st.tag}", K) for K in (BIG_CHUNK, CHUNK)]
     x = ca.SX.sym("x", nx)
     S = ca.SX.sym("S", nx, d)
     p = ca.SX.sym("p", npar)
-    h = ca.SX.sym("h")
-    dh = ca.SX.sym("dh", 1, d)
-    xn = step(x, p, h)
-    Sn = ca.jtimes(xn, ca.vertcat(x, p, h), ca.vertcat(S, seed, dh))
-    xa = ca.vertcat(x, ca.vec(S))
-    one_s = ca.Function("one_s", [xa, p, h, dh], [ca.cse(ca.vertcat(xn, ca.vec(Sn)))])
-    one = ca.Function("one", [x, p, h], [ca.cse(xn)])
-
-    def chunk(f, size, name, extra, K):
-        a0 = ca.MX.sym("a0", size)
-        pm = ca.MX.sym("p", npar)
-        hm = ca.MX.sym("h")
-        ins = [a0, pm, hm] + [ca.MX.sym(nm, *shape) for nm, shape in extra]
-        acc = f.mapaccum("acc", K, [0], [0])
-        A = acc(a0, ca.repmat(pm, 1, K), ca.repmat(hm, 1, K), *[ca.repmat(e, 1, K) for e in ins[3:]])
-        return ca.Function(name, ins, [ca.densify(A)])
-
-    chunks = [chunk(one, nx, f"trx{K}_{st.tag}", [], K) for K in (BIG_CHUNK, CHUNK)]
-    chunks += [chunk(one_s, nx * (1 + d), f"trs{K}_{st.tag}", [("dh", (1, d))], K) for K in (BIG_CHUNK, CHUNK)]
     # the impact of the locks set in p (positions unchanged; sensitivities through the map;
     # the dynamic entries do not enter the mass matrix, so only d x+/d x carries them)
     xp = model.impact(x, p)
@@ -157,10 +179,12 @@ def _pieces(st: Structure) -> list[ca.Function]:
     pb = ca.MX.sym("p", npar)
     jx, jp = jac1.map(OUT_BLOCK)(Xb, ca.repmat(pb, 1, OUT_BLOCK))
     outjac = ca.Function(f"trj_{st.tag}", [Xb, pb], [jx, jp])
-    # the state's rate f(x, p) and its sensitivity along the directions, d f/dx S + d f/dp seed
-    f = model.rhs(x, p)
-    df = ca.jtimes(f, ca.vertcat(x, p), ca.vertcat(S, seed))
-    rate1 = ca.Function("rate1", [x, S, p], [ca.densify(f), ca.densify(ca.vec(df))])
+    # the state's rate f(x, p) (physical time) and its sensitivity d f/dx S + d f/dp seed
+    xm = ca.MX.sym("x", nx)
+    Sm = ca.MX.sym("S", nx, d)
+    pmm = ca.MX.sym("p", npar)
+    fm = rhs(xm, pmm)
+    rate1 = ca.Function("rate1", [xm, Sm, pmm], [ca.densify(fm), ca.densify(ca.vec(fwd(xm, pmm, fm, Sm, seed)))])
     Sb = ca.MX.sym("S", nx * d, OUT_BLOCK)
     fb, dfb = rate1.map(OUT_BLOCK)(Xb, ca.reshape(Sb, nx, d * OUT_BLOCK), ca.repmat(pb, 1, OUT_BLOCK))
     rates = ca.Function(f"trf_{st.tag}", [Xb, Sb, pb], [fb, dfb])
@@ -239,17 +263,19 @@ class Transcription:
                 else:
                     x = self._imp(x, np.zeros((nx, d)), p)[0][0]
             h = float(tau) / N
+            ds = 1.0 / N
             X = np.empty((nx, N + 1))
             X[:, 0] = x
             if sens:
-                dh = np.zeros(d)
-                dh[len(st.entries) * st.m + k] = 1.0 / N
+                e = np.zeros(d)
+                e[len(st.entries) * st.m + k] = 1.0  # this phase's duration direction
+                pa = np.r_[p, float(tau), e]
                 SA = np.empty((nx * (1 + d), N + 1))
                 SA[:nx, 0] = x
                 SA[nx:, 0] = S.T.ravel()  # column-major vec of S (nx, d)
                 a = SA[:, 0]
                 for c, K in _chunks(N):
-                    out = self._s[K](a, p, h, dh)[0]  # (K, nx (1 + d))
+                    out = self._s[K](a, pa, ds)[0]  # (K, nx (1 + d))
                     SA[:, 1 + c: 1 + c + K] = out.T
                     a = out[-1]
                 X = SA[:nx]
@@ -258,8 +284,9 @@ class Transcription:
                 Ss.append(Sk)
             else:
                 a = x
+                pa = np.r_[p, float(tau)]
                 for c, K in _chunks(N):
-                    out = self._x[K](a, p, h)[0]  # (K, nx)
+                    out = self._x[K](a, pa, ds)[0]  # (K, nx)
                     X[:, 1 + c: 1 + c + K] = out.T
                     a = out[-1]
                 x = X[:, -1].copy()
