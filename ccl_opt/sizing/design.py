@@ -51,6 +51,9 @@ class Robustness:
     P_load: dict | None = None
     #: the robust global search: one row per nominal optimum the robust problem started from
     starts: pd.DataFrame | None = None
+    #: the robust global search's ranking of the nominal optima (estimated sum T0 and the
+    #: share of samples failing otherwise, by a small Monte Carlo each)
+    candidates: pd.DataFrame | None = None
 
     def __getitem__(self, key: str):
         """Read a field by name (``design.robustness["P_any"]``)."""

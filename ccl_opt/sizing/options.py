@@ -253,9 +253,9 @@ class RobustOptions:
     max_rounds: int = 12
     #: relative margin of the scenario rows over the search samples' extremes, 0 <= value < 0.5
     search_margin: float = 0.05
-    #: the robust global search: the robust problem solved from this many of the nominal
-    #: search's distinct local optima (1: from the best nominal optimum only)
-    robust_starts: int = 3
+    #: the robust global search: the nominal search's distinct optima are ranked by a small
+    #: Monte Carlo each, and the scenario rounds run from this many of the best-ranked
+    robust_starts: int = 1
     #: None or a callable name -> checkpoint store (see ccl_opt.sizing.tolerances.monte_carlo)
     checkpoint: Callable | None = None
     #: optional map(fn, iterable) for the Monte Carlos (e.g. an executor's); None: a local pool of ``workers``

@@ -379,17 +379,56 @@ def _with_pretension(prob: SizingProblem, w: np.ndarray, T0: np.ndarray, mode: s
     return w
 
 
-def _starts(nominal: Design, prob0: SizingProblem, count: int) -> list[np.ndarray]:
-    """The z of the nominal design and of the next best distinct feasible local optima."""
-    out = []
+#: nominal local optima the robust global search scores (the best distinct feasible ones)
+ROBUST_CANDIDATES = 8
+#: samples of each candidate's scoring Monte Carlo
+CANDIDATE_SAMPLES = 400
+
+
+def _candidates(nominal: Design) -> list[tuple]:
+    """(k, T0, s) of the nominal design and of the next best distinct feasible local optima."""
     rows = [(nominal.table.k_N_per_m.to_numpy(), nominal.table.T0_N.to_numpy(), nominal.table.pulley_scale.to_numpy())]
     if nominal.local_optima is not None:
         for r in nominal.local_optima.itertuples():
-            if r.feasible and len(rows) < count:
+            if r.feasible and len(rows) < ROBUST_CANDIDATES:
                 k = np.array(r.k_N_per_m)
                 if all(np.max(np.abs(np.log10(k) - np.log10(x[0]))) >= 0.05 for x in rows):
                     rows.append((k, np.array(r.T0_N), np.array(r.pulley_scale)))
-    for k, T0, s in rows[:count]:
+    return rows
+
+
+def _robust_scores(nominal: Design, array: Array, opt: SizingOptions, ropt: RobustOptions, r: dict, mc: dict,
+                   timing: dict) -> pd.DataFrame:
+    """The robust global search's ranking of the nominal optima: per candidate (k, s), the
+    pretension stage's estimate (:func:`pretension_from_samples`, conditional in the
+    pretension factor, so a few hundred samples carry its tail) from CANDIDATE_SAMPLES
+    samples, and the share of samples that fail otherwise (async, no latch: what no
+    pretension cures). Score: sum T0 x (1 + 100 x that share). Deterministic (one seed)."""
+    rows = []
+    t0 = time.perf_counter()
+    seed = search_seed(ropt.scenario_seed, ropt.max_rounds + 1)
+    for i, (k, T0, s) in enumerate(_candidates(nominal)):
+        ra0 = np.array([c.radius_a_m for c in array.ccls])
+        rb0 = np.array([c.radius_b_m for c in array.ccls])
+        arr = array.with_ccls(stiffness_N_per_m=k, pretension_N=T0, radius_a_m=s * ra0, radius_b_m=s * rb0)
+        res = monte_carlo(arr, ropt.tolerances, CANDIDATE_SAMPLES, seed, opt.max_async_deg, r["loss"], **mc,
+                          cable_law="linear")
+        T0_est, info = pretension_from_samples(arr, res.samples, ropt.tolerances, r["loss"],
+                                               PRETENSION_STAGE_SHARE * r["pmax"])
+        other = info["failing_otherwise"] / CANDIDATE_SAMPLES
+        rows.append({"candidate": i, "k_N_per_m": tuple(float(x) for x in k), "pulley_scale": tuple(float(x) for x in s),
+                     "nominal_sum_T0_N": float(np.sum(T0)), "estimated_sum_T0_N": float(np.sum(T0_est)),
+                     "failing_otherwise": other, "score": float(np.sum(T0_est)) * (1.0 + 100.0 * other)})
+    timing["candidates_mc_s"] = time.perf_counter() - t0
+    return pd.DataFrame(rows).sort_values(["score", "candidate"], kind="stable").reset_index(drop=True)
+
+
+def _starts(ranked: pd.DataFrame, nominal: Design, prob0: SizingProblem, count: int) -> list[np.ndarray]:
+    """The z of the ``count`` best-ranked candidates."""
+    cands = _candidates(nominal)
+    out = []
+    for c in ranked.candidate[:count]:
+        k, T0, s = cands[int(c)]
         out.append(z_of_design(prob0.index, prob0.names, prob0.lbz, prob0.ubz, prob0.ref, prob0.array, prob0.opt,
                                k, T0, s))
     return out
@@ -417,8 +456,9 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
         timing["nominal_s"] = time.perf_counter() - t0
         refs, ws = references(array, opt)
         prob0 = SizingProblem(array, opt, refs, [nominal_scenario(array)])
+        ranked = _robust_scores(nominal, array, opt, ropt, r, mc, timing)
         tried = []
-        for z in _starts(nominal, prob0, ropt.robust_starts):
+        for z in _starts(ranked, nominal, prob0, ropt.robust_starts):
             out = _rounds(array, opt, refs, z, r, ropt, mc, timing)
             prob, w = out["prob"], out["w"]
             pre_info = None
@@ -448,7 +488,7 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
     wall = time.perf_counter() - t_start
     timing["wall_s"] = wall
     parts = ("nominal", "solve", "scenario_mc", "pretension_mc", "final_mc")
-    timing["other_s"] = wall - sum(timing[f"{k}_s"] for k in parts)
+    timing["other_s"] = wall - sum(timing[f"{k}_s"] for k in parts) - timing.get("candidates_mc_s", 0.0)
     timing["shares"] = {k: timing[f"{k}_s"] / wall for k in (*parts, "other")}
     accepted = ver.p_any_upper <= pmax
     by = ver.by_ccl.copy()
@@ -472,7 +512,7 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
         scenarios=pd.DataFrame(chosen["scenarios"]) if chosen["scenarios"] else None,
         verification_mc=ver.samples, timing=timing, ipopt_status=chosen["status"],
         nominal_sum_T0_N=float(nominal.table.T0_N.sum()), nominal_array=nominal.array,
-        pretension_stage=chosen["pre_info"], starts=starts)
+        pretension_stage=chosen["pre_info"], starts=starts, candidates=ranked)
     design = _robust_design(prob, w, chosen, opt, ws, nominal, t_start)
     design.robustness = rob
     design.local_optima = nominal.local_optima

@@ -344,9 +344,10 @@ class RobustFields(HardwareSpread):
     max_rounds: Annotated[StrictInt, Field(ge=1, le=100)] = Field(12, description="Scenario rounds at most.")
     search_margin: Annotated[fraction(0.5), Field(lt=0.5)] = Field(0.05, description=(
         "Relative margin of the scenario rows over the search samples' extremes, 0 <= value < 0.5."))
-    robust_starts: Annotated[StrictInt, Field(ge=1, le=32)] = Field(3, description=(
-        "The robust global search: the scenario rounds start from this many of the nominal search's best distinct "
-        "optima, and the lightest design is verified (the best nominal basin need not be the best robust one)."))
+    robust_starts: Annotated[StrictInt, Field(ge=1, le=32)] = Field(1, description=(
+        "The robust global search: the nominal search's distinct optima are ranked by a small Monte Carlo each (the "
+        "pretension stage's estimate), the scenario rounds start from this many of the best-ranked, and the "
+        "lightest design is verified (the best nominal basin need not be the best robust one)."))
     workers: Optional[Annotated[StrictInt, Field(ge=1, le=1024)]] = Field(None, description=(
         "Local processes for the global search and the Monte Carlos. Default (null): every core."))
 
