@@ -69,29 +69,80 @@ def new_stats() -> dict:
 
 
 # -- phase durations and plans --------------------------------------------------------------
-def _secant_tau(prob: SizingProblem, w: np.ndarray, j: int, k: int, iters: int = 30) -> np.ndarray:
-    """w with scenario j's phase-k duration set so that its event residual is 0 (secant
-    steps on that phase's own grid; the earlier phases as they are)."""
+def _secant_tau(prob: SizingProblem, w: np.ndarray, j: int, k: int, iters: int = 40) -> np.ndarray:
+    """w with scenario j's phase-k duration set so that its event residual is 0: the
+    event hinge is on the stowed side before its event and past it after, so the duration
+    is bracketed (doubled until the residual changes sign), then found by the Illinois
+    form of regula falsi on that phase's grid; the grid is then set for the duration found
+    and the root polished on it. The earlier phases stay as they are."""
     col = prob.tau_index[j][k]
-    lo, hi = prob.lbw[col], prob.ubw[col]
+    lo_b, hi_b = prob.lbw[col], prob.ubw[col]
 
-    def f(wv):
+    def f(v):
+        wv = w.copy()
+        wv[col] = v
         return float(prob.event_residuals(wv, j)[k])
 
-    wa = w.copy()
-    fa = f(wa)
-    wb = w.copy()
-    wb[col] = min(hi, wa[col] * 1.01)
-    fb = f(wb)
-    for _ in range(iters):
-        if not (math.isfinite(fa) and math.isfinite(fb)) or fb == fa or abs(fb) < 1e-13:
+    for rnd in range(2):
+        a = float(w[col])
+        fa = f(a)
+        if not math.isfinite(fa):
+            return w
+        if abs(fa) < 1e-14:
             break
-        nxt = wb[col] - fb * (wb[col] - wa[col]) / (fb - fa)
-        wa, fa = wb, fb
-        wb = wa.copy()
-        wb[col] = float(np.clip(nxt, lo, hi))
-        fb = f(wb)
-    return wb
+        b, fb = a, fa
+        if fa > 0:  # not there yet: longer until past it
+            for _ in range(12):
+                a, fa = b, fb
+                b = min(hi_b, b * 2.0)
+                fb = f(b)
+                if fb <= 0 or b >= hi_b:
+                    break
+        else:  # past it: shorter until not there yet
+            for _ in range(40):
+                b, fb = a, fa
+                a = max(lo_b, a * 0.5)
+                fa = f(a)
+                if fa >= 0 or a <= lo_b:
+                    break
+        if not (fa >= 0 >= fb) or not (math.isfinite(fa) and math.isfinite(fb)):
+            w = w.copy()
+            w[col] = b
+            return w
+        side = 0
+        for _ in range(iters):
+            c = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
+            fc = f(c)
+            if abs(fc) < 1e-14 or abs(b - a) <= 1e-15 * abs(b):
+                a = b = c
+                break
+            if fc > 0:
+                a, fa = c, fc
+                if side == -1:
+                    fb *= 0.5
+                side = -1
+            else:
+                b, fb = c, fc
+                if side == 1:
+                    fa *= 0.5
+                side = 1
+        w = w.copy()
+        w[col] = c if abs(fc) <= min(abs(fa), abs(fb)) else (a if abs(fa) < abs(fb) else b)
+        # the grid for the duration found, then once more on it
+        if rnd == 0 and prob.opt.n_steps is None:
+            sc = prob.scenarios[j]
+            h = float(np.min([t / N for t, N in zip(w[prob.tau_index[j]] * prob.ref[2], sc.steps)]))
+            h_old = float(w[col] * prob.ref[2] / sc.steps[k])
+            need = steps_for(float(w[col] * prob.ref[2]), min(h, h_old) if k else h_old)
+            if need != sc.steps[k]:
+                steps = list(sc.steps)
+                steps[k] = need
+                scs = list(prob.scenarios)
+                scs[j] = replace(sc, steps=tuple(steps))
+                prob.set_scenarios(scs)
+                continue
+        break
+    return w
 
 
 def set_plan(prob: SizingProblem, w: np.ndarray, j: int, plan: tuple, taus_s: list, h_target: float) -> np.ndarray:
@@ -139,7 +190,9 @@ def plan_scenario(prob: SizingProblem, w: np.ndarray, j: int, h_target: float | 
         k, h, tc = hit  # hinge h reaches 0 at time tc inside phase k
         start = float(np.sum(taus[:k]))
         plan = plan[:k] + (h,) + plan[k:]
-        taus = taus[:k] + [tc - start, max(taus[k] - (tc - start), 1e-3 * taus[k])] + taus[k + 1:]
+        # the rest of the phase: at least a tenth of the reference time (the secant brackets it)
+        rest = max(taus[k] - (tc - start), 0.1 * prob.ref[2])
+        taus = taus[:k] + [tc - start, rest] + taus[k + 1:]
     return w
 
 
@@ -154,6 +207,8 @@ def _first_crossing(prob: SizingProblem, ev: dict, j: int):
     bounds = np.cumsum([0] + [N + (0 if k == 0 else 1) for k, N in enumerate(sc.steps)])
     best = None
     for r, h in enumerate(prob.lock_hinges):
+        if h == 0:  # hinge 1's latch ends the deployment: always the last event
+            continue
         for k in range(len(sc.plan)):
             a, b = bounds[k], bounds[k + 1]
             seg = ot[r, a:b - 1]  # the phase's nodes before its own event node

@@ -91,6 +91,38 @@ def nominal_scenario(array: Array, plan=(0,), steps=(CHUNK,)) -> Scenario:
                     tuple(steps))
 
 
+#: node peaks per signal row and sign in the initial windows (the largest; a violated
+#: peak outside them joins in the refinement)
+MAX_PEAK_WINDOWS = 24
+
+
+def merge_windows(win: np.ndarray, phase: np.ndarray) -> np.ndarray:
+    """Windows (signal, sign, first, last) with every pair of one signal and sign that
+    overlaps or touches inside one phase merged into one window over both (a row is the
+    largest value in its window, so the merged row holds both; fewer rows)."""
+    if not len(win):
+        return win.reshape(0, 4)
+    win = np.unique(win, axis=0)
+    out = []
+    for (r, sg), grp in _groups(win):
+        grp = grp[np.argsort(grp[:, 2], kind="stable")]
+        cur = grp[0].copy()
+        for w_ in grp[1:]:
+            if w_[2] <= cur[3] + 1 and phase[int(w_[2])] == phase[int(cur[3])]:
+                cur[3] = max(cur[3], w_[3])
+            else:
+                out.append(cur)
+                cur = w_.copy()
+        out.append(cur)
+    return np.array(out)
+
+
+def _groups(win: np.ndarray):
+    keys = np.unique(win[:, :2], axis=0)
+    for key in keys:
+        yield (key[0], key[1]), win[(win[:, 0] == key[0]) & (win[:, 1] == key[1])]
+
+
 class SizingProblem:
     """The problem for one array, option set and scenario list (see the module docstring).
 
@@ -471,12 +503,14 @@ class SizingProblem:
             left = np.r_[-np.inf, a[:-1]]
             right = np.r_[a[1:], -np.inf]
             pk = np.nonzero((a >= left) & (a >= right) & (a >= thr) & np.isfinite(a))[0]
+            if pk.size > MAX_PEAK_WINDOWS:  # the largest ones (the refinement adds any other that is violated)
+                pk = pk[np.argsort(-a[pk], kind="stable")[:MAX_PEAK_WINDOWS]]
             if np.isfinite(a).any():
                 pk = np.union1d(pk, [int(np.nanargmax(np.where(np.isfinite(a), a, -np.inf)))])
             for k in pk:
                 sgn = base if r >= 2 * m else (1.0 if Y[r, k] >= 0 else -1.0)
                 out.append(self._window(r, sgn, int(k), phase, starts))
-        return np.unique(np.array(out, dtype=float).reshape(-1, 4), axis=0)
+        return merge_windows(np.array(out, dtype=float).reshape(-1, 4), phase)
 
     def _window(self, r: int, sgn: float, k: int, phase, starts, half: int | None = None):
         half = PEAK_NEIGHBOURS if half is None else half
@@ -501,8 +535,8 @@ class SizingProblem:
                 new.append(self._window(r, sg, k, phase, starts))
         if not new:
             return win, 0
-        allw = np.unique(np.vstack([win, np.array(new)]), axis=0)
-        return allw, len(allw) - len(win)
+        allw = merge_windows(np.vstack([win, np.array(new)]), phase)
+        return allw, max(1, len(allw) - len(win))
 
     def peaks(self, w: np.ndarray, j: int = 0, ev: dict | None = None) -> dict:
         """Scenario j's largest |async_i| (rad) and |dF_i| (N) over the deployment, the

@@ -33,7 +33,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from ccl_opt.array import Array
+from ccl_opt.array import DEG, Array
 from ccl_opt.sizing import local as L
 from ccl_opt.sizing.options import SizingOptions
 from ccl_opt.sizing.problem import NLP_STEPS_PER_FASTEST_PERIOD as NLP_STEPS, SizingProblem, nominal_scenario
@@ -186,15 +186,56 @@ def _problem_key(array: Array, opt: SizingOptions, refs: dict):
     return (array, replace(opt, progress=None, start=None), tuple(sorted(refs.items())))
 
 
+#: accuracy of the sampled stage's simulations (it ranks starts; the local solves decide)
+SCAN_RTOL = 1e-3
+
+
 def _score_many(arg) -> list:
-    """Worker: scores of a chunk of starts (z rows)."""
+    """Worker: scores of a chunk of starts (z rows), each simulated by the simulation
+    engine (:func:`ccl_opt.simulation.ensemble.simulate_rows`, the verification's engine;
+    an array it hands back, e.g. one whose locks engage before hinge 1 latches, by
+    :func:`ccl_opt.simulation.simulate`) to the latch of hinge 1, with the linear law:
+    T0_i = max |dF_i| over the tightened slack limit, the async ratio, and the event
+    times (the lock plan) the local solve starts from."""
+    from ccl_opt.simulation import simulate
+    from ccl_opt.simulation.ensemble import simulate_rows
+
     key, Z = arg
     prob = _worker_problem(key)
+    arrays = [prob.sized_array(np.r_[z, np.ones(prob.nw - prob.nz)]) for z in Z]
+    try:
+        rows = simulate_rows(arrays, cable_law="linear", rtol=SCAN_RTOL)
+    except (ValueError, FloatingPointError, RuntimeError):
+        rows = [None] * len(arrays)
     out = []
-    for z in Z:
-        w, f, r = scan_score(prob, z)
-        out.append((w, f, r, list(prob.scenarios[0].plan), list(prob.scenarios[0].steps)))
+    shrink, lim = prob._limits()
+    for z, arr, row in zip(Z, arrays, rows):
+        if row is None:
+            try:
+                row = simulate(arr, cable_law="linear", rtol=SCAN_RTOL).row()
+            except (ValueError, FloatingPointError, RuntimeError):
+                row = None
+        out.append(_scored(prob, z, row, lim))
     return out
+
+
+def _scored(prob: SizingProblem, z: np.ndarray, row: dict | None, lim: float):
+    """(w, objective or inf, async ratio, plan, phase durations) of one simulated start."""
+    m = prob.m
+    if row is None or not row.get("latched", False):
+        return (np.r_[z, 1.0], math.inf, math.inf, [0], [prob.ref[2]])
+    dF = np.array([row[f"max_abs_dF_ccl{i + 1}_N"] for i in range(m)])
+    asy = np.array([row[f"max_abs_async_ccl{i + 1}_deg"] for i in range(m)]) * DEG
+    t1 = float(row.get("t_latch_hinge1_s", row["t_deploy_s"]))
+    ev = sorted((float(row[f"t_latch_hinge{h + 1}_s"]), h) for h in prob.lock_hinges
+                if h != 0 and np.isfinite(row.get(f"t_latch_hinge{h + 1}_s", np.nan))
+                and row[f"t_latch_hinge{h + 1}_s"] < t1)
+    plan = [h for _, h in ev] + [0]
+    times = [t for t, _ in ev] + [t1]
+    taus = list(np.diff(np.r_[0.0, times]))
+    w = np.r_[z, np.ones(prob.nw - prob.nz)]
+    w, f, ratio = _with_T0(prob, w, dF, lim, asy)
+    return (w, f, ratio, plan, taus)
 
 
 def _solve_one(arg) -> dict:
@@ -204,18 +245,22 @@ def _solve_one(arg) -> dict:
     node refinements, no re-centring)."""
     key, w, plan, steps, polish = arg
     prob = _worker_problem(key)
-    prob.set_scenarios([replace(prob.scenarios[0], plan=tuple(plan), steps=tuple(steps))])
     stats = L.new_stats()
     t0 = time.perf_counter()
-    w = np.asarray(w)
+    w = np.asarray(w, dtype=float)
     if polish:
+        prob.set_scenarios([replace(prob.scenarios[0], plan=tuple(plan), steps=tuple(steps))])
         sol = boxed_solve(prob, w, stats)
     else:
+        # a sampled start: its plan and phase durations (s) from the simulation, the grid fine
+        # enough for the box's stiffest corner, each duration solved on it
         dims = search_dims(prob)
         wc = w.copy()
         wc[dims] = np.minimum(prob.ubz[dims], w[dims] + BOX_DECADES)
-        h = prob.step_target(wc, 0)
-        w = L.set_plan(prob, w, 0, prob.scenarios[0].plan, list(w[prob.tau_index[0]] * prob.ref[2]), h)
+        h = prob.step_target(np.r_[wc[: prob.nz], np.ones(len(plan))], 0) if prob.scenarios else None
+        w = L.set_plan(prob, w[: prob.nz], 0, tuple(plan), list(steps), h)
+        for k in range(len(plan)):
+            w = L._secant_tau(prob, w, 0, k)
         sol = boxed_solve(prob, w, stats, recentres=0, grid=False, node_rounds=SEARCH_NODE_ROUNDS,
                           ipopt={"max_iter": SEARCH_MAX_ITER})
     return {"w": sol.w, "status": sol.status, "stats": stats, "plan": list(prob.scenarios[0].plan),
