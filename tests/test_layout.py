@@ -149,23 +149,7 @@ def test_the_symbolic_model_knows_no_solver():
 #: private names imported across modules today, in files of other work in progress: this
 #: list may only shrink (a test below fails on an entry that no longer occurs, and on any
 #: new private import)
-KNOWN_PRIVATE = {
-    ("ccl_opt.paper.table45", "ccl_opt.study.schema.base", "_Strict"),
-    ("ccl_opt.study.schema.kinds", "ccl_opt.study.schema.base", "_Strict"),
-    ("ccl_opt.study.schema.loader", "ccl_opt.study.schema.base", "_Strict"),
-    ("ccl_opt.study.schema.loader", "ccl_opt.study.schema.base", "_not_bool"),
-    ("ccl_opt.study.schema.loader", "ccl_opt.study.schema.base", "_path_str"),
-    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_LABELS"),
-    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_Problem"),
-    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_latch_time"),
-    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_refs"),
-    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_required_steps"),
-    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_sized_array"),
-    ("ccl_opt.sizing.robust", "ccl_opt.sizing.nlp", "_trajectory_functions"),
-    ("ccl_opt.sizing.search", "ccl_opt.sizing.nlp", "_Problem"),
-    ("ccl_opt.sizing.search", "ccl_opt.sizing.nlp", "_latch_time"),
-    ("ccl_opt.sizing.search", "ccl_opt.sizing.nlp", "_solve_with_refinement"),
-}
+KNOWN_PRIVATE: set = set()
 
 
 def _private(name: str) -> bool:

@@ -146,16 +146,16 @@ def hermite_extrema(h, y0, y1, dy0, dy1):
     return out
 
 
-def hermite_step_max(h, y0, y1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
-    """Largest |cubic Hermite interpolant| on steps of length h (values y0, y1 and
-    rates d0, d1 at the ends; arrays broadcast): the end values and the interior extrema
-    (the vector form of :func:`hermite_extrema`). Returns (value, s), s in [0, 1] the
-    fraction of the step where it lies."""
+def _step_best(h, y0, y1, d0, d1, score) -> tuple[np.ndarray, np.ndarray]:
+    """The largest ``score`` of the cubic Hermite interpolant on steps of length h over its
+    end values and its interior extrema (arrays broadcast): (value, s), s in [0, 1] the
+    fraction of the step where it lies. ``score`` is abs (the largest |y|) or the identity
+    (the largest y)."""
     y0, y1, d0, d1, h = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (y0, y1, d0, d1, h)))
-    best = np.abs(y0)
+    best = score(y0)
     s_best = np.zeros(best.shape)
-    end = np.abs(y1) > best
-    best, s_best = np.where(end, np.abs(y1), best), np.where(end, 1.0, s_best)
+    end = score(y1) > best
+    best, s_best = np.where(end, score(y1), best), np.where(end, 1.0, s_best)
     qa = 6 * y0 + 3 * h * d0 - 6 * y1 + 3 * h * d1
     qb = -6 * y0 - 4 * h * d0 + 6 * y1 - 2 * h * d1
     qc = h * d0
@@ -172,10 +172,24 @@ def hermite_step_max(h, y0, y1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
             ok = np.isfinite(s) & (s > 0) & (s < 1) & (scale > 0) & np.where(quad, disc >= 0, True)
             s = np.where(ok, s, 0.5)
             h00, h10, h01, h11 = hermite_basis(s)
-            v = np.abs(h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1)
+            v = score(h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1)
             up = ok & (v > best)
             best, s_best = np.where(up, v, best), np.where(up, s, s_best)
     return best, s_best
+
+
+def hermite_step_max(h, y0, y1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
+    """Largest |cubic Hermite interpolant| on steps of length h (values y0, y1 and
+    rates d0, d1 at the ends; arrays broadcast): the end values and the interior extrema
+    (the vector form of :func:`hermite_extrema`). Returns (value, s), s in [0, 1] the
+    fraction of the step where it lies."""
+    return _step_best(h, y0, y1, d0, d1, np.abs)
+
+
+def hermite_step_argmax(h, y0, y1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`hermite_step_max` of the signed interpolant (its largest value, not of
+    |.|): the sizing NLP's peak rows."""
+    return _step_best(h, y0, y1, d0, d1, lambda v: v)
 
 
 def hermite_peak(t, y, dy, k=None) -> tuple[float, float, int]:
@@ -255,34 +269,3 @@ def hermite_peaks(t, Y, dY) -> list[tuple[float, float, int]]:
     ub = np.maximum(A[:, :-1], A[:, 1:]) + (4.0 / 27.0) * h * (np.abs(dY[:, :-1]) + np.abs(dY[:, 1:]))
     over = ub > top[:, None]
     return [_peak_over(t, Y[r], dY[r], h, int(K[r]), float(top[r]), np.nonzero(over[r])[0]) for r in range(Y.shape[0])]
-
-def hermite_step_argmax(h, y0, y1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
-    """Largest value (signed, not of |.|) of the cubic Hermite interpolant on steps of
-    length h (values y0, y1 and rates d0, d1 at the ends; arrays broadcast): the end values
-    and the interior maxima. Returns (value, s), s in [0, 1] the fraction of the step (the
-    sizing NLP's peak rows; :func:`hermite_step_max` is the same search for |y|)."""
-    y0, y1, d0, d1, h = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (y0, y1, d0, d1, h)))
-    best = y0.copy()
-    s_best = np.zeros(best.shape)
-    end = y1 > best
-    best, s_best = np.where(end, y1, best), np.where(end, 1.0, s_best)
-    qa = 6 * y0 + 3 * h * d0 - 6 * y1 + 3 * h * d1
-    qb = -6 * y0 - 4 * h * d0 + 6 * y1 - 2 * h * d1
-    qc = h * d0
-    scale = np.abs(qa) + np.abs(qb) + np.abs(qc)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        quad = np.abs(qa) > 1e-14 * scale
-        disc = qb * qb - 4 * qa * qc
-        r = np.sqrt(np.maximum(disc, 0.0))
-        qq = -0.5 * (qb + np.copysign(r, qb))
-        lin = ~quad & (np.abs(qb) > 0)
-        roots = (np.where(quad, qq / qa, np.where(lin, -qc / qb, np.nan)),
-                 np.where(quad & (qq != 0), qc / qq, np.nan))
-        for s in roots:
-            ok = np.isfinite(s) & (s > 0) & (s < 1) & (scale > 0) & np.where(quad, disc >= 0, True)
-            s = np.where(ok, s, 0.5)
-            h00, h10, h01, h11 = hermite_basis(s)
-            v = h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1
-            up = ok & (v > best)
-            best, s_best = np.where(up, v, best), np.where(up, s, s_best)
-    return best, s_best

@@ -69,7 +69,7 @@ def new_stats() -> dict:
 
 
 # -- phase durations and plans --------------------------------------------------------------
-def _secant_tau(prob: SizingProblem, w: np.ndarray, j: int, k: int, iters: int = 40) -> np.ndarray:
+def solve_phase_duration(prob: SizingProblem, w: np.ndarray, j: int, k: int, iters: int = 40) -> np.ndarray:
     """w with scenario j's phase-k duration set so that its event residual is 0: the
     event hinge is on the stowed side before its event and past it after, so the duration
     is bracketed (doubled until the residual changes sign), then found by the Illinois
@@ -181,7 +181,7 @@ def plan_scenario(prob: SizingProblem, w: np.ndarray, j: int, h_target: float | 
     for _ in range(max_events + 1):
         w = set_plan(prob, w, j, plan, taus, h_target)
         for k in range(len(plan)):
-            w = _secant_tau(prob, w, j, k)
+            w = solve_phase_duration(prob, w, j, k)
         ev = prob.evaluate(w, j)
         taus = list(w[prob.tau_index[j]] * prob.ref[2])
         hit = _first_crossing(prob, ev, j)
@@ -202,7 +202,7 @@ def _first_crossing(prob: SizingProblem, ev: dict, j: int):
     if not prob.lock_hinges:
         return None
     sc = prob.scenarios[j]
-    ot = prob._overtravel(ev["theta"], j)  # > 0 past the lock
+    ot = prob.overtravel_values(ev["theta"], j)  # > 0 past the lock
     t = ev["t"]
     bounds = np.cumsum([0] + [N + (0 if k == 0 else 1) for k, N in enumerate(sc.steps)])
     best = None

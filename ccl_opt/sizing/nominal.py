@@ -127,7 +127,7 @@ def _verified(prob: SizingProblem, sol: L.Solved, opt: SizingOptions, ws: pd.Dat
             break
         sized = _manufactured(prob, sol.w, opt)
         try:
-            verification, dep = verify(sized, opt.max_async_deg, opt.allowable_load_N, dt_s=_dt(prob, sol.w) / 2,
+            verification, dep = verify(sized, opt.max_async_deg, opt.allowable_load_N, dt_s=nlp_step(prob, sol.w) / 2,
                                        motorization=opt.motorization)
             ok = bool(verification["ok"].all()) and dep.latched
         except (FloatingPointError, ValueError, RuntimeError) as exc:
@@ -157,11 +157,11 @@ def _verified(prob: SizingProblem, sol: L.Solved, opt: SizingOptions, ws: pd.Dat
     if not solved:
         failure = failure or (f"IPOPT: {sol.status}; the most violated constraints are in Design.active. "
                               + _what_to_try(prob, None))
-    return _design(prob, sol, sized, opt, ws, verification, history, stats, t_start,
+    return make_design(prob, sol, sized, opt, ws, verification, history, stats, t_start,
                    success=solved and (ok or not opt.verify), failure=failure)
 
 
-def _dt(prob: SizingProblem, w: np.ndarray) -> float:
+def nlp_step(prob: SizingProblem, w: np.ndarray) -> float:
     taus = w[prob.tau_index[0]] * prob.ref[2]
     return float(min(t / N for t, N in zip(taus, prob.scenarios[0].steps)))
 
@@ -236,14 +236,14 @@ def _refused_design(array, opt, prob, ws, stats, scored, t_start) -> Design:
     else:
         msg = "no start of the global search latches: check the springs and the stowed angles"
     sol = L.Solved(np.r_[prob.lbz, prob.lbw[prob.nz:]], "Infeasible_Problem_Detected", None, None)
-    return _design(prob, sol, prob.sized_array(sol.w), opt, ws, pd.DataFrame(), None, stats, t_start, False, msg)
+    return make_design(prob, sol, prob.sized_array(sol.w), opt, ws, pd.DataFrame(), None, stats, t_start, False, msg)
 
 
-def _design(prob, sol, sized, opt, ws, verification, history, stats, t_start, success, failure) -> Design:
+def make_design(prob, sol, sized, opt, ws, verification, history, stats, t_start, success, failure) -> Design:
     stats.update(N=int(sum(prob.scenarios[0].steps)), N_phases=tuple(int(x) for x in prob.scenarios[0].steps),
                  plan=tuple(int(h) + 1 for h in prob.scenarios[0].plan),
                  status=sol.status, wall_s=time.perf_counter() - t_start,
-                 s_per_iteration=stats["solve_s"] / max(stats["iterations"], 1), dt_nlp_s=_dt(prob, sol.w),
+                 s_per_iteration=stats["solve_s"] / max(stats["iterations"], 1), dt_nlp_s=nlp_step(prob, sol.w),
                  objective=float(prob.objective(sol.w)))
     active = L.active_table(prob, sol) if sol.ok else L.violation_table(prob, sol.w)
     try:

@@ -379,7 +379,7 @@ class SizingProblem:
         st = self.scenarios[j].p0[self.lay.slices["theta_stow"]]
         return np.array([run.X[k][ev, -1] / st[ev] for k, ev in enumerate(self.scenarios[j].plan)])
 
-    def _limits(self) -> tuple[float, float]:
+    def limits(self) -> tuple[float, float]:
         opt = self.opt
         shrink = 1.0 / ((1.0 + opt.discretization_margin) * (1.0 + self.margin))
         return shrink, opt.max_async_deg * DEG * shrink
@@ -389,17 +389,17 @@ class SizingProblem:
         of scenario j: ``sync``, ``slack``, ``load`` and ``overtravel``."""
         ev = ev if ev is not None else self.evaluate(w, j)
         sc = self.scenarios[j]
-        shrink, lim = self._limits()
+        shrink, lim = self.limits()
         T0 = ev["T0"]
         out = {"sync": np.abs(ev["async"]) / lim - 1.0,
                "slack": (np.abs(ev["dF"]) - shrink * (T0 * sc.cT)[:, None]) / self.ref[1]}
         if self.opt.allowable_load_N is not None:
             out["load"] = ((T0 * sc.fT)[:, None] + np.abs(ev["dF"])) / (self.opt.allowable_load_N * shrink) - 1.0
         if self.lock_hinges:
-            out["overtravel"] = self._overtravel(ev["theta"], j)
+            out["overtravel"] = self.overtravel_values(ev["theta"], j)
         return out
 
-    def _overtravel(self, theta: np.ndarray, j: int) -> np.ndarray:
+    def overtravel_values(self, theta: np.ndarray, j: int) -> np.ndarray:
         """(lock hinges, nodes): -sign(theta_h(0)) theta_h / |theta_h(0)| where hinge h is not
         locked yet (must be <= 0), -inf elsewhere."""
         st = self.scenarios[j].p0[self.lay.slices["theta_stow"]]
@@ -460,7 +460,7 @@ class SizingProblem:
         """The path families of scenario j as (name, signal rows, base sign, scaled
         violation of a peak value v (R, steps) -> > 0 where violated)."""
         sc, m, n = self.scenarios[j], self.m, self.n
-        shrink, lim = self._limits()
+        shrink, lim = self.limits()
         fams = [("sync", np.arange(m), np.ones(m), lambda v: v / lim - 1.0)]
         Tinst = shrink * T0 * sc.cT
         fams.append(("slack", m + np.arange(m), np.ones(m), lambda v: (v - Tinst[:, None]) / self.ref[1]))
@@ -482,7 +482,7 @@ class SizingProblem:
         largest |dF_i| and |async_i|. Rows of (signal row, sign, first node, last node)."""
         ev = ev if ev is not None else self.evaluate(w, j, rates=True)
         m = self.m
-        shrink, lim = self._limits()
+        shrink, lim = self.limits()
         Y = ev["Y"]
         phase, starts = self._phase_of_nodes(j)
         out = []
@@ -631,7 +631,7 @@ class SizingProblem:
 
         g = np.empty(lay["ng"])
         J = np.zeros((lay["ng"], self.nw)) if jac else None
-        shrink, lim = self._limits()
+        shrink, lim = self.limits()
         Tref, m = self.ref[1], self.m
         for b in lay["blocks"]:
             j = b["scenario"]

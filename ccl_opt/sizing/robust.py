@@ -54,7 +54,7 @@ from ccl_opt.array import Array
 from ccl_opt.model import build_model
 from ccl_opt.sizing import local as L
 from ccl_opt.sizing.design import Design, Robustness
-from ccl_opt.sizing.nominal import _design, _dt, size_nominal
+from ccl_opt.sizing.nominal import make_design, nlp_step, size_nominal
 from ccl_opt.sizing.options import RobustOptions, SizingOptions
 from ccl_opt.sizing.problem import Scenario, SizingProblem, nominal_scenario, scenario_array
 from ccl_opt.sizing.start import references, z_of_design
@@ -186,7 +186,7 @@ def _lift_stiffness(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
     kidx = sorted({j for j in prob.index["k"] if j is not None})
     if not kidx:
         return w
-    _, lim = prob._limits()
+    _, lim = prob.limits()
     for c in LIFT_FACTORS:
         wc = w.copy()
         wc[kidx] = np.minimum(w[kidx] + math.log10(c), prob.ubz[kidx])
@@ -203,7 +203,7 @@ def _lift_stiffness(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
 
 def _lift_pretension(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
     """Raise the free/shared T0 entries so that every scenario's slack holds at w."""
-    shrink, _ = prob._limits()
+    shrink, _ = prob.limits()
     need = np.zeros(prob.m)
     for j, sc in enumerate(prob.scenarios):
         need = np.maximum(need, prob.peaks(w, j)["dF"] / (shrink * sc.cT))
@@ -534,7 +534,7 @@ def _robust_design(prob: SizingProblem, w: np.ndarray, chosen: dict, opt: Sizing
     history, ok = None, False
     if opt.verify:
         try:
-            verification, dep = verify(sized, opt.max_async_deg, opt.allowable_load_N, dt_s=_dt(prob, w) / 2,
+            verification, dep = verify(sized, opt.max_async_deg, opt.allowable_load_N, dt_s=nlp_step(prob, w) / 2,
                                        motorization=opt.motorization)
             stats.update(deployment_outcomes(dep))
             history = dep.history
@@ -544,6 +544,6 @@ def _robust_design(prob: SizingProblem, w: np.ndarray, chosen: dict, opt: Sizing
     stats["n_scenarios"] = len(prob.scenarios) - 1
     stats["nominal_stats"] = nominal.stats
     solved = sol.status in ROUND_OK
-    d = _design(prob, sol, sized, opt, ws, verification, history, stats, t_start,
+    d = make_design(prob, sol, sized, opt, ws, verification, history, stats, t_start,
                 success=solved and (ok or not opt.verify), failure=None)
     return d

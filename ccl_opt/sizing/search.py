@@ -102,7 +102,7 @@ def scan_score(prob: SizingProblem, z: np.ndarray):
 
     if prob.lock_hinges or prob.opt.n_steps is not None:
         return score(prob, z)
-    shrink, lim = prob._limits()
+    shrink, lim = prob.limits()
     w = np.r_[z, np.full(prob.nw - prob.nz, 1.0)]
     h = prob.step_target(w, 0) * NLP_STEPS / SCAN_STEPS_PER_PERIOD
     tau = SCAN_OVERSHOOT * prob.ref[2]
@@ -137,7 +137,7 @@ def scan_score(prob: SizingProblem, z: np.ndarray):
 
 
 def _with_T0(prob: SizingProblem, w: np.ndarray, dF: np.ndarray, lim: float, asy: np.ndarray):
-    shrink, _ = prob._limits()
+    shrink, _ = prob.limits()
     ratio = float(np.max(asy) / lim)
     T0 = dF / shrink / prob.scenarios[0].cT
     for i, j in enumerate(prob.index["T0"]):
@@ -152,7 +152,7 @@ def score(prob: SizingProblem, z: np.ndarray, w_tau: float = 1.0):
     """(w, objective or inf, async ratio) of a design z: its latch time by secant steps
     (the lock plan too, for an array with locks), T0 from its peak tensions over the
     tightened slack limit."""
-    shrink, lim = prob._limits()
+    shrink, lim = prob.limits()
     w = np.r_[z, np.full(prob.nw - prob.nz, w_tau)]
     try:
         w = L.plan_scenario(prob, w, 0)
@@ -208,7 +208,7 @@ def _score_many(arg) -> list:
     except (ValueError, FloatingPointError, RuntimeError):
         rows = [None] * len(arrays)
     out = []
-    shrink, lim = prob._limits()
+    shrink, lim = prob.limits()
     for z, arr, row in zip(Z, arrays, rows):
         if row is None:
             try:
@@ -260,7 +260,7 @@ def _solve_one(arg) -> dict:
         h = prob.step_target(np.r_[wc[: prob.nz], np.ones(len(plan))], 0) if prob.scenarios else None
         w = L.set_plan(prob, w[: prob.nz], 0, tuple(plan), list(steps), h)
         for k in range(len(plan)):
-            w = L._secant_tau(prob, w, 0, k)
+            w = L.solve_phase_duration(prob, w, 0, k)
         sol = boxed_solve(prob, w, stats, recentres=0, grid=False, node_rounds=SEARCH_NODE_ROUNDS,
                           ipopt={"max_iter": SEARCH_MAX_ITER})
     return {"w": sol.w, "status": sol.status, "stats": stats, "plan": list(prob.scenarios[0].plan),

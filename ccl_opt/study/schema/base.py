@@ -73,7 +73,7 @@ class StudyBase(Strict):
         return Path(self.out) if self.out else Path("results") / self.name
 
 
-def _path_str(parts: tuple) -> str:
+def path_str(parts: tuple) -> str:
     s = ""
     for p in parts:
         if isinstance(p, int):

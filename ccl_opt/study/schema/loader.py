@@ -38,7 +38,7 @@ from pydantic import (
     ValidationError,
 )
 
-from ccl_opt.study.schema.base import NAME_PATTERN, Real, StudyBase, StudyError, _path_str  # noqa: F401
+from ccl_opt.study.schema.base import NAME_PATTERN, Real, StudyBase, StudyError, path_str  # noqa: F401
 
 
 from ccl_opt.study import registry
@@ -94,17 +94,17 @@ def _compose(text: str, source: str) -> tuple[Any, dict[tuple, int]]:
                         hash(key)
                     except TypeError:
                         raise StudyError(
-                            f"{_where(source, knode.start_mark.line + 1)}: {_path_str(path) or 'top level'}: "
+                            f"{_where(source, knode.start_mark.line + 1)}: {path_str(path) or 'top level'}: "
                             f"a key must be a plain value, got {key!r}",
-                            _path_str(path), knode.start_mark.line + 1,
+                            path_str(path), knode.start_mark.line + 1,
                         ) from None
                     kpath = path + (key,)
                     if key in out:
                         first = lines.get(kpath)
                         raise StudyError(
-                            f"{_where(source, knode.start_mark.line + 1)}: {_path_str(kpath)}: duplicate key "
+                            f"{_where(source, knode.start_mark.line + 1)}: {path_str(kpath)}: duplicate key "
                             f"{key!r} (first given on line {first}); expected each key once",
-                            _path_str(kpath), knode.start_mark.line + 1,
+                            path_str(kpath), knode.start_mark.line + 1,
                         )
                     lines[kpath] = knode.start_mark.line + 1
                     out[key] = walk(vnode, kpath)
@@ -283,7 +283,7 @@ def _unknown_key_hint(err: dict) -> str:
 
 def _error_line(err: dict, data: Any, lines: dict[tuple, int], source: str) -> tuple[str, str, int | None]:
     loc, expect = _describe(err, data)
-    path = _path_str(loc)
+    path = path_str(loc)
     line = lines.get(loc)
     if line is None:  # e.g. a missing key: point at its parent mapping
         for k in range(len(loc) - 1, -1, -1):
@@ -353,7 +353,7 @@ def sweep_cases(study, source: str = "<study>", lines: dict[tuple, int] | None =
         return expand_sweep(study)
     except SweepCaseError as exc:
         loc = exc.loc
-        path = _path_str(loc)
+        path = path_str(loc)
         line = lines.get(loc)
         for k in range(len(loc) - 1, -1, -1):
             if line is not None:
@@ -372,7 +372,7 @@ def _reject_nonfinite(data: Any, path: tuple, source: str, lines: dict[tuple, in
         for i, v in enumerate(data):
             _reject_nonfinite(v, path + (i,), source, lines)
     elif isinstance(data, float) and not math.isfinite(data):
-        p = _path_str(path)
+        p = path_str(path)
         raise StudyError(f"{_where(source, lines.get(path))}: {p} = {data!r}: expected a finite number", p, lines.get(path))
 
 
