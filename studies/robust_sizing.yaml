@@ -35,7 +35,6 @@ distribution: normal
 truncate_sigma: 3
 pretension_loss: 0 %
 max_failure_probability: 0.27 %
-verification_seed: 20250101
 history_rows: 800
 execution:
   workers: 2       # the designs run side by side, one process each

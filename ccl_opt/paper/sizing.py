@@ -18,6 +18,7 @@ margins against the asynchronous-angle limit and the no-slack condition reported
 from __future__ import annotations
 
 import math
+import os
 import time
 from pathlib import Path
 from typing import Annotated, Literal
@@ -306,6 +307,11 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
     if study.tolerances is not None:
         methods.append("nlp_robust")
     tasks, keys = [], []
+    # one n on a local pool: the designs run one after another here, each with the whole
+    # pool for its search and Monte Carlos; several n: the designs side by side, one
+    # process each
+    inline = len(study.n_values) == 1 and ex["scheduler"] is None
+    per_design = (ex["workers"] or os.cpu_count() or 1) if inline else 1
     for n in study.n_values:
         for m in methods:
             if m == "paper":
@@ -315,7 +321,7 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
                 opts = {**study.sizing_options(), "progress": ignore}  # lets a signal through IPOPT at once
                 if m == "nlp_paper_pulleys":
                     opts["pulley"] = "fixed"
-                opts["workers"] = 1  # one process per design: the cases run side by side on the pool
+                opts["workers"] = per_design
                 if m == "nlp_robust":
                     opts.update(study.robust_options())
                     if ex["scheduler"] is not None:  # on a cluster its Monte Carlos run there too
@@ -326,7 +332,7 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
                                                     history_rows=study.history_rows)))
             keys.append((n, m))
     t0 = time.perf_counter()
-    results, info = run_tasks(tasks, scheduler=ex["scheduler"], workers=ex["workers"], chunk_size=1,
+    results, info = run_tasks(tasks, scheduler=ex["scheduler"], workers=1 if inline else ex["workers"], chunk_size=1,
                               desc=f"{study.name}: designs", progress=ex["progress"],
                               checkpoint=checkpoint_stage(ex, "designs"))
     wall = time.perf_counter() - t0

@@ -219,7 +219,7 @@ class SizingProblem:
         T_inst = T0 * cT
         phys = {"kc": k, "ra": s * ra0, "rb": s * rb0, "cc": cc0, "T0": T_inst}
         if self_reduced(opt.cable_law, self.array):
-            dyn = {"kc": k * s**2, "cc": cc0 * s**2}
+            dyn = {"kc": k * s**2, "cc": cc0 * s**2, "T0": T_inst}
         else:
             dyn = phys
         entries, _ = dynamic_entries(opt.cable_law, bool(self.array.has_friction),
@@ -773,7 +773,7 @@ class SizingProblem:
 
 
 def self_reduced(cable_law: str, array: Array) -> bool:
-    return cable_law == "linear" and not array.has_friction
+    return cable_law == "linear"
 
 
 def scenario_array(prob: SizingProblem, w: np.ndarray, j: int) -> Array:

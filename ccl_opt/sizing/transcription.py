@@ -11,10 +11,11 @@ simulation of the design (:func:`plan_of`); each phase's duration tau is a decis
 variable of the NLP, tied to its event by an equality theta_i(end of the phase) = 0.
 
 Sensitivities. The motion depends on the design only through a few *dynamic entries* of
-the model's parameter vector (:class:`Structure`): with the linear cable law and no
-friction, through k_i s_i^2 (and c_i s_i^2 with cable damping) alone (the joint torques
-2 r dF of Eq. 29 scale with s^2 when both radii of CCL i scale by s_i), else through
-(k, T0, r_a, r_b, c) of each CCL; and on the phase durations. The states' forward
+the model's parameter vector (:class:`Structure`): with the linear cable law, through
+k_i s_i^2 (and c_i s_i^2 with cable damping, T0_i with bearing friction) alone (the joint
+torques 2 r dF of Eq. 29 scale with s^2 when both radii of CCL i scale by s_i, and the
+bearings carry T+ + T- = 2 T0), else through (k, T0, r_a, r_b, c) of each CCL; and on the
+phase durations. The states' forward
 sensitivities along those directions are propagated with the states through the discrete
 map (RK4 steps, the impact maps between phases), so the Jacobian of every node output
 is exact for the discrete rollout and costs one sweep. The node outputs (async_i and
@@ -85,9 +86,11 @@ class Structure:
 
 def dynamic_entries(cable_law: str, friction: bool, damped: bool) -> tuple[tuple[str, ...], bool]:
     """(entries, reduced): the dynamic entries of a structure and whether they are the
-    reduced ones (k s^2 and c s^2 with the base radii; see the module docstring)."""
-    if cable_law == "linear" and not friction:
-        return (("kc", "cc") if damped else ("kc",)), True
+    reduced ones: with the linear law the joint torques are s^2 (k, c) times those of the
+    base radii and the bearing friction sees T+ + T- = 2 T0, so the motion depends on
+    (k s^2, c s^2, T0) with the base radii (T0 only with friction, c only with damping)."""
+    if cable_law == "linear":
+        return ("kc",) + (("cc",) if damped else ()) + (("T0",) if friction else ()), True
     return (("kc", "T0", "ra", "rb", "cc") if damped else ("kc", "T0", "ra", "rb")), False
 
 
