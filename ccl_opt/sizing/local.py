@@ -147,9 +147,13 @@ def solve_phase_duration(prob: SizingProblem, w: np.ndarray, j: int, k: int, ite
 
 def set_plan(prob: SizingProblem, w: np.ndarray, j: int, plan: tuple, taus_s: list, h_target: float) -> np.ndarray:
     """Scenario j with ``plan`` and phase durations ``taus_s`` (s) on steps of at most
-    ``h_target``; returns the w of the new layout (the other entries kept)."""
+    ``h_target`` (with ``n_steps`` given: that many steps in all, shared by the phases in
+    proportion to their durations); returns the w of the new layout (the other entries kept)."""
     old_idx = [list(ix) for ix in prob.tau_index]
     scs = list(prob.scenarios)
+    if prob.opt.n_steps is not None:
+        total = float(np.sum(taus_s))
+        h_target = total / prob.opt.n_steps
     steps = tuple(steps_for(t, h_target) for t in taus_s)
     scs[j] = replace(scs[j], plan=tuple(plan), steps=steps)
     prob.set_scenarios(scs)
@@ -311,7 +315,9 @@ def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=N
             stats["evaluations"][key] = stats["evaluations"].get(key, 0) + int(val)
     stats["subset_sizes"].append(int(lay["ng"]))
     res = {k: np.array(v).ravel() for k, v in res.items()}
-    return Solved(res["x"], st.get("return_status", "unknown"), res, lay, [np.array(S) for S in subsets])
+    # IPOPT relaxes its bounds by 1e-8 (bound_relax_factor): the design kept inside them
+    x = np.clip(res["x"], lo, hi)
+    return Solved(x, st.get("return_status", "unknown"), res, lay, [np.array(S) for S in subsets])
 
 
 def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, grid: bool = True,

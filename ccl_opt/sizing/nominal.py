@@ -99,6 +99,9 @@ def size_nominal(array: Array, opt: SizingOptions) -> Design:
         sol = L.Solved(best["w"], best["status"], best["res"], best["layout"])
     else:
         w = local_start(prob, z0)
+        d0 = prob.design(w)
+        stats["start"] = [{"ccl": i + 1, "k_N_per_m": float(d0["k"][i]), "T0_N": float(d0["T0"][i]),
+                           "pulley_scale": float(d0["s"][i])} for i in range(prob.m)]
         _progress(opt, stage="local", detail="one local solve")
         sol = L.solve_local(prob, w, stats)
     if sol.ok and opt.allowable_load_N is not None and opt.latchup_rounds > 0 and all(
@@ -207,9 +210,14 @@ def _manufactured(prob: SizingProblem, w: np.ndarray, opt: SizingOptions) -> Arr
         small = np.minimum(ra, rb)
         up = np.ceil(small / step - 1e-9) * step
         big_up = up * np.maximum(ratio, 1 / ratio)
+        # the largest radius the bounds allow: the pulley-scale bound and the fitting radius
+        base_small = np.minimum(np.array([c.radius_a_m for c in prob.array.ccls]),
+                                np.array([c.radius_b_m for c in prob.array.ccls]))
+        cap = base_small * opt.pulley_scale_bounds[1] * (1 + 1e-12)
+        over = up > cap
         if opt.max_radius_m is not None:
-            over = big_up > opt.max_radius_m * (1 + 1e-12)
-            up = np.where(over, np.floor(small / step + 1e-9) * step, up)
+            over |= big_up > opt.max_radius_m * (1 + 1e-12)
+        up = np.where(over, np.floor(small / step + 1e-9) * step, up)
         ra, rb = np.where(ra <= rb, up, up * ratio), np.where(ra <= rb, up / ratio, up)
     if opt.stiffness_catalogue_N_per_m is not None:
         cat = np.sort(np.asarray(opt.stiffness_catalogue_N_per_m, dtype=float))

@@ -293,19 +293,24 @@ def boxed_solve(prob: SizingProblem, w: np.ndarray, stats: dict, decades: float 
     return sol
 
 
-def _batched(mp, fn, items: list, workers: int, opt: SizingOptions, stage: str, detail: str) -> list:
+def _batched(mp, fn, items: list, workers: int, opt: SizingOptions, stage: str, detail: str,
+             units=lambda item: 1) -> list:
     """``mp(fn, items)`` in batches of a few per worker, with a progress event (stage,
-    done, total, estimated time left) after each batch; the results in the items' order."""
+    done, total, estimated time left; counted in ``units`` of an item) after each batch;
+    the results in the items' order."""
     out: list = []
     size = max(1, 4 * workers)
+    total = sum(units(it) for it in items)
+    done = 0
     t0 = time.perf_counter()
     for a in range(0, len(items), size):
-        out += list(mp(fn, items[a:a + size]))
+        part = items[a:a + size]
+        out += list(mp(fn, part))
+        done += sum(units(it) for it in part)
         if opt.progress is not None:
-            done = len(out)
             el = time.perf_counter() - t0
-            opt.progress({"kind": "stage", "stage": stage, "detail": detail, "done": done, "total": len(items),
-                          "eta_s": el / done * (len(items) - done)})
+            opt.progress({"kind": "stage", "stage": stage, "detail": detail, "done": done, "total": total,
+                          "eta_s": el / max(done, 1) * (total - done)})
     return out
 
 
@@ -347,7 +352,7 @@ def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, 
     mp = ctx.__enter__() if own else mapper
     try:
         scored = [r for part in _batched(mp, _score_many, chunks, workers, opt, "global search: sampled stage",
-                                         f"{len(Z)} points") for r in part]
+                                         "points simulated", units=lambda c: len(c[1])) for r in part]
         stats["search_points"] = len(Z)
         stats["search_scan_s"] = time.perf_counter() - t0
         # penalized ranking; ties broken by the start's index (deterministic)

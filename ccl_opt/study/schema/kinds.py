@@ -280,13 +280,15 @@ class SizingFields(_Limits):
             raise ValueError("derive_k_from_EA = True: expected stiffness: shared with it")
         if self.stiffness_step is not None and self.stiffness_catalogue is not None:
             raise ValueError("stiffness_step and stiffness_catalogue: expected one of them (both round the stiffness)")
+        if self.stiffness_catalogue is not None and not self.stiffness_catalogue:
+            raise ValueError("stiffness_catalogue = []: expected at least one stiffness (e.g. ['2e3 N/m', '5e3 N/m'])")
         if self.min_pretension >= self.pretension_bounds[1]:
             raise ValueError(f"min_pretension = {self.min_pretension!r} N: expected below the pretension upper bound "
                              f"{self.pretension_bounds[1]!r} N")
         return self
 
     #: SizingOptions fields a study file sets elsewhere or not at all, with the reason
-    NOT_IN_YAML: ClassVar[dict] = {"max_async_deg": "the study's max_async", "allowable_load_N": "the study's allowable_load",
+    NOT_IN_YAML: ClassVar[dict] = {"max_async_deg": "the study's max_async",
                    "cable_law": "the NLP's law: linear (the verification's law is tension-only)",
                    "latchup_rounds": "fixed at its default in a study", "start": "a Python API start design",
                    "progress": "the run's progress display", "workers": "the study's execution.workers",
