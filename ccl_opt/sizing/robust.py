@@ -175,6 +175,41 @@ def _store(ropt: RobustOptions, purpose: str, array: Array, seed: int, samples: 
     return ropt.checkpoint(f"robustmc_{purpose}_{key}")
 
 
+def _state_store(ropt: RobustOptions, purpose: str, array: Array, opt: SizingOptions, z=None):
+    """The checkpoint store of a stage's state (the nominal design, the scenario rounds),
+    named by what decides it; None without a checkpoint."""
+    if ropt.checkpoint is None:
+        return None
+    import hashlib
+
+    p = build_model(array.n).layout.pack(array)
+    o = replace(opt, progress=None, workers=1, start=None)
+    key = hashlib.sha1(repr((p.tobytes(), repr(o), ropt.tolerances, ropt.scenario_seed, ropt.max_rounds,
+                             ropt.search_margin, ropt.pretension_loss, ropt.max_failure_probability,
+                             ropt.scenarios_per_round, None if z is None else np.asarray(z).tobytes())).encode()
+                       ).hexdigest()[:16]
+    return ropt.checkpoint(f"robust{purpose}_{key}")
+
+
+def _nominal(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design:
+    """The nominal sizing, or the one a checkpoint holds (a resumed run)."""
+    store = _state_store(ropt, "nominal", array, opt)
+    if store is not None and 0 in store.done:
+        d = store.done[0]
+        return Design(d["table"], d["status"], d["success"], d["verification"], None, d["active"], d["stats"],
+                      d["array"], d["warm_start"], d["multipliers"], local_optima=d["local_optima"],
+                      failure=d["failure"])
+    nominal = size_nominal(array, opt)
+    if store is not None:
+        stats = {k: v for k, v in nominal.stats.items() if isinstance(v, (int, float, str, bool, tuple))}
+        store.save([(0, {"table": nominal.table, "status": nominal.status, "success": nominal.success,
+                         "verification": nominal.verification, "active": nominal.active, "stats": stats,
+                         "array": nominal.array, "warm_start": nominal.warm_start,
+                         "multipliers": {"names_x": list(nominal.multipliers.get("names_x", []))},
+                         "local_optima": nominal.local_optima, "failure": nominal.failure})])
+    return nominal
+
+
 def _lift_stiffness(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
     """A start that meets every scenario's async limit, for IPOPT: the free and shared
     log-stiffnesses raised by the smallest common factor of LIFT_FACTORS with which the
@@ -253,12 +288,27 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
     thr = 1.0 / (1.0 + ropt.search_margin)
     per_round = ropt.scenarios_per_round or 2 * m
     prob = SizingProblem(array, opt, refs, [nominal_scenario(array)], margin=ropt.search_margin)
-    w = L.plan_scenario(prob, np.r_[z, 1.0], 0)
-    w = _grid_for_all(prob, w)
     stats = L.new_stats()
     history, scen_factors = [], []
     status, sol, best, rounds, solved_any = "Nominal_Start", None, None, 0, False
-    for rnd in range(ropt.max_rounds + 1):
+    store = _state_store(ropt, "rounds", array, opt, z)
+    first = 0
+    if store is not None and store.done:  # a resumed run: the finished rounds are not solved again
+        last = max(store.done)
+        stt = store.done[last]
+        scen_factors, history, status = list(stt["scenarios"]), list(stt["history"]), stt["status"]
+        rounds, solved_any = int(stt["rounds"]), bool(stt["solved_any"])
+        scs = [nominal_scenario(array)] + [scenario_of(prob, f, loss) for f in scen_factors]
+        prob.set_scenarios([replace(sc, plan=tuple(pl), steps=tuple(st_)) for sc, (pl, st_) in zip(scs, stt["plans"])])
+        w = np.asarray(stt["w"], dtype=float)
+        best = (w.copy(), list(prob.scenarios), None, status) if status in ROUND_OK else None
+        sol = L.Solved(w, status, None, None)
+        first = last + 1
+        history = history[: first]
+    else:
+        w = L.plan_scenario(prob, np.r_[z, 1.0], 0)
+        w = _grid_for_all(prob, w)
+    for rnd in range(first, ropt.max_rounds + 1):
         sized = prob.sized_array(w)
         t0 = time.perf_counter()
         seed = search_seed(ropt.scenario_seed, rnd)
@@ -306,6 +356,10 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         elif best is not None:
             w = best[0].copy()
             prob.set_scenarios(best[1])
+        if store is not None:  # the round's state, for a resumed run
+            store.save([(rnd, {"w": w, "scenarios": scen_factors, "history": history, "status": status,
+                               "rounds": rounds, "solved_any": solved_any,
+                               "plans": [(list(sc.plan), list(sc.steps)) for sc in prob.scenarios]})])
     return {"prob": prob, "w": w, "sol": sol, "status": status, "stats": stats, "history": history,
             "scenarios": scen_factors, "rounds": rounds, "solved_any": solved_any or rounds == 0}
 
@@ -452,7 +506,7 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
     mc = {"map": mapper, "executor": executor}
     with stack:
         t0 = time.perf_counter()
-        nominal = size_nominal(array, opt)
+        nominal = _nominal(array, opt, ropt)
         timing["nominal_s"] = time.perf_counter() - t0
         refs, ws = references(array, opt)
         prob0 = SizingProblem(array, opt, refs, [nominal_scenario(array)])
