@@ -1,14 +1,17 @@
-"""The allowable load through every hinge's latch-up as a constraint of the sizing NLP:
+"""The allowable load through every hinge's latch-up as a constraint of the sizing problem:
 successive linearization of the simulated latch-up peaks
-(:func:`ccl_opt.sizing.nlp._latchup_rounds`), with central-difference gradients that are
-checked here against a second step and a directional difference."""
+(:func:`ccl_opt.sizing.latchup.latchup_rounds`), with central-difference gradients that
+are checked here against a second step and a directional difference."""
 
 import numpy as np
 import pytest
 
 import ccl_opt
 from ccl_opt.sizing import size_ccl
-from ccl_opt.sizing import nlp as NLP
+from ccl_opt.sizing import latchup as LU
+from ccl_opt.sizing.local import SUCCESS
+
+from tests.helpers import sizing_problem
 
 STOPS = dict(latch_stiffness_Nm_per_rad=500.0, latch_damping_Nms_per_rad=20.0)
 
@@ -24,14 +27,14 @@ def stop_array():
 def test_allowable_load_through_latch_up_is_constrained_and_verified():
     arr = stop_array()
     free = size_ccl(arr, 2.5, allowable_load_N=41.0, latchup_rounds=0)  # verified, not constrained
-    assert free.status in NLP.SUCCESS and not free.success
+    assert free.status in SUCCESS and not free.success
     lat = free.verification[free.verification.constraint.str.startswith("peak tension through latch-up")]
     assert len(lat) == 3 and lat.value.max() > 41.0 and not lat.ok.all()
     d = size_ccl(arr, 2.5, allowable_load_N=41.0)
     assert d.success and d.stats["latchup_rounds"] >= 1
     hist = d.stats["latchup_peak_N_history"]
     assert hist[0] == pytest.approx(lat.value.max(), rel=1e-9)
-    assert hist[-1] <= 41.0 / 1.005 * (1 + NLP.LATCHUP_TOL) and d.stats["latchup_exit"] == "within the allowable"
+    assert hist[-1] <= 41.0 / 1.005 * (1 + LU.LATCHUP_TOL) and d.stats["latchup_exit"] == "within the allowable"
     lat = d.verification[d.verification.constraint.str.startswith("peak tension through latch-up")]
     assert lat.ok.all() and lat.value.max() <= 41.0
     assert d.active.constraint.str.startswith("latch-up load <= allowable (linearized)").any()
@@ -42,30 +45,28 @@ def test_allowable_load_through_latch_up_is_constrained_and_verified():
 @pytest.mark.slow
 def test_latch_up_gradient_against_a_second_step_and_a_direction(monkeypatch):
     arr = stop_array()
-    opt = NLP.SizingOptions(allowable_load_N=41.0)
-    opt.check(arr)
-    refs, _, ws = NLP._refs(arr, opt)
-    prob = NLP._Problem(arr, opt, 400, dict(refs))
-    z = NLP._warm_start(prob, ws, opt)
-    L, t_pk = NLP.latchup_peaks(NLP._sized_array(prob, z))
-    G1 = NLP._latchup_gradient(prob, z, t_pk)
-    monkeypatch.setattr(NLP, "LATCHUP_FD_STEP", NLP.LATCHUP_FD_STEP / 2)
-    G2 = NLP._latchup_gradient(prob, z, t_pk)
+    prob, w = sizing_problem(arr, allowable_load_N=41.0)
+    prob.opt.check(arr)
+    nz = prob.nz
+    L, t_pk = LU.latchup_peaks(prob.sized_array(w))
+    G1 = LU._gradient(prob, w, t_pk)
+    monkeypatch.setattr(LU, "LATCHUP_FD_STEP", LU.LATCHUP_FD_STEP / 2)
+    G2 = LU._gradient(prob, w, t_pk)
     i = int(np.nanargmax(L))
-    cols = [j for j in range(len(z)) if j != prob.index["Tf"]]
-    scale = np.max(np.abs(G1[i, cols]))
+    assert G1.shape == (arr.n, nz)
+    scale = np.max(np.abs(G1[i]))
     assert scale > 0
     # central differences at the step and its half: the same derivative to O(step^2) + noise/step
     # (measured: 0.7 % of the largest entry; 2.6 % between steps 1e-2 and 5e-3)
-    np.testing.assert_allclose(G1[i, cols], G2[i, cols], rtol=0, atol=1.5e-2 * scale)
-    # a directional difference along a random direction matches G . d
-    d = np.zeros(len(z))
-    d[cols] = np.random.default_rng(0).normal(size=len(cols))
+    np.testing.assert_allclose(G1[i], G2[i], rtol=0, atol=1.5e-2 * scale)
+    # a directional difference along a random direction of the design z matches G . d
+    d = np.random.default_rng(0).normal(size=nz)
     d /= np.linalg.norm(d)
-    eps = NLP.LATCHUP_FD_STEP
+    eps = LU.LATCHUP_FD_STEP
     t_max = t_pk + max(2.0, 0.1 * t_pk)
-    Lp, _ = NLP.latchup_peaks(NLP._sized_array(prob, z + eps * d), NLP.LATCHUP_RTOL, t_max)
-    Lm, _ = NLP.latchup_peaks(NLP._sized_array(prob, z - eps * d), NLP.LATCHUP_RTOL, t_max)
+    dw = np.r_[d, np.zeros(prob.nw - nz)]
+    Lp, _ = LU.latchup_peaks(prob.sized_array(w + eps * dw), LU.LATCHUP_RTOL, t_max)
+    Lm, _ = LU.latchup_peaks(prob.sized_array(w - eps * dw), LU.LATCHUP_RTOL, t_max)
     assert (Lp[i] - Lm[i]) / (2 * eps) == pytest.approx(G1[i] @ d, rel=2e-2, abs=1e-2 * scale)
 
 

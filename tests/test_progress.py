@@ -1,7 +1,9 @@
-"""Progress: size_ccl hands a plain ``progress`` callable one dict per IPOPT
-iteration (iteration, objective, constraint violation, refinement round); a ``size``
-study shows them (a tqdm line on a terminal, log lines with --verbose); the many-case
-bars show cases/s and an ETA; --verbose logs every chunk; --quiet prints nothing."""
+"""Progress: size_ccl hands a plain ``progress`` callable dicts: the stages of the sizing
+(kind "stage": stage, detail, done of total, an estimate of the time left) and, for the
+IPOPT solves run in the calling process, one per iteration (kind "iteration": iteration,
+objective, constraint violation, refinement round); a ``size`` study shows them (a tqdm
+line on a terminal, log lines with --verbose); the many-case bars show cases/s and an ETA;
+--verbose logs every chunk; --quiet prints nothing."""
 
 import pytest
 import yaml
@@ -19,31 +21,69 @@ def _normal_verbosity():
     progress.set_verbosity(progress.NORMAL)
 
 
-def test_size_ccl_reports_every_ipopt_iteration():
+def test_size_ccl_reports_the_stages_of_the_global_search(paper3_run):
+    """The default sizing (the global search, whose local solves run in worker-side
+    problems without a callback) reports its stages in order, each batch with done of
+    total and the time left; no IPOPT iterations."""
+    d, seen = paper3_run
+    assert d.success and seen
+    assert {s["kind"] for s in seen} == {"stage"}
+    stages = [s["stage"] for s in seen]
+    order = ["start", "global search: sampled stage", "global search: local solves", "global search: polish"]
+    assert [x for i, x in enumerate(stages) if i == 0 or x != stages[i - 1]] == order
+    for name in order[1:]:
+        ev = [s for s in seen if s["stage"] == name]
+        done = [s["done"] for s in ev]
+        assert done == sorted(done) and done[-1] == ev[0]["total"] > 0
+        assert all(s["eta_s"] >= 0 for s in ev) and ev[-1]["eta_s"] == 0
+        assert ev[0]["detail"]
+    local = [s for s in seen if s["stage"] == order[2]]
+    assert local[-1]["total"] == d.stats["search_solves"]  # every start of the local stage
+
+
+def test_size_ccl_local_reports_every_ipopt_iteration():
+    """search="local": the one local solve runs here, and reports every IPOPT iteration."""
     seen = []
-    d = size_ccl(paper_array(3), 2.5, progress=seen.append)
+    d = size_ccl(paper_array(3), 2.5, search="local", progress=seen.append)
     assert d.status == "Solve_Succeeded"
-    assert {"iteration", "objective", "inf_pr", "round", "grid", "nodes", "N"} <= set(seen[0])
+    stages = [s for s in seen if s["kind"] == "stage"]
+    its = [s for s in seen if s["kind"] == "iteration"]
+    assert [s["stage"] for s in stages] == ["start", "local"]
+    assert {"iteration", "objective", "inf_pr", "round", "grid", "nodes", "N"} <= set(its[0])
     solves = len(d.stats["subset_sizes"])
     # IPOPT calls back once at its iteration 0 and once per iteration, per solve
-    assert len(seen) == d.stats["iterations"] + solves
-    assert [s["round"] for s in seen] == sorted(s["round"] for s in seen)
-    assert max(s["round"] for s in seen) == d.stats["node_refinements"] + d.stats["grid_refinements"]
-    assert seen[-1]["inf_pr"] < 1e-6 and seen[-1]["objective"] == pytest.approx(d.stats["objective"], rel=1e-9)
+    assert len(its) == d.stats["iterations"] + solves
+    assert [s["round"] for s in its] == sorted(s["round"] for s in its)
+    assert max(s["round"] for s in its) == d.stats["node_refinements"] + d.stats["grid_refinements"]
+    assert its[-1]["inf_pr"] < 1e-6 and its[-1]["objective"] == pytest.approx(d.stats["objective"], rel=1e-9)
+    assert seen.index(stages[-1]) < seen.index(its[0])  # the stage is announced before its iterations
 
 
-def test_size_study_verbose_logs_iterations_and_writes_the_gif(tmp_path, capsys):
+def test_size_study_verbose_logs_stages_and_iterations_and_writes_the_gif(tmp_path, capsys):
+    """A size study with search: local logs its stages and every IPOPT iteration with --verbose."""
     d = {"name": "sz", "kind": "size", "array": {"paper": {"n": 3}, "cable": {"stiffness": {"eq50": "2.5 deg"},
                                                                            "pretension": "ideal"}},
-         "out": str(tmp_path / "results" / "sz")}
+         "search": "local", "out": str(tmp_path / "results" / "sz")}
     p = tmp_path / "sz.yaml"
     p.write_text(yaml.safe_dump(d), encoding="utf-8")
     assert main(["run", str(p), "--verbose"]) == 0
     err = capsys.readouterr().err.splitlines()
+    assert "ccl-opt: sz: IPOPT: start: paper's warm start (Eqs. 45, 50)" in err
+    assert "ccl-opt: sz: IPOPT: local: one local solve" in err
     its = [x for x in err if x.startswith("ccl-opt: sz: IPOPT: round ")]
     assert len(its) > 10 and "iteration 0, objective " in its[0] and "constraint violation" in its[0]
     assert any(x.startswith("ccl-opt: sz: IPOPT: round 1 ") for x in its)  # the node refinement
     assert (tmp_path / "results" / "sz" / "deployment.gif").is_file()
+
+
+def test_stage_line_shows_the_time_left(capsys):
+    bar = progress.IterationProgress("sz: IPOPT", progress=False)
+    bar.enabled = True
+    progress.set_verbosity(progress.VERBOSE)
+    bar({"kind": "stage", "stage": "global search: sampled stage", "detail": "385 points", "done": 4, "total": 25,
+         "eta_s": 125.0})
+    err = capsys.readouterr().err
+    assert "sz: IPOPT: global search: sampled stage: 385 points, 4 of 25, about 2.1 min left" in err
 
 
 def test_iteration_bar_on_a_terminal(capsys):
