@@ -1,0 +1,228 @@
+"""The global search of the sizing problem (ccl_opt.sizing.search) and what a user relies
+on: Design.local_optima, a single local solve on request, designs that are the same bit
+for bit in fresh processes and with 1 or 2 workers, on a grid fine enough, and stable
+under a 1e-12 change of any one input."""
+
+import json
+import math
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ccl_opt
+from ccl_opt.sizing import problem as P
+from ccl_opt.sizing import search as S
+from ccl_opt.sizing import size_ccl
+from ccl_opt.sizing.search import DISTINCT_DECADES, SAME_OPTIMUM_RTOL
+
+from tests.helpers import assert_same_data, sizing_problem
+from tests.test_sizing_derivatives import TAG_BUG
+
+ROOT = Path(__file__).resolve().parents[1]
+DESIGN = ["k_N_per_m", "T0_N", "radius_a_m", "radius_b_m", "pulley_scale"]
+#: the stability and grid targets: sum T0 moves by at most this (relative)
+TARGET = 0.005
+
+
+# -- Design.local_optima --------------------------------------------------------------------
+@pytest.mark.parametrize("which", ["paper2_design", "paper3_design"])
+def test_local_optima_are_distinct_best_first_and_the_design_is_the_first_feasible(which, request):
+    d = request.getfixturevalue(which)
+    lo = d.local_optima
+    assert d.success and d.stats["verify_rounds"] == 0  # the design is the search's own optimum
+    assert {"objective", "sum_T0_N", "status", "feasible", "k_N_per_m", "T0_N", "pulley_scale"} <= set(lo.columns)
+    assert len(lo) >= 2 and lo.objective.is_monotonic_increasing
+    # distinct: no two rows agree in objective and in every log10 k
+    for a in range(len(lo)):
+        for b in range(a + 1, len(lo)):
+            same_f = abs(lo.objective[a] - lo.objective[b]) <= SAME_OPTIMUM_RTOL * abs(lo.objective[a])
+            same_k = np.all(np.abs(np.log10(lo.k_N_per_m[a]) - np.log10(lo.k_N_per_m[b])) < DISTINCT_DECADES)
+            assert not (same_f and same_k), (a, b)
+    for r in lo.itertuples():
+        assert math.isclose(r.sum_T0_N, sum(r.T0_N), rel_tol=1e-12)
+    first = lo[lo.feasible].iloc[0]
+    assert first.objective == d.stats["objective"]
+    np.testing.assert_array_equal(d.table.k_N_per_m.to_numpy(), first.k_N_per_m)
+    np.testing.assert_array_equal(d.table.T0_N.to_numpy(), first.T0_N)
+    np.testing.assert_array_equal(d.table.pulley_scale.to_numpy(), first.pulley_scale)
+
+
+# -- a single local solve -------------------------------------------------------------------
+def test_search_local_is_one_local_solve_from_the_paper_warm_start_or_from_start():
+    arr = ccl_opt.paper_array(3)
+    loc = size_ccl(arr, 2.5, search="local")
+    assert loc.success and loc.local_optima is None and "search_points" not in loc.stats
+    ws = loc.warm_start
+    # the paper's warm start given as start= is the same solve, bit for bit
+    start = {"k_N_per_m": ws.k_N_per_m.tolist(), "T0_N": ws.T0_N.tolist(), "pulley_scale": [1.0, 1.0]}
+    given = size_ccl(arr, 2.5, search="local", start=start)
+    assert_same_data(given.table, loc.table)
+    assert given.stats["objective"] == loc.stats["objective"]
+    # a start= is a local solve with the default search too
+    other = size_ccl(arr, 2.5, start={**start, "k_N_per_m": [2e4, 2e4]})
+    assert other.success and other.local_optima is None and "search_points" not in other.stats
+    assert other.stats["objective"] != loc.stats["objective"]  # another start, another basin (measured 8.93 N)
+    with pytest.raises(ValueError, match="field 'start'"):
+        size_ccl(arr, 2.5, search="local", start={"k_N_per_m": [1e4]})
+
+
+@pytest.mark.xfail(strict=True, reason="Design.stats has no 'start' entry: a design does not say where its "
+                   "solve started (the paper's warm start, a cold start or a given start)")
+def test_stats_say_where_a_local_solve_started():
+    arr = ccl_opt.paper_array(2)
+    paper = size_ccl(arr, 2.5, search="local")
+    cold = size_ccl(arr, 2.5, search="local", warm_start="cold")
+    given = size_ccl(arr, 2.5, search="local", start={"k_N_per_m": [5e3], "T0_N": [3.0], "pulley_scale": [1.5]})
+    starts = [d.stats["start"] for d in (paper, cold, given)]
+    assert len({repr(s) for s in starts}) == 3, starts
+
+
+# -- reproducibility ------------------------------------------------------------------------
+CHILD = """
+import json, sys
+import ccl_opt
+from ccl_opt.sizing import size_ccl
+
+d = size_ccl(ccl_opt.paper_array(3), 2.5, workers=int(sys.argv[1]))
+hexed = lambda v: v.hex() if isinstance(v, float) else v
+print(json.dumps({"objective": hexed(d.stats["objective"]), "status": d.status,
+                  "table": {c: [hexed(v) for v in d.table[c].tolist()] for c in d.table.columns}}))
+"""
+
+
+def _fingerprint(d) -> dict:
+    hexed = (lambda v: v.hex() if isinstance(v, float) else v)
+    return {"objective": hexed(d.stats["objective"]), "status": d.status,
+            "table": {c: [hexed(v) for v in d.table[c].tolist()] for c in d.table.columns}}
+
+
+@pytest.mark.slow
+def test_the_same_call_gives_the_same_design_in_fresh_processes_and_with_1_or_2_workers(paper3_design):
+    """size_ccl(paper_array(3), 2.5): every column of the table and stats["objective"] bit
+    for bit (float.hex) in two fresh processes with workers=1, one with workers=2, and
+    this process (where the design was computed with a progress callable)."""
+    runs = []
+    for workers in (1, 1, 2):
+        out = subprocess.run([sys.executable, "-c", CHILD, str(workers)], cwd=ROOT, capture_output=True, text=True,
+                             timeout=900)
+        assert out.returncode == 0, out.stderr
+        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    here = _fingerprint(paper3_design)
+    assert here["status"] == "Solve_Succeeded"
+    for r in runs:
+        assert r == here
+
+
+# -- the grid ---------------------------------------------------------------------------------
+def test_the_design_is_grid_converged(paper3_design):
+    """The default n = 3 design re-scored on the problem's own transcription (latch time,
+    T0 = max |dF| over the tightened limit) with 2x and 4x the NLP's steps per period of
+    the fastest mode: sum T0 and the asynchronous ratio move by far less than the 0.5 %
+    target (measured: 2e-6 and 1.6e-6)."""
+    d = paper3_design
+    arr = ccl_opt.paper_array(3)
+    out = {}
+    for factor in (1, 2, 4):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(P, "NLP_STEPS_PER_FASTEST_PERIOD", P.NLP_STEPS_PER_FASTEST_PERIOD * factor)
+            prob, w = sizing_problem(arr)
+            z = w[: prob.nz].copy()
+            for i in range(prob.m):
+                z[prob.index["k"][i]] = np.log10(d.table.k_N_per_m[i] / prob.ref[0])
+                z[prob.index["s"][i]] = d.table.pulley_scale[i]
+            w2, f, ratio = S.score(prob, z)
+            out[factor] = (float(np.sum(prob.design(w2)["T0"])), ratio, sum(prob.scenarios[0].steps))
+    assert out[2][2] >= 1.9 * out[1][2] and out[4][2] >= 1.9 * out[2][2]
+    assert out[1][0] == pytest.approx(d.sum_T0_N, rel=1e-5)
+    for factor in (2, 4):
+        assert abs(out[factor][0] / out[1][0] - 1) < 1e-4, out
+        assert abs(out[factor][1] - out[1][1]) < 1e-4, out
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "the global search's basin depends on the NLP grid: with 80 steps per fastest period instead of 40 (the sampled "
+    "stage's grid unchanged) size_ccl(paper_array(3), 2.5) returns 8.932 N (k = 1905, 2895 N/m) instead of 7.590 N "
+    "(k = 1184, 2319 N/m), +17.7 %, although the 7.590 N design re-scored on the doubled grid moves by 2e-6 and "
+    "stays at the async limit to 1.2e-6: the boxed local solves of the same starts end in other basins"))
+def test_doubling_the_nlp_grid_changes_the_design_by_at_most_half_a_percent(paper3_design, monkeypatch):
+    """Issue target: doubling the NLP's grid changes sum T0 by at most 0.5 %. The NLP's
+    steps per period of the fastest mode doubled; the sampled stage's own grid kept (its
+    steps per period are NLP_STEPS / SCAN_STEPS_PER_PERIOD of the NLP's step)."""
+    monkeypatch.setattr(P, "NLP_STEPS_PER_FASTEST_PERIOD", 2 * P.NLP_STEPS_PER_FASTEST_PERIOD)
+    monkeypatch.setattr(S, "NLP_STEPS", 2 * S.NLP_STEPS)
+    fine = size_ccl(ccl_opt.paper_array(3), 2.5)
+    assert fine.success and fine.stats["N"] >= 1.9 * paper3_design.stats["N"]
+    assert abs(fine.sum_T0_N / paper3_design.sum_T0_N - 1) <= TARGET, (fine.sum_T0_N, paper3_design.sum_T0_N)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "SizingOptions.n_steps ('NLP grid steps of the deployment') does not set the grid: it only switches off the grid "
+    "refinement (local.solve_local) and the one-rollout scan (search.scan_score); n_steps=768 and 1536 both solve on "
+    "N = 624 steps"))
+def test_n_steps_sets_the_nlp_grid():
+    arr = ccl_opt.paper_array(3)
+    for n in (768, 1536):
+        d = size_ccl(arr, 2.5, search="local", n_steps=n)
+        assert d.stats["N"] == n, (n, d.stats["N"])
+
+
+# -- stability --------------------------------------------------------------------------------
+def _body(arr, i, **rel):
+    b = arr.bodies[i]
+    nb = replace(b, **{k: getattr(b, k) * (1 + v) for k, v in rel.items()})
+    return replace(arr, bodies=arr.bodies[:i] + (nb,) + arr.bodies[i + 1:])
+
+
+def _hinge(arr, i, **rel):
+    h = arr.hinges[i]
+    nh = replace(h, **{k: getattr(h, k) * (1 + v) for k, v in rel.items()})
+    return replace(arr, hinges=arr.hinges[:i] + (nh,) + arr.hinges[i + 1:])
+
+
+def test_a_1e_12_change_of_the_yoke_length_keeps_the_design(paper3_design):
+    """Issue target: a 1e-12 relative change of one input moves the default design's sum T0
+    by at most 0.5 % (measured on paper n = 3: 1.3e-13)."""
+    d = size_ccl(_body(ccl_opt.paper_array(3), 0, length_m=1e-12), 2.5)
+    assert d.success
+    assert abs(d.sum_T0_N / paper3_design.sum_T0_N - 1) <= TARGET
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("change", ["yoke length -1e-12", "panel 2 mass", "yoke inertia", "root spring",
+                                    "panel spring 2", "pulley radius"])
+def test_a_1e_12_change_of_any_input_keeps_the_design(paper3_design, change):
+    """The same target for more inputs (measured: every change within 6e-13)."""
+    a = ccl_opt.paper_array(3)
+    arr = {"yoke length -1e-12": lambda: _body(a, 0, length_m=-1e-12),
+           "panel 2 mass": lambda: _body(a, 2, mass_kg=1e-12),
+           "yoke inertia": lambda: _body(a, 0, inertia_kgm2=1e-12),
+           "root spring": lambda: _hinge(a, 0, stiffness_Nm_per_rad=1e-12),
+           "panel spring 2": lambda: _hinge(a, 1, stiffness_Nm_per_rad=1e-12),
+           "pulley radius": lambda: a.scaled_pulleys(1 + 1e-12)}[change]()
+    d = size_ccl(arr, 2.5)
+    assert d.success
+    assert abs(d.sum_T0_N / paper3_design.sum_T0_N - 1) <= TARGET
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=TAG_BUG + " (studies/size_locked_wing.yaml has bearing friction)")
+def test_the_locked_wing_is_stable_under_a_1e_12_change_of_its_yoke_length():
+    """studies/size_locked_wing.yaml (5 bodies, perfect locks, bearing friction, 60 mm
+    pulleys): its default design is verified, and a 1e-12 relative change of the yoke
+    length moves its sum T0 by at most 0.5 %."""
+    from ccl_opt.array import DEG
+    from ccl_opt.study.schema.loader import load_study
+
+    st = load_study(ROOT / "studies" / "size_locked_wing.yaml")
+    arr, _ = st.array.build()
+    opts = st.sizing_options()
+    base = size_ccl(arr, st.max_async / DEG, **opts)
+    assert base.success, base.failure
+    moved = size_ccl(_body(arr, 0, length_m=1e-12), st.max_async / DEG, **opts)
+    assert moved.success, moved.failure
+    assert abs(moved.sum_T0_N / base.sum_T0_N - 1) <= TARGET
