@@ -182,6 +182,41 @@ CASES = [
     ("bad name", "name: ../etc\nkind: ideal\narray: {paper: {n: 3}}\n", "name", ["pattern"]),
     ("bad scheduler", MC + "execution: {scheduler: localhost}\n", "execution.scheduler", ["pattern"]),
     ("workers zero", MC + "execution: {workers: 0}\n", "execution.workers", ["greater than or equal to 1"]),
+    # sizing: the bounds a real cable has, manufacturable values, the motorization margin, the search
+    ("min pretension negative", SIZE + "min_pretension: -1 N\n", "min_pretension", ["'-1 N'", ">= 0"]),
+    ("min pretension in kg", SIZE + "min_pretension: 5 kg\n", "min_pretension", ["'5 kg'", "[mass]"]),
+    ("min pretension above bound", SIZE + "min_pretension: 2e5 N\n", "min_pretension", ["below the pretension upper"]),
+    ("radius step zero", SIZE + "radius_step: 0 mm\n", "radius_step", ["'0 mm'", "positive length"]),
+    ("radius step negative", SIZE + "radius_step: -0.5 mm\n", "radius_step", ["'-0.5 mm'", "positive length"]),
+    ("radius step plain", SIZE + "radius_step: 5\n", "radius_step", ["plain number"]),
+    ("stiffness step zero", SIZE + "stiffness_step: 0 N/m\n", "stiffness_step", ["'0 N/m'", "positive"]),
+    ("stiffness step in N", SIZE + "stiffness_step: 100 N\n", "stiffness_step", ["'100 N'", "cable stiffness"]),
+    ("catalogue item negative", SIZE + "stiffness_catalogue: [1e3 N/m, -5 N/m]\n", "stiffness_catalogue[1]",
+     ["'-5 N/m'", "positive"]),
+    ("catalogue not a list", SIZE + "stiffness_catalogue: 1e3 N/m\n", "stiffness_catalogue", ["list"]),
+    ("catalogue and step", SIZE + "stiffness_catalogue: [1e3 N/m]\nstiffness_step: 100 N/m\n", "",
+     ["stiffness_step and stiffness_catalogue", "one of them"]),
+    ("motorization mu", SIZE + "motorization: {friction_coefficient: 2}\n", "motorization.friction_coefficient",
+     ["less than or equal to 1"]),
+    ("motorization radius", SIZE + "motorization: {bearing_radius: -1 mm}\n", "motorization.bearing_radius",
+     ["'-1 mm'", ">= 0"]),
+    ("motorization typo", SIZE + "motorization: {frction_coefficient: 0.1}\n", "motorization.frction_coefficient",
+     ["did you mean 'friction_coefficient'"]),
+    ("motorization number", SIZE + "motorization: 3\n", "motorization", ["dictionary"]),
+    ("search word", SIZE + "search: globl\n", "search", ["'globl'", "'global' or 'local'"]),
+    ("search typo", SIZE + "serch: local\n", "serch", ["did you mean 'search'"]),
+    ("search points zero", SIZE + "search_points: 0\n", "search_points", ["greater than or equal to 1"]),
+    ("search points float", SIZE + "search_points: 1.5\n", "search_points", ["integer"]),
+    ("search solves zero", SIZE + "search_solves: 0\n", "search_solves", ["greater than or equal to 1"]),
+    ("search seed negative", SIZE + "search_seed: -1\n", "search_seed", ["greater than or equal to 0"]),
+    ("verify rounds", SIZE + "verify_rounds: 11\n", "verify_rounds", ["less than or equal to 10"]),
+    ("robust starts", SIZE + "robust_starts: 0\n", "robust_starts", ["greater than or equal to 1"]),
+    ("scenario samples", SIZE + "scenario_samples: 0\n", "scenario_samples", ["greater than or equal to 1"]),
+    ("scenarios per round", SIZE + "scenarios_per_round: 0\n", "scenarios_per_round", ["greater than or equal to 1"]),
+    ("max rounds", SIZE + "max_rounds: 0\n", "max_rounds", ["greater than or equal to 1"]),
+    ("search margin", SIZE + "search_margin: 60 %\n", "search_margin", ["'60 %'", "between 0 and 0.5"]),
+    ("search margin half", SIZE + "search_margin: 0.5\n", "search_margin", ["less than 0.5"]),
+    ("min pretension typo", SIZE + "min_pretention: 2 N\n", "min_pretention", ["did you mean 'min_pretension'"]),
     # sweeps
     ("sweep unknown path", SWEEP + "axes: [{path: array.nope, values: [1]}]\n", "axes[0].path", ["'nope'"]),
     ("sweep path outside", SWEEP + "axes: [{path: nope, values: [1]}]\n", "axes[0].path", ["path into"]),
@@ -445,3 +480,13 @@ def test_stop_settled_runs_with_perfect_locks_and_its_reference_says_so(tmp_path
     assert "array.latch.stiffness > 0" in text and "array.latch.lock: true" in text
     doc = (Path(__file__).resolve().parents[1] / "docs" / "study-files.md").read_text(encoding="utf-8")
     assert "or a perfect lock (array.latch.lock: true)" in doc
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "an empty 'stiffness_catalogue: []' validates (exit 0) and SizingFields.sizing_options() maps it to None, so the "
+    "design is silently not rounded; the API refuses the same empty list (SizingOptions.check)"))
+def test_an_empty_stiffness_catalogue_is_refused(tmp_path, capsys):
+    p = tmp_path / "study.yaml"
+    p.write_text(SIZE + "stiffness_catalogue: []\n", encoding="utf-8")
+    rc = main(["validate", str(p)])
+    _check(rc, capsys.readouterr().err, "stiffness_catalogue", [])
