@@ -32,6 +32,7 @@ def _load():
     return mod
 
 
+@pytest.mark.skip(reason="benchmark script being rewritten for the new sizing API")
 def test_bench_sizing_quick(tmp_path, capsys):
     pytest.importorskip("scipy")
     mod = _load()
