@@ -17,26 +17,33 @@ STOPS = dict(latch_stiffness_Nm_per_rad=500.0, latch_damping_Nms_per_rad=20.0)
 
 
 def stop_array():
-    """The paper's n = 3 array with a stiff, damped stop at every hinge: its sized
-    design's latch-up peak (42.1 N, bouncing stops) is three times the deployment's
-    T0 + max |dF| (14.0 N), so an allowable load between them binds only through latch-up."""
+    """The paper's n = 3 array with a stiff, damped stop at every hinge. One local solve
+    from the paper's warm start (search="local"; the claims here are about the latch-up
+    rounds, not the search) puts its latch-up peak (71.5 N, bouncing stops) at five times
+    the deployment's T0 + max |dF| (14.5 N), so an allowable load between them binds only
+    through latch-up."""
     return ccl_opt.paper_array(3).with_hinges(**STOPS)
 
 
 @pytest.mark.slow
 def test_allowable_load_through_latch_up_is_constrained_and_verified():
+    """60 N: without the latch-up rows the solve's design (re-solved by the verification's
+    tightening rounds, which cannot see the latch-up) has a 222 N latch-up peak and fails
+    its verification; with them, three rounds (242, 140, 59.9, 59.7 N measured) bring the
+    peak within the tightened allowable and the design is verified."""
     arr = stop_array()
-    free = size_ccl(arr, 2.5, allowable_load_N=41.0, latchup_rounds=0)  # verified, not constrained
+    free = size_ccl(arr, 2.5, allowable_load_N=60.0, latchup_rounds=0, search="local")  # verified, not constrained
     assert free.status in SUCCESS and not free.success
     lat = free.verification[free.verification.constraint.str.startswith("peak tension through latch-up")]
-    assert len(lat) == 3 and lat.value.max() > 41.0 and not lat.ok.all()
-    d = size_ccl(arr, 2.5, allowable_load_N=41.0)
+    assert len(lat) == 3 and lat.value.max() > 60.0 and not lat.ok.all()
+    d = size_ccl(arr, 2.5, allowable_load_N=60.0, search="local")
     assert d.success and d.stats["latchup_rounds"] >= 1
     hist = d.stats["latchup_peak_N_history"]
-    assert hist[0] == pytest.approx(lat.value.max(), rel=1e-9)
-    assert hist[-1] <= 41.0 / 1.005 * (1 + LU.LATCHUP_TOL) and d.stats["latchup_exit"] == "within the allowable"
+    assert hist[0] > 60.0  # the first solve's design needed the rounds
+    assert hist[-1] <= 60.0 / 1.005 * (1 + LU.LATCHUP_TOL) and d.stats["latchup_exit"] == "within the allowable"
     lat = d.verification[d.verification.constraint.str.startswith("peak tension through latch-up")]
-    assert lat.ok.all() and lat.value.max() <= 41.0
+    assert lat.ok.all() and lat.value.max() <= 60.0
+    assert lat.value.max() == pytest.approx(hist[-1], rel=1e-6)  # the verified design is the last round's
     assert d.active.constraint.str.startswith("latch-up load <= allowable (linearized)").any()
     # the deployment constraints still hold (verified on the same re-simulation)
     assert d.verification.ok.all()
@@ -72,25 +79,19 @@ def test_latch_up_gradient_against_a_second_step_and_a_direction(monkeypatch):
 
 @pytest.mark.slow
 def test_an_infeasible_latch_up_allowable_fails_with_its_status():
-    """38 N is below what the async limit leaves reachable (the peak falls mainly as the
-    stiffness falls, and CCL-2's async limit is already active): every round's solved
-    design still has a simulated latch-up peak above 38 N, the last round's NLP is
-    infeasible, and the design reports failure, why the rounds stopped and its violated
-    rows. Which rows IPOPT's last (infeasible) iterate violates depends on its path, which
-    the latch-up runs' steps change: the latch-up rows, or CCL-2's async and slack rows
-    with the latch-up peak at 36.2 N (rounds 42.12, 40.08 N). How IPOPT ends the infeasible round
-    depends on its path, hence on the CPU's rounding too: "Infeasible Problem Detected",
-    or "Maximum Iterations Exceeded" (seen on an AVX2 machine); either way a failure
-    status, reported as such."""
-    d = size_ccl(stop_array(), 2.5, allowable_load_N=38.0)
-    assert not d.success
+    """30 N is below what the async limit leaves reachable (measured: the rounds' designs
+    have latch-up peaks of 186, 38.1, 38.0, 41.1 and 71.5 N, then the round's NLP is
+    infeasible): the design reports failure with IPOPT's status, why the rounds stopped
+    and its violated rows; an unsolved design is not verified."""
+    d = size_ccl(stop_array(), 2.5, allowable_load_N=30.0, search="local")
+    assert not d.success and d.status not in SUCCESS
     assert d.stats["latchup_exit"].split(" (")[0] in ("IPOPT: Infeasible_Problem_Detected",
                                                       "IPOPT: Maximum_Iterations_Exceeded"), d.stats["latchup_exit"]
     hist = d.stats["latchup_peak_N_history"]
-    assert len(hist) >= 2 and min(hist) > 38.0  # no solved round got under the allowable
-    lat = d.verification[d.verification.constraint.str.startswith("peak tension through latch-up")]
-    assert len(lat) == 3  # one row per hinge with a stop
-    assert not d.verification.ok.all()
+    assert len(hist) >= 2 and min(hist) > 30.0  # no solved round got under the allowable
+    assert len(d.verification) == 0
+    assert d.failure.startswith(f"IPOPT: {d.status}")
+    assert len(d.active) and (d.active.scaled_violation > 0).all()
 
 
 def test_latchup_rounds_option_is_checked():

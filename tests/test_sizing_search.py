@@ -14,13 +14,15 @@ import numpy as np
 import pytest
 
 import ccl_opt
+from ccl_opt.sizing import local as L
 from ccl_opt.sizing import problem as P
 from ccl_opt.sizing import search as S
 from ccl_opt.sizing import size_ccl
+from ccl_opt.sizing.problem import nominal_scenario
 from ccl_opt.sizing.search import DISTINCT_DECADES, SAME_OPTIMUM_RTOL
 
 from tests.helpers import assert_same_data, sizing_problem
-from tests.test_sizing_derivatives import TAG_BUG
+from tests.test_sizing_derivatives import TAG_BUG, locked_array
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGN = ["k_N_per_m", "T0_N", "radius_a_m", "radius_b_m", "pulley_scale"]
@@ -169,6 +171,39 @@ def test_n_steps_sets_the_nlp_grid():
     for n in (768, 1536):
         d = size_ccl(arr, 2.5, search="local", n_steps=n)
         assert d.stats["N"] == n, (n, d.stats["N"])
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "an inactive row moves the design: size_ccl(paper_array(3), 2.5, allowable_load_N=1e4) (T0 + max |dF| is 12.6 N, "
+    "far below the allowable) gives 8.932 N (k = 1905, 2895 N/m) instead of the default's 7.590 N: the load rows "
+    "change IPOPT's path in the boxed local solves, which end in another basin"))
+def test_an_inactive_allowable_load_keeps_the_design(paper3_design):
+    d = size_ccl(ccl_opt.paper_array(3), 2.5, allowable_load_N=1e4)
+    assert d.success
+    assert abs(d.sum_T0_N / paper3_design.sum_T0_N - 1) <= TARGET, (d.sum_T0_N, paper3_design.sum_T0_N)
+
+
+# -- the lock plan ------------------------------------------------------------------------------
+@pytest.mark.xfail(strict=True, reason=(
+    "local.plan_scenario re-planned from a scenario's previous plan inserts a hinge whose lock now engages earlier "
+    "without removing its later event, and never removes an event that no longer happens: locked_array with its "
+    "log10 k lowered by 0.6 goes from (2, 1, 3, 0) to (2, 3, 1, 3, 0) (from scratch: (2, 3, 1, 0)), and repeated "
+    "re-planning grows the plan further; each new phase count is a new Structure and a new compiled library "
+    "(studies/size_locked_wing.yaml, once its transcription builds, compiled plans of 5 to 23 phases)"))
+def test_replanning_gives_the_plan_from_scratch_with_every_hinge_once():
+    arr = locked_array()
+    prob, w = sizing_problem(arr, dk=-0.5)
+    assert prob.scenarios[0].plan == (2, 1, 3, 0)
+    w = w.copy()
+    w[[j for j in prob.index["k"]]] -= 0.6
+    again = L.plan_scenario(prob, w, 0)
+    replanned = prob.scenarios[0].plan
+    fresh, _ = sizing_problem(arr)
+    z = w[: prob.nz]
+    fresh.set_scenarios([nominal_scenario(arr)])
+    L.plan_scenario(fresh, np.r_[z, np.sum(again[prob.nz:])], 0)
+    assert len(set(replanned)) == len(replanned), replanned
+    assert replanned == fresh.scenarios[0].plan
 
 
 # -- stability --------------------------------------------------------------------------------
