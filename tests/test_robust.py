@@ -166,7 +166,9 @@ def test_global_search_no_worse_than_a_dense_stiffness_grid():
     each point simulated with T0_i = max|dF_i| and feasible if max|async| <= 2.5 deg; the
     default global search (same bounds) must be no worse than the grid's best. With
     T0_i = max|dF_i| the strands are taut, so the grid runs on the linear law (exact then).
-    Measured earlier: grid best 9.18 N at k = (1585, 3162); the search 7.59 N at (1185, 2319)."""
+    Measured: grid best 9.18 N at k = (1585, 3162); the search 8.93 N at (1905, 2895), simulated
+    sum max|dF| 8.89 N. (The free-pulley default finds 7.59 N at (1184, 2319) with both pulleys
+    at 2x, a design inside this restricted box: tests/test_sizing_search.py.)"""
     arr = ccl_opt.paper_array(3).scaled_pulleys(2.0)
     ks = np.logspace(3, 5, 41)
     best = np.inf

@@ -183,6 +183,19 @@ def test_an_inactive_allowable_load_keeps_the_design(paper3_design):
     assert abs(d.sum_T0_N / paper3_design.sum_T0_N - 1) <= TARGET, (d.sum_T0_N, paper3_design.sum_T0_N)
 
 
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "the global search misses a basin inside a restricted box: with the pulleys fixed at 2x and k in 1e3..1e5 N/m "
+    "(a box that holds the default's 7.590 N optimum, k = 1184, 2319 N/m with both pulley scales at 2) it returns "
+    "8.932 N at k = 1905, 2895 N/m"))
+def test_a_restriction_that_holds_the_default_optimum_finds_it(paper3_design):
+    assert list(paper3_design.table.pulley_scale) == pytest.approx([2.0, 2.0], rel=1e-8)
+    arr = ccl_opt.paper_array(3).scaled_pulleys(2.0)
+    d = size_ccl(arr, 2.5, pulley="fixed", stiffness_bounds_N_per_m=(1e3, 1e5))
+    assert d.success
+    assert d.sum_T0_N <= paper3_design.sum_T0_N * (1 + TARGET), (d.sum_T0_N, paper3_design.sum_T0_N)
+
+
 # -- the lock plan ------------------------------------------------------------------------------
 @pytest.mark.xfail(strict=True, reason=(
     "local.plan_scenario re-planned from a scenario's previous plan inserts a hinge whose lock now engages earlier "
