@@ -1,8 +1,9 @@
 """Smoke test of benchmarks/bench_sizing.py (not a timing assertion): its ``--quick`` mode
-(n = 2, a 5 s SLSQP budget) runs end to end, prints its table and writes JSON and CSV with
-the expected keys; the SLSQP peer is the fair one it claims (compiled rhs, size_ccl's
-start-scan point as its start, its compile time measured), every ratio is the quotient of
-the times the file reports, and the provenance is recorded.
+(n = 2) runs end to end, prints its table and targets and writes JSON and CSV with the
+expected keys; every peer is the one it claims (the baseline revision imported from its own
+checkout, the SLSQP on the compiled rhs from the local solve's start, compile times
+measured); every ratio is the quotient of the times the file reports; and the target
+verdicts are computed from the measured values (checked on made-up values too).
 
 The script lives under ``benchmarks/`` (not a package); it is loaded from its file path with
 importlib, without touching sys.path.
@@ -38,66 +39,99 @@ def test_bench_sizing_quick(tmp_path, capsys):
     assert mod.main(["--quick", "--out", str(tmp_path)]) == 0
     r = json.loads((tmp_path / "sizing.json").read_text())
     assert r["benchmark"] == "sizing" and r["mode"] == "quick"
-    assert {"environment", "config", "cases", "total_wall_s"} <= set(r)
+    assert {"environment", "config", "cases", "quality", "targets", "total_wall_s", "baseline"} <= set(r)
     (case,) = r["cases"]
     assert case["n"] == 2
-    cc, sl, comp = case["ccl_opt"], case["slsqp"], case["comparison"]
-    for k in ("cold", "warm", "wall_cold_s", "wall_warm_s", "status", "success", "iterations", "s_per_iteration_solve",
-              "objective", "sum_T0_N", "table", "own_verification", "verify_default_step", "pass_target"):
-        assert k in cc, k
-    # the cold run compiled into its own, fresh cache
-    assert cc["cold"]["cache_files"]
-    for k in ("wall_s", "budget_s", "stopped_by_budget", "converged", "iterations", "s_per_iteration", "simulations",
-              "rhs_calls", "objective", "sum_T0_N", "table", "verify_default_step", "history", "settings"):
-        assert k in sl, k
-    assert sl["settings"]["method"] == "SLSQP" and sl["budget_s"] == 5.0
-    for k in ("time_ratio_slsqp_over_ccl_cold", "time_ratio_slsqp_over_ccl_warm", "objective_ratio_slsqp_over_ccl",
-              "per_ccl", "same_design", "segment", "segment_feasible"):
-        assert k in comp, k
-    assert {"nlp_grid_rel_err_dF", "scipy_rel_err_dF"} <= set(case["accuracy"])
-    # provenance
-    env = r["environment"]
-    for k in ("git_revision", "git_dirty", "cpu_count", "loadavg_start", "loadavg_end"):
-        assert env.get(k) is not None, k
-    assert len(env["loadavg_start"]) == 3
-    # the fair peer: compiled rhs, the same start as size_ccl's IPOPT, its compile time measured
-    assert sl["settings"]["rhs_kind"] == "compiled" and sl["settings"]["rhs_is_compiled"] is True
-    scan = case["start_scan"]
-    assert scan is not None and scan["scan_s"] > 0 and comp["fair_start"] is True
-    assert sl["settings"]["start"].startswith("size_ccl's start-scan point")
-    assert sl["x0"] == approx(scan["x"], rel=0, abs=1e-12)
+    # HEAD's default: cold compiled into its own, empty cache; warm found it filled
+    hd = case["head_default"]
+    cold, warm = hd["cold"], hd["warm"]
+    for c in (cold, warm):
+        assert {"wall_s", "import_s", "status", "success", "sum_T0_N", "table", "verify_default_step", "verifies"} <= set(c)
+    assert cold["cache_was_empty"] is True and cold["cache_files"] > 0 and warm["cache_was_empty"] is False
+    # the baseline revision: its own checkout, not HEAD's code
+    bl = case["baseline_default"]
+    assert r["baseline"]["revision"].startswith(mod.BASELINE_REVISION) and bl["revision"] == r["baseline"]["revision"]
+    assert Path(bl["warm"]["ccl_opt_file"]).parents[1] != Path(warm["ccl_opt_file"]).parents[1]
+    # HEAD's local solve: measured from the given start, or skipped with a note naming the interface
+    loc = case["head_local"]
+    assert loc["start"] == mod.paper_start_rows(2)
+    if "note" in loc:
+        assert "search='local'" in loc["note"] and "unsupported" in loc["warm"]
+    else:
+        assert loc["warm"]["wall_s"] > 0 and loc["start_recorded_equals_given"] is True
+    # the fair SLSQP: compiled rhs, from that start, its compile time measured and added for its cold time
+    sl = case["slsqp_local"]
+    assert sl["rhs_is_compiled"] is True and sl["budget_s"] == 5.0
     rc = sl["rhs_cold_compile"]
     assert rc["compiled"] is True and rc["seconds"] > 0
     assert sl["wall_cold_s"] == approx(sl["wall_s"] + rc["seconds"], rel=1e-12)
-    # every ratio is the quotient of the reported times; the target flags follow the ratios
-    cw, ck = cc["wall_warm_s"], cc["wall_cold_s"]
-    assert comp["time_ratio_slsqp_over_ccl_warm"] == approx(sl["wall_s"] / cw, rel=1e-12)
-    assert comp["time_ratio_slsqp_over_ccl_cold"] == approx((sl["wall_s"] + rc["seconds"]) / ck, rel=1e-12)
-    assert comp["time_ratio_slsqp_plus_scan_over_ccl_warm"] == approx((sl["wall_s"] + scan["scan_s"]) / cw, rel=1e-12)
-    assert comp["met_warm_target"] == (comp["time_ratio_slsqp_over_ccl_warm"] >= mod.TARGET_WARM_RATIO)
-    assert comp["met_cold_target"] == (comp["time_ratio_slsqp_over_ccl_cold"] > mod.TARGET_COLD_RATIO)
-    assert comp["time_ratio_is_lower_bound"] == (not sl["converged"])
-    # the secondary runs are labelled and start from the paper's design
-    var = case["slsqp_variants"]
-    assert set(var) == set(mod.VARIANTS)
-    for name, s3 in var.items():
-        kw, _ = mod.VARIANTS[name]
-        assert s3["settings"]["rhs_kind"] == kw["rhs"]
-        assert s3["settings"]["ftol"] == kw.get("slsqp", {}).get("ftol", r["config"]["slsqp"]["ftol"])
-        if kw["start"] == "paper":
-            assert s3["settings"]["start"] == "paper_design"
-            assert s3["x0"] != approx(sl["x0"], rel=0, abs=1e-9)  # really another start
-        else:
-            assert s3["x0"] == approx(sl["x0"], rel=0, abs=1e-12)
+    assert sl["start"].startswith("paper_design")
+    m = len(loc["start"])
+    assert [sl["k_ref_N_per_m"] * 10 ** v for v in sl["x0"][:m]] == approx([s["k_N_per_m"] for s in loc["start"]])
+    assert [sl["T_ref_N"] * v for v in sl["x0"][m:2 * m]] == approx([s["T0_N"] for s in loc["start"]])
+    assert sl["x0"][2 * m:] == approx([s["pulley_scale"] for s in loc["start"]])
+    assert sl["table"][0]["k_N_per_m"] > 0 and "ok" in sl["verify_default_step"]
+    ms, bb = case["slsqp_multistart"], case["blackbox"]
+    assert ms["points"] == 2 and len(ms["runs"]) == 2 and bb["points"] == 64 and len(bb["polished"]) == 2
+    assert bb["simulate_cold_compile"]["seconds"] > 0
+    # every ratio is the quotient of the reported times
+    ra = case["ratios"]
+    assert ra["blackbox"]["warm"] == approx(bb["wall_s"] / warm["wall_s"], rel=1e-12)
+    assert ra["blackbox"]["cold"] == approx((bb["wall_s"] + bb["simulate_cold_compile"]["seconds"]) / cold["wall_s"], rel=1e-12)
+    assert ra["slsqp_multistart"]["warm"] == approx(ms["wall_s"] / warm["wall_s"], rel=1e-12)
+    assert ra["slsqp_multistart"]["cold"] == approx((ms["wall_s"] + rc["seconds"]) / cold["wall_s"], rel=1e-12)
+    assert ra["baseline_default"]["warm"] == approx(bl["warm"]["wall_s"] / warm["wall_s"], rel=1e-12)
+    assert ra["baseline_default"]["cold"] is None  # quick: no cold baseline run
+    # the quick run measures no target, and says why
+    assert [t["name"] for t in r["targets"]] == ["quality", "local speed", "global speed"]
+    assert all(t["pass"] is None and t["reason"] for t in r["targets"])
     rows = list(csv.DictReader((tmp_path / "sizing.csv").open()))
-    assert [row["method"] for row in rows][:2] == ["ccl_opt", "scipy_slsqp"]
-    assert all(row["method"].startswith("scipy_slsqp_secondary:") for row in rows[2:]) and len(rows) == 2 + len(var)
+    assert [row["method"] for row in rows] == ["head_default", "head_local", "baseline_default", "slsqp_same_start",
+                                               "slsqp_multistart", "blackbox"]
     assert set(mod.CSV_COLUMNS) == set(rows[0])
-    ccl_row, sl_row = rows[0], rows[1]
-    assert float(ccl_row["compile_s"]) == approx(ck - cw, rel=1e-9)
-    assert float(sl_row["compile_s"]) == approx(rc["seconds"], rel=1e-9)
-    assert float(sl_row["ratio_warm"]) == approx(float(sl_row["wall_warm_s"]) / float(ccl_row["wall_warm_s"]), rel=1e-9)
-    assert float(sl_row["ratio_cold"]) == approx(float(sl_row["wall_cold_s"]) / float(ccl_row["wall_cold_s"]), rel=1e-9)
+    assert float(rows[0]["compile_s"]) == approx(cold["wall_s"] - warm["wall_s"], rel=1e-9)
+    assert float(rows[5]["ratio_warm"]) == approx(float(rows[5]["wall_warm_s"]) / float(rows[0]["wall_warm_s"]), rel=1e-9)
+    env = r["environment"]
+    for k in ("git_revision", "git_dirty", "cpu_count", "loadavg_start", "loadavg_end"):
+        assert env.get(k) is not None, k
     out = capsys.readouterr().out
-    assert "ccl_opt (IPOPT)" in out and "scipy SLSQP" in out and "SLSQP time / ccl_opt time" in out
-    assert "secondary SLSQP" in out and "rhs cold compile" in out
+    assert "Headline" in out and "Targets (computed from this run)" in out and "NOT MEASURED" in out
+
+
+def test_quality_verdict_is_computed():
+    mod = _load()
+    cands = {"references:multistart": 7.59, "references:blackbox": 8.93, "this run:blackbox": 8.93}
+    v = mod.quality_verdict(7.62, True, cands)
+    assert v["best_of_three"] == {"source": "references:multistart", "sum_T0_N": 7.59}
+    assert v["target_sum_T0_N"] == approx(1.005 * 7.59) and v["pass"] is True
+    assert mod.quality_verdict(7.63, True, cands)["pass"] is False  # above 1.005 x 7.59 = 7.628
+    assert mod.quality_verdict(7.0, False, cands)["pass"] is False  # an unverified design never passes
+    assert mod.quality_verdict(7.0, True, {})["pass"] is None  # no reference: not measured
+    assert mod.quality_verdict(None, None, cands)["pass"] is None
+
+
+def _case(n, local_ratio, baseline_cold_ratio, note=None):
+    return {"n": n, "head_local": {"note": note},
+            "ratios": {"slsqp_local_over_head_local_warm": local_ratio, "slsqp_local_is_lower_bound": False,
+                       "baseline_default": {"cold": baseline_cold_ratio, "warm": None}},
+            "baseline_default": {}}
+
+
+def test_targets_follow_the_measured_values():
+    mod = _load()
+    q = [{"n": 3, "pulley": "free", "pass": True, "references_complete": True},
+         {"n": 3, "pulley": "fixed", "pass": True, "references_complete": True}]
+    r = {"mode": "full", "quality": q, "cases": [_case(3, 3.2, 0.9), _case(6, 3.1, 1.05)]}
+    t = {x["name"]: x for x in mod.targets(r)}
+    assert t["quality"]["pass"] is True and t["local speed"]["pass"] is True and t["global speed"]["pass"] is True
+    r["cases"][1] = _case(6, 2.9, 0.99)
+    q[1]["pass"] = False
+    t = {x["name"]: x for x in mod.targets(r)}
+    assert t["quality"]["pass"] is False and t["local speed"]["pass"] is False and t["global speed"]["pass"] is False
+    # a local solve HEAD cannot make is not measured, never passed
+    r["cases"] = [_case(3, None, None, note="no search='local'"), _case(6, None, None, note="no search='local'")]
+    t = {x["name"]: x for x in mod.targets(r)}
+    assert t["local speed"]["pass"] is None and "search='local'" in t["local speed"]["reason"]
+    assert t["global speed"]["pass"] is None
+    q[0]["pass"] = None
+    assert {x["name"]: x for x in mod.targets(r)}["quality"]["pass"] is None
