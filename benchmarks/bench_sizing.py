@@ -29,9 +29,11 @@ Methods (the ``n`` of ``--n``, default 3 and 6, with free pulleys):
   beforehand); its rhs's cold compile, measured in a fresh process with an empty cache, is
   reported beside and added for its cold time. A wall budget per n; a run stopped by it is
   flagged (its time, and any ratio on it, is then a lower bound).
-* **fair SLSQP from 32 starts** (the global comparison): ``sizing_peers.slsqp_multistart``,
-  the same Sobol starts for every n, each run capped at 100 iterations and 120 s; the
-  best design that verifies.
+* **fair SLSQP from a set of starts** (the global comparison): ``sizing_peers.slsqp_multistart``
+  from the starts HEAD's default solved from, where its design records them in
+  ``design.stats["starts"]`` (rows start, ccl, k_N_per_m, T0_N, pulley_scale), else from
+  the 32 scrambled Sobol starts of ``sizing_peers.slsqp_starts`` (the same for every n);
+  each run capped at 100 iterations and 120 s; the best design that verifies.
 * **black-box search**: ``sizing_peers.blackbox_search`` (2,048 Sobol points, 12
   Nelder-Mead polishes, on ``simulate(..., cable_law="linear")``), in this process on a
   warm cache; the cold compile of the simulator's C libraries (fresh process, empty
@@ -143,30 +145,6 @@ def _sibling(name: str):
 
 
 # -- the child process: one size_ccl call ---------------------------------------------------------------
-def _plain(o):
-    """JSON-able copy: DataFrames as records, numpy as Python, other objects as their repr."""
-    import numpy as np
-    import pandas as pd
-
-    if isinstance(o, pd.DataFrame):
-        return _plain(o.to_dict(orient="records"))
-    if isinstance(o, dict):
-        return {str(k): _plain(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_plain(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _plain(o.tolist())
-    if isinstance(o, (np.bool_, bool)):
-        return bool(o)
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, (np.floating, float)):
-        return float(o) if math.isfinite(float(o)) else None
-    if o is None or isinstance(o, (int, str)):
-        return o
-    return repr(o)
-
-
 def child_main(spec: dict) -> int:
     """Run one ``size_ccl`` call described by ``spec`` (n, pulley, call = "default" or
     "local", start rows or None) and print its figures as JSON after CHILD_MARK."""
@@ -189,7 +167,7 @@ def child_main(spec: dict) -> int:
     except (TypeError, ValueError) as exc:
         if spec["call"] == "local" and ("search" in str(exc) or "start" in str(exc)):
             out["unsupported"] = f"{type(exc).__name__}: {exc}"
-            print(CHILD_MARK + json.dumps(_plain(out)))
+            print(CHILD_MARK + json.dumps(_sibling("sizing_peers").plain(out)))
             return 0
         raise
     t2 = time.perf_counter()
@@ -203,7 +181,7 @@ def child_main(spec: dict) -> int:
         "table": d.table, "own_verification": d.verification,
         "local_optima": getattr(d, "local_optima", None),
     })
-    print(CHILD_MARK + json.dumps(_plain(out)))
+    print(CHILD_MARK + json.dumps(_sibling("sizing_peers").plain(out)))
     return 0
 
 
@@ -443,10 +421,21 @@ def run_speed_case(n: int, cfg: Config, head_root: Path, baseline, caches: dict,
     log(f"  {sl['wall_s']:.2f} s, {sl['iterations']} iterations, sum T0 {sl['sum_T0_N']:.4f} N, "
         f"{'converged' if sl['converged'] else sl['message']}")
     case["slsqp_local"] = sl
-    # the fair SLSQP from 32 starts
-    log(f"n = {n}: fair SLSQP from {cfg.slsqp_starts} starts ...")
+    # the fair SLSQP from a set of starts: those HEAD's global search solved from, if it records them
     prob2 = peers.ScipyProblem(base, MAX_ASYNC_DEG)
-    ms = peers.slsqp_multistart(prob2, cfg.slsqp_starts, cfg.slsqp_start_budget_s, cfg.slsqp_start_maxiter, log=None)
+    head_starts = global_starts(warm if "error" not in warm else cold)
+    if head_starts is not None:
+        X0 = [prob2.x_from([r["k_N_per_m"] for r in st], [r["T0_N"] for r in st], [r["pulley_scale"] for r in st])
+              for st in head_starts]
+        ms_label = "the starts HEAD's default solved from (design.stats['starts'])"
+    else:
+        X0 = None
+        ms_label = (f"{cfg.slsqp_starts} scrambled Sobol starts (sizing_peers.slsqp_starts; HEAD's default records "
+                    "no design.stats['starts'])")
+    log(f"n = {n}: fair SLSQP from a set of starts: {ms_label} ...")
+    ms = peers.slsqp_multistart(prob2, cfg.slsqp_starts, cfg.slsqp_start_budget_s, cfg.slsqp_start_maxiter, log=None,
+                                starts=X0)
+    ms["starts_from"] = ms_label
     ms["verifies"] = bool(ms.get("verification", {}).get("ok"))
     ms["rhs_cold_compile"] = rcc
     log(f"  {ms['wall_s']:.1f} s, best verified sum T0 {_f(ms.get('sum_T0_N'), '.4f')} N "
@@ -462,6 +451,20 @@ def run_speed_case(n: int, cfg: Config, head_root: Path, baseline, caches: dict,
     case["ratios"] = speed_ratios(case)
     case["loadavg_end"] = loadavg()
     return case
+
+
+def global_starts(call: dict) -> list[list[dict]] | None:
+    """The starts a global search solved from, if its design records them: ``design.stats["starts"]``
+    as rows with columns start, ccl, k_N_per_m, T0_N, pulley_scale (one row per start and
+    CCL); a list of starts, each a list of per-CCL rows in CCL order, or None."""
+    rows = (call.get("stats") or {}).get("starts") if "error" not in call else None
+    if not rows or not isinstance(rows, list) or not all(
+            isinstance(r, dict) and {"start", "ccl", "k_N_per_m", "T0_N", "pulley_scale"} <= set(r) for r in rows):
+        return None
+    by = {}
+    for r in rows:
+        by.setdefault(r["start"], []).append(r)
+    return [sorted(v, key=lambda r: r["ccl"]) for v in by.values()]  # in the order recorded
 
 
 def _wall(r: dict | None) -> float | None:
@@ -793,7 +796,8 @@ def write(r: dict, out: Path) -> list[Path]:
         w.writerow({k: ("" if row.get(k) is None else (f"{row[k]:.12g}" if isinstance(row.get(k), float) else row[k]))
                     for k in CSV_COLUMNS})
     paths = [out / "sizing.json", out / "sizing.csv"]
-    write_text_atomic(paths[0], json.dumps(_plain(r), indent=1, default=json_default, allow_nan=False) + "\n")
+    doc = _sibling("sizing_peers").plain(r)
+    write_text_atomic(paths[0], json.dumps(doc, indent=1, default=json_default, allow_nan=False) + "\n")
     write_text_atomic(paths[1], buf.getvalue())
     return paths
 

@@ -274,6 +274,31 @@ def run_slsqp(prob: ScipyProblem, budget_s: float, options: dict | None = None, 
     return out
 
 
+# -- JSON -------------------------------------------------------------------------------------------------------
+def plain(o):
+    """JSON-able copy: DataFrames as records, numpy as Python, NaN/inf as None, other objects
+    as their repr."""
+    import pandas as pd
+
+    if isinstance(o, pd.DataFrame):
+        return plain(o.to_dict(orient="records"))
+    if isinstance(o, dict):
+        return {str(k): plain(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [plain(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return plain(o.tolist())
+    if isinstance(o, (np.bool_, bool)):
+        return bool(o)
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, (np.floating, float)):
+        return float(o) if math.isfinite(float(o)) else None
+    if o is None or isinstance(o, (int, str)):
+        return o
+    return repr(o)
+
+
 # -- designs and their verification ---------------------------------------------------------------------
 def design_rows(arr: Array, base: Array) -> list[dict]:
     """Per CCL: k, T0, radii and pulley scale (radius_a over the base array's)."""
@@ -336,14 +361,15 @@ def slsqp_starts(prob: ScipyProblem, points: int = 32) -> np.ndarray:
 
 
 def slsqp_multistart(prob: ScipyProblem, points: int = 32, budget_s: float = 120.0, maxiter: int = 100,
-                     log=print) -> dict:
-    """SLSQP from each of :func:`slsqp_starts`, each run capped at ``maxiter`` iterations and
-    ``budget_s`` (a converging run takes 15-30 iterations; a run that stalls on the L1 merit's
-    line search repeats its iterate to the cap, so the cap bounds the time it wastes; a
-    capped run's last iterate still counts if it verifies); the best design that verifies.
-    Every run's figures are kept (``runs``)."""
+                     log=print, starts: np.ndarray | None = None) -> dict:
+    """SLSQP from each of :func:`slsqp_starts` (or from the rows x of ``starts``), each run
+    capped at ``maxiter`` iterations and ``budget_s`` (a converging run takes 15-30
+    iterations; a run that stalls on the L1 merit's line search repeats its iterate to the
+    cap, so the cap bounds the time it wastes; a capped run's last iterate still counts if
+    it verifies); the best design that verifies. Every run's figures are kept (``runs``)."""
     t0 = time.perf_counter()
-    X0 = slsqp_starts(prob, points)
+    X0 = slsqp_starts(prob, points) if starts is None else np.asarray(starts, dtype=float)
+    points = len(X0)
     starts_s = time.perf_counter() - t0
     runs, best = [], None
     for j, x0 in enumerate(X0):

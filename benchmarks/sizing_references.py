@@ -28,8 +28,9 @@ Per case: the best of the methods (``best``) and the quality target 1.005 x best
 (``target_sum_T0_N``).
 
 Output ``results/benchmarks/sizing_references.json``, rewritten atomically after every (case,
-method) result (read-modify-write under a lock file, so several runs of this script on
-different cases or methods may write to it at once). Run from the repository root::
+method) result (read-modify-write under a lock file in the temporary folder, so several
+runs of this script on different cases or methods may write to it at once). Run from the
+repository root::
 
     nice -n 10 python benchmarks/sizing_references.py [--cases n3_free n4_fixed ...]
         [--methods multistart blackbox slsqp] [--out FILE]
@@ -39,11 +40,12 @@ from __future__ import annotations
 
 import argparse
 import fcntl
-import importlib.util
+import hashlib
 import json
 import math
 import os
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -55,18 +57,7 @@ from ccl_opt.study.output.folders import write_text_atomic
 from ccl_opt.study.output.provenance import environment, json_default, loadavg
 
 
-def _sibling(name: str):
-    """A module of this folder, loaded from its file (the folder is not a package)."""
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(name + ".py"))
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-peers = _sibling("sizing_peers")
+import sizing_peers as peers  # noqa: E402  (this script's folder is sys.path[0] when it is run)
 
 MAX_ASYNC_DEG = 2.5
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "results" / "benchmarks" / "sizing_references.json"
@@ -164,22 +155,6 @@ RUNNERS = {"multistart": run_multistart, "blackbox": run_blackbox, "slsqp": run_
 
 
 # -- the JSON ---------------------------------------------------------------------------------------------------
-def _clean(o):
-    if isinstance(o, dict):
-        return {str(k): _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _clean(o.tolist())
-    if isinstance(o, (np.floating, float)):
-        return float(o) if math.isfinite(float(o)) else None
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.bool_):
-        return bool(o)
-    return o
-
-
 def summarize(case: dict) -> None:
     """The case's best verified method and its quality target, from its method results."""
     ok = {k: v for k, v in case["methods"].items()
@@ -194,7 +169,9 @@ def summarize(case: dict) -> None:
 def record(out: Path, key: str, spec: dict, method: str, result: dict) -> None:
     """Add one (case, method) result to the JSON: read, update, write atomically, under a lock."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out.with_name(out.name + ".lock"), "w") as lock:
+    tag = hashlib.sha1(str(out.resolve()).encode()).hexdigest()[:12]
+    lock_path = Path(tempfile.gettempdir()) / f"sizing_references_{tag}.lock"
+    with open(lock_path, "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         doc = json.loads(out.read_text()) if out.exists() else {}
         doc.setdefault("description", __doc__.split("\n\n")[0].strip())
@@ -213,7 +190,7 @@ def record(out: Path, key: str, spec: dict, method: str, result: dict) -> None:
         runs = doc.setdefault("runs", [])
         runs.append({"case": key, "method": method, "git_revision": result["environment"]["git_revision"],
                      "git_dirty": result["environment"]["git_dirty"], "wall_s": result.get("wall_s")})
-        write_text_atomic(out, json.dumps(_clean(doc), indent=1, default=json_default, allow_nan=False) + "\n")
+        write_text_atomic(out, json.dumps(peers.plain(doc), indent=1, default=json_default, allow_nan=False) + "\n")
 
 
 def main(argv=None) -> int:
