@@ -83,6 +83,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -806,6 +807,8 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["--child"]:
         return child_main(json.loads(argv[1]))
+    # a terminated run still removes its baseline worktree and its compile caches (finally blocks)
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smoke mode (n = 2); writes nothing unless --out is given")
     ap.add_argument("--out", type=Path, default=None, help=f"results folder (default {DEFAULT_OUT})")

@@ -64,7 +64,7 @@ DEFAULT_OUT = Path(__file__).resolve().parents[1] / "results" / "benchmarks" / "
 MULTISTART = dict(multistart=256, multistart_solves=16)
 BLACKBOX = dict(points=2048, polish=12, seed=peers.SOBOL_SEED, box=(3.0, 5.0), bounds=(3.0, 7.0))
 SLSQP_STARTS = 32
-SLSQP_BUDGET_S = 120.0
+SLSQP_BUDGET_S = 900.0
 SLSQP_MAXITER = 100
 METHODS = ("blackbox", "slsqp", "multistart")
 QUALITY_FACTOR = 1.005
