@@ -807,8 +807,6 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["--child"]:
         return child_main(json.loads(argv[1]))
-    # a terminated run still removes its baseline worktree and its compile caches (finally blocks)
-    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smoke mode (n = 2); writes nothing unless --out is given")
     ap.add_argument("--out", type=Path, default=None, help=f"results folder (default {DEFAULT_OUT})")
@@ -821,7 +819,12 @@ def main(argv=None) -> int:
         cfg = replace(cfg, ns=tuple(args.n))
     if args.no_quality:
         cfg = replace(cfg, quality_cases=())
-    r = run(cfg, args.baseline)
+    # a terminated run still removes its baseline worktree and its compile caches (finally blocks)
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+    try:
+        r = run(cfg, args.baseline)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print()
     print(report(r))
     out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
