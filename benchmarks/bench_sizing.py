@@ -304,7 +304,7 @@ def _call_summary(r: dict, n: int) -> dict:
     return r
 
 
-def _start_rows(start) -> list[dict] | None:
+def start_rows(start) -> list[dict] | None:
     """The start a local solve used (``design.stats["start"]``) as rows k_N_per_m, T0_N, pulley_scale."""
     if not start:
         return None
@@ -312,7 +312,7 @@ def _start_rows(start) -> list[dict] | None:
             for r in start]
 
 
-def paper_start_rows(n: int) -> list[dict]:
+def paperstart_rows(n: int) -> list[dict]:
     """The paper design's start (Eq. 50 k clipped to the bounds, T0 of paper_design, s = 1)."""
     import numpy as np
 
@@ -349,10 +349,10 @@ def run_speed_case(n: int, cfg: Config, head_root: Path, baseline, caches: dict,
                                      cfg.child_timeout_s, head_root), n)
         log(f"  {_fmt_call(lc)}")
         loc["cold"] = lc
-        start = _start_rows(lc.get("start_used")) if "unsupported" not in lc and "error" not in lc else None
+        start = start_rows(lc.get("start_used")) if "unsupported" not in lc and "error" not in lc else None
         start_label = "the start HEAD's local solve picked (design.stats['start'] of its cold call)"
     else:
-        start = paper_start_rows(n)
+        start = paperstart_rows(n)
         start_label = "paper_design (Eq. 50 k clipped to the bounds, its T0, s = 1), given to both"
     if "unsupported" in loc.get("cold", {}):
         loc["note"] = f"HEAD's size_ccl has no search='local' / start= interface ({loc['cold']['unsupported']}): skipped"
@@ -367,7 +367,7 @@ def run_speed_case(n: int, cfg: Config, head_root: Path, baseline, caches: dict,
         if "unsupported" in lw:
             loc["note"] = f"HEAD's size_ccl has no search='local' / start= interface ({lw['unsupported']}): skipped"
         elif "error" not in lw:
-            used = _start_rows(lw.get("start_used"))
+            used = start_rows(lw.get("start_used"))
             loc["start_recorded_equals_given"] = (None if used is None else bool(all(
                 math.isclose(a[k], b[k], rel_tol=1e-9, abs_tol=1e-12) for a, b in zip(used, start) for k in a)))
     if "note" in loc:

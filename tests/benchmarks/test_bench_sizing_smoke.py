@@ -54,7 +54,7 @@ def test_bench_sizing_quick(tmp_path, capsys):
     assert Path(bl["warm"]["ccl_opt_file"]).parents[1] != Path(warm["ccl_opt_file"]).parents[1]
     # HEAD's local solve: measured from the given start, or skipped with a note naming the interface
     loc = case["head_local"]
-    assert loc["start"] == mod.paper_start_rows(2)
+    assert loc["start"] == mod.paperstart_rows(2)
     if "note" in loc:
         assert "search='local'" in loc["note"] and "unsupported" in loc["warm"]
     else:
@@ -135,3 +135,16 @@ def test_targets_follow_the_measured_values():
     assert t["global speed"]["pass"] is None
     q[0]["pass"] = None
     assert {x["name"]: x for x in mod.targets(r)}["quality"]["pass"] is None
+
+
+def test_recorded_starts_are_read_in_their_order():
+    mod = _load()
+    rows = [dict(start=s, ccl=c, k_N_per_m=1e3 * (s + 1) + c, T0_N=1.0 + c, pulley_scale=2.0)
+            for s in (10, 2) for c in (2, 1)]
+    got = mod.global_starts({"stats": {"starts": rows}})
+    assert [[r["k_N_per_m"] for r in st] for st in got] == [[11001.0, 11002.0], [3001.0, 3002.0]]
+    assert mod.global_starts({"stats": {}}) is None
+    assert mod.global_starts({"stats": {"starts": [{"k_N_per_m": 1.0}]}}) is None  # columns missing
+    assert mod.global_starts({"error": "exit 1"}) is None
+    start = [{"k_N_per_m": 2e3, "T0_N": 3.0, "pulley_scale": 1.5, "ccl": 1}]
+    assert mod.start_rows(start) == [{"k_N_per_m": 2e3, "T0_N": 3.0, "pulley_scale": 1.5}]
