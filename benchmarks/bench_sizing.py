@@ -312,7 +312,7 @@ def start_rows(start) -> list[dict] | None:
             for r in start]
 
 
-def paperstart_rows(n: int) -> list[dict]:
+def paper_start_rows(n: int) -> list[dict]:
     """The paper design's start (Eq. 50 k clipped to the bounds, T0 of paper_design, s = 1)."""
     import numpy as np
 
@@ -352,7 +352,7 @@ def run_speed_case(n: int, cfg: Config, head_root: Path, baseline, caches: dict,
         start = start_rows(lc.get("start_used")) if "unsupported" not in lc and "error" not in lc else None
         start_label = "the start HEAD's local solve picked (design.stats['start'] of its cold call)"
     else:
-        start = paperstart_rows(n)
+        start = paper_start_rows(n)
         start_label = "paper_design (Eq. 50 k clipped to the bounds, its T0, s = 1), given to both"
     if "unsupported" in loc.get("cold", {}):
         loc["note"] = f"HEAD's size_ccl has no search='local' / start= interface ({loc['cold']['unsupported']}): skipped"

@@ -54,7 +54,7 @@ def test_bench_sizing_quick(tmp_path, capsys):
     assert Path(bl["warm"]["ccl_opt_file"]).parents[1] != Path(warm["ccl_opt_file"]).parents[1]
     # HEAD's local solve: measured from the given start, or skipped with a note naming the interface
     loc = case["head_local"]
-    assert loc["start"] == mod.paperstart_rows(2)
+    assert loc["start"] == mod.paper_start_rows(2)
     if "note" in loc:
         assert "search='local'" in loc["note"] and "unsupported" in loc["warm"]
     else:
