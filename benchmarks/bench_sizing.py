@@ -345,8 +345,8 @@ def run_speed_case(n: int, cfg: Config, head_root: Path, baseline, caches: dict,
     loc = {}
     if cfg.local_start == "own":
         log(f"n = {n}: HEAD local solve (search='local'), cold, its own start ...")
-        lc = _call_summary(run_child(dict(n=n, pulley="free", call="local"), tempfile.mkdtemp(prefix="ccl_opt_cache_"),
-                                     cfg.child_timeout_s, head_root), n)
+        lcache = caches.setdefault(("head_local", n), tempfile.mkdtemp(prefix="ccl_opt_cache_"))
+        lc = _call_summary(run_child(dict(n=n, pulley="free", call="local"), lcache, cfg.child_timeout_s, head_root), n)
         log(f"  {_fmt_call(lc)}")
         loc["cold"] = lc
         start = start_rows(lc.get("start_used")) if "unsupported" not in lc and "error" not in lc else None
@@ -357,7 +357,9 @@ def run_speed_case(n: int, cfg: Config, head_root: Path, baseline, caches: dict,
     if "unsupported" in loc.get("cold", {}):
         loc["note"] = f"HEAD's size_ccl has no search='local' / start= interface ({loc['cold']['unsupported']}): skipped"
     elif start is None and cfg.local_start == "own":
-        loc["note"] = "HEAD's local solve recorded no design.stats['start']: the warm call with a given start is skipped"
+        loc["note"] = ("HEAD's local solve " + (f"failed ({loc['cold']['error'][:200]})" if "error" in loc["cold"] else
+                                                "recorded no design.stats['start']")
+                       + ": the warm call with a given start is skipped")
     else:
         log(f"n = {n}: HEAD local solve (search='local', start given), warm ...")
         lw = _call_summary(run_child(dict(n=n, pulley="free", call="local", start=start),
