@@ -267,12 +267,13 @@ def revision_checkout(rev: str):
         sha = subprocess.run(["git", "-C", str(here), "rev-parse", "--verify", rev + "^{commit}"], capture_output=True,
                              text=True)
         if top.returncode != 0 or sha.returncode != 0:
-            yield None, f"no git checkout with revision {rev!r} at {here}: {(top.stderr + sha.stderr).strip()[:200]}"
+            why = " ".join((top.stderr + " " + sha.stderr).split())[:200]
+            yield None, f"no git checkout with revision {rev!r} at {here}: {why}"
             return
         p = subprocess.run(["git", "-C", top.stdout.strip(), "worktree", "add", "--detach", str(path), sha.stdout.strip()],
                            capture_output=True, text=True)
         if p.returncode != 0:
-            yield None, f"git worktree add failed: {p.stderr.strip()[:200]}"
+            yield None, f"git worktree add failed: {' '.join(p.stderr.split())[:200]}"
             return
         made = True
         yield path, sha.stdout.strip()
@@ -442,7 +443,7 @@ def run_speed_case(n: int, cfg: Config, head_root: Path, baseline, caches: dict,
     ms["verifies"] = bool(ms.get("verification", {}).get("ok"))
     ms["rhs_cold_compile"] = rcc
     log(f"  {ms['wall_s']:.1f} s, best verified sum T0 {_f(ms.get('sum_T0_N'), '.4f')} N "
-        f"({ms['feasible_runs']} of {cfg.slsqp_starts} runs verify)")
+        f"({ms['feasible_runs']} of {ms['points']} runs verify)")
     case["slsqp_multistart"] = ms
     # the black-box search
     log(f"n = {n}: black-box search ({cfg.blackbox['points']} points, {cfg.blackbox['polish']} polishes) ...")
@@ -777,7 +778,8 @@ def report(r: dict) -> str:
                               for q in t["cases"])
         if t["name"] == "global speed" and t.get("ratio") is not None:
             extra = f"{t['ratio']:.2f}x"
-        L.append(f"  {t['name']}: {t.get('what', '')}: {extra + ' ' if extra else ''}-> {_flag(t['pass'])}"
+        what = f"{t['what']}: " if t.get("what") else ""
+        L.append(f"  {t['name']}: {what}{extra + ' ' if extra else ''}-> {_flag(t['pass'])}"
                  + (f" ({t['reason']})" if t.get("reason") else ""))
     L.append(f"total {r['total_wall_s']:.1f} s; load average at start {env['loadavg_start']}, at end {env.get('loadavg_end')}")
     return "\n".join(L)
