@@ -47,7 +47,7 @@ starts at 417b016, the black-box search and the fair SLSQP from 32 starts:
 are deterministic, the multi-start takes up to an hour per case) together with this run's
 black-box and SLSQP results where they are smaller.
 
-Every design is verified by ``ccl_opt.sizing.nlp.verify(array, 2.5, None)`` (re-simulation
+Every design is verified by ``ccl_opt.sizing.verify(array, 2.5, None)`` (re-simulation
 at simulate's accuracy-driven step): it verifies when every margin is >= 0 and it latched.
 
 Targets, each printed with PASS / FAIL (or NOT MEASURED, with the reason), computed from
@@ -318,7 +318,7 @@ def paper_start_rows(n: int) -> list[dict]:
     import numpy as np
 
     from ccl_opt.array import paper_array
-    from ccl_opt.sizing.nlp import SizingOptions, paper_design
+    from ccl_opt.sizing import SizingOptions, paper_design
 
     ws = paper_design(paper_array(n), MAX_ASYNC_DEG)
     k = np.clip(ws.k_N_per_m.values, *SizingOptions().stiffness_bounds_N_per_m)

@@ -30,7 +30,7 @@ Two peers:
   no latch) are *rejected* (objective +inf, an extreme barrier): every point Nelder-Mead
   keeps is feasible. The design is T0_i = 1.005 max |dF_i|.
 
-Every design is checked by :func:`verification`: ``ccl_opt.sizing.nlp.verify(array,
+Every design is checked by :func:`verification`: ``ccl_opt.sizing.verify(array,
 max_async, None)`` at ``simulate``'s accuracy-driven step.
 """
 
@@ -45,7 +45,7 @@ from ccl_opt.array import DEG, Array
 from ccl_opt.compile import compiled, is_compiled
 from ccl_opt.model import build_model
 from ccl_opt.simulation import default_step, simulate
-from ccl_opt.sizing.nlp import SizingOptions, paper_design, verify
+from ccl_opt.sizing import SizingOptions, paper_design, verify
 
 #: size_ccl's discretization_margin: the NLP's limits are tightened by it
 MARGIN = 0.005

@@ -22,7 +22,7 @@ Methods:
    same points for every array), each run capped at ``SLSQP_MAXITER`` iterations and
    ``SLSQP_BUDGET_S``; the best that verifies.
 
-Every design is verified by ``ccl_opt.sizing.nlp.verify(array, 2.5, None)`` (simulate's
+Every design is verified by ``ccl_opt.sizing.verify(array, 2.5, None)`` (simulate's
 accuracy-driven step; the step is recorded); only a design whose margins are all >= 0 counts.
 Per case: the best of the methods (``best``) and the quality target 1.005 x best
 (``target_sum_T0_N``).
@@ -180,7 +180,7 @@ def record(out: Path, key: str, spec: dict, method: str, result: dict) -> None:
         doc["quality_factor"] = QUALITY_FACTOR
         doc["settings"] = {"multistart": MULTISTART, "blackbox": BLACKBOX, "slsqp_starts": SLSQP_STARTS,
                            "slsqp_budget_per_start_s": SLSQP_BUDGET_S, "slsqp_maxiter_per_start": SLSQP_MAXITER, "slsqp_options": peers.SLSQP_OPTIONS,
-                           "verification": "ccl_opt.sizing.nlp.verify(array, 2.5, None): simulate's accuracy-driven "
+                           "verification": "ccl_opt.sizing.verify(array, 2.5, None): simulate's accuracy-driven "
                                            "step (dt_s=None); a design counts only if every margin is >= 0"}
         group = doc.setdefault(spec["group"], {})
         case = group.setdefault(key, {})

@@ -206,7 +206,7 @@ def motorization_margin(dep: "Deployment", array: Array, spring_factor: float = 
                         friction_factor: float = 3.0, T_D_Nm: float = 0.0, T_L_Nm: float = 0.0) -> pd.DataFrame:
     """The simulated motorization margin per hinge along the deployment, after
     ECSS-E-ST-33-01C (2009) Sec. 4.7.5.3 (factors as in ``../shared/DOMAIN.md`` and
-    :class:`ccl_opt.sizing.nlp.Motorization`, the static counterpart):
+    :class:`ccl_opt.sizing.Motorization`, the static counterpart):
 
         MoS_i(t) = spring_factor * tau_drive,i(t)
                    / (margin_factor * friction_factor * F_i(t) + 1.25 T_D + T_L) - 1
