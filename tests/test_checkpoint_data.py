@@ -62,10 +62,10 @@ def test_every_kind_of_case_result_comes_back_bit_for_bit():
     sim = C.simulate_case(arg)  # row, history/slack_intervals/latches frames, the Array, notes
     assert {"history", "slack_intervals", "latches"} <= set(sim["frames"])
     paper = C.paper_design_case(dict(n=3, max_async_deg=2.5, allowable_load_N=None, history_rows=20))
-    from ccl_opt.sizing.tolerances import Tolerances, evaluate_batch, sample_factors
+    from ccl_opt.sizing.tolerances import Tolerances, evaluate_ensemble, sample_factors
 
     f = sample_factors(Tolerances(mass=0.03, pretension=0.1), 3, 4, 1).to_dict("records")
-    mc_rows = evaluate_batch((ccl_opt.paper_array(3, 3e4, 20.0), f, 0.0, 2.5, "linear"))  # robust sizing's rows
+    mc_rows = evaluate_ensemble((ccl_opt.paper_array(3, 3e4, 20.0), f, 0.0, 2.5, "linear"))  # robust sizing's rows
     odd = {"nan": float("nan"), "neg_zero": -0.0, "inf": float("-inf"), 3: (1, "a", None), "$key": np.float32(1.5),
            "npbool": np.bool_(True), "npint": np.int64(-3), "grid": np.arange(6.0).reshape(2, 3),
            "frame": pd.DataFrame({"a": [1.0, float("nan")], "b": ["x", None], "c": [True, False], 5: [1, 2]},

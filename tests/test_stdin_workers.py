@@ -13,7 +13,7 @@ import pytest
 
 from tests.survive_helpers import ROOT, env
 
-POOL = "from ccl_opt.processes import process_map\nwith process_map(2) as pm:\n    print(pm(abs, [1, -2, 3]))\n"
+POOL = "from ccl_opt.executor import process_map\nwith process_map(2) as pm:\n    print(pm(abs, [1, -2, 3]))\n"
 ROBUST = """import ccl_opt
 from ccl_opt.sizing import size_ccl
 from ccl_opt.sizing.tolerances import Tolerances

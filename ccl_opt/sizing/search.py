@@ -50,9 +50,13 @@ SEARCH_NODE_ROUNDS = 3
 POLISHED = 3
 #: IPOPT iterations of a search-stage solve
 SEARCH_MAX_ITER = 150
-#: points of the sampled stage per free stiffness dimension (at least MIN_POINTS)
-POINTS_PER_DIM = 192
-MIN_POINTS = 256
+#: points of the sampled stage per free stiffness dimension (at least MIN_POINTS). The
+#: sampled stage is cheap (a few ms a point on the ensemble engine) and the NLP's feasible
+#: basins in log k are narrow: at n = 4, 577 points (192 per dimension) led to a 15.23 N
+#: optimum, 2,048 points to 13.25 N; a Nelder-Mead stage on the transcription's score from
+#: the best sampled points and optima found nothing better at n = 3..5 and doubled the time
+POINTS_PER_DIM = 683
+MIN_POINTS = 1024
 #: two local optima are one when their objectives agree to this and their log10 k to DISTINCT_DECADES
 SAME_OPTIMUM_RTOL = 1e-4
 
@@ -442,7 +446,9 @@ def _optima_table(prob: SizingProblem, results: list) -> pd.DataFrame:
     cols = ["objective", "sum_T0_N", "status", "feasible", "start", "start_score", "k_N_per_m", "pulley_scale", "T0_N"]
     rows = []
     dims = search_dims(prob)
-    for r in sorted(results, key=lambda r: (r["objective"], r["start"])):
+    # feasible optima first, so that a quick solve's infeasible near-copy of a polished
+    # optimum is the duplicate dropped, never the polished one
+    for r in sorted(results, key=lambda r: (not r["feasible"], r["objective"], r["start"])):
         d = prob.design(r["w"])
         lk = r["w"][dims]
         dup = any(abs(r["objective"] - o["objective"]) <= SAME_OPTIMUM_RTOL * max(1e-12, abs(o["objective"]))
@@ -452,5 +458,6 @@ def _optima_table(prob: SizingProblem, results: list) -> pd.DataFrame:
         rows.append(dict(objective=r["objective"], sum_T0_N=r["sum_T0_N"], status=r["status"], feasible=r["feasible"],
                          start=r["start"], start_score=r["start_score"], k_N_per_m=tuple(float(x) for x in d["k"]),
                          pulley_scale=tuple(float(x) for x in d["s"]), T0_N=tuple(float(x) for x in d["T0"]), _lk=lk))
+    rows.sort(key=lambda o: (o["objective"], o["start"]))
     df = pd.DataFrame(rows, columns=cols + ["_lk"])
     return df.drop(columns=["_lk"]).reset_index(drop=True)
