@@ -482,9 +482,6 @@ def test_stop_settled_runs_with_perfect_locks_and_its_reference_says_so(tmp_path
     assert "or a perfect lock (array.latch.lock: true)" in doc
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "an empty 'stiffness_catalogue: []' validates (exit 0) and SizingFields.sizing_options() maps it to None, so the "
-    "design is silently not rounded; the API refuses the same empty list (SizingOptions.check)"))
 def test_an_empty_stiffness_catalogue_is_refused(tmp_path, capsys):
     p = tmp_path / "study.yaml"
     p.write_text(SIZE + "stiffness_catalogue: []\n", encoding="utf-8")

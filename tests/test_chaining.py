@@ -137,14 +137,6 @@ PHYSICS = {"friction": {"bearing_friction": 0.004, "bearing_radius": "5 mm", "hi
            "latch": {"lock": True}}
 
 
-#: the size study with friction behind physics_folder cannot run: its sizing problem's
-#: transcription (dynamic entries kc, T0, ra, rb) is refused by CasADi
-PHYSICS_XFAIL = pytest.mark.xfail(strict=True, reason=(
-    "ccl_opt/sizing/transcription.py Structure.tag joins the dynamic entries with '-' ('kc-T0-ra-rb'): CasADi refuses "
-    "the compiled chunk's name ('trx128_n3_linear_fr_lk_kc-T0-ra-rb_t1': 'Function name is not valid'), so the size "
-    "study with friction exits 3 (internal error)"))
-
-
 @pytest.fixture(scope="module")
 def physics_folder(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("chainf")
@@ -189,7 +181,6 @@ def test_montecarlo_runs_the_sized_design(size_folder, tmp_path):
     assert str(tmp_path.parent) not in json.dumps(meta)  # no absolute path of this machine
 
 
-@PHYSICS_XFAIL
 def test_montecarlo_of_a_sized_design_with_friction_and_locks_shows_its_physics(physics_folder, tmp_path):
     d = {"name": "mcf", "kind": "montecarlo", "design": str(physics_folder), "samples": 2, "seed": 3,
          "stop": "settled", "history_rows": 0, "out": str(tmp_path / "mcf")}
@@ -226,7 +217,6 @@ def test_a_chained_study_adds_friction_and_a_latch_to_the_design(size_folder, tm
     assert set(added["friction"]) == {"bearing_friction", "bearing_radius"}
 
 
-@PHYSICS_XFAIL
 def test_a_friction_block_changes_only_the_fields_it_gives(physics_folder):
     base = {"name": "m", "kind": "montecarlo", "design": str(physics_folder), "samples": 2}
     arr, notes = validate_study({**base, "friction": {"bearing_friction": 0.01}}).nominal()

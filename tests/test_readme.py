@@ -4,10 +4,10 @@ to its source, or listed as text that claims nothing.
 * :data:`CLAIMS` (one table): each entry is a phrase of the README with ``{name:format}``
   placeholders and, per placeholder, its source: a cell or column of a committed results
   CSV/JSON/YAML under ``results/`` or ``studies/``, a constant of the code, or the bound a
-  test asserts, parsed from the test's own code. The phrase, filled with the sources'
-  values at the printed rounding, must occur in the README. Tables are one entry each
-  (header, separator and one line per source row), so a row added, dropped or changed
-  fails as well.
+  test asserts (or the tolerance every call of a check passes), parsed from the test's own
+  code. The phrase, filled with the sources' values at the printed rounding, must occur in
+  the README. Tables are one entry each (header, separator and one line per source row),
+  so a row added, dropped or changed fails as well.
 * :data:`NON_CLAIMS`: literal phrases whose numbers claim nothing (equation and table
   numbers, example inputs, list numbering, hand-measured durations), each group with
   its reason. Every phrase must occur in the README.
@@ -295,7 +295,55 @@ def _tol(path: str, key: str) -> Source:
 
 
 def _bench_cpus() -> set:
-    return {json.loads(p.read_text())["environment"]["cpu_count"] for p in sorted((ROOT / B).glob("*.json"))}
+    """environment.cpu_count of every results/benchmarks/<name>.json that its benchmark
+    benchmarks/bench_<name>.py wrote. Any other JSON there must be a reference-value file
+    naming the script that made it (``script``, not a bench_ script): it has no one machine."""
+    cpus = set()
+    for p in sorted((ROOT / B).glob("*.json")):
+        doc = _read(f"{B}{p.name}")
+        if (ROOT / "benchmarks" / f"bench_{p.stem}.py").is_file():
+            cpus.add(_walk(doc, "environment.cpu_count"))
+        else:
+            script = doc.get("script", "") if isinstance(doc, dict) else ""
+            assert (ROOT / script).is_file() and not Path(script).name.startswith("bench_"), (
+                f"{B}{p.name}: neither a benchmark's output (no benchmarks/bench_{p.stem}.py) nor a "
+                "reference-value file naming its script")
+    assert cpus, f"no benchmark JSON in {B}"
+    return cpus
+
+
+def passed(test_file: str, function: str, arg: int, defined_in: str | None = None) -> Source:
+    """The tolerance that every call of ``function`` in ``tests/<test_file>`` passes as its
+    positional argument ``arg`` (a literal, or a module constant of that file), where
+    ``function`` (in ``tests/<defined_in>``, else in the same file) asserts ``... < <that
+    parameter>``. At least one call, and all of them one value: then the README may quote it
+    as the tolerance of that check."""
+    def get():
+        src = _read(f"tests/{test_file}")
+        tree = ast.parse(src)
+        dsrc = _read(f"tests/{defined_in}") if defined_in else src
+        defs = [n for n in ast.walk(ast.parse(dsrc)) if isinstance(n, ast.FunctionDef) and n.name == function]
+        assert len(defs) == 1, f"tests/{defined_in or test_file}: {len(defs)} definitions of {function}"
+        param = defs[0].args.args[arg].arg
+        bounded = any(isinstance(op, (ast.Lt, ast.LtE)) and isinstance(c, ast.Name) and c.id == param
+                      for a in ast.walk(defs[0]) if isinstance(a, ast.Assert)
+                      for cmp in ast.walk(a.test) if isinstance(cmp, ast.Compare)
+                      for op, c in zip(cmp.ops, cmp.comparators))
+        assert bounded, f"{function} asserts no '< {param}'"
+        values = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == function:
+                assert len(node.args) > arg, f"tests/{test_file}: a call of {function} without its {param}"
+                a = node.args[arg]
+                values.add(const(f"tests/{test_file}", a.id)() if isinstance(a, ast.Name) else ast.literal_eval(a))
+        assert len(values) == 1, f"tests/{test_file}: {function} called with {param} {sorted(values)}, expected one"
+        return values.pop()
+    return Source(f"tests/{test_file}: the {function!r} argument {arg} of every call", get)
+
+
+def _one(*values):
+    assert len(set(values)) == 1, f"tolerances {values}, expected one"
+    return values[0]
 
 
 def _simulate_default(name: str) -> Source:
@@ -353,6 +401,23 @@ def _cases_n(prefix: str) -> Source:
 
 SIZ6 = "cases[n=6]"
 STIFF = "stiff.rows"
+DS = B + "default_simulate.json"
+MCB = B + "montecarlo.json"
+DERIV = "test_sizing_derivatives.py"
+SENS = "test_sensitivity.py"
+
+
+def _rows_within(diff: dict) -> float:
+    """The largest difference between two revisions' study rows (the flags identical)."""
+    assert diff["identical_flags"], "the rows' flags differ: 'rows within' claims they agree"
+    return max(diff["largest_rel_diff"][1], diff["dt_s_rel_diff"], diff["n_steps_rel_diff"],
+               diff["energy_rel_error_abs_diff"])
+
+
+def _load_range(env: dict) -> list:
+    """The 1-minute load averages at a benchmark's start and end, lower first."""
+    return sorted([env["loadavg_start"][0], env["loadavg_end"][0]])
+
 
 #: The README's claims: phrase -> sources (see the module docstring).
 CLAIMS: list[Claim] = [
@@ -436,12 +501,17 @@ CLAIMS: list[Claim] = [
     Claim("the measured orders of RK4, RK6 and GL4 are {o[0]}, {o[1]} and {o[2]} within {v:g}",
           {"o": _scheme_orders(), "v": asserted("test_simulation.py", ("test_measured_order_matches_theory",),
                                                  each=(r"abs\(o - p\)",))}),
-    Claim("every NLP derivative matches central differences within {v:sci}",
-          {"v": asserted("test_sizing.py", ("test_every_constraint_jacobian_matches_finite_differences",),
-                         each=(r"/ scale",))}),
+    Claim("every NLP derivative matches central differences within {v:sci} (`tests/" + DERIV + "`, `tests/"
+          + SENS + "`)",
+          {"v": derived("the one tolerance", _one, const(f"tests/{DERIV}", "TOL"),
+                        passed(DERIV, "check_rows_jacobian", 3, defined_in="helpers.py"),
+                        passed(SENS, "_check_transcription", 2))}),
     # -- Performance: each cell tied to results/benchmarks/*.json
     Claim("each printing ratios against peers measured in the same run, on {c} cores",
-          {"c": Source("cpu_count of every results/benchmarks/*.json", lambda: _and(sorted(_bench_cpus())))}),
+          {"c": Source("environment.cpu_count of every results/benchmarks/<name>.json written by "
+                       "benchmarks/bench_<name>.py (reference-value files such as sizing_references.json, "
+                       "made by their own script, excluded: no environment of one machine)",
+                       lambda: _and(sorted(_bench_cpus())))}),
     Claim("| `size_ccl(paper_array({n}), {lim:g})` (`bench_sizing.py`) | {warm:.2f} s warm, {cold:.2f} s cold "
           "(compilation included) | SLSQP on the compiled right-hand side from the same start: {sl:.1f} s "
           "({r:.2f}x; another local optimum, {more:%.0f} % more pretension) | < {tw} s warm, < {tc} s cold: {v}; "
@@ -466,40 +536,56 @@ CLAIMS: list[Claim] = [
                x["accepted"] for x in c.values()) else "NOT every design accepted"),
            "t4": js(B + "robust.json", "cases.4.target_wall_s"), "t6": js(B + "robust.json", "cases.6.target_wall_s"),
            "v": js(B + "robust.json", "cases", lambda c: _met(all(x["meets_time"] for x in c.values())))}),
-    Claim("| `simulate(array)`, n = {n}, {rtol:sci} accuracy (`bench_default_simulate.py`) | {ms:.1f} ms; first call "
-          "on an empty cache {cc:.1f} s of C compilation | MuJoCo `rollout` at its largest step meeting the same "
-          "accuracy: {mj:.1f} ms ({r:.2f}x) | {t:g}x: {v} |",
-          {"n": js(B + "default_simulate.json", "case.array", lambda a: int(re.match(r"paper_array\((\d+)", a)[1])),
-           "rtol": js(B + "default_simulate.json", "rtol"),
-           "ms": js(B + "default_simulate.json", "simulate.wall_ms"),
-           "cc": js(B + "default_simulate.json", "compile.simulate_cold_compile.seconds"),
-           "mj": js(B + "default_simulate.json", "mujoco.wall_ms"),
-           "r": js(B + "default_simulate.json", "ratio_vs_mujoco.median"),
-           "t": js(B + "default_simulate.json", "ratio_vs_mujoco.target"),
-           "v": js(B + "default_simulate.json", "ratio_vs_mujoco.met", _met)}),
-    Claim("| {cases:,}-case Monte Carlo study, n = {n} (`bench_montecarlo.py`) | {med:.0f} cases/s on {w} workers "
-          "(median of {k} fresh pools, {lo:.0f}-{hi:.0f}) | one `simulate()` per case: {pc:.0f} cases/s ({r1:.2f}x); "
-          "the study path at the older revision {rev} (its own benchmark, {kb} runs on this machine just before, "
-          "not the same run; `bench_montecarlo_baseline.py`): {base:.0f} cases/s ({r2:.2f}x) | {t:g}x: {v} |",
-          {"cases": js(B + "montecarlo.json", "cases"),
-           "n": js("studies/montecarlo_paper_n4.yaml", "array.paper.n"),
-           "med": js(B + "montecarlo.json", "repeats_2_workers.median_cases_per_s.local_pool_2"),
-           "w": js(B + "montecarlo.json", "modes.local_pool_2.processes", len),
-           "k": js(B + "montecarlo.json", "repeats_2_workers.cases_per_s.local_pool_2", len),
-           "lo": js(B + "montecarlo.json", "repeats_2_workers.cases_per_s.local_pool_2", min),
-           "hi": js(B + "montecarlo.json", "repeats_2_workers.cases_per_s.local_pool_2", max),
-           "pc": js(B + "montecarlo.json", "repeats_2_workers.median_cases_per_s.per_case_local_pool_2"),
-           "r1": js(B + "montecarlo.json", "repeats_2_workers.median_cases_per_s",
-                    lambda m: m["local_pool_2"] / m["per_case_local_pool_2"]),
-           "rev": js(B + "montecarlo.json", "baseline.revision", lambda r: r[:7]),
-           "kb": js(B + "montecarlo.json", "baseline.file",  # the baseline's own file, as montecarlo.json names it
-                    lambda f: len(_walk(_read(f), "repeats_2_workers.cases_per_s.local_pool_2"))),
-           "base": js(B + "montecarlo.json", "baseline.cases_per_s"),
-           "r2": js(B + "montecarlo.json", "", lambda d: d["repeats_2_workers"]["median_cases_per_s"]["local_pool_2"]
-                    / d["baseline"]["cases_per_s"]),
-           "t": given(3, "the Monte Carlo study path's target against its older revision"),
-           "v": js(B + "montecarlo.json", "", lambda d: _met(d["repeats_2_workers"]["median_cases_per_s"]
-                                                              ["local_pool_2"] / d["baseline"]["cases_per_s"] >= 3))}),
+    Claim("| `simulate(array)`, n = {n}, {rtol:sci} accuracy (`bench_default_simulate.py`) | {ms:.1f} ms median, "
+          "{mn:.1f} ms min (load average {la[0]:.1f}-{la[1]:.1f}); {ir:,.0f} instructions per step with its node "
+          "outputs (callgrind; {brev}: {bir:,.0f}); first call on an empty cache {cc:.1f} s of C compilation | "
+          "MuJoCo `rollout` at its largest step meeting the same accuracy and its fastest chunk (K = {K}): "
+          "{mj:.1f} ms median, {mjn:.1f} ms min ({r:.2f}x; {rn:.2f}x on minima); paper arrays n = {pn}: {pr} | "
+          "{t:g}x: {v} |",
+          {"n": js(DS, "case.array", lambda a: int(re.match(r"paper_array\((\d+)", a)[1])),
+           "rtol": js(DS, "rtol"),
+           "ms": js(DS, "simulate.wall_ms"), "mn": js(DS, "simulate.wall_min_ms"),
+           "la": js(DS, "environment", _load_range),
+           "ir": js(DS, "instructions.this_revision_per_step"), "brev": js(DS, "instructions.base_revision"),
+           "bir": js(DS, "instructions.base_revision_per_step"),
+           "cc": js(DS, "compile.simulate_cold_compile.seconds"),
+           "K": js(DS, "mujoco.best_chunk"),
+           "mj": js(DS, "mujoco.wall_ms"), "mjn": js(DS, "mujoco.wall_min_ms"),
+           "r": js(DS, "ratio_vs_mujoco.median"), "rn": js(DS, "ratio_vs_mujoco.min"),
+           "pn": js(DS, "paper_arrays", lambda p: ", ".join(sorted(p, key=int))),
+           "pr": js(DS, "paper_arrays", lambda p: ", ".join(f"{p[k]['ratio']:.2f}x" for k in sorted(p, key=int))),
+           "t": js(DS, "ratio_vs_mujoco.target"),
+           "v": js(DS, "ratio_vs_mujoco.met", _met)}),
+    Claim("| {cases:,}-case Monte Carlo study, n = {n} (`bench_montecarlo.py`) | {cps:.0f} cases/s on {w} workers "
+          "(median of {k} fresh pools; load average {la[0]:.1f}-{la[1]:.1f}); robust verification of the n = {vn} "
+          "design ({vs:,} samples) on a {vw}-worker Dask cluster {dask:.1f} s | {brev}'s study path in the same "
+          "run: {bcps:.0f} cases/s ({rb:.2f}x, rows within {dr:sci1}); MuJoCo's batched rollout of the same arrays on "
+          "{th} threads at its largest step meeting the same accuracy: {mj:.2f} s ({rm:.1f}x); the verification "
+          "on the local pool: {loc:.1f} s (Dask {rd:.2f}x of it) | {tb:g}x: {vb}; {tm:g}x: {vm}; Dask within "
+          "{td:g}x: {vd} |",
+          {"cases": js(MCB, "study_path.samples"),
+           "n": js("studies/montecarlo_paper_n4.yaml", "array.paper.n"),  # the study bench_montecarlo.py runs
+           "cps": js(MCB, "study_path.this.cases_per_s"), "w": js(MCB, "study_path.workers"),
+           "k": js(MCB, "study_path.this.walls_s", len),
+           "la": js(MCB, "environment", _load_range),
+           "vn": js(MCB, "robust_verification.design", lambda f: int(re.search(r"_n(\d+)\.csv$", f)[1])),
+           "vs": js(MCB, "robust_verification.samples"), "vw": js(MCB, "robust_verification.workers"),
+           "dask": js(MCB, "robust_verification.dask.median_s"),
+           "brev": js(MCB, "study_path.base.revision"), "bcps": js(MCB, "study_path.base.cases_per_s"),
+           "rb": js(MCB, "study_path.study_path_vs_base"),
+           "dr": js(MCB, "study_path.rows_vs_base", _rows_within),
+           "th": js(MCB, "mujoco.threads"), "mj": js(MCB, "mujoco.rollout_s"),
+           "rm": js(MCB, "study_path_vs_mujoco"),
+           "loc": js(MCB, "robust_verification.local_pool.median_s"),
+           "rd": js(MCB, "robust_verification.dask_vs_local"),
+           "tb": js(MCB, "targets.study_path_vs_base"),
+           "vb": js(MCB, "", lambda d: _met(d["study_path"]["study_path_vs_base"]
+                                            >= d["targets"]["study_path_vs_base"])),
+           "tm": js(MCB, "targets.study_path_vs_mujoco"),
+           "vm": js(MCB, "", lambda d: _met(d["study_path_vs_mujoco"] >= d["targets"]["study_path_vs_mujoco"])),
+           "td": js(MCB, "targets.dask_vs_local_max"),
+           "vd": js(MCB, "", lambda d: _met(d["robust_verification"]["dask_vs_local"]
+                                            <= d["targets"]["dask_vs_local_max"]))}),
     Claim("| stiff cables, n = {n}, k = {k0:sci} / {k1:sci} N/m (`bench_default_simulate.py`) | {w0:.2f} s / "
           "{w1:.1f} s | - | {t:g} s: {v}; k = {k1:sci} within rtol of the rigid limit: t_deploy {ty} ({dt:sci1}), "
           "max \\|dF\\| {fy} (the array goes {sl}; see docs/performance.md) |",
@@ -635,10 +721,12 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     ("(a strand goes slack); the nominal optimum", "(a strand goes slack, 5.2 % more); the nominal optimum"),
     # a cell of a results table and one of the Performance table
     ("| 4 | paper rule | 110.51 |", "| 4 | paper rule | 110.52 |"),
-    ("12.3 ms; first call", "11.3 ms; first call"),
+    ("17.8 ms median", "11.3 ms median"),
+    ("(1.62x, rows within 3.2e-16)", "(1.62x, rows within 3.2e-15)"),
     ("(0.58x; another local optimum", "(0.85x; another local optimum"),
     # a tolerance and a target
     ("agree with MuJoCo\nwithin 0.1 %", "agree with MuJoCo\nwithin 0.2 %"),
+    ("central differences within 1e-6", "central differences within 1e-7"),
     ("< 300 s / < 1,200 s: met", "< 300 s / < 1,500 s: met"),
     # a non-claim number and a verdict word tied to a JSON flag
     ("(Eqs. 1-29)", "(Eqs. 1-28)"),
@@ -659,3 +747,10 @@ def test_a_changed_tolerance_in_a_test_is_caught(monkeypatch):
     assert any("bounds" in p or "within" in p for p in problems(README))
 
 
+def test_a_derivative_check_with_another_tolerance_is_caught(monkeypatch):
+    """The README's derivative tolerance is the one every derivative check passes: one
+    transcription check called with another tolerance fails the check."""
+    src, call = _read(f"tests/{SENS}"), "_check_transcription(prob, w, 1e-6)"
+    assert src.count(call) >= 2
+    monkeypatch.setitem(_READ_OVERRIDES, f"tests/{SENS}", src.replace(call, call.replace("1e-6", "1e-5"), 1))
+    assert any("derivative" in p and "expected one" in p for p in problems(README))

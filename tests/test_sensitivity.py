@@ -19,7 +19,7 @@ from ccl_opt.sizing.transcription import transcription
 
 from tests.helpers import sizing_problem
 from tests.test_physics import with_friction
-from tests.test_sizing_derivatives import TAG_BUG, locked_array
+from tests.test_sizing_derivatives import locked_array
 
 
 def test_rollout_sensitivity_equals_automatic_differentiation():
@@ -129,17 +129,17 @@ def test_transcription_sensitivities_through_lock_impacts():
     _check_transcription(prob, w, 1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason=TAG_BUG)
 def test_transcription_sensitivities_with_friction():
-    """Bearing friction: the non-reduced directions k, T0, r_a, r_b of every CCL."""
+    """Bearing friction with the linear law: the reduced directions (k s^2 and T0 of every
+    CCL; the bearings carry 2 T0, so T0 enters the motion), checked against differences."""
     arr = with_friction(ccl_opt.paper_array(3), mu=0.05, r_bear=0.01, tau_h=0.002)
     prob, w = sizing_problem(arr)
-    assert prob.structures[0].entries == ("kc", "T0", "ra", "rb")
+    assert prob.structures[0].entries == ("kc", "T0")
     _check_transcription(prob, w, 1e-6)
 
 
 @pytest.mark.parametrize("cable_damping", [
-    0.0, pytest.param(2.0, marks=pytest.mark.xfail(strict=True, reason=TAG_BUG))])
+    0.0, 2.0])
 def test_reparametrized_motion_equals_the_scaled_radii_motion(cable_damping):
     """The reduced path rolls out (k s^2, c s^2, base radii) instead of (k, c, s ra, s rb):
     the same motion (Eq. 29's torques), so the problem's node outputs equal those of the

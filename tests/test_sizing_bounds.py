@@ -53,10 +53,6 @@ def test_the_rounded_design_is_manufacturable_and_verified(rounded):
         assert r[f"max_abs_dF_ccl{i + 1}_N"] <= d.table.T0_N[i]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "nominal._manufactured rounds the smaller pulley up with a tolerance of 1e-9 step, while IPOPT's bound relaxation "
-    "(bound_relax_factor 1e-8) leaves the pulley scale at 2.000000001: a 50.0 mm radius is read as 50.000000025 mm "
-    "and rounded up to 50.5 mm, a pulley scale of 2.02, 1 % above pulley_scale_bounds' upper bound 2.0"))
 def test_rounded_radii_stay_within_the_pulley_scale_bounds(rounded):
     hi = 2.0  # SizingOptions().pulley_scale_bounds[1]
     for c, b in zip(rounded.array.ccls, BASE.ccls):
@@ -79,10 +75,6 @@ def test_min_pretension_holds_every_T0_up(min_T0):
     assert any("T0/T_ref, CCL-1" in b for b in d.table.binding)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the reported design is IPOPT's iterate, which bound_relax_factor (1e-8) lets past its bounds: "
-    "min_pretension_N = 4 gives T0_1 = 3.99999996 N, and the free pulley scale comes back as 2.000000001 "
-    "(upper bound 2); the design is not projected onto its bounds"))
 def test_the_reported_design_lies_within_its_bounds(min_T0):
     d = min_T0
     assert np.all(d.table.T0_N.to_numpy() >= 4.0), d.table.T0_N.tolist()

@@ -28,9 +28,6 @@ TOL = 1e-6
 #: fraction of the limit above which a node peak opens a window (local.WINDOW_ALPHA's role):
 #: low, so that many windows, also of inactive peaks, are checked
 ALPHA = 0.3
-TAG_BUG = ("ccl_opt/sizing/transcription.py Structure.tag joins the dynamic entries with '-' ('kc-cc', "
-           "'kc-T0-ra-rb'): CasADi refuses the compiled chunk's name ('Function name is not valid'), so a structure "
-           "with more than one dynamic entry (cable damping, friction, the smooth law) cannot be built")
 
 
 def _layout(prob, w):
@@ -68,7 +65,6 @@ def test_paper_n3_free_with_allowable_load_and_motorization():
     assert prob.objective(w) == pytest.approx(float(prob.objective_symbolic(ca.DM(w))), rel=1e-15)
 
 
-@pytest.mark.xfail(strict=True, reason=TAG_BUG)
 def test_cable_damping():
     prob, w = sizing_problem(ccl_opt.paper_array(3).with_ccls(damping_Ns_per_m=5.0))
     assert prob.damped and prob.reduced and prob.entries == ("kc", "cc")
@@ -76,11 +72,12 @@ def test_cable_damping():
     check_rows_jacobian(prob, w, _layout(prob, w), TOL)
 
 
-@pytest.mark.xfail(strict=True, reason=TAG_BUG)
-def test_bearing_friction_non_reduced_directions():
+def test_bearing_friction_reduced_directions():
+    """Bearing friction with the linear law: the reduced directions k s^2 and T0 (the
+    bearings carry 2 T0)."""
     arr = with_friction(ccl_opt.paper_array(3), mu=0.05, r_bear=0.01, tau_h=0.002)
     prob, w = sizing_problem(arr)
-    assert prob.friction and not prob.reduced and prob.entries == ("kc", "T0", "ra", "rb")
+    assert prob.friction and prob.reduced and prob.entries == ("kc", "T0")
     w = _off_bounds(prob, w)
     _, J = check_rows_jacobian(prob, w, _layout(prob, w), TOL)
     # T0 enters the motion through the bearing friction: its column reaches the sync rows
@@ -157,7 +154,6 @@ def test_robust_problem_with_two_scenarios():
             assert g2[row] == g[row]
 
 
-@pytest.mark.xfail(strict=True, reason=TAG_BUG)
 def test_smooth_cable_law_with_slack_strands():
     prob, w = sizing_problem(ccl_opt.paper_array(3), cable_law="smooth")
     assert not prob.reduced

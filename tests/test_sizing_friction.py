@@ -20,17 +20,16 @@ from ccl_opt.sizing.tolerances import factor_names, perturb
 
 from tests.helpers import sizing_problem
 from tests.test_physics import with_friction
-from tests.test_sizing_derivatives import TAG_BUG
 
 FRICTION = dict(mu=0.05, r_bear=0.01, tau_h=0.0)
 
 
-@pytest.mark.parametrize("friction", [False, pytest.param(True, marks=pytest.mark.xfail(strict=True, reason=TAG_BUG))])
+@pytest.mark.parametrize("friction", [False, True])
 def test_pretension_enters_the_deployment_only_with_friction(friction):
     base = ccl_opt.paper_array(3)
     arr = with_friction(base, **FRICTION) if friction else base
     prob, w = sizing_problem(arr)
-    assert prob.friction == friction and prob.reduced == (not friction)
+    assert prob.friction == friction and prob.reduced  # the linear law: k s^2 (and T0 with friction)
     w2 = w.copy()
     w2[prob.index["T0"][0]] *= 3.0
     X1, X2 = prob.evaluate(w)["X"], prob.evaluate(w2)["X"]
@@ -41,7 +40,6 @@ def test_pretension_enters_the_deployment_only_with_friction(friction):
         assert change == 0.0
 
 
-@pytest.mark.xfail(strict=True, reason=TAG_BUG)
 def test_sized_friction_design_is_verified_and_its_pretension_costs_deployment_time():
     arr = with_friction(ccl_opt.paper_array(3), **FRICTION)
     d = size_ccl(arr, 2.5, pulley="fixed")
@@ -54,7 +52,6 @@ def test_sized_friction_design_is_verified_and_its_pretension_costs_deployment_t
     assert slow["mos_sim_min"] < d.stats["mos_sim_min"]
 
 
-@pytest.mark.xfail(strict=True, reason=TAG_BUG)
 def test_robust_scenarios_deploy_with_their_installed_pretension():
     """A scenario of robust sizing (:func:`ccl_opt.sizing.robust.scenario_of`) feels its own
     installed T0_i f_T0 (1 - loss) through the bearing friction: its deployment equals that
@@ -104,7 +101,6 @@ def test_smooth_law_error_is_bounded_by_its_width():
     assert np.max(errs[far]) <= w * np.exp(-20) * 1.01
 
 
-@pytest.mark.xfail(strict=True, reason=TAG_BUG)
 def test_nlp_on_the_smooth_law_matches_the_linear_optimum(paper3_design):
     lin = paper3_design
     smo = size_ccl(ccl_opt.paper_array(3), 2.5, cable_law="smooth")

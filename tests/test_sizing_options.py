@@ -123,10 +123,6 @@ def test_the_study_schema_reaches_every_sizing_and_robust_option():
     ropt.check(opt.pretension)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "'allowable_load_N' is both in SizingFields.NOT_IN_YAML ('the study's allowable_load') and mapped by "
-    "sizing_options() (allowable_load_N=self.allowable_load): the list of fields a study leaves out names one it "
-    "sets"))
 def test_no_field_is_both_mapped_and_left_out():
     from ccl_opt.study.schema.kinds import SizeCase, SizingFields
 

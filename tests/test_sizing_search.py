@@ -22,7 +22,7 @@ from ccl_opt.sizing.problem import nominal_scenario
 from ccl_opt.sizing.search import DISTINCT_DECADES, SAME_OPTIMUM_RTOL
 
 from tests.helpers import assert_same_data, sizing_problem
-from tests.test_sizing_derivatives import TAG_BUG, locked_array
+from tests.test_sizing_derivatives import locked_array
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGN = ["k_N_per_m", "T0_N", "radius_a_m", "radius_b_m", "pulley_scale"]
@@ -72,8 +72,6 @@ def test_search_local_is_one_local_solve_from_the_paper_warm_start_or_from_start
         size_ccl(arr, 2.5, search="local", start={"k_N_per_m": [1e4]})
 
 
-@pytest.mark.xfail(strict=True, reason="Design.stats has no 'start' entry: a design does not say where its "
-                   "solve started (the paper's warm start, a cold start or a given start)")
 def test_stats_say_where_a_local_solve_started():
     arr = ccl_opt.paper_array(2)
     paper = size_ccl(arr, 2.5, search="local")
@@ -146,11 +144,6 @@ def test_the_design_is_grid_converged(paper3_design):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "the global search's basin depends on the NLP grid: with 80 steps per fastest period instead of 40 (the sampled "
-    "stage's grid unchanged) size_ccl(paper_array(3), 2.5) returns 8.932 N (k = 1905, 2895 N/m) instead of 7.590 N "
-    "(k = 1184, 2319 N/m), +17.7 %, although the 7.590 N design re-scored on the doubled grid moves by 2e-6 and "
-    "stays at the async limit to 1.2e-6: the boxed local solves of the same starts end in other basins"))
 def test_doubling_the_nlp_grid_changes_the_design_by_at_most_half_a_percent(paper3_design, monkeypatch):
     """Issue target: doubling the NLP's grid changes sum T0 by at most 0.5 %. The NLP's
     steps per period of the fastest mode doubled; the sampled stage's own grid kept (its
@@ -162,10 +155,6 @@ def test_doubling_the_nlp_grid_changes_the_design_by_at_most_half_a_percent(pape
     assert abs(fine.sum_T0_N / paper3_design.sum_T0_N - 1) <= TARGET, (fine.sum_T0_N, paper3_design.sum_T0_N)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "SizingOptions.n_steps ('NLP grid steps of the deployment') does not set the grid: it only switches off the grid "
-    "refinement (local.solve_local) and the one-rollout scan (search.scan_score); n_steps=768 and 1536 both solve on "
-    "N = 624 steps"))
 def test_n_steps_sets_the_nlp_grid():
     arr = ccl_opt.paper_array(3)
     for n in (768, 1536):
@@ -173,10 +162,6 @@ def test_n_steps_sets_the_nlp_grid():
         assert d.stats["N"] == n, (n, d.stats["N"])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "an inactive row moves the design: size_ccl(paper_array(3), 2.5, allowable_load_N=1e4) (T0 + max |dF| is 12.6 N, "
-    "far below the allowable) gives 8.932 N (k = 1905, 2895 N/m) instead of the default's 7.590 N: the load rows "
-    "change IPOPT's path in the boxed local solves, which end in another basin"))
 def test_an_inactive_allowable_load_keeps_the_design(paper3_design):
     d = size_ccl(ccl_opt.paper_array(3), 2.5, allowable_load_N=1e4)
     assert d.success
@@ -184,10 +169,6 @@ def test_an_inactive_allowable_load_keeps_the_design(paper3_design):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "the global search misses a basin inside a restricted box: with the pulleys fixed at 2x and k in 1e3..1e5 N/m "
-    "(a box that holds the default's 7.590 N optimum, k = 1184, 2319 N/m with both pulley scales at 2) it returns "
-    "8.932 N at k = 1905, 2895 N/m"))
 def test_a_restriction_that_holds_the_default_optimum_finds_it(paper3_design):
     assert list(paper3_design.table.pulley_scale) == pytest.approx([2.0, 2.0], rel=1e-8)
     arr = ccl_opt.paper_array(3).scaled_pulleys(2.0)
@@ -197,12 +178,6 @@ def test_a_restriction_that_holds_the_default_optimum_finds_it(paper3_design):
 
 
 # -- the lock plan ------------------------------------------------------------------------------
-@pytest.mark.xfail(strict=True, reason=(
-    "local.plan_scenario re-planned from a scenario's previous plan inserts a hinge whose lock now engages earlier "
-    "without removing its later event, and never removes an event that no longer happens: locked_array with its "
-    "log10 k lowered by 0.6 goes from (2, 1, 3, 0) to (2, 3, 1, 3, 0) (from scratch: (2, 3, 1, 0)), and repeated "
-    "re-planning grows the plan further; each new phase count is a new Structure and a new compiled library "
-    "(studies/size_locked_wing.yaml, once its transcription builds, compiled plans of 5 to 23 phases)"))
 def test_replanning_gives_the_plan_from_scratch_with_every_hinge_once():
     arr = locked_array()
     prob, w = sizing_problem(arr, dk=-0.5)
@@ -258,7 +233,6 @@ def test_a_1e_12_change_of_any_input_keeps_the_design(paper3_design, change):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=TAG_BUG + " (studies/size_locked_wing.yaml has bearing friction)")
 def test_the_locked_wing_is_stable_under_a_1e_12_change_of_its_yoke_length():
     """studies/size_locked_wing.yaml (5 bodies, perfect locks, bearing friction, 60 mm
     pulleys): its default design is verified, and a 1e-12 relative change of the yoke

@@ -23,6 +23,8 @@ from ccl_opt.sizing.transcription import steps_for
 
 #: IPOPT return statuses that count as a solved problem
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: the status of a solve whose node refinement ran out of rounds with rows still violated
+NODES_NOT_CONVERGED = "Node_Refinement_Not_Converged"
 #: scaled violation below which a node counts as meeting its rows
 FEAS_TOL = 1e-7
 #: node-refinement rounds of one solve
@@ -31,6 +33,16 @@ MAX_NODE_ROUNDS = 8
 MAX_PLAN_ROUNDS = 4
 #: grid headroom: a refined grid takes this much more than the solution needs
 GRID_HEADROOM = 1.1
+
+
+#: IPOPT's push of the start into the interior, for a single local solve from a given or
+#: the paper's start and for the polish that retries an unconverged one: IPOPT's default
+#: (1e-2) moves a start off the narrow feasible basins. Measured at n = 3, search="local":
+#: from the paper's start 7.59 N instead of 16.77 N, from the cold start Solve_Succeeded
+#: instead of Maximum_Iterations_Exceeded; at n = 6 the polish converges (17.62 N) where the
+#: default ends Node_Refinement_Not_Converged. The global search's solves keep the default
+#: (at n = 4 it reaches 13.25 N, with this push 14.29 N).
+SMALL_PUSH = {"bound_push": 1e-8, "bound_frac": 1e-8}
 
 
 def ipopt_options(opt, extra: dict | None = None) -> dict:
@@ -192,6 +204,10 @@ def plan_scenario(prob: SizingProblem, w: np.ndarray, j: int, h_target: float | 
         if hit is None:
             return w
         k, h, tc = hit  # hinge h reaches 0 at time tc inside phase k
+        if h in plan[k + 1:]:  # it locks earlier than planned: its old event goes, its phase joins the next
+            kk = plan.index(h, k + 1)
+            taus = taus[:kk] + [taus[kk] + taus[kk + 1]] + taus[kk + 2:]
+            plan = plan[:kk] + plan[kk + 1:]
         start = float(np.sum(taus[:k]))
         plan = plan[:k] + (h,) + plan[k:]
         # the rest of the phase: at least a tenth of the reference time (the secant brackets it)
@@ -216,7 +232,7 @@ def _first_crossing(prob: SizingProblem, ev: dict, j: int):
         for k in range(len(sc.plan)):
             a, b = bounds[k], bounds[k + 1]
             seg = ot[r, a:b - 1]  # the phase's nodes before its own event node
-            if sc.plan[k] == h:
+            if sc.plan[k] == h or h in sc.plan[:k]:  # its own event, or locked already
                 continue
             idx = np.nonzero(seg > 0)[0]
             if idx.size:
@@ -348,7 +364,7 @@ def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, g
                 break
             stats["node_refinements"] += 1
         else:
-            return replace(sol, status="Node_Refinement_Not_Converged")
+            return replace(sol, status=NODES_NOT_CONVERGED)
         if not grid:
             return sol
         changed = False

@@ -103,7 +103,7 @@ def size_nominal(array: Array, opt: SizingOptions) -> Design:
         stats["start"] = [{"ccl": i + 1, "k_N_per_m": float(d0["k"][i]), "T0_N": float(d0["T0"][i]),
                            "pulley_scale": float(d0["s"][i])} for i in range(prob.m)]
         _progress(opt, stage="local", detail="one local solve")
-        sol = L.solve_local(prob, w, stats)
+        sol = L.solve_local(prob, w, stats, ipopt=L.SMALL_PUSH)
     if sol.ok and opt.allowable_load_N is not None and opt.latchup_rounds > 0 and all(
             h.has_latch for h in array.hinges):
         sol = latchup_rounds(prob, sol, stats, lambda p, w_, st: L.solve_local(p, w_, st))
@@ -125,8 +125,11 @@ def _verified(prob: SizingProblem, sol: L.Solved, opt: SizingOptions, ws: pd.Dat
     dep, history, ok, failure = None, None, False, None
     stats["verify_rounds"] = 0
     base_margin = opt.discretization_margin
+    # a solve whose node refinement ran out of rounds is verified too: the re-simulation,
+    # not the node rows, decides whether the design holds
+    verifiable = lambda s_: s_.ok or s_.status == L.NODES_NOT_CONVERGED  # noqa: E731
     for rnd in range(opt.verify_rounds + 1):
-        if not sol.ok or not opt.verify:
+        if not verifiable(sol) or not opt.verify:
             break
         sized = _manufactured(prob, sol.w, opt)
         try:
@@ -150,7 +153,7 @@ def _verified(prob: SizingProblem, sol: L.Solved, opt: SizingOptions, ws: pd.Dat
         sol = L.solve_local(prob, sol.w, stats)
     if opt.verify and dep is not None and not ok:
         failure = explain(verification, dep, _what_to_try(prob, verification))
-    solved = sol.ok
+    solved = sol.ok or (sol.status == L.NODES_NOT_CONVERGED and ok)
     sized = _manufactured(prob, sol.w, opt) if solved else prob.sized_array(sol.w)
     if dep is not None:
         stats.update(deployment_outcomes(dep))

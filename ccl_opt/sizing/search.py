@@ -255,6 +255,11 @@ def _solve_one(arg) -> dict:
     if polish:
         prob.set_scenarios([replace(prob.scenarios[0], plan=tuple(plan), steps=tuple(steps))])
         sol = boxed_solve(prob, w, stats)
+        if not sol.ok:  # unconverged: once more from the same start, pushed less into the interior
+            prob.set_scenarios([replace(prob.scenarios[0], plan=tuple(plan), steps=tuple(steps))])
+            again = boxed_solve(prob, w, stats, ipopt=L.SMALL_PUSH)
+            stats["polish_retries"] = stats.get("polish_retries", 0) + 1
+            sol = again if again.ok else sol
     else:
         # a sampled start: its plan and phase durations (s) from the simulation, the grid fine
         # enough for the box's stiffest corner, each duration solved on it
@@ -387,11 +392,13 @@ def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, 
         stats["search_local_s"] = time.perf_counter() - t1
         # the best distinct quick solutions (by objective, then start), polished to convergence
         t2 = time.perf_counter()
+        # (a quick solve whose node refinement ran out of its SEARCH_NODE_ROUNDS is unfinished,
+        # not failed: the polish goes on from it)
         order = sorted(quick, key=lambda r: (0 if r["status"] in L.SUCCESS else 1, _quick_objective(prob, r),
                                              r["start"]))
         pick = []
         for r in order:
-            if r["status"] not in L.SUCCESS:
+            if r["status"] not in L.SUCCESS + (L.NODES_NOT_CONVERGED,):
                 continue
             if all(np.max(np.abs(r["w"][dims] - q["w"][dims])) >= DISTINCT_DECADES for q in pick) or not dims:
                 pick.append(r)
