@@ -35,13 +35,12 @@ MAX_PLAN_ROUNDS = 4
 GRID_HEADROOM = 1.1
 
 
-#: IPOPT's push of the start into the interior, for a single local solve from a given or
-#: the paper's start and for the polish that retries an unconverged one: IPOPT's default
-#: (1e-2) moves a start off the narrow feasible basins. Measured at n = 3, search="local":
-#: from the paper's start 7.59 N instead of 16.77 N, from the cold start Solve_Succeeded
-#: instead of Maximum_Iterations_Exceeded; at n = 6 the polish converges (17.62 N) where the
-#: default ends Node_Refinement_Not_Converged. The global search's solves keep the default
-#: (at n = 4 it reaches 13.25 N, with this push 14.29 N).
+#: IPOPT's push of the start into the interior: its default (1e-2) moves a start off the
+#: narrow feasible basins of this problem (a 2 % change of one stiffness moves the async
+#: ratio by 2.5 % at n = 4). Measured, default search, 1e-8 against 1e-2: n = 3 7.59 N both;
+#: n = 4 14.29 N against 13.25 N; n = 5 10.88 N against 11.31 N; n = 6 17.62 N verified
+#: against no converged polish (a failed design). search="local" at n = 3: from the paper's
+#: start 7.59 N against 16.77 N, from the cold start solved against Maximum_Iterations_Exceeded.
 SMALL_PUSH = {"bound_push": 1e-8, "bound_frac": 1e-8}
 
 
@@ -53,7 +52,7 @@ def ipopt_options(opt, extra: dict | None = None) -> dict:
          "obj_scaling_factor": 1000.0,
          # few variables: a longer quasi-Newton memory cuts the iterations
          "limited_memory_max_history": 30,
-         "constr_viol_tol": 1e-9, "acceptable_constr_viol_tol": 1e-8}
+         "constr_viol_tol": 1e-9, "acceptable_constr_viol_tol": 1e-8, **SMALL_PUSH}
     d.update(extra or {})
     d.update(opt.ipopt)
     return d

@@ -103,7 +103,7 @@ def size_nominal(array: Array, opt: SizingOptions) -> Design:
         stats["start"] = [{"ccl": i + 1, "k_N_per_m": float(d0["k"][i]), "T0_N": float(d0["T0"][i]),
                            "pulley_scale": float(d0["s"][i])} for i in range(prob.m)]
         _progress(opt, stage="local", detail="one local solve")
-        sol = L.solve_local(prob, w, stats, ipopt=L.SMALL_PUSH)
+        sol = L.solve_local(prob, w, stats)
     if sol.ok and opt.allowable_load_N is not None and opt.latchup_rounds > 0 and all(
             h.has_latch for h in array.hinges):
         sol = latchup_rounds(prob, sol, stats, lambda p, w_, st: L.solve_local(p, w_, st))

@@ -255,11 +255,6 @@ def _solve_one(arg) -> dict:
     if polish:
         prob.set_scenarios([replace(prob.scenarios[0], plan=tuple(plan), steps=tuple(steps))])
         sol = boxed_solve(prob, w, stats)
-        if not sol.ok:  # unconverged: once more from the same start, pushed less into the interior
-            prob.set_scenarios([replace(prob.scenarios[0], plan=tuple(plan), steps=tuple(steps))])
-            again = boxed_solve(prob, w, stats, ipopt=L.SMALL_PUSH)
-            stats["polish_retries"] = stats.get("polish_retries", 0) + 1
-            sol = again if again.ok else sol
     else:
         # a sampled start: its plan and phase durations (s) from the simulation, the grid fine
         # enough for the box's stiffest corner, each duration solved on it
