@@ -1,4 +1,4 @@
-"""Benchmark: a full flexible deployment to latch (issue 3, Performance).
+"""Benchmark: a full flexible deployment to latch, ``simulate`` against MuJoCo and scipy at equal accuracy.
 
 Case: ``paper_array(6, cable_stiffness_N_per_m=1e5)`` released at rest from its stowed
 angles and run until theta_1 = 0 (the latch), undamped, no RHDA.
