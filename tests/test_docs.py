@@ -23,9 +23,9 @@ def test_readme_is_short_and_starts_with_the_two_commands():
     assert len(README.splitlines()) <= 250
     first = README.split("\n## ", 1)[0]
     block = re.search(r"```bash\n(.*?)```", first, re.S).group(1).strip().splitlines()
-    assert block == ['python3 -m pip install . && ccl-opt run studies/paper_sizing.yaml',
+    assert block == ['python3 -m pip install . && ccl-opt run studies/robust_sizing_n4.yaml',
                      'python3 -m pip install ".[test]" && python3 -m pytest -q']
-    assert (ROOT / "studies" / "paper_sizing.yaml").is_file()
+    assert (ROOT / "studies" / "robust_sizing_n4.yaml").is_file()
 
 
 def test_ci_runs_the_readme_test_command_verbatim():

@@ -245,6 +245,7 @@ def table(header: str, rows: Source, row: str, **sources: Source) -> Claim:
 
 
 RS = "results/robust_sizing/summary.csv"
+RS4 = "results/robust_sizing_n4/summary.csv"
 PS = "results/paper_sizing/summary.csv"
 MC = "results/montecarlo_paper_n4/probabilities.csv"
 T3 = "results/paper_table3/table3.csv"
@@ -422,8 +423,21 @@ def _load_range(env: dict) -> list:
 #: The README's claims: phrase -> sources (see the module docstring).
 CLAIMS: list[Claim] = [
     # -- the first commands
-    Claim("against the sizing NLP for n = {lo}..{hi}, every design verified",
-          {"lo": column(PS, lambda d: d.n.min(), "min n"), "hi": column(PS, lambda d: d.n.max(), "max n")}),
+    Claim("runs the flagship study: robust sizing of the paper's n = {n} array,",
+          {"n": js("studies/robust_sizing_n4.yaml", "n_values", lambda v: _one(*v))}),
+    Claim("`results/robust_sizing_n4/` with `report.html` (about {m} minutes of study on {cpu} cores, plus the install",
+          {"m": js("results/robust_sizing_n4/meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
+           "cpu": js("results/robust_sizing_n4/meta.json", "cpu_count")}),
+    # -- Main results: the flagship
+    Claim("**The flagship: a robust n = {n} design** (`studies/robust_sizing_n4.yaml`, the first command): the "
+          "paper's n = {n} array under the tolerances below, the same three designs on one independent Monte Carlo "
+          "of {s:.0f} samples.",
+          {"n": js("studies/robust_sizing_n4.yaml", "n_values", lambda v: _one(*v)),
+           "s": column(RS4, lambda d: _one(*d.mc_samples.dropna()), "mc_samples (one value)")}),
+    table("| design | sum T0 (N) | failures | P(any failure) | two-sided 95 % CI | one-sided 95 % upper |",
+          column(RS4, _robust_rows, "rows with p_any, by method"),
+          "| {design} | {sum_T0_N:.2f} | {mc_failures:.0f} of {mc_samples:.0f} | {p_any:%.2f} % | "
+          "{p_any_ci95_low:%.2f}-{p_any_ci95_high:%.2f} % | {p_any_upper95:%.2f} % |"),
     # -- What it is / the Python API
     Claim("# Tables 1-2, pulleys {d[0]:.0f}/{d[1]:.0f} mm", {"d": _paper_pulleys_mm()}),
     Claim("# {scheme} to rtol {rtol:sci}, strands tension-only",
@@ -615,12 +629,7 @@ CLAIMS: list[Claim] = [
 #: Phrases whose numbers claim nothing, by reason. Each must occur in the README.
 NON_CLAIMS: dict[str, list[str]] = {
     "hand-measured durations of the commands (no committed record)": [
-        "(2-3 minutes on 2 cores, C compilation and the install included)",
-        "(5-11 minutes on 2 cores, by the machine's speed)",
-        "pytest -q -m slow`, 4-11 minutes;",
-    ],
-    "names a slow test (tests/test_default_simulate.py::test_stiff_n6_k1e9_...)": [
-        "the stiff k = 1e9 N/m case",
+        "runs the test suite (5-6 minutes on 2 cores)",
     ],
     "equation and table numbers of the seed paper": [
         "(Eqs. 1-29)", "(Eqs. 30-50)", "# Eqs. 40-45 (or \"cubic\", Eqs. 46-49)", "# Eq. 50", "*Paper*: Eq. 50 on CCL-1",
@@ -636,7 +645,7 @@ NON_CLAIMS: dict[str, list[str]] = {
         "size_ccl(ccl_opt.paper_array(3), 2.5, tolerances=tol)",
     ],
     "examples of the study-file syntax": [
-        "`mass: 11.95 kg`, `length: 1260 mm`, `stowed: 90 deg`, `spring: 2.7 N*mm/deg`, `stiffness: 3.4e4 N/m`",
+        "(`mass: 11.95 kg`, `length: 1260 mm`, `spring: 2.7 N*mm/deg`)",
         "also `3 %`", "`overrides: [{body: 4, length: 1890 mm}]`", "`{eq50: 2.5 deg}`",
         "`dask scheduler --port 8786`", "`dask worker tcp://H:8786 --nworkers auto --nthreads 1`",
         "`ccl-opt run STUDY.yaml --scheduler tcp://H:8786`", "`execution: {scheduler: tcp://H:8786}`",
@@ -721,6 +730,8 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     ("(a strand goes slack); the nominal optimum", "(a strand goes slack, 5.2 % more); the nominal optimum"),
     # a cell of a results table and one of the Performance table
     ("| 4 | paper rule | 110.51 |", "| 4 | paper rule | 110.52 |"),
+    ("| robust NLP (accepted) | 61.18 | 4 of 6279", "| robust NLP (accepted) | 61.18 | 3 of 6279"),
+    ("(about 2 minutes of study", "(about 1 minutes of study"),
     ("17.8 ms median", "11.3 ms median"),
     ("(1.62x, rows within 3.2e-16)", "(1.62x, rows within 3.2e-15)"),
     ("(0.58x; another local optimum", "(0.85x; another local optimum"),
