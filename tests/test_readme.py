@@ -731,7 +731,7 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     # a cell of a results table and one of the Performance table
     ("| 4 | paper rule | 110.51 |", "| 4 | paper rule | 110.52 |"),
     ("| robust NLP (accepted) | 61.18 | 4 of 6279", "| robust NLP (accepted) | 61.18 | 3 of 6279"),
-    ("(about 2 minutes of study", "(about 1 minutes of study"),
+    ("2 minutes of study on 2 cores", "3 minutes of study on 2 cores"),
     ("17.8 ms median", "11.3 ms median"),
     ("(1.62x, rows within 3.2e-16)", "(1.62x, rows within 3.2e-15)"),
     ("(0.58x; another local optimum", "(0.85x; another local optimum"),
