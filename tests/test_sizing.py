@@ -89,13 +89,17 @@ def test_failed_solve_reports_status_and_last_iterate(search):
 
 
 def test_infeasible_problem_is_reported_not_raised():
-    # a 0.01 deg limit needs k far above a 2e3 N/m catalogue ceiling
+    """A 0.01 deg limit needs k far above a 2e3 N/m ceiling: the sampled stage (its stiffest
+    corner included) sees no design near the limit and says so, naming the least angle,
+    without starting a local solve."""
     d = size_ccl(ccl_opt.paper_array(2), 0.01, stiffness_bounds_N_per_m=(1e3, 2e3), pulley="fixed")
     assert not d.success
     assert d.status not in SOLVED
     assert len(d.active) >= 1 and (d.active.scaled_violation > 0).all()
     assert d.active.constraint.str.startswith("async angle <= limit").any()
-    assert d.failure is not None
+    assert d.stats["search_infeasible_ratio"] > 1.5 and d.stats["iterations"] == 0
+    assert "no start of the global search meets max_async_deg = 0.01 deg" in d.failure
+    assert "raise max_async_deg, or widen stiffness_bounds_N_per_m" in d.failure
 
 
 def test_bad_options_name_the_field():

@@ -246,7 +246,15 @@ def _refused_design(array, opt, prob, ws, stats, scored, t_start) -> Design:
                "max_async_deg, or widen stiffness_bounds_N_per_m and pulley_scale_bounds")
     else:
         msg = "no start of the global search latches: check the springs and the stowed angles"
-    sol = L.Solved(np.r_[prob.lbz, prob.lbw[prob.nz:]], "Infeasible_Problem_Detected", None, None)
+    w = np.r_[prob.lbz, prob.lbw[prob.nz:]]
+    if finite:  # the least asynchronous start, on its simulated plan: its violations are the report
+        try:
+            z, plan = finite[i][0][: prob.nz], tuple(finite[i][3])
+            h = prob.step_target(np.r_[z, np.ones(len(plan))], 0)
+            w = L.set_plan(prob, z, 0, plan, list(finite[i][4]), h)
+        except (ValueError, FloatingPointError, RuntimeError):
+            pass
+    sol = L.Solved(w, "Infeasible_Problem_Detected", None, None)
     return make_design(prob, sol, prob.sized_array(sol.w), opt, ws, pd.DataFrame(), None, stats, t_start, False, msg)
 
 

@@ -59,6 +59,10 @@ POINTS_PER_DIM = 683
 MIN_POINTS = 1024
 #: two local optima are one when their objectives agree to this and their log10 k to DISTINCT_DECADES
 SAME_OPTIMUM_RTOL = 1e-4
+#: the sampled stage declares the limit infeasible when even its least asynchronous point
+#: (the stiffest corner of the bounds, every free pulley at its upper scale, is one of them)
+#: exceeds the limit by this factor: no local solve is started
+INFEASIBLE_RATIO = 1.5
 
 
 def search_dims(prob: SizingProblem) -> list[int]:
@@ -348,6 +352,9 @@ def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, 
             z = base.copy()
             z[dims] = lo + q * (hi - lo)
             starts.append(z)
+        z = base.copy()  # the stiffest corner: the least asynchronous design the bounds allow
+        z[dims] = prob.ubz[dims]
+        starts.append(z)
     Z = np.array(starts)
     workers = max(1, int(opt.workers))
     chunks = [(key, Z[a:a + 16]) for a in range(0, len(Z), 16)]
@@ -365,6 +372,11 @@ def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, 
             pen = f * max(1.0, r) ** 2 if math.isfinite(f) and math.isfinite(r) else math.inf
             ranked.append((0 if math.isfinite(pen) else 1, pen, i))
         ranked.sort()
+        least = min((x[2] for x in scored if math.isfinite(x[2])), default=math.inf)
+        if math.isfinite(least) and least > INFEASIBLE_RATIO:  # the limit cannot be met: say so now
+            stats["search_s"] = time.perf_counter() - t0
+            stats["search_infeasible_ratio"] = least
+            return None, _optima_table(prob, []), prob, scored
         K = opt.search_solves or (4 + 2 * max(1, len(dims)))
         chosen = []
         for _, pen, i in ranked:
