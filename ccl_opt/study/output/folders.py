@@ -203,12 +203,12 @@ def results_folder(
     rf = ResultsFolder(tmp, target)
     t0, c0 = time.perf_counter(), time.process_time()
     started = _utc_now()
+    rev, dirty = git_revision()  # the code that runs: the checkout as the run starts
     try:
         yield rf
         wall = time.perf_counter() - t0
         if resolved is not None:
             rf.write_yaml(RESOLVED_FILE, dict(resolved))
-        rev, dirty = git_revision()
         meta = {
             "study": {"name": study_name, "kind": study_kind},
             "versions": versions(),
@@ -222,6 +222,8 @@ def results_folder(
             "platform": platform.platform(),
             "command": typed_command(command),
         }
+        if git_revision() != (rev, dirty):  # the checkout changed while the study ran
+            meta["git_changed_during_run"] = True
         meta.update(rf.meta)
         later = [f for f in finalize_files if finalize is not None]
         meta["files"] = sorted([str(p.relative_to(tmp)) for p in tmp.rglob("*") if p.is_file()] + later) + [META_FILE]
