@@ -526,11 +526,13 @@ CLAIMS: list[Claim] = [
                        "benchmarks/bench_<name>.py (reference-value files such as sizing_references.json, "
                        "made by their own script, excluded: no environment of one machine)",
                        lambda: _and(sorted(_bench_cpus())))}),
-    Claim("| `size_ccl(paper_array({n}), {lim:g})` (`bench_sizing.py`) | {warm:.2f} s warm, {cold:.2f} s cold "
+    Claim("| `size_ccl(paper_array({n}), {lim:g})` (`bench_sizing.py`, run at {rev}: the optimizer before the global "
+          "search) | {warm:.2f} s warm, {cold:.2f} s cold "
           "(compilation included) | SLSQP on the compiled right-hand side from the same start: {sl:.1f} s "
           "({r:.2f}x; another local optimum, {more:%.0f} % more pretension) | < {tw} s warm, < {tc} s cold: {v}; "
           "{tr:g}x SLSQP: {vr} |",
           {"n": js(B + "sizing.json", f"{SIZ6}.n"), "lim": js(B + "sizing.json", f"{SIZ6}.max_async_deg"),
+           "rev": js(B + "sizing.json", "environment.git_revision", lambda r: r[:7]),
            "warm": js(B + "sizing.json", f"{SIZ6}.ccl_opt.wall_warm_s"),
            "cold": js(B + "sizing.json", f"{SIZ6}.ccl_opt.wall_cold_s"),
            "sl": js(B + "sizing.json", f"{SIZ6}.slsqp.wall_s"),
@@ -543,9 +545,11 @@ CLAIMS: list[Claim] = [
                         js(B + "sizing.json", f"{SIZ6}.ccl_opt.wall_cold_s")),
            "tr": js(B + "sizing.json", "config.target_warm_ratio"),
            "vr": js(B + "sizing.json", f"{SIZ6}.comparison.met_warm_target", _met)}),
-    Claim("| robust sizing, paper's n = 4 / n = 6 (`bench_robust.py`) | {w4:.1f} s / {w6:.1f} s, {acc} | - | "
+    Claim("| robust sizing, paper's n = 4 / n = 6 (`bench_robust.py`, run at {rev}: the robust sizing before the one "
+          "sizing problem) | {w4:.1f} s / {w6:.1f} s, {acc} | - | "
           "< {t4:,.0f} s / < {t6:,.0f} s: {v} |",
-          {"w4": js(B + "robust.json", "cases.4.wall_s"), "w6": js(B + "robust.json", "cases.6.wall_s"),
+          {"rev": js(B + "robust.json", "environment.git_revision", lambda r: r[:7]),
+           "w4": js(B + "robust.json", "cases.4.wall_s"), "w6": js(B + "robust.json", "cases.6.wall_s"),
            "acc": js(B + "robust.json", "cases", lambda c: "every design accepted" if all(
                x["accepted"] for x in c.values()) else "NOT every design accepted"),
            "t4": js(B + "robust.json", "cases.4.target_wall_s"), "t6": js(B + "robust.json", "cases.6.target_wall_s"),
