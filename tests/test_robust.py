@@ -88,8 +88,8 @@ def test_scenario_map_reproduces_the_nominal_and_the_perturbed_array():
 
 
 def test_robust_n3_meets_its_target_on_an_independent_monte_carlo():
-    """n = 3, p_max = 5 %: the nominal design fails nearly every sample; the robust one
-    passes the verification MC (seed never used in the solve; by default enough samples
+    """n = 3, p_max = 5 %: the robust design, heavier than the nominal optimum, passes the
+    verification MC (seed never used in the solve; by default enough samples
     to accept up to 10 failures at the target, 336 at 5 %). From the best nominal optimum
     only (robust_starts=1; the robust global search: the slow test below)."""
     arr = ccl_opt.paper_array(3)
@@ -101,8 +101,13 @@ def test_robust_n3_meets_its_target_on_an_independent_monte_carlo():
     assert r["P_any"]["upper95"] == cp_upper(r["P_any"]["count"], nv) <= 0.05
     # independently of cp_upper: at the bound, P(at most count failures) is 1 - level
     assert binom.cdf(r["P_any"]["count"], nv, r["P_any"]["upper95"]) == pytest.approx(0.05, rel=1e-9)
-    assert r["accepted"] and d.success and r["n_scenarios"] >= 1
-    assert r["round_history"].search_failures.iloc[0] > 50  # the nominal design fails on the search MC
+    assert r["accepted"] and d.success
+    # the robust search's start is the nominal optimum its small Monte Carlo ranks best (not
+    # necessarily the lightest); a round with no scenario is one whose start, with the
+    # pretension stage's T0, already meets the search target on the search Monte Carlo
+    h = r["round_history"]
+    if r["n_scenarios"] == 0:
+        assert r["rounds"] == 0 and h.search_upper95.iloc[0] <= h.search_target.iloc[0]
     assert d.table.T0_N.sum() > r["nominal_sum_T0_N"]
     assert set(r["timing"]["shares"]) == {"nominal", "solve", "scenario_mc", "pretension_mc", "final_mc", "other"}
     assert len(r.starts) == 1 and r.starts.chosen.all()

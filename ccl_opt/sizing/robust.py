@@ -597,7 +597,9 @@ def _robust_design(prob: SizingProblem, w: np.ndarray, chosen: dict, opt: Sizing
             stats["verification_error"] = str(exc)
     stats["n_scenarios"] = len(prob.scenarios) - 1
     stats["nominal_stats"] = nominal.stats
-    solved = sol.status in ROUND_OK
+    # "Nominal_Start": no scenario round was needed (the nominal optimum, with the pretension
+    # stage's T0, passed the search Monte Carlo at round 0): a solved, verified design
+    solved = sol.status in ROUND_OK or (sol.status == "Nominal_Start" and chosen["solved_any"])
     d = make_design(prob, sol, sized, opt, ws, verification, history, stats, t_start,
                 success=solved and (ok or not opt.verify), failure=None)
     return d
