@@ -118,12 +118,12 @@ def test_robust_n3_meets_its_target_on_an_independent_monte_carlo():
 
 @pytest.mark.slow
 def test_robust_global_search_takes_the_lightest_of_its_starts():
-    """With robust_starts=3 (the default) the scenario rounds start from the three best
+    """With robust_starts=3 the scenario rounds start from the three best
     distinct nominal optima and the lightest design is the one verified (measured: 19.16,
     21.46, 28.99 N; the first, from the best nominal optimum, is chosen and accepted)."""
     arr = ccl_opt.paper_array(3)
     d = size_ccl(arr, tolerances=TOL, max_failure_probability=0.05, scenario_seed=4, search_margin=0.05,
-                 scenario_samples=200, verification_seed=99, pretension_samples=400)
+                 scenario_samples=200, verification_seed=99, pretension_samples=400, robust_starts=3)
     st = d.robustness.starts
     assert len(st) == 3 and st.chosen.sum() == 1
     assert st.sum_T0_N[st.chosen].iloc[0] == st.sum_T0_N.min() == pytest.approx(d.sum_T0_N, rel=1e-12)
