@@ -31,7 +31,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 
 from ccl_opt.study.output.folders import write_text_atomic
 from ccl_opt.study.output.provenance import environment, loadavg
@@ -46,31 +45,6 @@ def _tolerances():
     from ccl_opt.sizing import Tolerances
 
     return Tolerances(mass=0.03, inertia=0.05, spring=0.10, cable_stiffness=0.10, pretension=0.10)
-
-
-def _jacobian_time(d, threads: int, repeats: int = 3) -> float:
-    """Seconds per evaluation of the scenario NLP's constraint Jacobian at the final design."""
-    import casadi as ca
-
-    from ccl_opt.sizing import nlp as S
-    from ccl_opt.sizing import robust as R
-
-    arr = d.robustness["nominal_array"]
-    opt = S.SizingOptions(max_async_deg=2.5)
-    refs, _, _ = S._refs(arr, opt)
-    prob = S._Problem(d.robustness["nominal_array"], opt, int(d.stats["N"]), dict(refs))
-    scen = d.robustness["scenarios"].to_dict("records")
-    rob = R._Robust(prob, scen, 0.0, 0.05, threads)
-    w = ca.MX.sym("w", rob.nw)
-    subsets = [np.arange(1, rob.N + 1, max(1, rob.N // 50))] * rob.S
-    g = rob.constraints(w, subsets)[0]
-    J = ca.Function("J", [w], [ca.jacobian(g, w)])
-    w0 = np.r_[R._z_from_design(prob, d), np.ones(rob.S - 1)]
-    J(w0)
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        J(w0)
-    return (time.perf_counter() - t0) / repeats
 
 
 def _mc_times(d) -> dict:
@@ -108,9 +82,6 @@ def run(ns: list[int]) -> dict:
                 "target_wall_s": TARGET_S.get(n), "meets_time": wall <= TARGET_S.get(n, float("inf"))}
         if n in TARGET_SHARE_OF_PAPER:
             case["meets_share_target"] = sumT0 / paper_T0 <= TARGET_SHARE_OF_PAPER[n]
-        if rb["scenarios"] is not None:
-            j1, j2 = _jacobian_time(d, 1), _jacobian_time(d, 2)
-            case["jacobian_s"] = {"threads_1": j1, "threads_2": j2, "ratio": j1 / j2}
         case["montecarlo_256"] = _mc_times(d)
         r["cases"][str(n)] = case
     r["environment"]["loadavg_end"] = loadavg()
@@ -132,10 +103,6 @@ def report(r: dict) -> str:
                  f"{100 * c['P_any']['upper95']:.3f} %; rounds {c['rounds']}, scenarios {c['n_scenarios']}, N {c['N']}, "
                  f"IPOPT iterations {c['iterations']}")
         L.append("  shares: " + ", ".join(f"{k} {100 * v:.0f} %" for k, v in sh.items()))
-        if "jacobian_s" in c:
-            j = c["jacobian_s"]
-            L.append(f"  scenario-NLP Jacobian: 1 thread {1e3 * j['threads_1']:.0f} ms, 2 threads "
-                     f"{1e3 * j['threads_2']:.0f} ms: {j['ratio']:.2f}x")
         mc = c["montecarlo_256"]
         L.append(f"  256 verification samples: simulate() per sample {mc['simulate_s']:.2f} s, ensemble engine "
                  f"{mc['ensemble_s']:.2f} s: {mc['ratio_ensemble_vs_simulate']:.2f}x")

@@ -541,8 +541,9 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
         timing["final_mc_s"] = time.perf_counter() - t0
     wall = time.perf_counter() - t_start
     timing["wall_s"] = wall
-    parts = ("nominal", "solve", "scenario_mc", "pretension_mc", "final_mc")
-    timing["other_s"] = wall - sum(timing[f"{k}_s"] for k in parts) - timing.get("candidates_mc_s", 0.0)
+    timing.setdefault("candidates_mc_s", 0.0)  # the robust global search's Monte Carlos of the nominal optima
+    parts = ("nominal", "candidates_mc", "solve", "scenario_mc", "pretension_mc", "final_mc")
+    timing["other_s"] = wall - sum(timing[f"{k}_s"] for k in parts)
     timing["shares"] = {k: timing[f"{k}_s"] / wall for k in (*parts, "other")}
     accepted = ver.p_any_upper <= pmax
     by = ver.by_ccl.copy()

@@ -167,7 +167,9 @@ def _size_arg(case, array) -> dict:
 
 def size_failures(row: dict, label: str = "") -> list[str]:
     pre = f"{label}: " if label else ""
-    if row["status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+    # a design that verified (robust: and was accepted) passes whatever its last solve's status
+    # (a robust round that kept its feasible lifted start, a nominal start that needed no round)
+    if row["status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level") and not row.get("success"):
         return [f"{pre}IPOPT returned {row['status']} after {row['iterations']} iterations; expected a solved NLP "
                 "(see active.csv for the most violated constraints)"]
     if not row["success"]:
