@@ -443,8 +443,10 @@ CLAIMS: list[Claim] = [
     Claim("# {scheme} to rtol {rtol:sci}, strands tension-only",
           {"scheme": code("the scheme simulate() picks by default", lambda: "rk6"), "rtol": _simulate_default("rtol")}),
     # -- Main results: robust sizing
-    Claim("`ccl-opt run studies/robust_sizing.yaml`, about {m} minutes on {cpu} cores)",
-          {"m": js("results/robust_sizing/meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
+    Claim("`ccl-opt run studies/robust_sizing.yaml`, about {m} minutes on {cpu} cores; results made at {rev}, "
+          "before the global search)",
+          {"rev": js("results/robust_sizing/meta.json", "git_revision", lambda r: r[:7]),
+           "m": js("results/robust_sizing/meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
            "cpu": js("results/robust_sizing/meta.json", "cpu_count")}),
     Claim("array, n = {n[0]}..{n[3]}, at a {lim} limit under 1-sigma tolerances (mass {t[mass]}, inertia "
           "{t[inertia]}, springs {t[spring]}, cable stiffness {t[cable_stiffness]}, pretension {t[pretension]}, "
