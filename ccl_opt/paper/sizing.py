@@ -35,7 +35,7 @@ from ccl_opt.study.execution.parallel import Task, TaskFailure, run_tasks
 from ccl_opt.study.execution.progress import ignore
 from ccl_opt.study.execution.runners import checkpoint_stage, execution_options, size_failures
 from ccl_opt.study.output.folders import ResultsFolder
-from ccl_opt.study.output.plots import figure, history_figure, save
+from ccl_opt.study.output.plots import attribution_figure, figure, history_figure, save
 from ccl_opt.study.output.report import report_markdown
 from ccl_opt.study.registry import register
 from ccl_opt.study.schema.base import StudyBase
@@ -92,8 +92,9 @@ def _binding_kinds(s: pd.Series) -> pd.Series:
     return parts.str.replace(r", CCL-\d+$", "", regex=True).value_counts()
 
 
-def findings_text(study, comp: pd.DataFrame, summ: pd.DataFrame, info: dict) -> str:
-    """findings.md; every statement is worded from this run's numbers."""
+def findings_text(study, comp: pd.DataFrame, summ: pd.DataFrame, info: dict, attribution: dict | None = None) -> str:
+    """findings.md; every statement is worded from this run's numbers (``attribution``: n ->
+    the robust design's attribution by tolerance item)."""
     lim = study.max_async * 180 / math.pi
     methods = [m for m in ("paper", "nlp", "nlp_paper_pulleys", "nlp_robust") if (summ.method == m).any()]
     L = ["# Findings: the paper's sizing method against the NLP\n",
@@ -180,6 +181,8 @@ def findings_text(study, comp: pd.DataFrame, summ: pd.DataFrame, info: dict) -> 
         L.append(txt + "\n")
     if "p_any" in summ and summ.p_any.notna().any():
         L.append(robustness_text(study, summ))
+    if attribution:
+        L.append(attribution_text(attribution))
     L.append("Per CCL (k, T0, radii, margins of every design): `comparison.csv`; per design: `design_*_n*.csv`, "
              "`verification_*_n*.csv`, `active_nlp*_n*.csv` (active constraints with their multipliers and times).\n")
     L.append(f"Run: {info.get('backend')} with {info.get('workers')} worker(s). NLP times are measured inside "
@@ -204,6 +207,20 @@ def robustness_text(study, summ: pd.DataFrame) -> str:
         acc = ("yes" if r.accepted else "**no**") if r.method == "nlp_robust" else "-"
         L.append(f"| {r.n} | {r.method} | {r.sum_T0_N:.2f} | {int(r.mc_failures)} of {int(r.mc_samples)} | {100 * r.p_any:.2f} % | "
                  f"{100 * r.p_any_ci95_low:.2f}-{100 * r.p_any_ci95_high:.2f} % | {100 * r.p_any_upper95:.2f} % | {acc} |")
+    return "\n".join(L) + "\n"
+
+
+def attribution_text(attribution: dict) -> str:
+    """Which tolerance the robust designs' near-failures come from (per n, the items by
+    lift, :mod:`ccl_opt.sizing.attribution`)."""
+    L = ["### Which tolerance to tighten\n",
+         "On each robust design's verification samples: the tail is the 1 % of samples nearest a limit (largest "
+         "score); an item's lift is P(tail | its worst factor in that factor's worst decile) / P(tail): 1 = does not "
+         "matter, 10 = decides alone. Per factor: `attribution_nlp_robust_n*.csv`.\n",
+         "| n | item | tolerance (1 sigma) | lift | worst factor |", "|---|---|---|---|---|"]
+    for n in sorted(attribution):
+        for r in attribution[n].itertuples():
+            L.append(f"| {n} | {r.item} | {r.tolerance_pct:g} % | {r.lift:.2f} | {r.top_factor} |")
     return "\n".join(L) + "\n"
 
 
@@ -288,6 +305,11 @@ def plot_paper_sizing(folder: Path, study) -> list[str]:
         save(history_figure(pd.read_csv(f), list(d.T0_N), study.max_async / DEG,
                             f"{study.name}: n = {n}, design '{method}' re-simulated"), folder / f"{stem}.png")
         made.append(f"{stem}.png")
+    for f in sorted(folder.glob("attribution_nlp_robust_n*.csv")):
+        n = f.stem.rsplit("_n", 1)[1]
+        save(attribution_figure(pd.read_csv(f), f"{study.name}: n = {n}, which tolerance the robust design's "
+                                "near-failures come from"), folder / f"{f.stem}.png")
+        made.append(f"{f.stem}.png")
     return made
 
 
@@ -355,6 +377,7 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
         per_n.setdefault(n, {})[method] = res
     comp = pd.DataFrame([r for n, res in per_n.items() if set(res) == set(methods) for r in comparison_rows(n, res)])
     summ = pd.DataFrame(summary)
+    attribution = {}
     if "nlp_robust" in methods:  # every method on the robust design's verification samples
         shared = []
         for n, res in per_n.items():
@@ -362,6 +385,11 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
                 fr = res["nlp_robust"]["frames"]
                 rf.write_csv(f"verification_mc_nlp_robust_n{n}.csv", fr["verification_mc"])
                 rf.write_csv(f"round_history_nlp_robust_n{n}.csv", fr["round_history"])
+                for name in ("attribution", "attribution_items"):
+                    if fr.get(name) is not None:
+                        rf.write_csv(f"{name}_nlp_robust_n{n}.csv", fr[name])
+                if fr.get("attribution_items") is not None:
+                    attribution[n] = fr["attribution_items"]
                 shared.append(fr["price_of_robustness"].assign(n=n))
         if shared:
             fp = pd.concat(shared, ignore_index=True)
@@ -374,7 +402,7 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
                                                                                      how="left")
     rf.write_csv("comparison.csv", comp)
     rf.write_csv("summary.csv", summ)
-    rf.write_text("findings.md", findings_text(study, comp, summ, info))
+    rf.write_text("findings.md", findings_text(study, comp, summ, info, attribution))
     plot_paper_sizing(rf.tmp, study)
     nlp = summ[summ.method != "paper"]
     rf.meta["summary"] = {"rows": len(summ), "methods": methods,

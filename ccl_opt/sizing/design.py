@@ -54,6 +54,14 @@ class Robustness:
     #: the robust global search's ranking of the nominal optima (estimated sum T0 and the
     #: share of samples failing otherwise, by a small Monte Carlo each)
     candidates: pd.DataFrame | None = None
+    #: which tolerance the verification Monte Carlo's near-failures come from, one row per
+    #: factor (:func:`ccl_opt.sizing.attribution.attribute`: lift of the 1 % tail in each
+    #: factor's worst decile) and one per tolerance item (:func:`~ccl_opt.sizing.attribution.items`)
+    attribution: pd.DataFrame | None = None
+    attribution_items: pd.DataFrame | None = None
+    #: sum T0 saved by re-sizing with one tolerance halved or a larger pulley envelope
+    #: (:func:`ccl_opt.sizing.decisions.tolerance_prices`; with ``tolerance_prices=True``)
+    tolerance_prices: pd.DataFrame | None = None
 
     def __getitem__(self, key: str):
         """Read a field by name (``design.robustness["P_any"]``)."""

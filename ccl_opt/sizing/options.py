@@ -253,9 +253,13 @@ class RobustOptions:
     max_rounds: int = 12
     #: relative margin of the scenario rows over the search samples' extremes, 0 <= value < 0.5
     search_margin: float = 0.05
-    #: the robust global search: the nominal search's distinct optima are ranked by a small
-    #: Monte Carlo each, and the scenario rounds run from this many of the best-ranked
+    #: the robust global search: the scenario rounds run from this many of the best distinct
+    #: points of the robust sampled stage (ccl_opt.sizing.robust, stage 2)
     robust_starts: int = 1
+    #: also re-size with tolerances halved, one at a time, and with the upper pulley-scale
+    #: bound 25 % larger (:func:`ccl_opt.sizing.decisions.tolerance_prices`): True for the
+    #: three items the attribution ranks first, or a list of tolerance items to halve
+    tolerance_prices: bool | tuple = False
     #: None or a callable name -> checkpoint store (see ccl_opt.sizing.tolerances.monte_carlo)
     checkpoint: Callable | None = None
     #: optional map(fn, iterable) for the Monte Carlos (e.g. an executor's); None: a local pool of ``workers``
@@ -296,6 +300,19 @@ class RobustOptions:
                              "integer >= 1")
         if not (_is_int(self.robust_starts) and self.robust_starts >= 1):
             raise ValueError(f"size_ccl: field 'robust_starts' = {self.robust_starts!r}; expected an integer >= 1")
+        tp = self.tolerance_prices
+        if not isinstance(tp, bool):
+            from ccl_opt.sizing.tolerances import FIELDS
+
+            ok = isinstance(tp, (list, tuple)) and len(tp) > 0 and all(x in FIELDS for x in tp) and len(set(tp)) == len(tp)
+            if not ok:
+                raise ValueError(f"size_ccl: field 'tolerance_prices' = {tp!r}; expected true, false or a list of distinct "
+                                 f"tolerance items among {list(FIELDS)}")
+            for x in tp:
+                if getattr(self.tolerances, x) == 0:
+                    raise ValueError(f"size_ccl: field 'tolerance_prices' names '{x}', whose tolerance is 0; expected "
+                                     "items with a tolerance > 0 (a zero tolerance cannot be halved)")
+            self.tolerance_prices = tuple(tp)
         if self.checkpoint is not None and not callable(self.checkpoint):
             raise ValueError(f"size_ccl: field 'checkpoint' = {self.checkpoint!r}; expected None or a callable "
                              "name -> store (see ccl_opt.sizing.tolerances.monte_carlo)")

@@ -12,9 +12,17 @@ with its scenario list grown by refinement.
 Stages (:func:`size_robust`):
 
 1. **Nominal.** The nominal sizing (:mod:`ccl_opt.sizing.nominal`), its global search
-   included: its distinct local optima are the robust search's starts.
-2. **Scenario rounds** from each of the ``robust_starts`` best nominal optima (the robust
-   global search: the best nominal basin need not be the best robust one). Each round, a
+   included: its distinct local optima join the robust sampled stage's points.
+2. **The robust sampled stage** (the robust global search: the best nominal basin need
+   not be the best robust one). The first round's scenarios are the worst failing
+   samples of a search Monte Carlo at the nominal optimum (seed ``scenario_seed``). A
+   Sobol set over the free log-stiffnesses (every free pulley at its upper bound, the box
+   of the nominal sampled stage reaching ROBUST_BOX_DECADES stiffer), with the nominal
+   search's distinct optima, is simulated on the nominal hardware and on each of those
+   scenarios; each point is scored like the nominal sampled stage's, its T0 covering every
+   scenario's slack and its async ratio the worst scenario's.
+3. **Scenario rounds** from each of the ``robust_starts`` best distinct points, the first
+   round with those scenarios. Each round, a
    Monte Carlo of the current design on fresh samples (seed ``scenario_seed`` +
    1,000,003 x round) finds the samples that fail; the worst of them (per CCL and family
    the most violating, then the largest score) become scenarios of the problem: their
@@ -26,14 +34,15 @@ Stages (:func:`size_robust`):
    search counts only the failures no pretension can cure (async, no latch, an error)
    against (1 - PRETENSION_STAGE_SHARE) p_max. The rounds stop when the one-sided 95 %
    Clopper-Pearson bound of the counted failures meets that target.
-3. **Pretension stage**: T0 from a larger Monte Carlo of the final k and pulleys
+4. **Pretension stage**: T0 from a larger Monte Carlo of the final k and pulleys
    (:func:`pretension_from_samples`: a conditional Monte Carlo, exact in the pretension
    factor), so that P(slack) <= PRETENSION_STAGE_SHARE p_max.
-4. **Acceptance**: one more Monte Carlo with ``verification_seed`` (never used while
+5. **Acceptance**: one more Monte Carlo with ``verification_seed`` (never used while
    sizing) of at least :func:`ccl_opt.sizing.tolerances.samples_needed` (p_max) samples;
    the design is accepted only if the one-sided 95 % upper Clopper-Pearson bound of
-   P(any failure) there is <= p_max. Of the starts' designs, the lightest accepted one is
-   the result.
+   P(any failure) there is <= p_max. Of the starts' designs the lightest is the one
+   verified (the verification seed judges one design, so its samples stay independent of
+   the choice), and the result.
 
 A robust problem without a feasible design inside the bounds never raises: the Design
 carries the status, the last design, its verification Monte Carlo and the constraint
@@ -53,6 +62,7 @@ import pandas as pd
 from ccl_opt.array import Array
 from ccl_opt.model import build_model
 from ccl_opt.sizing import local as L
+from ccl_opt.sizing.attribution import DECILE, TAIL_SHARE, attribute, items
 from ccl_opt.sizing.design import Design, Robustness
 from ccl_opt.sizing.nominal import make_design, nlp_step, size_nominal
 from ccl_opt.sizing.options import RobustOptions, SizingOptions
@@ -281,8 +291,10 @@ def _grid_for_all(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
 
 
 def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict, ropt: RobustOptions, mc: dict,
-            timing: dict) -> dict:
-    """The scenario rounds from the design z (module docstring, stage 2)."""
+            timing: dict, init: list[dict] | None = None) -> dict:
+    """The scenario rounds from the design z (module docstring, stage 2); ``init``: the
+    factors of the first round's scenarios (the robust sampled stage's), else that round
+    selects its own from its search Monte Carlo."""
     m = array.n - 1
     tol, loss = ropt.tolerances, r["loss"]
     thr = 1.0 / (1.0 + ropt.search_margin)
@@ -291,7 +303,7 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
     stats = L.new_stats()
     history, scen_factors = [], []
     status, sol, best, rounds, solved_any = "Nominal_Start", None, None, 0, False
-    store = _state_store(ropt, "rounds", array, opt, z)
+    store = _state_store(ropt, "rounds", array, opt, np.r_[z, np.ravel(pd.DataFrame(init or []).to_numpy(float))])
     first = 0
     if store is not None and store.done:  # a resumed run: the finished rounds are not solved again
         last = max(store.done)
@@ -329,10 +341,13 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
             break
         if rnd > 0 and status not in ROUND_OK:
             break
-        new = _select(res, thr, m, opt.max_async_deg, per_round)
-        if not new:
-            break
-        facts = [res.samples[factor_names(array.n)].iloc[i].to_dict() for i in new]
+        if rnd == 0 and init:  # the robust sampled stage's scenarios: this start was chosen on them
+            facts = [dict(f) for f in init]
+        else:
+            new = _select(res, thr, m, opt.max_async_deg, per_round)
+            if not new:
+                break
+            facts = [res.samples[factor_names(array.n)].iloc[i].to_dict() for i in new]
         scen_factors += facts
         rounds += 1
         tb = time.perf_counter()
@@ -433,10 +448,15 @@ def _with_pretension(prob: SizingProblem, w: np.ndarray, T0: np.ndarray, mode: s
     return w
 
 
-#: nominal local optima the robust global search scores (the best distinct feasible ones)
+#: nominal local optima added to the robust sampled stage's points (the best distinct feasible ones)
 ROBUST_CANDIDATES = 8
-#: samples of each candidate's scoring Monte Carlo
-CANDIDATE_SAMPLES = 400
+#: points of the robust sampled stage per free stiffness dimension (at least
+#: ROBUST_MIN_POINTS), each simulated on the nominal hardware and on every first-round scenario
+ROBUST_POINTS_PER_DIM = 256
+ROBUST_MIN_POINTS = 512
+#: the robust sampled stage's box reaches this many decades stiffer than the nominal
+#: stage's (a robust design meets its async limit on every scenario: it is stiffer)
+ROBUST_BOX_DECADES = 1.0
 
 
 def _candidates(nominal: Design) -> list[tuple]:
@@ -451,46 +471,133 @@ def _candidates(nominal: Design) -> list[tuple]:
     return rows
 
 
-def _robust_scores(nominal: Design, array: Array, opt: SizingOptions, ropt: RobustOptions, r: dict, mc: dict,
-                   timing: dict) -> pd.DataFrame:
-    """The robust global search's ranking of the nominal optima: per candidate (k, s), the
-    pretension stage's estimate (:func:`pretension_from_samples`, conditional in the
-    pretension factor, so a few hundred samples carry its tail) from CANDIDATE_SAMPLES
-    samples, and the share of samples that fail otherwise (async, no latch: what no
-    pretension cures). Score: sum T0 x (1 + 100 x that share). Deterministic (one seed)."""
-    rows = []
-    t0 = time.perf_counter()
-    seed = search_seed(ropt.scenario_seed, ropt.max_rounds + 1)
-    for i, (k, T0, s) in enumerate(_candidates(nominal)):
-        ra0 = np.array([c.radius_a_m for c in array.ccls])
-        rb0 = np.array([c.radius_b_m for c in array.ccls])
-        arr = array.with_ccls(stiffness_N_per_m=k, pretension_N=T0, radius_a_m=s * ra0, radius_b_m=s * rb0)
-        res = monte_carlo(arr, ropt.tolerances, CANDIDATE_SAMPLES, seed, opt.max_async_deg, r["loss"], **mc,
-                          cable_law="linear")
-        T0_est, info = pretension_from_samples(arr, res.samples, ropt.tolerances, r["loss"],
-                                               PRETENSION_STAGE_SHARE * r["pmax"])
-        other = info["failing_otherwise"] / CANDIDATE_SAMPLES
-        rows.append({"candidate": i, "k_N_per_m": tuple(float(x) for x in k), "pulley_scale": tuple(float(x) for x in s),
-                     "nominal_sum_T0_N": float(np.sum(T0)), "estimated_sum_T0_N": float(np.sum(T0_est)),
-                     "failing_otherwise": other, "score": float(np.sum(T0_est)) * (1.0 + 100.0 * other)})
-    timing["candidates_mc_s"] = time.perf_counter() - t0
-    return pd.DataFrame(rows).sort_values(["score", "candidate"], kind="stable").reset_index(drop=True)
+def score_on_scenarios(arg) -> list:
+    """Worker of the robust sampled stage: for each design z of a chunk, simulated (linear
+    law, the ensemble engine; an array it hands back by :func:`ccl_opt.simulation.simulate`)
+    on the nominal hardware and on every scenario of ``facts``: T0_i = the largest over the
+    scenarios of max|dF_i| / (f_T0,i (1 - loss)), and max|async|, both with the search
+    margin, then (objective, async ratio, z with those T0) as in the nominal sampled stage
+    (:func:`ccl_opt.sizing.search.with_peak_pretension`). ``arg = (problem key, Z, facts,
+    loss, margin)``."""
+    from ccl_opt.array import DEG
+    from ccl_opt.simulation import simulate
+    from ccl_opt.simulation.ensemble import simulate_rows
+    from ccl_opt.sizing.search import SCAN_RTOL, with_peak_pretension, worker_problem
+    from ccl_opt.sizing.tolerances import perturb
 
-
-def _starts(ranked: pd.DataFrame, nominal: Design, prob0: SizingProblem, count: int) -> list[np.ndarray]:
-    """The z of the ``count`` best-ranked candidates."""
-    cands = _candidates(nominal)
+    key, Z, facts, loss, margin = arg
+    prob = worker_problem(key)
+    m, per = prob.m, 1 + len(facts)
+    _, lim = prob.limits()
+    cT = np.array([[1.0] * m] + [[f[f"f_T0_ccl{i + 1}"] * (1.0 - loss) for i in range(m)] for f in facts])
+    arrays = []
+    for z in Z:
+        sized = prob.sized_array(np.r_[z, np.ones(prob.nw - prob.nz)])
+        arrays += [sized] + [perturb(sized, f) for f in facts]
+    try:
+        rows = simulate_rows(arrays, cable_law="linear", rtol=SCAN_RTOL)
+    except (ValueError, FloatingPointError, RuntimeError):
+        rows = [None] * len(arrays)
     out = []
-    for c in ranked.candidate[:count]:
-        k, T0, s = cands[int(c)]
-        out.append(z_of_design(prob0.index, prob0.names, prob0.lbz, prob0.ubz, prob0.ref, prob0.array, prob0.opt,
-                               k, T0, s))
+    for a, z in enumerate(Z):
+        dF, asy = np.zeros((per, m)), np.zeros((per, m))
+        for j in range(per):
+            row = rows[a * per + j]
+            if row is None:
+                try:
+                    row = simulate(arrays[a * per + j], cable_law="linear", rtol=SCAN_RTOL).row()
+                except (ValueError, FloatingPointError, RuntimeError):
+                    row = None
+            if row is None or not row.get("latched", False):
+                break
+            dF[j] = [row[f"max_abs_dF_ccl{i + 1}_N"] for i in range(m)]
+            asy[j] = [row[f"max_abs_async_ccl{i + 1}_deg"] * DEG for i in range(m)]
+        else:
+            w, f, ratio = with_peak_pretension(prob, np.r_[z, np.ones(prob.nw - prob.nz)],
+                                               (1.0 + margin) * np.max(dF / cT, axis=0), lim,
+                                               (1.0 + margin) * np.max(asy, axis=0))
+            out.append((float(f), float(ratio), w[: prob.nz]))
+            continue
+        out.append((math.inf, math.inf, np.asarray(z, dtype=float)))
     return out
 
 
-def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design:
+def _first_scenarios(nominal: Design, array: Array, opt: SizingOptions, ropt: RobustOptions, r: dict, mc: dict,
+                     timing: dict) -> list[dict]:
+    """The factors of the scenarios the rounds from the nominal optimum would add first:
+    the search Monte Carlo of round 0 at the nominal design, its worst failing samples."""
+    t0 = time.perf_counter()
+    seed = search_seed(ropt.scenario_seed, 0)
+    sized = nominal.array
+    res = monte_carlo(sized, ropt.tolerances, r["scenario_samples"], seed, opt.max_async_deg, r["loss"], **mc,
+                      cable_law="linear", store=_store(ropt, "search", sized, seed, r["scenario_samples"], r["loss"],
+                                                       "linear"))
+    timing["scenario_mc_s"] += time.perf_counter() - t0
+    m = array.n - 1
+    new = _select(res, 1.0 / (1.0 + ropt.search_margin), m, opt.max_async_deg, ropt.scenarios_per_round or 2 * m)
+    return [res.samples[factor_names(array.n)].iloc[i].to_dict() for i in new]
+
+
+def _robust_search(nominal: Design, prob0: SizingProblem, refs: dict, array: Array, opt: SizingOptions,
+                   ropt: RobustOptions, r: dict, mc: dict, timing: dict) -> tuple[list[dict], pd.DataFrame, list[np.ndarray]]:
+    """The robust sampled stage (module docstring, stage 2): (the first-round scenarios'
+    factors, the ranked table of the points, the z of the ``robust_starts`` best distinct
+    points). Deterministic: Sobol points of ``search_seed``, ties by the point's index."""
+    from scipy.stats import qmc
+
+    from ccl_opt.sizing.search import DISTINCT_DECADES, problem_key, sample_box, search_dims
+
+    facts = _first_scenarios(nominal, array, opt, ropt, r, mc, timing)
+    t0 = time.perf_counter()
+    cands = [z_of_design(prob0.index, prob0.names, prob0.lbz, prob0.ubz, prob0.ref, array, opt, k, T0, s)
+             for k, T0, s in _candidates(nominal)]
+    dims = search_dims(prob0)
+    Z = list(cands)
+    if dims and facts:
+        lo, hi = sample_box(prob0, opt)
+        hi = np.minimum(prob0.ubz[dims], hi + ROBUST_BOX_DECADES)
+        npts = max(ROBUST_MIN_POINTS, ROBUST_POINTS_PER_DIM * len(dims))
+        u = qmc.Sobol(len(dims), scramble=True, seed=opt.search_seed).random_base2(int(math.ceil(math.log2(npts))))
+        base = cands[0].copy()
+        for j in {j for j in prob0.index["s"] if j is not None}:
+            base[j] = prob0.ubz[j]
+        for q in u[:npts]:
+            z = base.copy()
+            z[dims] = lo + q * (hi - lo)
+            Z.append(z)
+    key = problem_key(array, opt, refs)
+    chunks = [(key, np.array(Z[a:a + 16]), facts, r["loss"], ropt.search_margin) for a in range(0, len(Z), 16)]
+    mp = ropt.map or (mc["executor"].map if mc.get("executor") is not None else (lambda fn, it: [fn(x) for x in it]))
+    scored = [x for part in mp(score_on_scenarios, chunks) for x in part]
+    timing["robust_scan_s"] = time.perf_counter() - t0
+    rows = []
+    for i, (f, ratio, z) in enumerate(scored):
+        pen = f * max(1.0, ratio) ** 2 if math.isfinite(f) and math.isfinite(ratio) else math.inf
+        d = prob0.design(np.r_[z, np.ones(prob0.nw - prob0.nz)])
+        rows.append({"point": i, "source": "nominal optimum" if i < len(cands) else "sampled",
+                     "k_N_per_m": tuple(float(x) for x in d["k"]), "pulley_scale": tuple(float(x) for x in d["s"]),
+                     "scan_sum_T0_N": float(np.sum(d["T0"])) if math.isfinite(f) else math.inf,
+                     "async_ratio": ratio, "score": pen})
+    ranked = pd.DataFrame(rows).sort_values(["score", "point"], kind="stable").reset_index(drop=True)
+    starts, picked = [], []
+    for row in ranked.itertuples():
+        if not math.isfinite(row.score):
+            break
+        z = scored[row.point][2]
+        if all(np.max(np.abs(z[dims] - q[dims])) >= DISTINCT_DECADES for q in picked) or not dims:
+            picked.append(z)
+            starts.append(z)
+        if len(starts) >= ropt.robust_starts:
+            break
+    if not starts:  # nothing scored: the nominal optimum, as before any search
+        starts = [cands[0]]
+    return facts, ranked, starts
+
+
+def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions, nominal: Design | None = None) -> Design:
     """Robust sizing (see the module docstring); called by :func:`ccl_opt.sizing.size_ccl`
-    when ``tolerances`` is given."""
+    when ``tolerances`` is given. ``nominal``: the nominal sizing of (array, opt), when
+    already made (it does not depend on the tolerances)."""
     t_start = time.perf_counter()
     opt.check(array)
     r = resolved(ropt, opt)
@@ -506,14 +613,14 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
     mc = {"map": mapper, "executor": executor}
     with stack:
         t0 = time.perf_counter()
-        nominal = _nominal(array, opt, ropt)
+        nominal = nominal if nominal is not None else _nominal(array, opt, ropt)
         timing["nominal_s"] = time.perf_counter() - t0
         refs, ws = references(array, opt)
         prob0 = SizingProblem(array, opt, refs, [nominal_scenario(array)])
-        ranked = _robust_scores(nominal, array, opt, ropt, r, mc, timing)
+        facts, ranked, zs = _robust_search(nominal, prob0, refs, array, opt, ropt, r, mc, timing)
         tried = []
-        for z in _starts(ranked, nominal, prob0, ropt.robust_starts):
-            out = _rounds(array, opt, refs, z, r, ropt, mc, timing)
+        for z in zs:
+            out = _rounds(array, opt, refs, z, r, ropt, mc, timing, init=facts)
             prob, w = out["prob"], out["w"]
             pre_info = None
             if r["pre_stage"] and out["solved_any"]:
@@ -541,8 +648,8 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
         timing["final_mc_s"] = time.perf_counter() - t0
     wall = time.perf_counter() - t_start
     timing["wall_s"] = wall
-    timing.setdefault("candidates_mc_s", 0.0)  # the robust global search's Monte Carlos of the nominal optima
-    parts = ("nominal", "candidates_mc", "solve", "scenario_mc", "pretension_mc", "final_mc")
+    timing.setdefault("robust_scan_s", 0.0)  # the robust sampled stage's simulations
+    parts = ("nominal", "robust_scan", "solve", "scenario_mc", "pretension_mc", "final_mc")
     timing["other_s"] = wall - sum(timing[f"{k}_s"] for k in parts)
     timing["shares"] = {k: timing[f"{k}_s"] / wall for k in (*parts, "other")}
     accepted = ver.p_any_upper <= pmax
@@ -555,6 +662,7 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
     starts = pd.DataFrame([{"start": i, "sum_T0_N": o["sum_T0"], "rounds": o["rounds"], "status": o["status"],
                             "n_scenarios": len(o["scenarios"]), "chosen": o is chosen} for i, o in enumerate(tried)])
     probs = {k: dict(v) for k, v in ver.probabilities.items()}
+    attr = attribute(ver.samples, tol, array.n) if len(ver.samples) >= 1 / (TAIL_SHARE * DECILE) else None
     rob = Robustness(
         P_any=probs.get("P_any"), P_slack=probs.get("P_slack"), P_async=probs.get("P_async"),
         P_no_latch=probs.get("P_no_latch"), P_load=probs.get("P_load"),
@@ -567,7 +675,8 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
         scenarios=pd.DataFrame(chosen["scenarios"]) if chosen["scenarios"] else None,
         verification_mc=ver.samples, timing=timing, ipopt_status=chosen["status"],
         nominal_sum_T0_N=float(nominal.table.T0_N.sum()), nominal_array=nominal.array,
-        pretension_stage=chosen["pre_info"], starts=starts, candidates=ranked)
+        pretension_stage=chosen["pre_info"], starts=starts, candidates=ranked, attribution=attr,
+        attribution_items=items(attr) if attr is not None else None)
     design = _robust_design(prob, w, chosen, opt, ws, nominal, t_start)
     design.robustness = rob
     design.local_optima = nominal.local_optima
@@ -576,6 +685,10 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design
         design.failure = (f"the verification Monte Carlo does not accept the design: P(any failure) upper 95 % = "
                           f"{ver.p_any_upper:.3%} > {pmax:.3%}; most frequent failure: {worst}. Try more rounds "
                           "(max_rounds), a larger search_margin, or tighter tolerances.")
+    if ropt.tolerance_prices and rob.attribution_items is not None:
+        from ccl_opt.sizing.decisions import tolerance_prices
+
+        rob.tolerance_prices = tolerance_prices(array, opt, ropt, design, nominal)
     return design
 
 

@@ -141,10 +141,12 @@ def scan_score(prob: SizingProblem, z: np.ndarray):
     w = L.set_plan(prob, w, 0, (0,), [t_latch], prob.step_target(w, 0))
     if not np.all(np.isfinite(top)):
         return w, math.inf, math.inf
-    return _with_T0(prob, w, dF, lim, asy)
+    return with_peak_pretension(prob, w, dF, lim, asy)
 
 
-def _with_T0(prob: SizingProblem, w: np.ndarray, dF: np.ndarray, lim: float, asy: np.ndarray):
+def with_peak_pretension(prob: SizingProblem, w: np.ndarray, dF: np.ndarray, lim: float, asy: np.ndarray):
+    """(w with T0_i = max |dF_i| over the tightened slack limit, its objective, the async
+    ratio max |async| / lim): the sampled stage's score of a simulated design."""
     shrink, _ = prob.limits()
     ratio = float(np.max(asy) / lim)
     T0 = dF / shrink / prob.scenarios[0].cT
@@ -169,13 +171,13 @@ def score(prob: SizingProblem, z: np.ndarray, w_tau: float = 1.0):
         return w, math.inf, math.inf
     if not (np.all(np.isfinite(pk["async"])) and np.all(np.abs(pk["events"]) < 1e-8)):
         return w, math.inf, math.inf
-    return _with_T0(prob, w, pk["dF"], lim, pk["async"])
+    return with_peak_pretension(prob, w, pk["dF"], lim, pk["async"])
 
 
 _PROBLEMS: dict = {}
 
 
-def _worker_problem(key):
+def worker_problem(key):
     """This process's problem of a (array, options, refs) key (built once per key)."""
     import hashlib
     import pickle
@@ -190,7 +192,7 @@ def _worker_problem(key):
     return prob
 
 
-def _problem_key(array: Array, opt: SizingOptions, refs: dict):
+def problem_key(array: Array, opt: SizingOptions, refs: dict):
     return (array, replace(opt, progress=None, start=None), tuple(sorted(refs.items())))
 
 
@@ -209,7 +211,7 @@ def _score_many(arg) -> list:
     from ccl_opt.simulation.ensemble import simulate_rows
 
     key, Z = arg
-    prob = _worker_problem(key)
+    prob = worker_problem(key)
     arrays = [prob.sized_array(np.r_[z, np.ones(prob.nw - prob.nz)]) for z in Z]
     try:
         rows = simulate_rows(arrays, cable_law="linear", rtol=SCAN_RTOL)
@@ -242,7 +244,7 @@ def _scored(prob: SizingProblem, z: np.ndarray, row: dict | None, lim: float):
     times = [t for t, _ in ev] + [t1]
     taus = list(np.diff(np.r_[0.0, times]))
     w = np.r_[z, np.ones(prob.nw - prob.nz)]
-    w, f, ratio = _with_T0(prob, w, dF, lim, asy)
+    w, f, ratio = with_peak_pretension(prob, w, dF, lim, asy)
     return (w, f, ratio, plan, taus)
 
 
@@ -252,7 +254,7 @@ def _solve_one(arg) -> dict:
     quick solve (the grid fine enough for the box's stiffest corner, SEARCH_NODE_ROUNDS
     node refinements, no re-centring)."""
     key, w, plan, steps, polish = arg
-    prob = _worker_problem(key)
+    prob = worker_problem(key)
     stats = L.new_stats()
     t0 = time.perf_counter()
     w = np.asarray(w, dtype=float)
@@ -341,7 +343,7 @@ def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, 
     t0 = time.perf_counter()
     prob = SizingProblem(array, opt, refs, [nominal_scenario(array)])
     dims = search_dims(prob)
-    key = _problem_key(array, opt, refs)
+    key = problem_key(array, opt, refs)
     base = _start_z(prob, z0)
     npts = opt.search_points or max(MIN_POINTS, POINTS_PER_DIM * max(1, len(dims)))
     starts = [base]

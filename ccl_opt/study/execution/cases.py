@@ -307,6 +307,8 @@ def robustness_frames(d, array: Array, max_async_deg: float, options: dict) -> d
     pre = rb.get("pretension_stage")
     return {"robustness": probs, "verification_mc": rb["verification_mc"], "round_history": rb["round_history"],
             "scenarios": rb["scenarios"], "failing_by_ccl": rb["failing_by_ccl"], "price_of_robustness": price,
+            "attribution": rb["attribution"], "attribution_items": rb["attribution_items"],
+            "tolerance_prices": rb["tolerance_prices"],
             "pretension_stage": (pd.DataFrame({"ccl": np.arange(1, len(pre["T0_after_N"]) + 1),
                                                "T0_before_N": pre["T0_before_N"], "T0_after_N": pre["T0_after_N"]})
                                  if pre else None)}

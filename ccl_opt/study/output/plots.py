@@ -308,7 +308,32 @@ def plot_size(folder: Path, study) -> list[str]:
         save(mc_histograms(s, None, _limit_deg(study), f"{study.name}: the robust design over {len(s)} independent "
                            f"verification samples"), Path(folder) / "verification_histograms.png")
         made.append("verification_histograms.png")
+    fa = Path(folder) / "attribution.csv"
+    if fa.exists():
+        save(attribution_figure(pd.read_csv(fa), f"{study.name}: which tolerance the near-failures come from"),
+             Path(folder) / "attribution.png")
+        made.append("attribution.png")
     return made
+
+
+def attribution_figure(factors: pd.DataFrame, title: str):
+    """Lift of every factor (:mod:`ccl_opt.sizing.attribution`), coloured by tolerance
+    item, largest first; the line at 1 is a factor that does not matter."""
+    f = factors.sort_values("lift", ascending=True)
+    items = list(dict.fromkeys(factors["item"]))
+    colour = {it: f"C{i}" for i, it in enumerate(items)}
+    fig = figure(figsize=(7.5, 0.28 * len(f) + 1.6))
+    ax = fig.subplots()
+    ax.barh(np.arange(len(f)), f["lift"], color=[colour[i] for i in f["item"]])
+    ax.set_yticks(np.arange(len(f)), [f"{a} ({s})" for a, s in zip(f["factor"], f["worst_side"])], fontsize=7)
+    ax.axvline(1.0, color="k", lw=0.8, ls="--")
+    ax.set_xlabel("lift: P(tail | factor in its worst decile) / P(tail)   (tail: 1 % of samples nearest a limit)")
+    for it in items:
+        ax.barh([], [], color=colour[it], label=it)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return fig
 
 
 def plot_montecarlo(folder: Path, study) -> list[str]:

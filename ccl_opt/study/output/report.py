@@ -288,6 +288,13 @@ def report_size(folder: Path, study, meta: dict) -> list[tuple[str, str]]:
             ("Verification and margins", csv_table(folder, "verification.csv", "re-simulation of the design: margin = "
                                                    "limit - value; ok when >= 0")),
             ("Active constraints", csv_table(folder, "active.csv", "binding constraints with their multipliers")),
+            *([("Which tolerance to tighten",
+                csv_table(folder, "attribution_items.csv", "per tolerance item: lift of the 1 % of verification samples "
+                          "nearest a limit when its worst factor is in that factor's worst decile (1: does not matter, "
+                          "10: decides alone); per factor in attribution.csv")
+                + csv_table(folder, "tolerance_prices.csv", "re-sized with one tolerance halved, or the pulley-scale "
+                            "bound 25 % larger: sum T0 saved"))]
+              if (Path(folder) / "attribution_items.csv").is_file() else []),
             ("Key tables", _summary_head(folder))]
 
 

@@ -18,7 +18,7 @@ import itertools
 import math
 from typing import Annotated, Any, ClassVar, Literal, Optional, Union
 
-from pydantic import Discriminator, Field, PrivateAttr, StrictBool, StrictInt, StrictStr, Tag, model_validator
+from pydantic import Discriminator, Field, PrivateAttr, StrictBool, StrictInt, StrictStr, Tag, field_validator, model_validator
 
 from ccl_opt.study.schema.arrayspec import ArraySpec, FrictionSpec, LatchSpec, read_design, with_friction, with_latch
 from ccl_opt.study.schema.base import Real, StudyBase, Strict
@@ -347,14 +347,45 @@ class RobustFields(HardwareSpread):
     search_margin: Annotated[fraction(0.5), Field(lt=0.5)] = Field(0.05, description=(
         "Relative margin of the scenario rows over the search samples' extremes, 0 <= value < 0.5."))
     robust_starts: Annotated[StrictInt, Field(ge=1, le=32)] = Field(1, description=(
-        "The robust global search: the nominal search's distinct optima are ranked by a small Monte Carlo each (the "
-        "pretension stage's estimate), the scenario rounds start from this many of the best-ranked, and the "
-        "lightest design is verified (the best nominal basin need not be the best robust one)."))
+        "The robust global search: a Sobol set of stiffnesses and the nominal search's distinct optima are simulated "
+        "on the first round's scenarios, the scenario rounds start from this many of the best distinct points, and "
+        "the lightest design is verified (the best nominal basin need not be the best robust one)."))
+    tolerance_prices: Union[StrictBool, list[StrictStr]] = Field(
+        False, description=(
+            "Also re-size with tolerances halved, one at a time (true: the three items the attribution ranks first; or "
+            "a list of items, e.g. [pretension, spring], each with a tolerance > 0), and with the upper pulley-scale "
+            "bound 25 % larger: the total pretension (N) each change saves, each re-size accepted or not by its own "
+            "verification (tolerance_prices.csv). One more robust sizing per change."))
     workers: Optional[Annotated[StrictInt, Field(ge=1, le=1024)]] = Field(None, description=(
         "Local processes for the global search and the Monte Carlos. Default (null): every core."))
 
+    @field_validator("tolerance_prices", mode="before")
+    @classmethod
+    def _prices(cls, v):
+        from ccl_opt.sizing.tolerances import FIELDS
+
+        if isinstance(v, bool):
+            return v
+        if isinstance(v, list) and v and all(isinstance(x, str) for x in v):
+            bad = [x for x in v if x not in FIELDS]
+            if not bad:
+                return v
+            raise ValueError(f"true, false or a list of tolerance items among {', '.join(FIELDS)}; {bad[0]!r} is not "
+                             "one")
+        raise ValueError(f"true, false or a list of tolerance items among {', '.join(FIELDS)}")
+
     @model_validator(mode="after")
     def _robust_seeds(self):
+        if self.tolerance_prices is not False and self.tolerances is None:
+            raise ValueError(f"tolerance_prices = {self.tolerance_prices!r}: expected tolerances too (a robust design "
+                             "to price); got tolerances = null")
+        if isinstance(self.tolerance_prices, list):
+            if len(set(self.tolerance_prices)) != len(self.tolerance_prices):
+                raise ValueError(f"tolerance_prices = {self.tolerance_prices}: expected each item once")
+            for x in self.tolerance_prices:
+                if getattr(self.tolerances, x) == 0:
+                    raise ValueError(f"tolerance_prices: item '{x}' has tolerances.{x} = 0; expected items with a "
+                                     "tolerance > 0 (a zero tolerance cannot be halved)")
         if self.tolerances is not None:
             for name in ("scenario_seed", "pretension_seed"):
                 if getattr(self, name) == self.verification_seed:
@@ -383,7 +414,8 @@ class RobustFields(HardwareSpread):
                     verification_samples=self.verification_samples, scenario_seed=self.scenario_seed,
                     scenario_samples=self.scenario_samples, pretension_samples=self.pretension_samples,
                     pretension_seed=self.pretension_seed, scenarios_per_round=self.scenarios_per_round,
-                    max_rounds=self.max_rounds, search_margin=self.search_margin, robust_starts=self.robust_starts)
+                    max_rounds=self.max_rounds, search_margin=self.search_margin, robust_starts=self.robust_starts,
+                    tolerance_prices=self.tolerance_prices)
 
     def worker_count(self) -> int:
         import os
