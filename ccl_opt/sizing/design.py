@@ -109,6 +109,9 @@ class Design:
         local_optima: the distinct local optima of the global search, best first (None: a
             single local solve).
         failure: on a failed design, what failed, where and what to try (None otherwise).
+        worst_case: a worst-case design's evidence (:class:`ccl_opt.sizing.worstcase.WorstCase`:
+            its rounds, the adversarial search's best violation, the independent check);
+            None otherwise.
     """
 
     table: pd.DataFrame
@@ -124,6 +127,7 @@ class Design:
     robustness: Robustness | None = None
     local_optima: pd.DataFrame | None = None
     failure: str | None = None
+    worst_case: object | None = None
 
     @property
     def sum_T0_N(self) -> float:

@@ -260,6 +260,9 @@ class RobustOptions:
     #: bound 25 % larger (:func:`ccl_opt.sizing.decisions.tolerance_prices`): True for the
     #: three items the attribution ranks first, or a list of tolerance items to halve
     tolerance_prices: bool | tuple = False
+    #: every limit at every point of the tolerance box (:mod:`ccl_opt.sizing.worstcase`),
+    #: instead of a failure probability
+    worst_case: bool = False
     #: None or a callable name -> checkpoint store (see ccl_opt.sizing.tolerances.monte_carlo)
     checkpoint: Callable | None = None
     #: optional map(fn, iterable) for the Monte Carlos (e.g. an executor's); None: a local pool of ``workers``
@@ -300,6 +303,11 @@ class RobustOptions:
                              "integer >= 1")
         if not (_is_int(self.robust_starts) and self.robust_starts >= 1):
             raise ValueError(f"size_ccl: field 'robust_starts' = {self.robust_starts!r}; expected an integer >= 1")
+        if not isinstance(self.worst_case, bool):
+            raise ValueError(f"size_ccl: field 'worst_case' = {self.worst_case!r}; expected true or false")
+        if self.worst_case and self.tolerance_prices is not False:
+            raise ValueError("size_ccl: fields 'worst_case' and 'tolerance_prices' are both set; expected one of them "
+                             "(tolerance prices re-size the probabilistic design)")
         tp = self.tolerance_prices
         if not isinstance(tp, bool):
             from ccl_opt.sizing.tolerances import FIELDS

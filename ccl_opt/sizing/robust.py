@@ -89,7 +89,7 @@ SEARCH_SEED_STRIDE = 1_000_003
 #: start is kept as the round's design
 FEASIBLE_START = "Feasible_Start_Kept"
 ROUND_OK = (*L.SUCCESS, FEASIBLE_START)
-#: common stiffness factors tried by :func:`_lift_stiffness`, in order
+#: common stiffness factors tried by :func:`lift_stiffness`, in order
 LIFT_FACTORS = (1.0, 1.15, 1.3, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 13.0, 16.0, 20.0)
 
 
@@ -220,7 +220,7 @@ def _nominal(array: Array, opt: SizingOptions, ropt: RobustOptions) -> Design:
     return nominal
 
 
-def _lift_stiffness(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
+def lift_stiffness(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
     """A start that meets every scenario's async limit, for IPOPT: the free and shared
     log-stiffnesses raised by the smallest common factor of LIFT_FACTORS with which the
     largest |async| over every scenario (each at its own latch time) is within the
@@ -246,7 +246,7 @@ def _lift_stiffness(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
     return w
 
 
-def _lift_pretension(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
+def lift_pretension(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
     """Raise the free/shared T0 entries so that every scenario's slack holds at w."""
     shrink, _ = prob.limits()
     need = np.zeros(prob.m)
@@ -267,7 +267,7 @@ def _feasible(prob: SizingProblem, w: np.ndarray, tol: float = 1e-6) -> bool:
     return True
 
 
-def _add_scenarios(prob: SizingProblem, w: np.ndarray, new: list[Scenario]) -> np.ndarray:
+def add_scenarios(prob: SizingProblem, w: np.ndarray, new: list[Scenario]) -> np.ndarray:
     """The problem with ``new`` scenarios appended; w extended with their phase durations
     (each from its own motion at the current design)."""
     old = len(prob.scenarios)
@@ -282,7 +282,7 @@ def _add_scenarios(prob: SizingProblem, w: np.ndarray, new: list[Scenario]) -> n
     return w2
 
 
-def _grid_for_all(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
+def grid_for_all(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
     """Every scenario's grid fine enough for its own fastest mode at w."""
     for j in range(len(prob.scenarios)):
         w = L.set_plan(prob, w, j, prob.scenarios[j].plan, list(w[prob.tau_index[j]] * prob.ref[2]),
@@ -319,7 +319,7 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         history = history[: first]
     else:
         w = L.plan_scenario(prob, np.r_[z, 1.0], 0)
-        w = _grid_for_all(prob, w)
+        w = grid_for_all(prob, w)
     for rnd in range(first, ropt.max_rounds + 1):
         sized = prob.sized_array(w)
         t0 = time.perf_counter()
@@ -351,10 +351,10 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         scen_factors += facts
         rounds += 1
         tb = time.perf_counter()
-        w = _add_scenarios(prob, w, [scenario_of(prob, f, loss) for f in facts])
-        w = _lift_stiffness(prob, w)
-        w = _grid_for_all(prob, w)
-        w = _lift_pretension(prob, w)
+        w = add_scenarios(prob, w, [scenario_of(prob, f, loss) for f in facts])
+        w = lift_stiffness(prob, w)
+        w = grid_for_all(prob, w)
+        w = lift_pretension(prob, w)
         timing["build_s"] += time.perf_counter() - tb
         w_start = w.copy()
         t1 = time.perf_counter()
@@ -452,8 +452,8 @@ def _with_pretension(prob: SizingProblem, w: np.ndarray, T0: np.ndarray, mode: s
 ROBUST_CANDIDATES = 8
 #: points of the robust sampled stage per free stiffness dimension (at least
 #: ROBUST_MIN_POINTS), each simulated on the nominal hardware and on every first-round scenario
-ROBUST_POINTS_PER_DIM = 256
-ROBUST_MIN_POINTS = 512
+ROBUST_POINTS_PER_DIM = 128
+ROBUST_MIN_POINTS = 384
 #: the robust sampled stage's box reaches this many decades stiffer than the nominal
 #: stage's (a robust design meets its async limit on every scenario: it is stiffer)
 ROBUST_BOX_DECADES = 1.0
@@ -475,21 +475,22 @@ def score_on_scenarios(arg) -> list:
     """Worker of the robust sampled stage: for each design z of a chunk, simulated (linear
     law, the ensemble engine; an array it hands back by :func:`ccl_opt.simulation.simulate`)
     on the nominal hardware and on every scenario of ``facts``: T0_i = the largest over the
-    scenarios of max|dF_i| / (f_T0,i (1 - loss)), and max|async|, both with the search
-    margin, then (objective, async ratio, z with those T0) as in the nominal sampled stage
+    scenarios of max|dF_i| over ``floor`` (the lowest installed pretension factor the
+    tolerances allow: what the pretension stage covers, whatever each scenario's own
+    pretension factor), and max|async|, both with the search margin, then (objective,
+    async ratio, z with those T0) as in the nominal sampled stage
     (:func:`ccl_opt.sizing.search.with_peak_pretension`). ``arg = (problem key, Z, facts,
-    loss, margin)``."""
+    floor, margin)``."""
     from ccl_opt.array import DEG
     from ccl_opt.simulation import simulate
     from ccl_opt.simulation.ensemble import simulate_rows
     from ccl_opt.sizing.search import SCAN_RTOL, with_peak_pretension, worker_problem
     from ccl_opt.sizing.tolerances import perturb
 
-    key, Z, facts, loss, margin = arg
+    key, Z, facts, floor, margin = arg
     prob = worker_problem(key)
     m, per = prob.m, 1 + len(facts)
     _, lim = prob.limits()
-    cT = np.array([[1.0] * m] + [[f[f"f_T0_ccl{i + 1}"] * (1.0 - loss) for i in range(m)] for f in facts])
     arrays = []
     for z in Z:
         sized = prob.sized_array(np.r_[z, np.ones(prob.nw - prob.nz)])
@@ -514,7 +515,7 @@ def score_on_scenarios(arg) -> list:
             asy[j] = [row[f"max_abs_async_ccl{i + 1}_deg"] * DEG for i in range(m)]
         else:
             w, f, ratio = with_peak_pretension(prob, np.r_[z, np.ones(prob.nw - prob.nz)],
-                                               (1.0 + margin) * np.max(dF / cT, axis=0), lim,
+                                               (1.0 + margin) * np.max(dF, axis=0) / floor, lim,
                                                (1.0 + margin) * np.max(asy, axis=0))
             out.append((float(f), float(ratio), w[: prob.nz]))
             continue
@@ -566,7 +567,8 @@ def _robust_search(nominal: Design, prob0: SizingProblem, refs: dict, array: Arr
             z[dims] = lo + q * (hi - lo)
             Z.append(z)
     key = problem_key(array, opt, refs)
-    chunks = [(key, np.array(Z[a:a + 16]), facts, r["loss"], ropt.search_margin) for a in range(0, len(Z), 16)]
+    floor = (1.0 - ropt.tolerances.reach * ropt.tolerances.pretension) * (1.0 - r["loss"])
+    chunks = [(key, np.array(Z[a:a + 16]), facts, floor, ropt.search_margin) for a in range(0, len(Z), 16)]
     mp = ropt.map or (mc["executor"].map if mc.get("executor") is not None else (lambda fn, it: [fn(x) for x in it]))
     scored = [x for part in mp(score_on_scenarios, chunks) for x in part]
     timing["robust_scan_s"] = time.perf_counter() - t0

@@ -29,4 +29,10 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
     opt, ropt = split_options(max_async_deg, options)
     if ropt is None:
         return nominal.size_nominal(array, opt)
+    if ropt.worst_case:
+        from ccl_opt.sizing.worstcase import size_worst_case
+
+        opt.check(array)
+        ropt.check(opt.pretension)
+        return size_worst_case(array, opt, ropt)
     return robust.size_robust(array, opt, ropt)

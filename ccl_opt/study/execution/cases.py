@@ -256,6 +256,21 @@ def size_case(arg: dict) -> dict:
                     for k in ("sum_T0_N", "p_any", "p_any_upper95")})
     if d.local_optima is not None:
         frames["local_optima"] = d.local_optima
+    if d.worst_case is not None:
+        wc = d.worst_case
+        row.update({"worst_case": True, "worst_case_holds": wc.holds, "worst_case_rounds": wc.rounds,
+                    "worst_case_scenarios": wc.n_scenarios, "worst_case_best_violation": wc.best_violation,
+                    "worst_case_best_violation_constraint": wc.best_violation_constraint,
+                    "worst_case_search_points": wc.search_points, "worst_case_check_samples": wc.check_samples,
+                    "worst_case_check_seed": wc.check_seed, "worst_case_check_failures": wc.check_failures,
+                    "worst_case_check_axis_failures": wc.check_axis_failures,
+                    "worst_case_check_max_score": wc.check_max_score,
+                    "probabilistic_sum_T0_N": wc.start_sum_T0_N, "probabilistic_accepted": wc.start_accepted,
+                    "probabilistic_p_any_upper95": wc.start_p_any_upper95,
+                    "probabilistic_max_failure_probability": wc.start_max_failure_probability,
+                    **{f"worst_case_{k}": v for k, v in wc.timing.items()}})
+        frames.update({"worst_case_history": wc.history, "worst_case_scenarios": wc.scenarios,
+                       "worst_case_box": wc.box})
     return {"row": row, "frames": frames, "wall_s": time.perf_counter() - t0, "array": d.array, "notes": notes}
 
 

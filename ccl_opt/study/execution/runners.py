@@ -176,6 +176,12 @@ def size_failures(row: dict, label: str = "") -> list[str]:
         why = row.get("verification_error") or (
             f"min async margin {row.get('min_async_margin_deg', math.nan):.3g} deg, min slack margin "
             f"{row.get('min_slack_margin_N', math.nan):.3g} N")
+        if row.get("worst_case") and not row.get("worst_case_holds"):
+            return [f"{pre}the worst-case design does not hold: the adversarial search's best violation is "
+                    f"{row['worst_case_best_violation']:.4f} ({row['worst_case_best_violation_constraint']}; expected "
+                    f"<= 1), the check found {row['worst_case_check_failures']} failing samples of "
+                    f"{row['worst_case_check_samples']} and {row['worst_case_check_axis_failures']} failing axis "
+                    "extremes (expected 0)"]
         if row.get("robust") and not row.get("accepted"):
             return [f"{pre}the robust design is not accepted: P(any failure) <= {row['p_any_upper95']:.3%} (one-sided "
                     f"95 %, {row['any_count']} failures in {row['verification_samples']} independent samples, most "

@@ -356,6 +356,11 @@ class RobustFields(HardwareSpread):
             "a list of items, e.g. [pretension, spring], each with a tolerance > 0), and with the upper pulley-scale "
             "bound 25 % larger: the total pretension (N) each change saves, each re-size accepted or not by its own "
             "verification (tolerance_prices.csv). One more robust sizing per change."))
+    worst_case: StrictBool = Field(False, description=(
+        "A worst-case design instead of a probabilistic one: every limit holds at every point of the tolerance box "
+        "(each factor within 1 -+ truncate_sigma x tolerance for normal tolerances, 1 -+ tolerance for uniform ones), "
+        "by scenario refinement with an adversarial search, then checked on 20,000 fresh uniform samples of the box "
+        "and its axis extremes (see ccl_opt.sizing.worstcase)."))
     workers: Optional[Annotated[StrictInt, Field(ge=1, le=1024)]] = Field(None, description=(
         "Local processes for the global search and the Monte Carlos. Default (null): every core."))
 
@@ -379,6 +384,12 @@ class RobustFields(HardwareSpread):
         if self.tolerance_prices is not False and self.tolerances is None:
             raise ValueError(f"tolerance_prices = {self.tolerance_prices!r}: expected tolerances too (a robust design "
                              "to price); got tolerances = null")
+        if self.worst_case and self.tolerances is None:
+            raise ValueError("worst_case = true: expected tolerances too (the box a worst-case design holds on); got "
+                             "tolerances = null")
+        if self.worst_case and self.tolerance_prices is not False:
+            raise ValueError("worst_case and tolerance_prices are both set: expected one of them (tolerance prices "
+                             "re-size the probabilistic design)")
         if isinstance(self.tolerance_prices, list):
             if len(set(self.tolerance_prices)) != len(self.tolerance_prices):
                 raise ValueError(f"tolerance_prices = {self.tolerance_prices}: expected each item once")
@@ -415,7 +426,7 @@ class RobustFields(HardwareSpread):
                     scenario_samples=self.scenario_samples, pretension_samples=self.pretension_samples,
                     pretension_seed=self.pretension_seed, scenarios_per_round=self.scenarios_per_round,
                     max_rounds=self.max_rounds, search_margin=self.search_margin, robust_starts=self.robust_starts,
-                    tolerance_prices=self.tolerance_prices)
+                    tolerance_prices=self.tolerance_prices, worst_case=self.worst_case)
 
     def worker_count(self) -> int:
         import os
