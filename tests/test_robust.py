@@ -109,7 +109,7 @@ def test_robust_n3_meets_its_target_on_an_independent_monte_carlo():
     if r["n_scenarios"] == 0:
         assert r["rounds"] == 0 and h.search_upper95.iloc[0] <= h.search_target.iloc[0]
     assert d.table.T0_N.sum() > r["nominal_sum_T0_N"]
-    assert set(r["timing"]["shares"]) == {"nominal", "robust_scan", "solve", "scenario_mc", "pretension_mc", "final_mc",
+    assert set(r["timing"]["shares"]) == {"nominal", "robust_scan", "robust_rerank", "solve", "scenario_mc", "pretension_mc", "final_mc",
                                              "other"}
     assert len(r.starts) == 1 and r.starts.chosen.all()
     # the verification rows are the independent seed's samples

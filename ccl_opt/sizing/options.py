@@ -255,7 +255,7 @@ class RobustOptions:
     search_margin: float = 0.05
     #: the robust global search: the scenario rounds run from this many of the best distinct
     #: points of the robust sampled stage (ccl_opt.sizing.robust, stage 2)
-    robust_starts: int = 1
+    robust_starts: int = 4
     #: also re-size with tolerances halved, one at a time, and with the upper pulley-scale
     #: bound 25 % larger (:func:`ccl_opt.sizing.decisions.tolerance_prices`): True for the
     #: three items the attribution ranks first, or a list of tolerance items to halve

@@ -20,9 +20,14 @@ Stages (:func:`size_robust`):
    of the nominal sampled stage reaching ROBUST_BOX_DECADES stiffer), with the nominal
    search's distinct optima, is simulated on the nominal hardware and on each of those
    scenarios; each point is scored like the nominal sampled stage's, its T0 covering every
-   scenario's slack and its async ratio the worst scenario's.
-3. **Scenario rounds** from each of the ``robust_starts`` best distinct points, the first
-   round with those scenarios. Each round, a
+   scenario's slack and its async ratio the worst scenario's. The RERANKED best distinct
+   points are re-ranked by the pretension stage's estimate on a small Monte Carlo each
+   (RERANK_SAMPLES common samples), penalized by their share of samples failing otherwise.
+3. **Scenario rounds** from each of the ``robust_starts`` best re-ranked points, the
+   first round with those scenarios, each solve inside a box of BOX_DECADES around its
+   start's log-stiffnesses (the rounds refine the basin the sampled stage chose). With the
+   pretension stage to follow, a scenario's slack rows take the lowest pretension factor
+   the tolerances allow (the tails that stage covers), whatever its own. Each round, a
    Monte Carlo of the current design on fresh samples (seed ``scenario_seed`` +
    1,000,003 x round) finds the samples that fail; the worst of them (per CCL and family
    the most violating, then the largest score) become scenarios of the problem: their
@@ -67,6 +72,7 @@ from ccl_opt.sizing.design import Design, Robustness
 from ccl_opt.sizing.nominal import make_design, nlp_step, size_nominal
 from ccl_opt.sizing.options import RobustOptions, SizingOptions
 from ccl_opt.sizing.problem import Scenario, SizingProblem, nominal_scenario, scenario_array
+from ccl_opt.sizing.search import BOX_DECADES, search_dims
 from ccl_opt.sizing.start import references, z_of_design
 from ccl_opt.sizing.tolerances import (Tolerances, allowed_failures, cp_upper, factor_names, monte_carlo,
                                       samples_for_failures, samples_needed)
@@ -134,6 +140,13 @@ def scenario_of(prob: SizingProblem, f: dict, loss: float) -> Scenario:
     fk = np.array([f[f"f_k_ccl{i + 1}"] for i in range(m)])
     fT = np.array([f[f"f_T0_ccl{i + 1}"] for i in range(m)])
     return Scenario(p0, np.log10(fk), fT * (1.0 - loss), fT, (0,), (16,), dict(f))
+
+
+def _at_floor(f: dict, floor: float | None) -> dict:
+    """Factors f with every pretension factor at ``floor`` (None: f)."""
+    if floor is None:
+        return f
+    return {k: (floor if k.startswith("f_T0_") else v) for k, v in f.items()}
 
 
 def _select(mc, thr: float, m: int, max_async_deg: float, per_round: int) -> list[int]:
@@ -300,6 +313,10 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
     thr = 1.0 / (1.0 + ropt.search_margin)
     per_round = ropt.scenarios_per_round or 2 * m
     prob = SizingProblem(array, opt, refs, [nominal_scenario(array)], margin=ropt.search_margin)
+    # with the pretension stage to set T0, a scenario's slack rows take the lowest pretension
+    # factor the tolerances allow: the rounds choose k and the pulleys for the tails that stage covers
+    floor = (1.0 - tol.reach * tol.pretension) if r["pre_stage"] else None
+    kdims = search_dims(prob)
     stats = L.new_stats()
     history, scen_factors = [], []
     status, sol, best, rounds, solved_any = "Nominal_Start", None, None, 0, False
@@ -310,7 +327,7 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         stt = store.done[last]
         scen_factors, history, status = list(stt["scenarios"]), list(stt["history"]), stt["status"]
         rounds, solved_any = int(stt["rounds"]), bool(stt["solved_any"])
-        scs = [nominal_scenario(array)] + [scenario_of(prob, f, loss) for f in scen_factors]
+        scs = [nominal_scenario(array)] + [scenario_of(prob, _at_floor(f, floor), loss) for f in scen_factors]
         prob.set_scenarios([replace(sc, plan=tuple(pl), steps=tuple(st_)) for sc, (pl, st_) in zip(scs, stt["plans"])])
         w = np.asarray(stt["w"], dtype=float)
         best = (w.copy(), list(prob.scenarios), None, status) if status in ROUND_OK else None
@@ -351,14 +368,19 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         scen_factors += facts
         rounds += 1
         tb = time.perf_counter()
-        w = add_scenarios(prob, w, [scenario_of(prob, f, loss) for f in facts])
+        w = add_scenarios(prob, w, [scenario_of(prob, _at_floor(f, floor), loss) for f in facts])
         w = lift_stiffness(prob, w)
         w = grid_for_all(prob, w)
         w = lift_pretension(prob, w)
         timing["build_s"] += time.perf_counter() - tb
         w_start = w.copy()
         t1 = time.perf_counter()
-        sol = L.solve_local(prob, w, stats)
+        # inside a box of BOX_DECADES around the start (reaching the lifted stiffnesses): the
+        # rounds refine the basin the robust sampled stage chose, they do not leave it
+        lo, hi = prob.lbz.copy(), prob.ubz.copy()
+        lo[kdims] = np.maximum(prob.lbz[kdims], z[kdims] - BOX_DECADES)
+        hi[kdims] = np.minimum(prob.ubz[kdims], np.maximum(z[kdims], w[kdims]) + BOX_DECADES)
+        sol = L.solve_local(prob, w, stats, box=(lo, hi))
         timing["solve_s"] += time.perf_counter() - t1
         status = sol.status
         w = sol.w
@@ -457,6 +479,13 @@ ROBUST_MIN_POINTS = 384
 #: the robust sampled stage's box reaches this many decades stiffer than the nominal
 #: stage's (a robust design meets its async limit on every scenario: it is stiffer)
 ROBUST_BOX_DECADES = 1.0
+#: the best distinct points of the robust sampled stage re-ranked by a small Monte Carlo each
+RERANKED = 8
+#: samples of each re-ranking Monte Carlo (the same samples for every point)
+RERANK_SAMPLES = 400
+#: a point's estimated sum T0 is multiplied by 1 + RERANK_PENALTY x (its share of samples
+#: failing otherwise: async, no latch; what no pretension cures)
+RERANK_PENALTY = 100.0
 
 
 def _candidates(nominal: Design) -> list[tuple]:
@@ -581,19 +610,37 @@ def _robust_search(nominal: Design, prob0: SizingProblem, refs: dict, array: Arr
                      "scan_sum_T0_N": float(np.sum(d["T0"])) if math.isfinite(f) else math.inf,
                      "async_ratio": ratio, "score": pen})
     ranked = pd.DataFrame(rows).sort_values(["score", "point"], kind="stable").reset_index(drop=True)
-    starts, picked = [], []
+    picked = []
     for row in ranked.itertuples():
         if not math.isfinite(row.score):
             break
         z = scored[row.point][2]
-        if all(np.max(np.abs(z[dims] - q[dims])) >= DISTINCT_DECADES for q in picked) or not dims:
-            picked.append(z)
-            starts.append(z)
-        if len(starts) >= ropt.robust_starts:
+        if all(np.max(np.abs(z[dims] - scored[q][2][dims])) >= DISTINCT_DECADES for q in picked) or not dims:
+            picked.append(row.point)
+        if len(picked) >= max(RERANKED, ropt.robust_starts):
             break
-    if not starts:  # nothing scored: the nominal optimum, as before any search
-        starts = [cands[0]]
-    return facts, ranked, starts
+    if not picked:  # nothing scored: the nominal optimum, as before any search
+        return facts, ranked, [cands[0]]
+    # the best distinct points re-ranked by the pretension stage's estimate on a small Monte
+    # Carlo each (common samples): a few scenarios rank stiffnesses, the tails decide T0
+    t0 = time.perf_counter()
+    seed = search_seed(ropt.scenario_seed, ropt.max_rounds + 1)
+    est = {}
+    for p in picked:
+        z = scored[p][2]
+        sized = prob0.sized_array(np.r_[z, np.ones(prob0.nw - prob0.nz)])
+        res = monte_carlo(sized, ropt.tolerances, RERANK_SAMPLES, seed, opt.max_async_deg, r["loss"], **mc,
+                          cable_law="linear")
+        T0_est, info = pretension_from_samples(sized, res.samples, ropt.tolerances, r["loss"],
+                                               PRETENSION_STAGE_SHARE * r["pmax"])
+        other = info["failing_otherwise"] / RERANK_SAMPLES
+        est[p] = (float(np.sum(T0_est)) * (1.0 + RERANK_PENALTY * other), float(np.sum(T0_est)), other)
+    timing["robust_rerank_s"] = time.perf_counter() - t0
+    ranked["estimated_sum_T0_N"] = ranked.point.map(lambda p: est[p][1] if p in est else math.nan)
+    ranked["failing_otherwise"] = ranked.point.map(lambda p: est[p][2] if p in est else math.nan)
+    ranked["rerank_score"] = ranked.point.map(lambda p: est[p][0] if p in est else math.nan)
+    order = sorted(picked, key=lambda p: (est[p][0], p))
+    return facts, ranked, [scored[p][2] for p in order[: ropt.robust_starts]]
 
 
 def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions, nominal: Design | None = None) -> Design:
@@ -651,7 +698,8 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions, nominal: 
     wall = time.perf_counter() - t_start
     timing["wall_s"] = wall
     timing.setdefault("robust_scan_s", 0.0)  # the robust sampled stage's simulations
-    parts = ("nominal", "robust_scan", "solve", "scenario_mc", "pretension_mc", "final_mc")
+    timing.setdefault("robust_rerank_s", 0.0)  # and its re-ranking Monte Carlos
+    parts = ("nominal", "robust_scan", "robust_rerank", "solve", "scenario_mc", "pretension_mc", "final_mc")
     timing["other_s"] = wall - sum(timing[f"{k}_s"] for k in parts)
     timing["shares"] = {k: timing[f"{k}_s"] / wall for k in (*parts, "other")}
     accepted = ver.p_any_upper <= pmax

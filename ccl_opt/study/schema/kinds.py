@@ -346,10 +346,11 @@ class RobustFields(HardwareSpread):
     max_rounds: Annotated[StrictInt, Field(ge=1, le=100)] = Field(12, description="Scenario rounds at most.")
     search_margin: Annotated[fraction(0.5), Field(lt=0.5)] = Field(0.05, description=(
         "Relative margin of the scenario rows over the search samples' extremes, 0 <= value < 0.5."))
-    robust_starts: Annotated[StrictInt, Field(ge=1, le=32)] = Field(1, description=(
+    robust_starts: Annotated[StrictInt, Field(ge=1, le=32)] = Field(4, description=(
         "The robust global search: a Sobol set of stiffnesses and the nominal search's distinct optima are simulated "
-        "on the first round's scenarios, the scenario rounds start from this many of the best distinct points, and "
-        "the lightest design is verified (the best nominal basin need not be the best robust one)."))
+        "on the first round's scenarios, the best distinct points re-ranked by a small Monte Carlo each, the scenario "
+        "rounds start from this many of them, and the lightest design is verified (the best nominal basin need not "
+        "be the best robust one)."))
     tolerance_prices: Union[StrictBool, list[StrictStr]] = Field(
         False, description=(
             "Also re-size with tolerances halved, one at a time (true: the three items the attribution ranks first; or "
