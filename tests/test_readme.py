@@ -629,7 +629,6 @@ CLAIMS: list[Claim] = [
     Claim("or a full disk); {internal} an internal error; {i}/{t}/{h} interrupted by SIGINT/SIGTERM/SIGHUP.",
           {"internal": _exit("EXIT_INTERNAL"), "i": _signal_exit("SIGINT"), "t": _signal_exit("SIGTERM"),
            "h": _signal_exit("SIGHUP")}),
-    Claim("A worker with a different ccl_opt or casadi version is refused (exit {inp}).", {"inp": _exit("EXIT_INPUT")}),
 ]
 
 #: Phrases whose numbers claim nothing, by reason. Each must occur in the README.
@@ -653,10 +652,7 @@ NON_CLAIMS: dict[str, list[str]] = {
     "examples of the study-file syntax": [
         "(`mass: 11.95 kg`, `length: 1260 mm`, `spring: 2.7 N*mm/deg`)",
         "also `3 %`", "`overrides: [{body: 4, length: 1890 mm}]`", "`{eq50: 2.5 deg}`",
-        "`dask scheduler --port 8786`", "`dask worker tcp://H:8786 --nworkers auto --nthreads 1`",
-        "`ccl-opt run STUDY.yaml --scheduler tcp://H:8786`", "`execution: {scheduler: tcp://H:8786}`",
     ],
-    "list numbering": ["1. Install the same", "2. Start the scheduler", "3. Start single-threaded", "4. `ccl-opt run"],
 }
 
 
@@ -736,8 +732,8 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     ("(a strand goes slack); the nominal optimum", "(a strand goes slack, 5.2 % more); the nominal optimum"),
     # a cell of a results table and one of the Performance table
     ("| 4 | paper rule | 110.51 |", "| 4 | paper rule | 110.52 |"),
-    ("| robust NLP (accepted) | 61.18 | 4 of 6279", "| robust NLP (accepted) | 61.18 | 3 of 6279"),
-    ("2 minutes of study on 2 cores", "3 minutes of study on 2 cores"),
+    ("| robust NLP (accepted) | 41.99 | 2 of 6279", "| robust NLP (accepted) | 41.99 | 3 of 6279"),
+    ("3 minutes of study on 2 cores", "2 minutes of study on 2 cores"),
     ("17.8 ms median", "11.3 ms median"),
     ("(1.62x, rows within 3.2e-16)", "(1.62x, rows within 3.2e-15)"),
     ("(0.58x; another local optimum", "(0.85x; another local optimum"),

@@ -50,11 +50,13 @@ def tolerance_prices(array: Array, opt: SizingOptions, ropt: RobustOptions, desi
     """One row per change (see the module docstring): ``change``, the ``item`` changed,
     its value ``from``/``to``, the re-sized ``sum_T0_N``, ``saved_N``/``saved_pct`` against
     ``design``, and whether the re-sized design is accepted. ``design`` is the robust design
-    of (array, opt, ropt); ``nominal`` its nominal sizing (reused when given). The items
+    of (array, opt, ropt); ``nominal`` its nominal sizing (sized here when not given, once
+    for the halved-tolerance re-sizes: a tolerance does not change it). The items
     halved: ``ropt.tolerance_prices`` when it lists them, else the ``top`` items of the
     attribution."""
     import time
 
+    from ccl_opt.sizing.nominal import size_nominal
     from ccl_opt.sizing.robust import size_robust
 
     rb = design.robustness
@@ -65,6 +67,8 @@ def tolerance_prices(array: Array, opt: SizingOptions, ropt: RobustOptions, desi
     tol = ropt.tolerances
     sub = replace(ropt, tolerance_prices=False)
     rows = []
+    if nominal is None:
+        nominal = size_nominal(array, opt)
     chosen = (list(ropt.tolerance_prices) if isinstance(ropt.tolerance_prices, (list, tuple))
               else list(rb.attribution_items["item"].head(top)))
     for item in chosen:

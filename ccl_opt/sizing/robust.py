@@ -72,7 +72,7 @@ from ccl_opt.sizing.design import Design, Robustness
 from ccl_opt.sizing.nominal import make_design, nlp_step, size_nominal
 from ccl_opt.sizing.options import RobustOptions, SizingOptions
 from ccl_opt.sizing.problem import Scenario, SizingProblem, nominal_scenario, scenario_array
-from ccl_opt.sizing.search import BOX_DECADES, search_dims
+from ccl_opt.sizing.search import BOX_DECADES, feasible, search_dims
 from ccl_opt.sizing.start import references, z_of_design
 from ccl_opt.sizing.tolerances import (Tolerances, allowed_failures, cp_upper, factor_names, monte_carlo,
                                       samples_for_failures, samples_needed)
@@ -272,14 +272,6 @@ def lift_pretension(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
     return w
 
 
-def _feasible(prob: SizingProblem, w: np.ndarray, tol: float = 1e-6) -> bool:
-    for j in range(len(prob.scenarios)):
-        ev = prob.evaluate(w, j, rates=True)
-        if np.max(np.abs(ev["events"])) > 1e-6 or any(v[4] > tol for v in prob.peak_violations(w, j, ev)):
-            return False
-    return True
-
-
 def add_scenarios(prob: SizingProblem, w: np.ndarray, new: list[Scenario]) -> np.ndarray:
     """The problem with ``new`` scenarios appended; w extended with their phase durations
     (each from its own motion at the current design)."""
@@ -384,7 +376,7 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         timing["solve_s"] += time.perf_counter() - t1
         status = sol.status
         w = sol.w
-        if status not in L.SUCCESS and _feasible(prob, w_start):
+        if status not in L.SUCCESS and feasible(prob, w_start):
             w, status, sol = w_start, FEASIBLE_START, L.Solved(w_start, FEASIBLE_START, None, None)
         history[-1]["solve_status"] = status
         if status in ROUND_OK:
@@ -735,10 +727,6 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions, nominal: 
         design.failure = (f"the verification Monte Carlo does not accept the design: P(any failure) upper 95 % = "
                           f"{ver.p_any_upper:.3%} > {pmax:.3%}; most frequent failure: {worst}. Try more rounds "
                           "(max_rounds), a larger search_margin, or tighter tolerances.")
-    if ropt.tolerance_prices and rob.attribution_items is not None:
-        from ccl_opt.sizing.decisions import tolerance_prices
-
-        rob.tolerance_prices = tolerance_prices(array, opt, ropt, design, nominal)
     return design
 
 

@@ -430,7 +430,7 @@ def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, 
     for r in results:  # every optimum checked on this process's problem
         prob.set_scenarios([replace(prob.scenarios[0], plan=tuple(r["plan"]), steps=tuple(r["steps"]))])
         r["objective"] = prob.objective(r["w"])
-        r["feasible"] = bool(r["status"] in L.SUCCESS and _feasible(prob, r["w"]))
+        r["feasible"] = bool(r["status"] in L.SUCCESS and feasible(prob, r["w"]))
         r["sum_T0_N"] = float(np.sum(prob.design(r["w"])["T0"]))
     table = _optima_table(prob, results)
     ok = [r for r in results if r["feasible"]]
@@ -446,7 +446,8 @@ def _quick_objective(prob: SizingProblem, r: dict) -> float:
     return prob.objective(r["w"])
 
 
-def _feasible(prob: SizingProblem, w: np.ndarray, tol: float = 1e-6) -> bool:
+def feasible(prob: SizingProblem, w: np.ndarray, tol: float = 1e-6) -> bool:
+    """Every scenario of the problem meets its events and peak rows at w (within tol)."""
     for j in range(len(prob.scenarios)):
         ev = prob.evaluate(w, j, rates=True)
         if np.max(np.abs(ev["events"])) > 1e-6:

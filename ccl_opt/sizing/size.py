@@ -35,4 +35,9 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
         opt.check(array)
         ropt.check(opt.pretension)
         return size_worst_case(array, opt, ropt)
-    return robust.size_robust(array, opt, ropt)
+    design = robust.size_robust(array, opt, ropt)
+    if ropt.tolerance_prices and design.robustness.attribution_items is not None:
+        from ccl_opt.sizing.decisions import tolerance_prices
+
+        design.robustness.tolerance_prices = tolerance_prices(array, opt, ropt, design)
+    return design

@@ -228,8 +228,9 @@ def size_worst_case(array: Array, opt: SizingOptions, ropt: RobustOptions, start
     from ccl_opt.executor import Executor
     from ccl_opt.sizing.nominal import make_design, nlp_step
     from ccl_opt.sizing.problem import SizingProblem, nominal_scenario
-    from ccl_opt.sizing.robust import (add_scenarios, grid_for_all, lift_pretension, lift_stiffness, scenario_of,
-                                       size_robust)
+    from ccl_opt.sizing.robust import (FEASIBLE_START, add_scenarios, grid_for_all, lift_pretension, lift_stiffness,
+                                       scenario_of, size_robust)
+    from ccl_opt.sizing.search import BOX_DECADES, feasible, search_dims
     from ccl_opt.sizing.start import references, z_of_design
     from ccl_opt.sizing.verify import verify
 
@@ -245,6 +246,7 @@ def size_worst_case(array: Array, opt: SizingOptions, ropt: RobustOptions, start
                     tb.T0_N.to_numpy(), tb.pulley_scale.to_numpy())
     w = grid_for_all(prob, L.plan_scenario(prob, np.r_[z, 1.0], 0))
     m = array.n - 1
+    kdims = search_dims(prob)
     lo, hi = box(tol, array.n)
     names = factor_names(array.n)
     thr = 1.0 / (1.0 + ropt.search_margin)
@@ -270,7 +272,7 @@ def size_worst_case(array: Array, opt: SizingOptions, ropt: RobustOptions, start
             new = [c for c in range(2 * m) if not (worst[c] <= thr)]
             if not new or rnd == WC_MAX_ROUNDS:
                 break
-            if rnd > 0 and status not in L.SUCCESS:
+            if rnd > 0 and status not in L.SUCCESS and status != FEASIBLE_START:
                 break
             facts = []
             for c in new:  # the ascent's end, and its start when that violates too
@@ -279,15 +281,23 @@ def size_worst_case(array: Array, opt: SizingOptions, ropt: RobustOptions, start
                     if val > thr and f not in facts:
                         facts.append(f)
                         scen.append({"round": rnd + 1, "constraint": _constraint_name(c, m), "ratio": float(val), **f})
+            z_prev = w[: prob.nz].copy()
             w = add_scenarios(prob, w, [scenario_of(prob, f, loss) for f in facts])
             w = lift_stiffness(prob, w)
             w = grid_for_all(prob, w)
             w = lift_pretension(prob, w)
+            w_start = w.copy()
+            # inside a box of BOX_DECADES around the last design (reaching the lifted stiffnesses)
+            lo_z, hi_z = prob.lbz.copy(), prob.ubz.copy()
+            lo_z[kdims] = np.maximum(prob.lbz[kdims], z_prev[kdims] - BOX_DECADES)
+            hi_z[kdims] = np.minimum(prob.ubz[kdims], np.maximum(z_prev[kdims], w[kdims]) + BOX_DECADES)
             t1 = time.perf_counter()
-            sol = L.solve_local(prob, w, stats)
+            sol = L.solve_local(prob, w, stats, box=(lo_z, hi_z))
             timing["solve_s"] += time.perf_counter() - t1
             status, w = sol.status, sol.w
-            if status in L.SUCCESS:
+            if status not in L.SUCCESS and feasible(prob, w_start):  # the lifted start meets every scenario
+                w, status, sol = w_start, FEASIBLE_START, L.Solved(w_start, FEASIBLE_START, None, None)
+            if status in L.SUCCESS or status == FEASIBLE_START:
                 best_w = w.copy()
             elif best_w is not None:  # a failed solve: the last solved design is the result
                 w = best_w.copy()
@@ -327,7 +337,7 @@ def size_worst_case(array: Array, opt: SizingOptions, ropt: RobustOptions, start
         status = "Start_Holds"
     d = make_design(prob, replace(sol, w=w, status=status), sized, opt, ws, verification, history_df, stats,
                     t_start, success=holds and (ok or not opt.verify) and (status in L.SUCCESS or
-                                                                             status == "Start_Holds"),
+                                                                             status in ("Start_Holds", FEASIBLE_START)),
                     failure=None if holds else (
                         f"the worst-case design does not hold: the adversarial search's best violation is "
                         f"{last['best_violation']:.4f} ({last['constraint']}), the check found "
