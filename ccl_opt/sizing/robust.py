@@ -114,7 +114,8 @@ def resolved(ropt: RobustOptions, opt: SizingOptions) -> dict:
     r["search_target"] = (1.0 - PRETENSION_STAGE_SHARE) * p if r["pre_stage"] else p
     r["scenario_samples"] = ropt.scenario_samples or samples_needed(r["search_target"])
     r["verification_samples"] = ropt.verification_samples or samples_for_failures(p, DEFAULT_VERIFICATION_FAILURES)
-    used = {search_seed(ropt.scenario_seed, k) for k in range(ropt.max_rounds + 1)}
+    # the rounds' seeds and the re-ranking's (round max_rounds + 1)
+    used = {search_seed(ropt.scenario_seed, k) for k in range(ropt.max_rounds + 2)}
     if ropt.verification_seed in used or ropt.verification_seed == ropt.pretension_seed:
         raise ValueError(f"size_ccl: field 'verification_seed' = {ropt.verification_seed!r} is one of the seeds used "
                          f"during the solve (pretension_seed {ropt.pretension_seed}, search seeds scenario_seed + "
@@ -563,8 +564,10 @@ def _first_scenarios(nominal: Design, array: Array, opt: SizingOptions, ropt: Ro
 def _robust_search(nominal: Design, prob0: SizingProblem, refs: dict, array: Array, opt: SizingOptions,
                    ropt: RobustOptions, r: dict, mc: dict, timing: dict) -> tuple[list[dict], pd.DataFrame, list[np.ndarray]]:
     """The robust sampled stage (module docstring, stage 2): (the first-round scenarios'
-    factors, the ranked table of the points, the z of the ``robust_starts`` best distinct
-    points). Deterministic: Sobol points of ``search_seed``, ties by the point's index."""
+    factors, the ranked table of the points with the re-ranked ones' estimates, the z of the
+    ``robust_starts`` best re-ranked points). Deterministic: Sobol points of
+    ``search_seed``, one Monte Carlo seed for every re-ranked point, ties by the point's
+    index."""
     from scipy.stats import qmc
 
     from ccl_opt.sizing.search import DISTINCT_DECADES, problem_key, sample_box, search_dims
