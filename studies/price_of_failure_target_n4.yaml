@@ -2,9 +2,9 @@
 # 0.27 %, 0.1 % and 0.01 % probability of any failure, under the tolerances of the
 # flagship (robust_sizing_n4.yaml). Each point is a robust sizing of its own, accepted only
 # by its own independent verification Monte Carlo (one-sided 95 % Clopper-Pearson upper
-# bound <= the target). The verification samples are the default (enough to accept 10
-# failures at the target) except at 0.01 %: 60,000 samples (accepted with at most 1
-# failure; the default would be 169,619). sweep_map.png plots sum T0 against the target.
+# bound <= the target), of the default size: enough to accept 10 failures at the target
+# (167 samples at 10 %, 169,619 at 0.01 %). The points run one after the other, each on
+# both cores. sweep_map.png plots sum T0 against the target.
 #   ccl-opt run studies/price_of_failure_target_n4.yaml    ->  results/price_of_failure_target_n4/
 name: price_of_failure_target_n4
 kind: sweep
@@ -28,14 +28,11 @@ study:
   distribution: normal
   truncate_sigma: 3
   max_failure_probability: 0.27 %
-  workers: 1
+  workers: 2
   history_rows: 200
 axes:
   - path: max_failure_probability
     values: [10 %, 1 %, 0.27 %, 0.1 %, 0.01 %]
-  - path: verification_samples
-    values: [167, 1693, 6279, 16959, 60000]
-mode: zip
 metrics: [sum_T0_N, p_any_upper95, accepted, robust_wall_s]
 execution:
-  workers: 2
+  workers: 1

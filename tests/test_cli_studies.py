@@ -1,7 +1,8 @@
 """Every example study of studies/ run through the command line, headless, into tmp_path:
 the unequal-panel array, the Monte Carlo of the paper's n = 4 array, the tension sweep,
 the sizing studies (reduced where marked: fewer samples, a smaller grid, fewer n; the
-full size_unequal_panels run is marked slow). The paper_table3 and paper_table45
+full size_unequal_panels run is marked slow), the engineering-decision studies (reduced
+to n = 3: tolerance prices, the price of a failure target, the worst case). The paper_table3 and paper_table45
 studies are run by their own tests (tests/test_studies_table*.py)."""
 
 import json
@@ -161,3 +162,50 @@ def test_robust_sizing_reduced(tmp_path):
     assert fp.loc["nlp", "p_any"] > 0.5  # the nominal optimum fails under the tolerances
     assert summ.loc["nlp_robust", "sum_T0_N"] < summ.loc["paper", "sum_T0_N"]
     assert "Under the hardware tolerances" in (out / "findings.md").read_text()
+
+
+@pytest.mark.slow
+def test_tolerance_prices_reduced(tmp_path):
+    """studies/tolerance_prices_n4.yaml for n = 3 at 5 % with the pretension tolerance
+    priced alone: attribution tables and plot, tolerance_prices.csv with its two re-sizes."""
+    out = run(tmp_path, "tolerance_prices_n4", array={"paper": {"n": 3}}, max_failure_probability="5 %",
+              pretension_samples=400, scenario_samples=200, robust_starts=1, tolerance_prices=["pretension"],
+              verification_samples=1200)
+    tp = pd.read_csv(out / "tolerance_prices.csv")
+    assert list(tp["item"]) == ["pretension", "pulley_scale_bounds"] and tp.accepted.all()
+    items = pd.read_csv(out / "attribution_items.csv")
+    assert set(items["item"]) == {"mass", "inertia", "spring", "cable_stiffness", "pretension"}
+    assert (out / "attribution.png").is_file()
+    assert "tolerance_prices.csv" in (out / "report.html").read_text()
+
+
+@pytest.mark.slow
+def test_price_of_failure_target_reduced(tmp_path):
+    """studies/price_of_failure_target_n4.yaml for n = 3 at two targets: one accepted
+    design per point, the tighter target the heavier (verified by its own Monte Carlo)."""
+    d = yaml.safe_load((STUDIES / "price_of_failure_target_n4.yaml").read_text())
+    d["study"].update(array={"paper": {"n": 3}}, pretension_samples=400, robust_starts=1)
+    d["axes"] = [{"path": "max_failure_probability", "values": ["10 %", "1 %"]}]
+    d["out"] = str(tmp_path / "p")
+    p = tmp_path / "p.yaml"
+    p.write_text(yaml.safe_dump(d, sort_keys=False), encoding="utf-8")
+    assert main(["run", str(p)]) == 0
+    s = pd.read_csv(tmp_path / "p" / "summary.csv")
+    assert len(s) == 2 and s.accepted.all()
+    assert (s.p_any_upper95 <= s.max_failure_probability).all()
+    assert s.sum_T0_N.iloc[1] > s.sum_T0_N.iloc[0]
+
+
+@pytest.mark.slow
+def test_worst_case_reduced(tmp_path):
+    """studies/worst_case_n4.yaml for n = 3: the worst-case design holds (no violation the
+    search found, no failure among the check's fresh samples and axis extremes) and costs
+    more than the probabilistic design it started from."""
+    out = run(tmp_path, "worst_case_n4", array={"paper": {"n": 3}})
+    s = pd.read_csv(out / "summary.csv").iloc[0]
+    assert bool(s.worst_case_holds) and s.worst_case_check_failures == 0 and s.worst_case_check_axis_failures == 0
+    assert s.worst_case_best_violation <= 1.0
+    assert s.sum_T0_N > s.probabilistic_sum_T0_N
+    box = pd.read_csv(out / "worst_case_box.csv")
+    assert len(box) == 13 and box.lower.min() == pytest.approx(0.7) and box.upper.max() == pytest.approx(1.3)
+    assert (out / "worst_case_history.csv").is_file()

@@ -9,7 +9,14 @@ from ccl_opt.sizing.tolerances import Tolerances
 
 TOL = Tolerances(mass=0.03, inertia=0.05, spring=0.10, cable_stiffness=0.10, pretension=0.10)
 FAST = dict(max_failure_probability=0.05, scenario_seed=4, scenario_samples=200, verification_seed=99,
-            pretension_samples=400, robust_starts=1)
+            pretension_samples=400, robust_starts=1, verification_samples=1200)
+
+
+def test_prices_by_attribution_need_enough_verification_samples():
+    with pytest.raises(ValueError, match=r"'tolerance_prices' = True ranks the items by the attribution, which needs "
+                                         r">= 1000 verification samples; got 336"):
+        size_ccl(ccl_opt.paper_array(3), 2.5, tolerances=TOL, tolerance_prices=True,
+                 **{**FAST, "verification_samples": None})
 
 
 def test_a_listed_item_with_zero_tolerance_is_refused_naming_it():

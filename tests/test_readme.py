@@ -246,6 +246,7 @@ def table(header: str, rows: Source, row: str, **sources: Source) -> Claim:
 
 RS = "results/robust_sizing/summary.csv"
 RS4 = "results/robust_sizing_n4/summary.csv"
+TP = "results/tolerance_prices_n4/"
 PS = "results/paper_sizing/summary.csv"
 MC = "results/montecarlo_paper_n4/probabilities.csv"
 T3 = "results/paper_table3/table3.csv"
@@ -438,6 +439,26 @@ CLAIMS: list[Claim] = [
           column(RS4, _robust_rows, "rows with p_any, by method"),
           "| {design} | {sum_T0_N:.2f} | {mc_failures:.0f} of {mc_samples:.0f} | {p_any:%.2f} % | "
           "{p_any_ci95_low:%.2f}-{p_any_ci95_high:%.2f} % | {p_any_upper95:%.2f} % |"),
+    # -- Main results: what an engineer decides
+    Claim("*Which tolerance to tighten* (`studies/tolerance_prices_n4.yaml`, {m} minutes): near-failures",
+          {"m": js(TP + "meta.json", "wall_time_s", lambda s: math.ceil(s / 60))}),
+    Claim("(the {tail:%.0f} % of verification samples nearest a limit) are {lift:.1f} times as frequent when the "
+          "{item} factor of CCL-{ccl} is in its {side} decile, the largest lift of any tolerance",
+          {"tail": const("ccl_opt/sizing/attribution.py", "TAIL_SHARE"),
+           "lift": column(TP + "attribution_items.csv", lambda d: d.lift.iloc[0], "the first item's lift"),
+           "item": column(TP + "attribution_items.csv", lambda d: d["item"].iloc[0], "the first item"),
+           "ccl": column(TP + "attribution_items.csv", lambda d: d.top_factor.iloc[0].rsplit("ccl", 1)[1],
+                         "the first item's factor's CCL"),
+           "side": column(TP + "attribution.csv", lambda d: {"low": "lowest", "high": "highest"}[d.worst_side.iloc[0]],
+                          "the first factor's worst side")}),
+    Claim("Re-sized from its {base:.2f} N with one change, each design {acc} by its own verification:",
+          {"base": cell(TP + "summary.csv", "sum_T0_N", robust=True),
+           "acc": column(TP + "tolerance_prices.csv", lambda d: "accepted" if d.accepted.all() else "NOT", "accepted")}),
+    Claim("The {neg} row's negative saving (an optimum that rose when a tolerance fell)",
+          {"neg": column(TP + "tolerance_prices.csv", lambda d: _one(*d[d.saved_N < 0]["item"]),
+                         "the one item whose re-size saved less than nothing")}),
+    table("| change | sum T0 (N) | saved (N) | saved |", column(TP + "tolerance_prices.csv", lambda d: d, "every row"),
+          "| {change}: {from} -> {to} | {sum_T0_N:.2f} | {saved_N:.2f} | {saved_pct:.1f} % |"),
     # -- What it is / the Python API
     Claim("# Tables 1-2, pulleys {d[0]:.0f}/{d[1]:.0f} mm", {"d": _paper_pulleys_mm()}),
     Claim("# {scheme} to rtol {rtol:sci}, strands tension-only",
@@ -734,6 +755,8 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     ("| 4 | paper rule | 110.51 |", "| 4 | paper rule | 110.52 |"),
     ("| robust NLP (accepted) | 41.99 | 2 of 6279", "| robust NLP (accepted) | 41.99 | 3 of 6279"),
     ("3 minutes of study on 2 cores", "2 minutes of study on 2 cores"),
+    ("| 37.17 | 4.82 | 11.5 % |", "| 37.17 | 4.82 | 11.6 % |"),
+    ("are 4.3 times as frequent", "are 4.4 times as frequent"),
     ("17.8 ms median", "11.3 ms median"),
     ("(1.62x, rows within 3.2e-16)", "(1.62x, rows within 3.2e-15)"),
     ("(0.58x; another local optimum", "(0.85x; another local optimum"),

@@ -1,6 +1,6 @@
 """Worst-case sizing (ccl_opt.sizing.worstcase): the box, the adversarial search on
-constraints with a known maximum, bad input, and (slow) the n = 4 worst-case design
-checked by fresh samples it never saw."""
+constraints with a known maximum, bad input. The n = 3 worst-case design, checked by
+fresh samples it never saw: tests/test_cli_studies.py (slow)."""
 
 from types import SimpleNamespace
 
@@ -74,22 +74,3 @@ def test_worst_case_bad_input_names_the_field():
     with pytest.raises(ValueError, match="need 'tolerances'"):
         size_ccl(ccl_opt.paper_array(3), 2.5, worst_case=True)
 
-
-@pytest.mark.slow
-def test_the_n3_worst_case_design_holds_on_fresh_samples_and_costs_more_than_the_robust_one():
-    """n = 3 at the flagship's tolerances: the rounds end with no violation found by the
-    adversarial search, and the independent check (20,000 fresh uniform samples of the box
-    and its 2 x 13 axis extremes, on the tension-only law) finds no failure. Certainty
-    costs pretension: the worst-case sum T0 exceeds the 0.27 % design it started from."""
-    import ccl_opt
-    from ccl_opt.sizing import size_ccl
-    from ccl_opt.sizing.worstcase import WC_CHECK_SAMPLES
-
-    d = size_ccl(ccl_opt.paper_array(3), 2.5, tolerances=TOL, worst_case=True, workers=2)
-    wc = d.worst_case
-    assert d.success and wc.holds, d.failure
-    assert wc.best_violation <= 1.0
-    assert wc.check_samples == WC_CHECK_SAMPLES and wc.check_failures == 0 and wc.check_axis_failures == 0
-    assert wc.check_max_score <= 1.0
-    assert d.sum_T0_N > wc.start_sum_T0_N and wc.start_accepted
-    assert list(wc.box.factor) == factor_names(3)

@@ -34,6 +34,8 @@ from ccl_opt.sizing.tolerances import FIELDS, Tolerances, factor_names
 TAIL_SHARE = 0.01
 #: the worst side's share of the samples
 DECILE = 0.1
+#: the fewest samples an attribution is made from (a tail and a decile must share samples)
+MIN_SAMPLES = int(round(1 / (TAIL_SHARE * DECILE)))
 
 #: factor name prefix -> tolerance item (a field of Tolerances)
 _ITEM_OF = {"f_mass_": "mass", "f_inertia_": "inertia", "f_spring_": "spring", "f_k_": "cable_stiffness",
@@ -67,8 +69,8 @@ def attribute(samples: pd.DataFrame, tol: Tolerances, n_bodies: int) -> pd.DataF
     if miss:
         raise ValueError(f"attribution: the Monte Carlo samples lack the columns {miss}")
     n = len(samples)
-    if n < 1 / (TAIL_SHARE * DECILE):
-        raise ValueError(f"attribution: {n} samples; expected at least {int(1 / (TAIL_SHARE * DECILE))} (a tail of "
+    if n < MIN_SAMPLES:
+        raise ValueError(f"attribution: {n} samples; expected at least {MIN_SAMPLES} (a tail of "
                          f"{TAIL_SHARE:.0%} and a decile of {DECILE:.0%} must share samples)")
     score = samples["score"].to_numpy(dtype=float)
     score = np.where(np.isfinite(score), score, np.finfo(float).max)

@@ -22,6 +22,11 @@ Mode = Literal["free", "shared", "fixed"]
 #: the robust designs' verification seed: one no development step of the committed designs
 #: saw (the earlier 20250101 served while the robust method was developed)
 DEFAULT_VERIFICATION_SEED = 881203517
+#: failures the default verification allows while still showing the target: at 0.27 %
+#: that is 6,279 samples, and a design whose true failure probability is a quarter of the
+#: target (what the pretension stage aims at) passes with probability 0.996 (binomial);
+#: with zero failures allowed (1,109 samples) it would pass with probability 0.47
+DEFAULT_VERIFICATION_FAILURES = 10
 Search = Literal["global", "local"]
 
 
@@ -321,6 +326,15 @@ class RobustOptions:
                     raise ValueError(f"size_ccl: field 'tolerance_prices' names '{x}', whose tolerance is 0; expected "
                                      "items with a tolerance > 0 (a zero tolerance cannot be halved)")
             self.tolerance_prices = tuple(tp)
+        elif tp:
+            from ccl_opt.sizing.attribution import MIN_SAMPLES
+            from ccl_opt.sizing.tolerances import samples_for_failures
+
+            nv = vs if vs is not None else samples_for_failures(p, DEFAULT_VERIFICATION_FAILURES)
+            if nv < MIN_SAMPLES:
+                raise ValueError(f"size_ccl: field 'tolerance_prices' = True ranks the items by the attribution, which "
+                                 f"needs >= {MIN_SAMPLES} verification samples; got {nv} (max_failure_probability "
+                                 f"{p:g}); expected verification_samples >= {MIN_SAMPLES}, or a list of items to halve")
         if self.checkpoint is not None and not callable(self.checkpoint):
             raise ValueError(f"size_ccl: field 'checkpoint' = {self.checkpoint!r}; expected None or a callable "
                              "name -> store (see ccl_opt.sizing.tolerances.monte_carlo)")

@@ -67,10 +67,10 @@ import pandas as pd
 from ccl_opt.array import Array
 from ccl_opt.model import build_model
 from ccl_opt.sizing import local as L
-from ccl_opt.sizing.attribution import DECILE, TAIL_SHARE, attribute, items
+from ccl_opt.sizing.attribution import MIN_SAMPLES, attribute, items
 from ccl_opt.sizing.design import Design, Robustness
 from ccl_opt.sizing.nominal import make_design, nlp_step, size_nominal
-from ccl_opt.sizing.options import RobustOptions, SizingOptions
+from ccl_opt.sizing.options import DEFAULT_VERIFICATION_FAILURES, RobustOptions, SizingOptions
 from ccl_opt.sizing.problem import Scenario, SizingProblem, nominal_scenario, scenario_array
 from ccl_opt.sizing.search import BOX_DECADES, feasible, search_dims
 from ccl_opt.sizing.start import references, z_of_design
@@ -81,11 +81,6 @@ from ccl_opt.sizing.verify import deployment_outcomes, verify
 #: the pretension stage keeps the estimated probability of a slack strand at most this
 #: share of max_failure_probability
 PRETENSION_STAGE_SHARE = 0.25
-#: failures the default verification allows while still showing the target: at 0.27 %
-#: that is 6,279 samples, and a design whose true failure probability is a quarter of the
-#: target (what the pretension stage aims at) passes with probability 0.996 (binomial);
-#: with zero failures allowed (1,109 samples) it would pass with probability 0.47
-DEFAULT_VERIFICATION_FAILURES = 10
 #: relative margin of the pretension stage over the largest covered tension change (the
 #: simulator's own accuracy is 1e-4)
 PRETENSION_STAGE_MARGIN = 1e-3
@@ -707,7 +702,7 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions, nominal: 
     starts = pd.DataFrame([{"start": i, "sum_T0_N": o["sum_T0"], "rounds": o["rounds"], "status": o["status"],
                             "n_scenarios": len(o["scenarios"]), "chosen": o is chosen} for i, o in enumerate(tried)])
     probs = {k: dict(v) for k, v in ver.probabilities.items()}
-    attr = attribute(ver.samples, tol, array.n) if len(ver.samples) >= 1 / (TAIL_SHARE * DECILE) else None
+    attr = attribute(ver.samples, tol, array.n) if len(ver.samples) >= MIN_SAMPLES else None
     rob = Robustness(
         P_any=probs.get("P_any"), P_slack=probs.get("P_slack"), P_async=probs.get("P_async"),
         P_no_latch=probs.get("P_no_latch"), P_load=probs.get("P_load"),

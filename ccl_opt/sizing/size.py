@@ -36,7 +36,7 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
         ropt.check(opt.pretension)
         return size_worst_case(array, opt, ropt)
     design = robust.size_robust(array, opt, ropt)
-    if ropt.tolerance_prices and design.robustness.attribution_items is not None:
+    if ropt.tolerance_prices:
         from ccl_opt.sizing.decisions import tolerance_prices
 
         design.robustness.tolerance_prices = tolerance_prices(array, opt, ropt, design)
