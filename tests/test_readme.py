@@ -247,6 +247,8 @@ def table(header: str, rows: Source, row: str, **sources: Source) -> Claim:
 RS = "results/robust_sizing/summary.csv"
 RS4 = "results/robust_sizing_n4/summary.csv"
 TP = "results/tolerance_prices_n4/"
+PT = "results/price_of_failure_target_n4/"
+WC = "results/worst_case_n4/"
 PS = "results/paper_sizing/summary.csv"
 MC = "results/montecarlo_paper_n4/probabilities.csv"
 T3 = "results/paper_table3/table3.csv"
@@ -459,6 +461,27 @@ CLAIMS: list[Claim] = [
                          "the one item whose re-size saved less than nothing")}),
     table("| change | sum T0 (N) | saved (N) | saved |", column(TP + "tolerance_prices.csv", lambda d: d, "every row"),
           "| {change}: {from} -> {to} | {sum_T0_N:.2f} | {saved_N:.2f} | {saved_pct:.1f} % |"),
+    Claim("*The price of a failure target, and of certainty* (`studies/price_of_failure_target_n4.yaml`, {m} minutes; "
+          "`studies/worst_case_n4.yaml`, {w} minutes): every design accepted only by its own check.",
+          {"m": js(PT + "meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
+           "w": js(WC + "meta.json", "wall_time_s", lambda s: math.ceil(s / 60))}),
+    table("| target | sum T0 (N) | check | one-sided 95 % upper | accepted |",
+          column(PT + "summary.csv", lambda d: d.assign(acc=["yes" if a else "**no**" for a in d.accepted]), "every point"),
+          "| {max_failure_probability_as_written} | {sum_T0_N:.2f} | {any_count:.0f} of {verification_samples:.0f} "
+          "verification samples fail | {p_any_upper95:%.3g} % | {acc} |"),
+    Claim("| every point of the {c}-sigma box (worst case) | {t:.2f} | {f} of {n} fresh box samples and {a} of {ax} axis "
+          "extremes fail | - | {h} |",
+          {"c": js("studies/worst_case_n4.yaml", "truncate_sigma"), "t": cell(WC + "summary.csv", "sum_T0_N", worst_case=True),
+           "f": cell(WC + "summary.csv", "worst_case_check_failures", worst_case=True),
+           "n": cell(WC + "summary.csv", "worst_case_check_samples", worst_case=True),
+           "a": cell(WC + "summary.csv", "worst_case_check_axis_failures", worst_case=True),
+           "ax": column(WC + "worst_case_box.csv", lambda d: 2 * int((d.upper > d.lower).sum()), "2 x factors with a width"),
+           "h": column(WC + "summary.csv", lambda d: "holds" if bool(d.worst_case_holds.iloc[0]) else "**does not hold**",
+                  "worst_case_holds")}),
+    Claim("The worst case costs {r:.1f} times the {p:%.2f} % design",
+          {"r": column(WC + "summary.csv", lambda d: d.sum_T0_N.iloc[0] / d.probabilistic_sum_T0_N.iloc[0],
+                       "sum T0 over the probabilistic design's"),
+           "p": cell(WC + "summary.csv", "probabilistic_max_failure_probability", worst_case=True)}),
     # -- What it is / the Python API
     Claim("# Tables 1-2, pulleys {d[0]:.0f}/{d[1]:.0f} mm", {"d": _paper_pulleys_mm()}),
     Claim("# {scheme} to rtol {rtol:sci}, strands tension-only",

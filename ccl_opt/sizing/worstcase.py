@@ -63,7 +63,7 @@ ADV_SEGMENT = (1.0, 0.5, 0.25, 0.1)
 #: fresh uniform samples of the box in the independent check
 WC_CHECK_SAMPLES = 20000
 #: rounds of scenario refinement at most
-WC_MAX_ROUNDS = 10
+WC_MAX_ROUNDS = 20
 
 
 @dataclass

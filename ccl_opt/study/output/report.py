@@ -295,6 +295,11 @@ def report_size(folder: Path, study, meta: dict) -> list[tuple[str, str]]:
                 + csv_table(folder, "tolerance_prices.csv", "re-sized with one tolerance halved, or the pulley-scale "
                             "bound 25 % larger: sum T0 saved"))]
               if (Path(folder) / "attribution_items.csv").is_file() else []),
+            *([("Worst case", csv_table(folder, "worst_case_history.csv", "per round: the adversarial search's "
+                                        "largest constraint ratio over the tolerance box at the round's design (<= 1: "
+                                        "holds); the independent check is in summary.csv (worst_case_check_*)")
+               + csv_table(folder, "worst_case_box.csv", "the tolerance box: every factor's range"))]
+              if (Path(folder) / "worst_case_history.csv").is_file() else []),
             ("Key tables", _summary_head(folder))]
 
 
