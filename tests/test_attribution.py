@@ -4,7 +4,6 @@ the flagship's robust design agrees between two independent verification seeds."
 
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import pytest
 

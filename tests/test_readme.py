@@ -250,7 +250,6 @@ TP = "results/tolerance_prices_n4/"
 PT = "results/price_of_failure_target_n4/"
 WC = "results/worst_case_n4/"
 PS = "results/paper_sizing/summary.csv"
-MC = "results/montecarlo_paper_n4/probabilities.csv"
 T3 = "results/paper_table3/table3.csv"
 T45 = "results/paper_table45/table45.csv"
 B = "results/benchmarks/"
@@ -487,10 +486,8 @@ CLAIMS: list[Claim] = [
     Claim("# {scheme} to rtol {rtol:sci}, strands tension-only",
           {"scheme": code("the scheme simulate() picks by default", lambda: "rk6"), "rtol": _simulate_default("rtol")}),
     # -- Main results: robust sizing
-    Claim("`ccl-opt run studies/robust_sizing.yaml`, about {m} minutes on {cpu} cores; results made at {rev}, "
-          "before the global search)",
-          {"rev": js("results/robust_sizing/meta.json", "git_revision", lambda r: r[:7]),
-           "m": js("results/robust_sizing/meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
+    Claim("(`ccl-opt run studies/robust_sizing.yaml`, about {m} minutes on {cpu} cores):",
+          {"m": js("results/robust_sizing/meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
            "cpu": js("results/robust_sizing/meta.json", "cpu_count")}),
     Claim("array, n = {n[0]}..{n[3]}, at a {lim} limit under 1-sigma tolerances (mass {t[mass]}, inertia "
           "{t[inertia]}, springs {t[spring]}, cable stiffness {t[cable_stiffness]}, pretension {t[pretension]}, "
@@ -523,18 +520,6 @@ CLAIMS: list[Claim] = [
     table("| n | sum T0 paper (N) | sum T0 NLP (N) | sum T0 NLP, paper's pulleys (N) | paper design verified |",
           column(PS, _paper_sizing_rows, "sum_T0_N per n and method, the paper design's verified"),
           "| {n} | {paper:.2f} | {nlp:.2f} | {nlp_paper_pulleys:.2f} | {paper_verified} |"),
-    # -- montecarlo_paper_n4
-    Claim("(`studies/montecarlo_paper_n4.yaml`: {s:,} samples of the paper's n = {n} design, 1-sigma mass {t[mass]}, "
-          "inertia {t[inertia]}, springs {t[spring]}, cable stiffness {t[cable_stiffness]}, pretension "
-          "{t[pretension]}): P(slack) = {ps:%.1f} % (95 % CI {psl:%.1f}-{psh:%.1f} %), P(async > {lim}) = "
-          "{pa:%.1f} % ({pal:%.1f}-{pah:%.1f} %).",
-          {"s": cell(MC, "samples", event="slack"), "n": js("studies/montecarlo_paper_n4.yaml", "array.paper.n"),
-           "t": js("studies/montecarlo_paper_n4.yaml", "tolerances"),
-           "ps": cell(MC, "probability", event="slack"), "psl": cell(MC, "ci95_low", event="slack"),
-           "psh": cell(MC, "ci95_high", event="slack"),
-           "lim": js("studies/montecarlo_paper_n4.yaml", "array.cable.stiffness.eq50"),
-           "pa": cell(MC, "probability", event="async_broken"), "pal": cell(MC, "ci95_low", event="async_broken"),
-           "pah": cell(MC, "ci95_high", event="async_broken")}),
     # -- Table 3
     Claim("differ by {lo:.1f} % to {hi:+.1f} % (CCL-1: {c1lo:+.1f} % to {c1hi:+.1f} %)",
           {"lo": column(T3, lambda d: d.dev_tau_exact_vs_paper_pct.min(), "min dev_tau_exact_vs_paper_pct"),

@@ -71,7 +71,7 @@ from ccl_opt.sizing.attribution import MIN_SAMPLES, attribute, items
 from ccl_opt.sizing.design import Design, Robustness
 from ccl_opt.sizing.nominal import make_design, nlp_step, size_nominal
 from ccl_opt.sizing.options import DEFAULT_VERIFICATION_FAILURES, RobustOptions, SizingOptions
-from ccl_opt.sizing.problem import Scenario, SizingProblem, nominal_scenario, scenario_array
+from ccl_opt.sizing.problem import Scenario, SizingProblem, nominal_scenario
 from ccl_opt.sizing.search import BOX_DECADES, feasible, search_dims
 from ccl_opt.sizing.start import references, z_of_design
 from ccl_opt.sizing.tolerances import (Tolerances, allowed_failures, cp_upper, factor_names, monte_carlo,
