@@ -663,7 +663,7 @@ CLAIMS: list[Claim] = [
 #: Phrases whose numbers claim nothing, by reason. Each must occur in the README.
 NON_CLAIMS: dict[str, list[str]] = {
     "hand-measured durations of the commands (no committed record)": [
-        "runs the test suite (6-8 minutes on 2 cores)",
+        "runs the test suite (6-9 minutes on 2 cores)",
     ],
     "equation and table numbers of the seed paper": [
         "(Eqs. 1-29)", "(Eqs. 30-50)", "# Eqs. 40-45 (or \"cubic\", Eqs. 46-49)", "# Eq. 50", "*Paper*: Eq. 50 on CCL-1",
@@ -757,7 +757,7 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
 
 @pytest.mark.parametrize("old,new", [
     # a result sentence changed, and a number added to a sentence
-    ("The paper's rule fails in 14 % of the n = 4", "The paper's rule fails in 15.7 % of the n = 4"),
+    ("The paper's rule fails in 13 % of the n = 4", "The paper's rule fails in 15.7 % of the n = 4"),
     ("(a strand goes slack); the nominal optimum", "(a strand goes slack, 5.2 % more); the nominal optimum"),
     # a cell of a results table and one of the Performance table
     ("| 4 | paper rule | 110.51 |", "| 4 | paper rule | 110.52 |"),
