@@ -499,9 +499,7 @@ def score_on_scenarios(arg) -> list:
     (:func:`ccl_opt.sizing.search.with_peak_pretension`). ``arg = (problem key, Z, facts,
     floor, margin)``."""
     from ccl_opt.array import DEG
-    from ccl_opt.simulation import simulate
-    from ccl_opt.simulation.ensemble import simulate_rows
-    from ccl_opt.sizing.search import SCAN_RTOL, with_peak_pretension, worker_problem
+    from ccl_opt.sizing.search import scan_rows, with_peak_pretension, worker_problem
     from ccl_opt.sizing.tolerances import perturb
 
     key, Z, facts, floor, margin = arg
@@ -512,20 +510,12 @@ def score_on_scenarios(arg) -> list:
     for z in Z:
         sized = prob.sized_array(np.r_[z, np.ones(prob.nw - prob.nz)])
         arrays += [sized] + [perturb(sized, f) for f in facts]
-    try:
-        rows = simulate_rows(arrays, cable_law="linear", rtol=SCAN_RTOL)
-    except (ValueError, FloatingPointError, RuntimeError):
-        rows = [None] * len(arrays)
+    rows = scan_rows(arrays)
     out = []
     for a, z in enumerate(Z):
         dF, asy = np.zeros((per, m)), np.zeros((per, m))
         for j in range(per):
             row = rows[a * per + j]
-            if row is None:
-                try:
-                    row = simulate(arrays[a * per + j], cable_law="linear", rtol=SCAN_RTOL).row()
-                except (ValueError, FloatingPointError, RuntimeError):
-                    row = None
             if row is None or not row.get("latched", False):
                 break
             dF[j] = [row[f"max_abs_dF_ccl{i + 1}_N"] for i in range(m)]

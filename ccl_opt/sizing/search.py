@@ -200,6 +200,28 @@ def problem_key(array: Array, opt: SizingOptions, refs: dict):
 SCAN_RTOL = 1e-3
 
 
+def scan_rows(arrays: list) -> list:
+    """The sampled stages' simulations: simulate's row of every array (linear law, to
+    SCAN_RTOL) by the ensemble engine (:func:`ccl_opt.simulation.ensemble.simulate_rows`),
+    an array it hands back by :func:`ccl_opt.simulation.simulate`; None where both fail."""
+    from ccl_opt.simulation import simulate
+    from ccl_opt.simulation.ensemble import simulate_rows
+
+    try:
+        rows = simulate_rows(arrays, cable_law="linear", rtol=SCAN_RTOL)
+    except (ValueError, FloatingPointError, RuntimeError):
+        rows = [None] * len(arrays)
+    out = []
+    for arr, row in zip(arrays, rows):
+        if row is None:
+            try:
+                row = simulate(arr, cable_law="linear", rtol=SCAN_RTOL).row()
+            except (ValueError, FloatingPointError, RuntimeError):
+                row = None
+        out.append(row)
+    return out
+
+
 def _score_many(arg) -> list:
     """Worker: scores of a chunk of starts (z rows), each simulated by the simulation
     engine (:func:`ccl_opt.simulation.ensemble.simulate_rows`, the verification's engine;
@@ -207,26 +229,11 @@ def _score_many(arg) -> list:
     :func:`ccl_opt.simulation.simulate`) to the latch of hinge 1, with the linear law:
     T0_i = max |dF_i| over the tightened slack limit, the async ratio, and the event
     times (the lock plan) the local solve starts from."""
-    from ccl_opt.simulation import simulate
-    from ccl_opt.simulation.ensemble import simulate_rows
-
     key, Z = arg
     prob = worker_problem(key)
     arrays = [prob.sized_array(np.r_[z, np.ones(prob.nw - prob.nz)]) for z in Z]
-    try:
-        rows = simulate_rows(arrays, cable_law="linear", rtol=SCAN_RTOL)
-    except (ValueError, FloatingPointError, RuntimeError):
-        rows = [None] * len(arrays)
-    out = []
-    shrink, lim = prob.limits()
-    for z, arr, row in zip(Z, arrays, rows):
-        if row is None:
-            try:
-                row = simulate(arr, cable_law="linear", rtol=SCAN_RTOL).row()
-            except (ValueError, FloatingPointError, RuntimeError):
-                row = None
-        out.append(_scored(prob, z, row, lim))
-    return out
+    _, lim = prob.limits()
+    return [_scored(prob, z, row, lim) for z, row in zip(Z, scan_rows(arrays))]
 
 
 def _scored(prob: SizingProblem, z: np.ndarray, row: dict | None, lim: float):

@@ -35,9 +35,13 @@ def size_ccl(array: Array, max_async_deg: float = 2.5, **options) -> Design:
         opt.check(array)
         ropt.check(opt.pretension)
         return size_worst_case(array, opt, ropt)
-    design = robust.size_robust(array, opt, ropt)
-    if ropt.tolerance_prices:
-        from ccl_opt.sizing.decisions import tolerance_prices
+    if not ropt.tolerance_prices:
+        return robust.size_robust(array, opt, ropt)
+    from ccl_opt.sizing.decisions import tolerance_prices
 
-        design.robustness.tolerance_prices = tolerance_prices(array, opt, ropt, design)
+    opt.check(array)
+    ropt.check(opt.pretension)  # bad robust options refused before any solve
+    nom = nominal.size_nominal(array, opt)  # one nominal sizing for the design and its re-sizes
+    design = robust.size_robust(array, opt, ropt, nominal=nom)
+    design.robustness.tolerance_prices = tolerance_prices(array, opt, ropt, design, nominal=nom)
     return design
