@@ -89,3 +89,40 @@ def test_a_problem_too_large_for_the_memory_is_refused_before_it_is_built():
     msg = str(exc.value)
     assert "max_memory_bytes" in msg and "steps" in msg and "raise max_async_deg" in msg
     assert seen == []  # before the warm start's stage: nothing was built or solved
+
+
+def test_an_impossible_limit_on_the_locked_wing_ends_at_once(tmp_path):
+    """studies/size_locked_wing.yaml with max_async 0.01 deg: its stiffest corner (k at the
+    1e7 N/m bound, every pulley at its largest) misses the limit about tenfold, so the run
+    ends with exit 1 and a message naming the least angle, in well under a minute and with
+    a bounded memory (targets: 60 s, 2 GB), leaving no temporary folder."""
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    import pandas as pd
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "studies" / "size_locked_wing.yaml").read_text(encoding="utf-8")
+    assert "\nmax_async: 2.5 deg\n" in text
+    p = tmp_path / "impossible.yaml"
+    p.write_text(text.replace("\nmax_async: 2.5 deg\n", "\nmax_async: 0.01 deg\n"), encoding="utf-8")
+    out = tmp_path / "out"
+    t0 = time.perf_counter()
+    # the run inside a wrapper that reports the peak memory of its own children only
+    wrap = ("import resource, subprocess, sys; r = subprocess.run(sys.argv[1:]); "
+            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); sys.exit(r.returncode)")
+    r = subprocess.run([sys.executable, "-c", wrap, sys.executable, "-m", "ccl_opt", "run", str(p), "--out", str(out),
+                        "--quiet"], capture_output=True, text=True, timeout=300)
+    wall = time.perf_counter() - t0
+    assert r.returncode == 1, r.stderr
+    assert "no start of the global search meets max_async_deg = 0.01 deg" in r.stderr, r.stderr
+    assert wall < 60.0, wall
+    peak_kib = int(r.stdout.strip().splitlines()[-1])
+    assert 0 < peak_kib * 1024 < 2e9, peak_kib
+    s = pd.read_csv(out / "summary.csv")
+    assert not s.success.iloc[0]
+    assert "no start of the global search meets max_async_deg = 0.01 deg" in s.failure.iloc[0]
+    assert "stiffest corner" in s.failure.iloc[0] and "raise max_async_deg" in s.failure.iloc[0]
+    assert not [q for q in tmp_path.rglob("*") if ".tmp" in q.name or q.name.endswith(".partial")]

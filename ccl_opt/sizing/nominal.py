@@ -241,8 +241,10 @@ def _refused_design(array, opt, prob, ws, stats, scored, t_start) -> Design:
     if finite:
         i = int(np.argmin([r[2] for r in finite]))
         ratio = finite[i][2]
+        where = (f"over its {len(scored)} starts" if len(scored) > 1 else
+                 "at the stiffest corner of the bounds (every free pulley at its largest)")
         msg = (f"no start of the global search meets max_async_deg = {opt.max_async_deg:g} deg: the least "
-               f"asynchronous angle over its {len(scored)} starts is {ratio * opt.max_async_deg:.4g} deg; raise "
+               f"asynchronous angle {where} is {ratio * opt.max_async_deg:.4g} deg; raise "
                "max_async_deg, or widen stiffness_bounds_N_per_m and pulley_scale_bounds")
     else:
         msg = "no start of the global search latches: check the springs and the stowed angles"

@@ -63,6 +63,12 @@ SAME_OPTIMUM_RTOL = 1e-4
 #: (the stiffest corner of the bounds, every free pulley at its upper scale, is one of them)
 #: exceeds the limit by this factor: no local solve is started
 INFEASIBLE_RATIO = 1.5
+#: before the sampled stage, its stiffest corner is simulated alone: when even it exceeds the
+#: limit by this factor (twice INFEASIBLE_RATIO: the asynchronous angle falls as 1/(k s^2)
+#: quasi-statically, Eq. 50, and no softer point of a scan beat the corner by 2x), the limit is
+#: declared infeasible at once, without the scan (max_async 0.01 deg on the locked wing:
+#: corner 0.0986 deg, the least of its 2,734 scanned points, which took 66 s)
+EARLY_INFEASIBLE_RATIO = 3.0
 
 
 def search_dims(prob: SizingProblem) -> list[int]:
@@ -365,6 +371,14 @@ def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, 
         z[dims] = prob.ubz[dims]
         starts.append(z)
     Z = np.array(starts)
+    if dims:  # the stiffest corner first: a limit it misses by far is refused in seconds
+        corner = _score_many((key, Z[-1:]))
+        r = corner[0][2]
+        if math.isfinite(r) and r > EARLY_INFEASIBLE_RATIO:
+            stats["search_points"] = 1
+            stats["search_s"] = time.perf_counter() - t0
+            stats["search_infeasible_ratio"] = r
+            return None, _optima_table(prob, []), prob, corner
     workers = max(1, int(opt.workers))
     chunks = [(key, Z[a:a + 16]) for a in range(0, len(Z), 16)]
     own = mapper is None
@@ -453,7 +467,16 @@ def _quick_objective(prob: SizingProblem, r: dict) -> float:
     return prob.objective(r["w"])
 
 
-def feasible(prob: SizingProblem, w: np.ndarray, tol: float = 1e-6) -> bool:
+#: scaled violation up to which an optimum counts as meeting its rows. The peak windows of
+#: the transcription hold the cubic Hermite peaks only at their sample points, so a converged
+#: solve leaves up to about 1e-6 between them (measured on the locked wing: 1.0e-6, on both
+#: sides of a 1e-6 tolerance for two optima, which made the chosen optimum flip between 52 N
+#: and 150 N with a 1e-12 change of one input). 1e-4 is far inside the discretization margin
+#: (5e-3 by default) that the re-simulated verification then checks.
+FEASIBLE_TOL = 1e-4
+
+
+def feasible(prob: SizingProblem, w: np.ndarray, tol: float = FEASIBLE_TOL) -> bool:
     """Every scenario of the problem meets its events and peak rows at w (within tol)."""
     for j in range(len(prob.scenarios)):
         ev = prob.evaluate(w, j, rates=True)

@@ -170,6 +170,8 @@ def size_failures(row: dict, label: str = "") -> list[str]:
     # a design that verified (robust: and was accepted) passes whatever its last solve's status
     # (a robust round that kept its feasible lifted start, a nominal start that needed no round)
     if row["status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level") and not row.get("success"):
+        if not row.get("iterations") and isinstance(row.get("failure"), str) and row["failure"]:
+            return [f"{pre}{row['failure']}"]  # refused before any solve (no start meets the limit)
         return [f"{pre}IPOPT returned {row['status']} after {row['iterations']} iterations; expected a solved NLP "
                 "(see active.csv for the most violated constraints)"]
     if not row["success"]:
