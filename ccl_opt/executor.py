@@ -64,7 +64,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
-from ccl_opt.processes import POLL_S, finished, mp_context, raise_deferred, shielded, stop_workers
+from ccl_opt.processes import POLL_S, finished, mp_context, raise_deferred, shielded, stop_workers, worker_start
 
 #: Chunks per worker by default: small enough to balance, large enough to amortize.
 CHUNKS_PER_WORKER = 8
@@ -422,7 +422,7 @@ class Executor:
         if self._pool is None:
             with shielded():
                 self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp_context(self.preload),
-                                                 initializer=self.worker_init)
+                                                 initializer=worker_start, initargs=(os.getpid(), self.worker_init))
         return self._pool
 
     def _run_pool(self, tasks, chunks, bar, save):

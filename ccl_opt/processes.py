@@ -5,7 +5,8 @@
 the platform has it (``spawn`` elsewhere), so no worker inherits the threads of the
 calling process (CasADi, BLAS, Dask). :func:`stop_workers` stops a pool so that it
 never leaves a worker behind: the pending work is cancelled and the workers are
-terminated, then killed after a grace period.
+terminated, then killed after a grace period. :func:`worker_start` (every worker's
+initializer) ends a worker whose starting process died without stopping it.
 
 **Signals and the pool's locks.** An exception raised by a signal handler lands at any
 bytecode of the main thread. Inside ``concurrent.futures`` (``wait``, ``Future.result``,
@@ -129,6 +130,32 @@ def check_main_importable() -> None:
             f"worker processes cannot start: each one runs this program's main script again, and {path!r} is no file "
             "(a script read from standard input, e.g. 'python - <<EOF'); save the script to a file, its work under "
             "'if __name__ == \"__main__\":', and run 'python script.py', or use one worker (workers=1)")
+
+
+#: Seconds between two looks of a worker at the process that started its pool.
+WATCH_S = 0.5
+
+
+def _watch_parent(pid: int) -> None:  # pragma: no cover - runs in the worker
+    import time
+
+    while True:
+        time.sleep(WATCH_S)
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:  # pid reused by another user's process: ours is gone
+            os._exit(1)
+
+
+def worker_start(parent_pid: int, init=None) -> None:
+    """The initializer of every pool worker: a daemon thread ends the worker (and with the
+    last one the forkserver) when the process that started the pool is gone, which a plain
+    script killed by SIGTERM or SIGKILL leaves without stopping its pool; then ``init``."""
+    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True, name="ccl-opt-parent-watch").start()
+    if init is not None:
+        init()
 
 
 def mp_context(preload: Sequence[str] = ()):

@@ -198,3 +198,26 @@ def test_a_signal_inside_a_pool_loop_never_leaves_the_pool_hanging(mode, iterati
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["interrupted"] == iterations, out  # every signal landed inside a run
     assert out["hung"] == 0, out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_a_plain_script_killed_during_a_pool_leaves_no_worker(tmp_path, sig):
+    """A user's script (not the CLI: no signal handler of ccl-opt) sizing on 2 workers and
+    killed while its pool works: the pool's workers, its forkserver and the resource
+    tracker are gone within 5 s (each worker watches the process that started its pool)."""
+    import sys
+
+    from tests.survive_helpers import env, group_members
+
+    script = tmp_path / "size_it.py"
+    script.write_text("import ccl_opt\nfrom ccl_opt.sizing import size_ccl\n\nif __name__ == '__main__':\n"
+                      "    size_ccl(ccl_opt.paper_array(4), 2.5, workers=2)\n", encoding="utf-8")
+    proc = subprocess.Popen([sys.executable, str(script)], cwd=tmp_path, env=env(), start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # wait for the pool: the script and at least its two workers
+    assert wait_for(lambda: len(group_members(proc.pid)) >= 4 or proc.poll() is not None, 60)
+    assert proc.poll() is None
+    os.kill(proc.pid, sig)
+    proc.wait(10)
+    wait_group_gone(proc.pid, timeout=5.0)  # raises, naming what is left
