@@ -222,6 +222,11 @@ def main(argv: list[str] | None = None) -> int:
         study = load_study(args.study)
         if args.command == "validate":
             print(f"{args.study}: OK: {_describe(study)}")
+            from ccl_opt.study.estimate import describe
+
+            est = describe(study)
+            if est:
+                print(f"{args.study}: {est}")
             return EXIT_OK
         from ccl_opt.study.execution import interrupt, progress
         from ccl_opt.study.execution.run import execute
