@@ -68,32 +68,33 @@ def test_size_study_verbose_logs_stages_and_iterations_and_writes_the_gif(tmp_pa
     p.write_text(yaml.safe_dump(d), encoding="utf-8")
     assert main(["run", str(p), "--verbose"]) == 0
     err = capsys.readouterr().err.splitlines()
-    assert "ccl-opt: sz: IPOPT: start: paper's warm start (Eqs. 45, 50)" in err
-    assert "ccl-opt: sz: IPOPT: local: one local solve" in err
-    its = [x for x in err if x.startswith("ccl-opt: sz: IPOPT: round ")]
+    assert "ccl-opt: sz: start: paper's warm start (Eqs. 45, 50)" in err
+    assert "ccl-opt: sz: local: one local solve" in err
+    assert any(x.startswith("ccl-opt: sz: estimated run time ") for x in err)
+    its = [x for x in err if x.startswith("ccl-opt: sz: IPOPT round ")]
     assert len(its) > 10 and "iteration 0, objective " in its[0] and "constraint violation" in its[0]
-    assert any(x.startswith("ccl-opt: sz: IPOPT: round 1 ") for x in its)  # the node refinement
+    assert any(x.startswith("ccl-opt: sz: IPOPT round 1 ") for x in its)  # the node refinement
     assert (tmp_path / "results" / "sz" / "deployment.gif").is_file()
 
 
 def test_stage_line_shows_the_time_left(capsys):
-    bar = progress.IterationProgress("sz: IPOPT", progress=False)
+    bar = progress.IterationProgress("sz", progress=False)
     bar.enabled = True
     progress.set_verbosity(progress.VERBOSE)
     bar({"kind": "stage", "stage": "global search: sampled stage", "detail": "385 points", "done": 4, "total": 25,
          "eta_s": 125.0})
     err = capsys.readouterr().err
-    assert "sz: IPOPT: global search: sampled stage: 385 points, 4 of 25, about 2.1 min left" in err
+    assert "sz: global search: sampled stage: 385 points, 4 of 25, about 2.1 min left" in err
 
 
 def test_iteration_bar_on_a_terminal(capsys):
-    bar = progress.IterationProgress("sz: IPOPT", progress=True)
+    bar = progress.IterationProgress("sz", progress=True)
     for k in range(3):
         bar({"iteration": k, "objective": 1.5, "inf_pr": 0.01, "round": 0, "N": 600})
     bar.bar.refresh()  # tqdm draws at most every 0.1 s
     bar.close()
     err = capsys.readouterr().err
-    assert "sz: IPOPT: 3 iterations" in err and "objective 1.5" in err and "constraint violation 0.01" in err
+    assert "sz: 3 IPOPT iterations" in err and "objective 1.5" in err and "constraint violation 0.01" in err
 
 
 def test_case_bar_shows_rate_and_eta(capsys):

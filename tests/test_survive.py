@@ -158,7 +158,7 @@ def test_sigterm_inside_ipopt_stops_a_size_study_at_once(tmp_path, mode):
     if mode == "--verbose":
         for line in proc.stderr:
             seen.append(line)
-            if "IPOPT: round 0" in line and "iteration " in line:  # inside IPOPT's iterations
+            if "IPOPT round 0" in line and "iteration " in line:  # inside IPOPT's iterations
                 break
     else:  # no output to wait for: by then it is deep in IPOPT's 100000 iterations
         time.sleep(9.0)

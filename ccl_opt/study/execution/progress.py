@@ -116,7 +116,7 @@ class IterationProgress:
             from tqdm.auto import tqdm
 
             self.bar = tqdm(desc=desc, unit=" it", dynamic_ncols=True, leave=False, file=sys.stderr,
-                            bar_format="{desc}: {n_fmt} iterations [{elapsed}, {rate_fmt}] {postfix}")
+                            bar_format="{desc}: {n_fmt} IPOPT iterations [{elapsed}, {rate_fmt}] {postfix}")
 
     def __call__(self, info: dict[str, Any]) -> None:
         if not self.enabled:
@@ -129,7 +129,7 @@ class IterationProgress:
             self.last_log = time.perf_counter()
             return
         self.count += 1
-        text = (f"round {info.get('round', 0)} (N = {info.get('N', '?')}), iteration {info.get('iteration', '?')}, "
+        text = (f"IPOPT round {info.get('round', 0)} (N = {info.get('N', '?')}), iteration {info.get('iteration', '?')}, "
                 f"objective {info.get('objective', float('nan')):.6g}, constraint violation "
                 f"{info.get('inf_pr', float('nan')):.3g}")
         if self.bar is not None:

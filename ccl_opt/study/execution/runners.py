@@ -200,7 +200,14 @@ def run_size(study, rf: ResultsFolder) -> list[str]:
     meets every constraint."""
     arg = _size_arg(study, study.array)
     ex = execution_options(study, rf)
-    reporter = iteration_reporter(f"{study.name}: IPOPT", ex["progress"])
+    reporter = iteration_reporter(study.name, ex["progress"])
+    if ex["progress"] is not False:  # the run's expected duration, before it starts
+        from ccl_opt.study.estimate import describe
+        from ccl_opt.study.execution.progress import log
+
+        est = describe(study)
+        if est:
+            log(f"{study.name}: {est}")
     arg["options"] = {**arg["options"], "progress": reporter}
     if study.tolerances is not None and ex["checkpoint"] is not None:  # robust sizing's Monte Carlos resume
         arg["options"]["checkpoint"] = ex["checkpoint"].stage
