@@ -209,3 +209,18 @@ def test_worst_case_reduced(tmp_path):
     box = pd.read_csv(out / "worst_case_box.csv")
     assert len(box) == 13 and box.lower.min() == pytest.approx(0.7) and box.upper.max() == pytest.approx(1.3)
     assert (out / "worst_case_history.csv").is_file()
+
+
+@pytest.mark.slow
+def test_size_locked_wing_regenerates_its_committed_design(tmp_path):
+    """studies/size_locked_wing.yaml (a user's own 5-body wing: perfect locks, bearing
+    friction, 60 mm pulleys) is a regression case: the run passes (its design verified by
+    re-simulation, every margin >= 0) and regenerates the committed design."""
+    out = run(tmp_path, "size_locked_wing")
+    row = pd.read_csv(out / "summary.csv").iloc[0]
+    ref = pd.read_csv(STUDIES.parent / "results" / "size_locked_wing" / "summary.csv").iloc[0]
+    assert row.success and row.verified
+    assert row.min_async_margin_deg >= 0 and row.min_slack_margin_N >= 0
+    assert row.sum_T0_N == pytest.approx(ref.sum_T0_N, rel=1e-6)
+    for i in range(1, 5):
+        assert row[f"k_ccl{i}_N_per_m"] == pytest.approx(ref[f"k_ccl{i}_N_per_m"], rel=1e-6)

@@ -235,8 +235,9 @@ def test_a_1e_12_change_of_any_input_keeps_the_design(paper3_design, change):
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
     "the locked wing's design is not stable: both designs verify, but a 1e-12 relative change of the yoke length "
-    "gives sum T0 55.63 N against the default's 150.58 N (measured): the global search's quick solves end in "
-    "other basins of the multi-phase problem"))
+    "gives sum T0 55.63 N against the default's 52.36 N (measured): the global search's quick solves from the same "
+    "starts end in other local optima of the multi-phase problem (start 698: 52.36 N, perturbed 2389 N; with 50 "
+    "iterations instead of 150 they diverge too)"))
 def test_the_locked_wing_is_stable_under_a_1e_12_change_of_its_yoke_length():
     """studies/size_locked_wing.yaml (5 bodies, perfect locks, bearing friction, 60 mm
     pulleys): its default design is verified, and a 1e-12 relative change of the yoke
