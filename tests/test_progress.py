@@ -118,3 +118,22 @@ def test_verbose_many_case_lines_and_quiet(tmp_path, capsys):
 
 def test_quiet_and_verbose_exclude_each_other(capsys):
     assert main(["run", "x.yaml", "--quiet", "--verbose"]) == 2
+
+
+def test_a_stage_reports_the_samples_its_monte_carlo_finishes():
+    """The executor's bars of a robust stage report to that stage: samples done of total and
+    the time left (the last event at done == total)."""
+    from ccl_opt.executor import Executor
+    from ccl_opt.sizing.stages import StageReporter
+
+    seen = []
+    rep = StageReporter(seen.append)
+    rep.stage("robust: verification", "independent Monte Carlo of 5 samples")
+    with Executor(workers=1, progress=rep) as ex:
+        assert ex.map(abs, [-1, -2, -3, -4, -5]) == [1, 2, 3, 4, 5]
+    assert seen[0] == {"kind": "stage", "stage": "robust: verification",
+                       "detail": "independent Monte Carlo of 5 samples"}
+    last = seen[-1]
+    assert last["stage"] == "robust: verification" and last["done"] == last["total"] == 5 and last["eta_s"] == 0
+    assert progress.stage_text(last) == ("robust: verification: independent Monte Carlo of 5 samples, 5 of 5, "
+                                         "about 0 s left")

@@ -93,10 +93,18 @@ def test_robust_n3_meets_its_target_on_an_independent_monte_carlo():
     to accept up to 10 failures at the target, 336 at 5 %). From the best nominal optimum
     only (robust_starts=1; the robust global search: the slow test below)."""
     arr = ccl_opt.paper_array(3)
+    seen = []
     d = size_ccl(arr, tolerances=TOL, max_failure_probability=0.05, scenario_seed=4, search_margin=0.05,
-                 scenario_samples=200, verification_seed=99, pretension_samples=400, robust_starts=1)
+                 scenario_samples=200, verification_seed=99, pretension_samples=400, robust_starts=1,
+                 progress=seen.append)
     r = d.robustness
     nv = samples_for_failures(0.05, 10)
+    # every robust stage is announced, in order, the verification last
+    stages = [e["stage"] for e in seen if e.get("kind") == "stage" and e["stage"].startswith("robust: ")]
+    for name in ("robust: first scenarios", "robust: sampled stage", "robust: re-ranking",
+                 "robust: start 1 of 1, round 0 of at most", "robust: verification"):
+        assert any(x.startswith(name) for x in stages), (name, stages)
+    assert stages[-1] == "robust: verification" and stages.index("robust: first scenarios") == 0
     assert r["samples"] == nv and r["seed"] == 99 and r["allowed_failures"] >= 10
     assert r["P_any"]["upper95"] == cp_upper(r["P_any"]["count"], nv) <= 0.05
     # independently of cp_upper: at the bound, P(at most count failures) is 1 - level

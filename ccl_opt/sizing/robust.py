@@ -73,6 +73,7 @@ from ccl_opt.sizing.nominal import make_design, nlp_step, size_nominal
 from ccl_opt.sizing.options import DEFAULT_VERIFICATION_FAILURES, RobustOptions, SizingOptions
 from ccl_opt.sizing.problem import Scenario, SizingProblem, nominal_scenario
 from ccl_opt.sizing.search import BOX_DECADES, feasible, search_dims
+from ccl_opt.sizing.stages import StageReporter
 from ccl_opt.sizing.start import references, z_of_design
 from ccl_opt.sizing.tolerances import (Tolerances, allowed_failures, cp_upper, factor_names, monte_carlo,
                                       samples_for_failures, samples_needed)
@@ -292,7 +293,7 @@ def grid_for_all(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
 
 
 def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict, ropt: RobustOptions, mc: dict,
-            timing: dict, init: list[dict] | None = None) -> dict:
+            timing: dict, init: list[dict] | None = None, rep: StageReporter | None = None, label: str = "") -> dict:
     """The scenario rounds from the design z (module docstring, stage 2); ``init``: the
     factors of the first round's scenarios (the robust sampled stage's), else that round
     selects its own from its search Monte Carlo."""
@@ -325,10 +326,13 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
     else:
         w = L.plan_scenario(prob, np.r_[z, 1.0], 0)
         w = grid_for_all(prob, w)
+    rep = rep or StageReporter(None)
     for rnd in range(first, ropt.max_rounds + 1):
         sized = prob.sized_array(w)
         t0 = time.perf_counter()
         seed = search_seed(ropt.scenario_seed, rnd)
+        rep.stage(f"robust: {label}round {rnd} of at most {ropt.max_rounds}",
+                  f"search Monte Carlo of {r['scenario_samples']} samples ({len(scen_factors)} scenarios so far)")
         # search Monte Carlos on the linear law: identical while taut, and what a sample lacks
         # in T0 is read off its taut-strand tension change (max|dF| / T0_installed)
         res = monte_carlo(sized, tol, r["scenario_samples"], seed, opt.max_async_deg, loss, **mc,
@@ -363,6 +367,8 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         timing["build_s"] += time.perf_counter() - tb
         w_start = w.copy()
         t1 = time.perf_counter()
+        rep.stage(f"robust: {label}round {rnd} of at most {ropt.max_rounds}",
+                  f"IPOPT on the nominal hardware and {len(scen_factors)} scenarios")
         # inside a box of BOX_DECADES around the start (reaching the lifted stiffnesses): the
         # rounds refine the basin the robust sampled stage chose, they do not leave it
         lo, hi = prob.lbz.copy(), prob.ubz.copy()
@@ -531,12 +537,13 @@ def score_on_scenarios(arg) -> list:
 
 
 def _first_scenarios(nominal: Design, array: Array, opt: SizingOptions, ropt: RobustOptions, r: dict, mc: dict,
-                     timing: dict) -> list[dict]:
+                     timing: dict, rep: StageReporter) -> list[dict]:
     """The factors of the scenarios the rounds from the nominal optimum would add first:
     the search Monte Carlo of round 0 at the nominal design, its worst failing samples."""
     t0 = time.perf_counter()
     seed = search_seed(ropt.scenario_seed, 0)
     sized = nominal.array
+    rep.stage("robust: first scenarios", f"search Monte Carlo of {r['scenario_samples']} samples at the nominal optimum")
     res = monte_carlo(sized, ropt.tolerances, r["scenario_samples"], seed, opt.max_async_deg, r["loss"], **mc,
                       cable_law="linear", store=_store(ropt, "search", sized, seed, r["scenario_samples"], r["loss"],
                                                        "linear"))
@@ -547,7 +554,8 @@ def _first_scenarios(nominal: Design, array: Array, opt: SizingOptions, ropt: Ro
 
 
 def _robust_search(nominal: Design, prob0: SizingProblem, refs: dict, array: Array, opt: SizingOptions,
-                   ropt: RobustOptions, r: dict, mc: dict, timing: dict) -> tuple[list[dict], pd.DataFrame, list[np.ndarray]]:
+                   ropt: RobustOptions, r: dict, mc: dict, timing: dict,
+                   rep: StageReporter) -> tuple[list[dict], pd.DataFrame, list[np.ndarray]]:
     """The robust sampled stage (module docstring, stage 2): (the first-round scenarios'
     factors, the ranked table of the points with the re-ranked ones' estimates, the z of the
     ``robust_starts`` best re-ranked points). Deterministic: Sobol points of
@@ -557,7 +565,7 @@ def _robust_search(nominal: Design, prob0: SizingProblem, refs: dict, array: Arr
 
     from ccl_opt.sizing.search import DISTINCT_DECADES, problem_key, sample_box, search_dims
 
-    facts = _first_scenarios(nominal, array, opt, ropt, r, mc, timing)
+    facts = _first_scenarios(nominal, array, opt, ropt, r, mc, timing, rep)
     t0 = time.perf_counter()
     cands = [z_of_design(prob0.index, prob0.names, prob0.lbz, prob0.ubz, prob0.ref, array, opt, k, T0, s)
              for k, T0, s in _candidates(nominal)]
@@ -578,6 +586,8 @@ def _robust_search(nominal: Design, prob0: SizingProblem, refs: dict, array: Arr
     key = problem_key(array, opt, refs)
     floor = (1.0 - ropt.tolerances.reach * ropt.tolerances.pretension) * (1.0 - r["loss"])
     chunks = [(key, np.array(Z[a:a + 16]), facts, floor, ropt.search_margin) for a in range(0, len(Z), 16)]
+    rep.stage("robust: sampled stage", f"{len(Z)} points on the nominal hardware and {len(facts)} scenarios, in "
+              f"{len(chunks)} tasks")
     mp = ropt.map or (mc["executor"].map if mc.get("executor") is not None else (lambda fn, it: [fn(x) for x in it]))
     scored = [x for part in mp(score_on_scenarios, chunks) for x in part]
     timing["robust_scan_s"] = time.perf_counter() - t0
@@ -606,7 +616,8 @@ def _robust_search(nominal: Design, prob0: SizingProblem, refs: dict, array: Arr
     t0 = time.perf_counter()
     seed = search_seed(ropt.scenario_seed, ropt.max_rounds + 1)
     est = {}
-    for p in picked:
+    for j, p in enumerate(picked):
+        rep.stage("robust: re-ranking", f"point {j + 1} of {len(picked)}: Monte Carlo of {RERANK_SAMPLES} samples")
         z = scored[p][2]
         sized = prob0.sized_array(np.r_[z, np.ones(prob0.nw - prob0.nz)])
         res = monte_carlo(sized, ropt.tolerances, RERANK_SAMPLES, seed, opt.max_async_deg, r["loss"], **mc,
@@ -635,10 +646,12 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions, nominal: 
               "build_s": 0.0}
     stack = ExitStack()
     mapper, executor = ropt.map, None
+    rep = StageReporter(opt.progress)
     if mapper is None and opt.workers > 1:  # one local pool for every Monte Carlo of the run
         from ccl_opt.executor import Executor
 
-        executor = stack.enter_context(Executor(workers=opt.workers, force_pool=True))
+        executor = stack.enter_context(Executor(workers=opt.workers, force_pool=True,
+                                                progress=rep if rep.enabled else None))
     mc = {"map": mapper, "executor": executor}
     with stack:
         t0 = time.perf_counter()
@@ -646,15 +659,17 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions, nominal: 
         timing["nominal_s"] = time.perf_counter() - t0
         refs, ws = references(array, opt)
         prob0 = SizingProblem(array, opt, refs, [nominal_scenario(array)])
-        facts, ranked, zs = _robust_search(nominal, prob0, refs, array, opt, ropt, r, mc, timing)
+        facts, ranked, zs = _robust_search(nominal, prob0, refs, array, opt, ropt, r, mc, timing, rep)
         tried = []
-        for z in zs:
-            out = _rounds(array, opt, refs, z, r, ropt, mc, timing, init=facts)
+        for j, z in enumerate(zs):
+            label = f"start {j + 1} of {len(zs)}, "
+            out = _rounds(array, opt, refs, z, r, ropt, mc, timing, init=facts, rep=rep, label=label)
             prob, w = out["prob"], out["w"]
             pre_info = None
             if r["pre_stage"] and out["solved_any"]:
                 t0 = time.perf_counter()
                 sized = prob.sized_array(w)
+                rep.stage(f"robust: {label}pretension stage", f"Monte Carlo of {ropt.pretension_samples} samples")
                 pmc = monte_carlo(sized, tol, ropt.pretension_samples, ropt.pretension_seed, opt.max_async_deg, loss,
                                   **mc, cable_law="linear",
                                   store=_store(ropt, "pretension", sized, ropt.pretension_seed,
@@ -671,6 +686,7 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions, nominal: 
         prob, w = chosen["prob"], chosen["w"]
         sized = prob.sized_array(w)
         t0 = time.perf_counter()
+        rep.stage("robust: verification", f"independent Monte Carlo of {r['verification_samples']} samples")
         ver = monte_carlo(sized, tol, r["verification_samples"], ropt.verification_seed, opt.max_async_deg, loss,
                           **mc, store=_store(ropt, "verification", sized, ropt.verification_seed,
                                                    r["verification_samples"], loss, "tension_only"))
