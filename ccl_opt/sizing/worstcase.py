@@ -50,6 +50,7 @@ from ccl_opt.array import Array
 from ccl_opt.sizing import local as L
 from ccl_opt.sizing.design import Design
 from ccl_opt.sizing.options import RobustOptions, SizingOptions
+from ccl_opt.sizing.stages import StageReporter
 from ccl_opt.sizing.tolerances import Tolerances, evaluate_ensemble, factor_names
 
 #: uniform samples of the box among the adversarial search's starts
@@ -254,10 +255,13 @@ def size_worst_case(array: Array, opt: SizingOptions, ropt: RobustOptions, start
     history, scen, status, sol = [], [], "Start", None
     best_w = None
     points = 0
-    with Executor(workers=opt.workers, force_pool=opt.workers > 1) as ex:
+    rep = StageReporter(opt.progress)
+    with Executor(workers=opt.workers, force_pool=opt.workers > 1, progress=rep if rep.enabled else None) as ex:
         mapper = ropt.map or ex.map
         for rnd in range(WC_MAX_ROUNDS + 1):
             t0 = time.perf_counter()
+            rep.stage(f"worst case: round {rnd} of at most {WC_MAX_ROUNDS}",
+                      f"adversarial search over the tolerance box ({len(scen)} scenarios so far)")
             ev = _Evaluator(prob.sized_array(w), loss, opt.max_async_deg, mapper)
             found = adversarial_search(ev, lo, hi, seed=ropt.scenario_seed + rnd)
             points += ev.points
@@ -292,6 +296,8 @@ def size_worst_case(array: Array, opt: SizingOptions, ropt: RobustOptions, start
             lo_z[kdims] = np.maximum(prob.lbz[kdims], z_prev[kdims] - BOX_DECADES)
             hi_z[kdims] = np.minimum(prob.ubz[kdims], np.maximum(z_prev[kdims], w[kdims]) + BOX_DECADES)
             t1 = time.perf_counter()
+            rep.stage(f"worst case: round {rnd} of at most {WC_MAX_ROUNDS}",
+                      f"IPOPT on the nominal hardware and {len(scen)} scenarios")
             sol = L.solve_local(prob, w, stats, box=(lo_z, hi_z))
             timing["solve_s"] += time.perf_counter() - t1
             status, w = sol.status, sol.w
@@ -303,6 +309,7 @@ def size_worst_case(array: Array, opt: SizingOptions, ropt: RobustOptions, start
                 w = best_w.copy()
         sized = prob.sized_array(w)
         t0 = time.perf_counter()
+        rep.stage("worst case: independent check", f"{WC_CHECK_SAMPLES} uniform samples of the box and its axis extremes")
         chk = worst_case_check(sized, tol, loss, opt.max_async_deg, ropt.verification_seed, mapper)
         timing["check_s"] = time.perf_counter() - t0
     last = history[-1]
