@@ -135,5 +135,5 @@ def test_a_stage_reports_the_samples_its_monte_carlo_finishes():
                        "detail": "independent Monte Carlo of 5 samples"}
     last = seen[-1]
     assert last["stage"] == "robust: verification" and last["done"] == last["total"] == 5 and last["eta_s"] == 0
-    assert progress.stage_text(last) == ("robust: verification: independent Monte Carlo of 5 samples, 5 of 5, "
+    assert progress.stage_text(last) == ("robust: verification: independent Monte Carlo of 5 samples, 5 of 5 tasks, "
                                          "about 0 s left")

@@ -242,7 +242,11 @@ def lift_stiffness(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
     if not kidx:
         return w
     _, lim = prob.limits()
+    # each factor is tried on w's own layout: a factor's re-planning (the lock events of a
+    # scenario can change with the stiffness) must not leak into the next factor's try
+    layout = list(prob.scenarios)
     for c in LIFT_FACTORS:
+        prob.set_scenarios(layout)
         wc = w.copy()
         wc[kidx] = np.minimum(w[kidx] + math.log10(c), prob.ubz[kidx])
         worst = 0.0
@@ -253,6 +257,7 @@ def lift_stiffness(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
                 break
         if worst <= 1.0:
             return wc
+    prob.set_scenarios(layout)
     return w
 
 

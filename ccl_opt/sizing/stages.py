@@ -55,4 +55,4 @@ class _Bar:
         rate = (self.done - self.start) / max(now - self.t0, 1e-9)
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
         self.rep.progress({"kind": "stage", "stage": self.rep.name, "detail": self.rep.detail, "done": self.done,
-                           "total": self.total, "eta_s": eta})
+                           "total": self.total, "unit": "tasks", "eta_s": eta})

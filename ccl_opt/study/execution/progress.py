@@ -152,7 +152,7 @@ def stage_text(info: dict) -> str:
     if info.get("detail"):
         parts[0] += f": {info['detail']}"
     if info.get("total"):
-        parts.append(f"{info.get('done', 0)} of {info['total']}")
+        parts.append(f"{info.get('done', 0)} of {info['total']}" + (f" {info['unit']}" if info.get("unit") else ""))
     eta = info.get("eta_s")
     if eta is not None and eta == eta:
         parts.append(f"about {format_duration(eta)} left")
