@@ -14,7 +14,9 @@ Every number comes from a results folder's summary.csv / meta.json (2 cores):
 * ``mc_sample_s``: one verification sample (results/robust_sizing: the final Monte
   Carlo's seconds over its samples), by number of CCLs;
 * ``locks_factor``: the locked wing's nominal wall (results/size_locked_wing, 4 CCLs,
-  perfect locks and bearing friction) over the paper array's with as many CCLs.
+  perfect locks and bearing friction) over the paper array's with as many CCLs;
+* ``robust_locks_factor``, ``mc_locks_factor``: the same for the robust stages and for one
+  verification sample (results/robust_locked_wing against the paper array's).
 
     python benchmarks/estimate_calibration.py
 """
@@ -36,6 +38,7 @@ def costs() -> dict:
     rs = pd.read_csv(ROOT / "results" / "robust_sizing" / "summary.csv")
     ps = pd.read_csv(ROOT / "results" / "paper_sizing" / "summary.csv")
     lw = pd.read_csv(ROOT / "results" / "size_locked_wing" / "summary.csv")
+    rl = pd.read_csv(ROOT / "results" / "robust_locked_wing" / "summary.csv").iloc[0]
     nominal, core, sample = {}, {}, {}
     for n in sorted(set(rs.n)):
         m = int(n) - 1
@@ -52,8 +55,10 @@ def costs() -> dict:
         "robust_core_s": core,
         "mc_sample_s": sample,
         "locks_factor": float(lw.size_wall_s.iloc[0]) / nominal[m_lw],
+        "robust_locks_factor": float(rl.robust_wall_s - rl.robust_nominal_s - rl.robust_final_mc_s) / core[m_lw],
+        "mc_locks_factor": float(rl.robust_final_mc_s / rl.verification_samples) / sample[m_lw],
         "sources": ["results/robust_sizing/summary.csv", "results/paper_sizing/summary.csv",
-                    "results/size_locked_wing/summary.csv"],
+                    "results/size_locked_wing/summary.csv", "results/robust_locked_wing/summary.csv"],
     }
 
 

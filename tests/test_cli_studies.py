@@ -224,3 +224,17 @@ def test_size_locked_wing_regenerates_its_committed_design(tmp_path):
     assert row.sum_T0_N == pytest.approx(ref.sum_T0_N, rel=1e-6)
     for i in range(1, 5):
         assert row[f"k_ccl{i}_N_per_m"] == pytest.approx(ref[f"k_ccl{i}_N_per_m"], rel=1e-6)
+
+
+@pytest.mark.slow
+def test_robust_locked_wing_reduced(tmp_path):
+    """studies/robust_locked_wing.yaml reduced (a 10 % target, small Monte Carlos, a smaller
+    nominal search, one start): robust sizing of an array whose lock plan changes with the
+    stiffness runs through its rounds (a re-planned scenario once broke the stiffness lift)
+    and its design is accepted by its own independent verification."""
+    out = run(tmp_path, "robust_locked_wing", max_failure_probability="10 %", pretension_samples=400,
+              scenario_samples=200, robust_starts=1, search_points=256, search_solves=4, history_rows=0)
+    row = pd.read_csv(out / "summary.csv").iloc[0]
+    assert row.success and row.accepted
+    assert row.p_any_upper95 <= 0.10
+    assert row.verification_samples == 167 and (out / "verification_mc.csv").is_file()  # 10 failures allowed at 10 %

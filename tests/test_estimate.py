@@ -28,10 +28,12 @@ def test_the_costs_are_what_the_script_computes_from_the_committed_results():
     assert have.keys() == want.keys()
     for k in ("nominal_s", "robust_core_s", "mc_sample_s"):
         assert have[k] == pytest.approx(want[k], rel=1e-12), k
-    assert have["locks_factor"] == pytest.approx(want["locks_factor"], rel=1e-12)
+    for k in ("locks_factor", "robust_locks_factor", "mc_locks_factor"):
+        assert have[k] == pytest.approx(want[k], rel=1e-12), k
 
 
-@pytest.mark.parametrize("name", ["size_locked_wing", "size_unequal_panels", "tolerance_prices_n4"])
+@pytest.mark.parametrize("name", ["size_locked_wing", "robust_locked_wing", "size_unequal_panels",
+                                  "tolerance_prices_n4"])
 def test_the_range_holds_the_committed_run(name):
     st = load_study(ROOT / "studies" / f"{name}.yaml")
     wall = json.loads((ROOT / "results" / name / "meta.json").read_text())["wall_time_s"]

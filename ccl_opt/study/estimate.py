@@ -4,8 +4,9 @@ own measured runs.
 The costs (``estimate_costs.json``, written by ``benchmarks/estimate_calibration.py``
 from the committed results, 2 cores) are per number of CCLs m: the nominal global sizing
 of a paper array, what robust sizing adds before its verification, and one verification
-sample. An array with hinge locks multiplies the sizing by the locked wing's measured
-factor; the verification scales with its sample count (which the failure target sets);
+sample. An array with hinge locks multiplies each by the locked wing's measured factor
+(nominal sizing, robust stages, one sample: results/size_locked_wing and
+results/robust_locked_wing against the paper array with as many CCLs); the verification scales with its sample count (which the failure target sets);
 the whole with 2 / workers. Between the measured m the costs are interpolated in log-log,
 outside extrapolated with the end slope. Machines vary 1.5-2.5x from day to day, so the
 estimate is a range: half to twice the central value.
@@ -50,12 +51,14 @@ def size_estimate(array, *, robust: bool, verification_samples: int | None, work
     c = _costs()
     m = array.n - 1
     locks = any(h.latch_lock for h in array.hinges)
-    f_lock = float(c["locks_factor"]) if locks else 1.0
+    f_lock, f_rob, f_mc = ((float(c["locks_factor"]), float(c["robust_locks_factor"]), float(c["mc_locks_factor"]))
+                           if locks else (1.0, 1.0, 1.0))
     scale = float(c["workers"]) / max(1, int(workers))
     parts = {"nominal sizing": _at(c["nominal_s"], m) * f_lock * scale}
     if robust:
-        parts["robust stages"] = _at(c["robust_core_s"], m) * f_lock * scale * resizes
-        parts["verification Monte Carlo"] = _at(c["mc_sample_s"], m) * int(verification_samples or 0) * scale * resizes
+        parts["robust stages"] = _at(c["robust_core_s"], m) * f_rob * scale * resizes
+        parts["verification Monte Carlo"] = (_at(c["mc_sample_s"], m) * f_mc * int(verification_samples or 0) * scale
+                                             * resizes)
     mid = sum(parts.values())
     return {"low_s": mid / SPREAD, "mid_s": mid, "high_s": mid * SPREAD, "parts": parts, "locks": locks}
 

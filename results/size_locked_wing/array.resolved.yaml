@@ -72,32 +72,32 @@ array:
   ccls:
   - radius_a_m: 0.06
     radius_b_m: 0.03
-    stiffness_N_per_m: 11468.879943864948
-    pretension_N: 98.6964017137735
+    stiffness_N_per_m: 9927.900205458714
+    pretension_N: 12.995590389447221
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
     bearing_radius_b_m: 0.005
   - radius_a_m: 0.045
     radius_b_m: 0.045
-    stiffness_N_per_m: 2276.6564307021986
-    pretension_N: 3.844821740913689
+    stiffness_N_per_m: 2177.845336343805
+    pretension_N: 4.240213871659525
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
     bearing_radius_b_m: 0.005
   - radius_a_m: 0.045
     radius_b_m: 0.045
-    stiffness_N_per_m: 27231.67808910464
-    pretension_N: 29.61343815294049
+    stiffness_N_per_m: 13886.814338656326
+    pretension_N: 16.60075683366315
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
     bearing_radius_b_m: 0.005
   - radius_a_m: 0.045
     radius_b_m: 0.045
-    stiffness_N_per_m: 9381.786634295133
-    pretension_N: 18.421094394649792
+    stiffness_N_per_m: 9433.539291612087
+    pretension_N: 18.522710499823976
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
