@@ -249,6 +249,8 @@ RS4 = "results/robust_sizing_n4/summary.csv"
 TP = "results/tolerance_prices_n4/"
 PT = "results/price_of_failure_target_n4/"
 WC = "results/worst_case_n4/"
+LW = "results/size_locked_wing/"
+RL = "results/robust_locked_wing/"
 PS = "results/paper_sizing/summary.csv"
 T3 = "results/paper_table3/table3.csv"
 T45 = "results/paper_table45/table45.csv"
@@ -481,6 +483,27 @@ CLAIMS: list[Claim] = [
           {"r": column(WC + "summary.csv", lambda d: d.sum_T0_N.iloc[0] / d.probabilistic_sum_T0_N.iloc[0],
                        "sum T0 over the probabilistic design's"),
            "p": cell(WC + "summary.csv", "probabilistic_max_failure_probability", worst_case=True)}),
+    # -- Main results: a user's own wing
+    Claim("**A user's own wing** (`studies/size_locked_wing.yaml`, {a} minutes; `studies/robust_locked_wing.yaml`, {b} "
+          "minutes): a yoke and {p} panels",
+          {"a": js(LW + "meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
+           "b": js(RL + "meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
+           "p": js("studies/size_locked_wing.yaml", "array.n", lambda n: n - 1)}),
+    Claim("bearing friction, pulleys of at most {r}, the flagship's tolerances. Nominal: {nom:.2f} N, {ver}, but "
+          "{pn:%.2f} % of the verification samples fail; robust: {rob:.2f} N, {k:.0f} of {nv:.0f} fail (upper "
+          "{up:%.2f} %), {acc}; the paper's rule: {paper:.2f} N.",
+          {"r": js("studies/size_locked_wing.yaml", "max_radius"),
+           "nom": column(LW + "summary.csv", lambda d: d.sum_T0_N.iloc[0], "sum_T0_N"),
+           "ver": column(LW + "summary.csv", lambda d: "verified" if bool(d.verified.iloc[0]) else "NOT verified",
+                         "verified"),
+           "pn": column(RL + "summary.csv", lambda d: d.nominal_nlp_p_any.iloc[0], "nominal_nlp_p_any"),
+           "rob": column(RL + "summary.csv", lambda d: d.sum_T0_N.iloc[0], "sum_T0_N"),
+           "k": column(RL + "summary.csv", lambda d: d.any_count.iloc[0], "any_count"),
+           "nv": column(RL + "summary.csv", lambda d: d.verification_samples.iloc[0], "verification_samples"),
+           "up": column(RL + "summary.csv", lambda d: d.p_any_upper95.iloc[0], "p_any_upper95"),
+           "acc": column(RL + "summary.csv", lambda d: "accepted" if bool(d.accepted.iloc[0]) else "NOT accepted",
+                         "accepted"),
+           "paper": column(RL + "summary.csv", lambda d: d.paper_rule_sum_T0_N.iloc[0], "paper_rule_sum_T0_N")}),
     # -- What it is / the Python API
     Claim("# Tables 1-2, pulleys {d[0]:.0f}/{d[1]:.0f} mm", {"d": _paper_pulleys_mm()}),
     Claim("# {scheme} to rtol {rtol:sci}, strands tension-only",
@@ -775,6 +798,8 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     # a non-claim number and a verdict word tied to a JSON flag
     ("(Eqs. 1-29)", "(Eqs. 1-28)"),
     ("10x: not met", "10x: met"),
+    ("robust: 155.61 N, 7 of 6279 fail", "robust: 155.61 N, 6 of 6279 fail"),
+    ("Nominal: 52.36 N, verified", "Nominal: 52.36 N, NOT verified"),
 ])
 def test_planted_changes_are_caught(old, new):
     assert old in README, old
