@@ -305,7 +305,10 @@ def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=N
     rows = Rows(prob, lay)
     x = ca.MX.sym("w", prob.nw)
     nlp = {"x": x, "f": prob.objective_symbolic(x), "g": rows(x)}
-    opts = {"ipopt": ipopt_options(prob.opt, extra), "print_time": False}
+    # show_eval_warnings off: a signal that stops a solve inside the Python rows makes CasADi
+    # print an evaluation warning on the user's terminal; a genuine evaluation failure is
+    # reported by IPOPT's status (Invalid_Number_Detected, a restoration failure)
+    opts = {"ipopt": ipopt_options(prob.opt, extra), "print_time": False, "show_eval_warnings": False}
     if prob.opt.progress is not None:
         opts["iteration_callback"] = cb = _Iterations(prob, lay, stats)
     solver = ca.nlpsol("ccl_sizing", "ipopt", nlp, opts)
