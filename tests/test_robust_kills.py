@@ -56,7 +56,7 @@ def test_a_robust_size_study_killed_at_random_moments_stops_at_once_and_resumes_
         proc = start(["run", str(p), "--quiet"] + (["--resume"] if j else []))
         # a moment within the run: the resumed runs skip what is finished, so the later
         # kills fall into the later stages
-        time.sleep(rng.uniform(2.0, max(3.0, 0.6 * wall)))
+        time.sleep(rng.uniform(1.5, max(2.5, 0.3 * wall)))
         if proc.poll() is not None:  # the resumed run had finished: nothing left to kill
             assert proc.returncode in (0, 1), proc.communicate()
             break
@@ -72,7 +72,7 @@ def test_a_robust_size_study_killed_at_random_moments_stops_at_once_and_resumes_
         assert not out.exists(), what
         stops.append(stop_s)
         killed += 1
-    assert killed >= 5, f"only {killed} kills fell inside the run"
+    assert killed >= 5, f"only {killed} kills fell inside the run (uninterrupted: {wall:.1f} s)"
     if not out.exists():
         proc = start(["run", str(p), "--resume", "--quiet"])
         _, err = proc.communicate(timeout=1200)
@@ -82,4 +82,4 @@ def test_a_robust_size_study_killed_at_random_moments_stops_at_once_and_resumes_
         b = (out / f).read_text().splitlines()
         assert a == b, f
     assert not _strays(tmp_path)
-    print(f"\n{killed} kills, stop times after the signal (s): {', '.join(f'{s:.2f}' for s in stops)}")
+    print(f"\nuninterrupted {wall:.1f} s; {killed} kills, stop times after the signal (s): {', '.join(f'{s:.2f}' for s in stops)}")
