@@ -38,6 +38,19 @@ def mc_study(tmp_path: Path, samples: int = 1500, name: str = "mc", chunk_size: 
     return p
 
 
+def robust_study(tmp_path: Path, name: str, workers: int = 1) -> Path:
+    """A small robust size study (paper n = 3, 10 % target, small Monte Carlos)."""
+    d = {"name": name, "kind": "size", "array": {"paper": {"n": 3}}, "max_async": "2.5 deg",
+         "tolerances": {"mass": "3 %", "inertia": "5 %", "spring": "10 %", "cable_stiffness": "10 %",
+                        "pretension": "10 %"},
+         "max_failure_probability": "10 %", "scenario_seed": 4, "verification_seed": 99,
+         "pretension_samples": 200, "workers": workers, "history_rows": 0,
+         "out": str(tmp_path / "results" / name)}
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(d, sort_keys=False), encoding="utf-8")
+    return p
+
+
 def _default_signals() -> None:
     # as a command started from a terminal: a shell without job control starts a
     # background job (``.ci/run &``, ``nohup``) with SIGINT (and SIGHUP) ignored, and the
@@ -91,6 +104,26 @@ def wait_group_gone(pgid: int, timeout: float = 10.0) -> float:
                     pass
             raise AssertionError(f"processes left in group {pgid} after {timeout} s: {left}")
         time.sleep(0.05)
+
+
+def kill_and_check(proc: subprocess.Popen, sig: int) -> tuple[int, str, float]:
+    """Send ``sig`` to the ccl-opt process; wait for it and its whole group; returns
+    (exit code, stderr, seconds from the signal until no process of the group is left)."""
+    t_kill = time.monotonic()
+    os.kill(proc.pid, sig)
+    try:
+        _, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.kill(proc.pid, signal.SIGABRT)  # faulthandler (survive_helpers.env) prints every thread's stack
+        try:
+            _, err = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            err = "(no stack dump)"
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise AssertionError(f"ccl-opt did not exit within 30 s of {signal.Signals(sig).name}; its threads:\n"
+                             f"{err[-6000:]}")
+    wait_group_gone(proc.pid, timeout=10.0)
+    return proc.returncode, err, time.monotonic() - t_kill
 
 
 def folder_digest(folder: Path) -> dict[str, str]:

@@ -228,12 +228,12 @@ def test_size_locked_wing_regenerates_its_committed_design(tmp_path):
 
 @pytest.mark.slow
 def test_robust_locked_wing_reduced(tmp_path):
-    """studies/robust_locked_wing.yaml reduced (a 10 % target, small Monte Carlos, a smaller
-    nominal search, one start): robust sizing of an array whose lock plan changes with the
+    """studies/robust_locked_wing.yaml reduced (a 10 % target, small Monte Carlos, one start;
+    the nominal search as in the study: a smaller one left polishes of many minutes): robust sizing of an array whose lock plan changes with the
     stiffness runs through its rounds (a re-planned scenario once broke the stiffness lift)
     and its design is accepted by its own independent verification."""
     out = run(tmp_path, "robust_locked_wing", max_failure_probability="10 %", pretension_samples=400,
-              scenario_samples=200, robust_starts=1, search_points=256, search_solves=4, history_rows=0)
+              scenario_samples=200, robust_starts=1, history_rows=0)
     row = pd.read_csv(out / "summary.csv").iloc[0]
     assert row.success and row.accepted
     assert row.p_any_upper95 <= 0.10

@@ -13,26 +13,12 @@ import signal
 import time
 
 import pytest
-import yaml
 
-from tests.survive_helpers import start
-from tests.test_survive import _kill_and_check
+from tests.survive_helpers import kill_and_check, robust_study, start
 
 #: the issue's target for a robust size study: stopped within 2 s of the signal
 STOP_LIMIT_S = 2.0
 KILLS = 10
-
-
-def _study(tmp_path, name):
-    d = {"name": name, "kind": "size", "array": {"paper": {"n": 3}}, "max_async": "2.5 deg",
-         "tolerances": {"mass": "3 %", "inertia": "5 %", "spring": "10 %", "cable_stiffness": "10 %",
-                        "pretension": "10 %"},
-         "max_failure_probability": "10 %", "scenario_seed": 4, "verification_seed": 99,
-         "pretension_samples": 200, "workers": 2, "history_rows": 0,
-         "out": str(tmp_path / "results" / name)}
-    p = tmp_path / f"{name}.yaml"
-    p.write_text(yaml.safe_dump(d, sort_keys=False), encoding="utf-8")
-    return p
 
 
 def _strays(root):
@@ -41,13 +27,13 @@ def _strays(root):
 
 @pytest.mark.slow
 def test_a_robust_size_study_killed_at_random_moments_stops_at_once_and_resumes_to_the_same_design(tmp_path):
-    ref = _study(tmp_path, "ref")
+    ref = robust_study(tmp_path, "ref", workers=2)
     t0 = time.monotonic()
     proc = start(["run", str(ref), "--quiet"])
     _, err = proc.communicate(timeout=1200)
     assert proc.returncode in (0, 1), err
     wall = time.monotonic() - t0
-    p = _study(tmp_path, "rob")
+    p = robust_study(tmp_path, "rob", workers=2)
     out = tmp_path / "results" / "rob"
     rng = random.Random(20261220)
     sigs = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
@@ -61,7 +47,7 @@ def test_a_robust_size_study_killed_at_random_moments_stops_at_once_and_resumes_
             assert proc.returncode in (0, 1), proc.communicate()
             break
         sig = rng.choice(sigs)
-        rc, err, stop_s = _kill_and_check(proc, sig)
+        rc, err, stop_s = kill_and_check(proc, sig)
         what = f"kill {j + 1} ({signal.Signals(sig).name}): rc {rc}, stderr {err!r}"
         assert rc == 128 + sig, what
         lines = err.strip().splitlines()

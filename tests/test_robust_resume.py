@@ -11,11 +11,10 @@ import re
 import signal
 
 import pytest
-import yaml
 
 from ccl_opt.study.execution import run as run_module
 from ccl_opt.study.execution.checkpoint import Checkpoint
-from tests.survive_helpers import chunk_files, start, wait_for, wait_group_gone
+from tests.survive_helpers import chunk_files, robust_study, start, wait_for, wait_group_gone
 
 
 class _CountingCheckpoint(Checkpoint):
@@ -28,22 +27,10 @@ class _CountingCheckpoint(Checkpoint):
         _CountingCheckpoint.made.append(self)
 
 
-def _study(tmp_path, name):
-    d = {"name": name, "kind": "size", "array": {"paper": {"n": 3}}, "max_async": "2.5 deg",
-         "tolerances": {"mass": "3 %", "inertia": "5 %", "spring": "10 %", "cable_stiffness": "10 %",
-                        "pretension": "10 %"},
-         "max_failure_probability": "10 %", "scenario_seed": 4, "verification_seed": 99,
-         "pretension_samples": 200, "workers": 1, "history_rows": 0,
-         "out": str(tmp_path / "results" / name)}
-    p = tmp_path / f"{name}.yaml"
-    p.write_text(yaml.safe_dump(d, sort_keys=False), encoding="utf-8")
-    return p
-
-
 @pytest.mark.slow
 def test_robust_size_resumes_its_monte_carlos(tmp_path, monkeypatch):
     # the uninterrupted run, in this process: how many Monte Carlo cases it computes
-    ref_p = _study(tmp_path, "ref")
+    ref_p = robust_study(tmp_path, "ref")
     monkeypatch.setattr(run_module, "Checkpoint", _CountingCheckpoint)
     _CountingCheckpoint.made.clear()
     run_module.execute(ref_p, progress=False)
@@ -51,7 +38,7 @@ def test_robust_size_resumes_its_monte_carlos(tmp_path, monkeypatch):
     (ref_ckpt,) = _CountingCheckpoint.made
     total = ref_ckpt.saved
     assert ref_ckpt.loaded == 0 and total > 0
-    p = _study(tmp_path, "rob")
+    p = robust_study(tmp_path, "rob")
     out = tmp_path / "results" / "rob"
     partial = tmp_path / "results" / ".rob.partial"
     proc = start(["run", str(p), "--quiet"])

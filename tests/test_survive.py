@@ -21,30 +21,11 @@ import pytest
 
 from ccl_opt.study.execution.run import execute
 from ccl_opt.study.schema.loader import load_study
-from tests.survive_helpers import (chunk_files, folder_digest, mc_study, start, wait_for, wait_group_gone)
+from tests.survive_helpers import (chunk_files, folder_digest, kill_and_check, mc_study, start, wait_for,
+                                   wait_group_gone)
 
 STOP_LIMIT_S = 5.0
 ALLOWED_PARTIAL = re.compile(r"^(study\.json|samples-\d+-\d+\.json)$")
-
-
-def _kill_and_check(proc: subprocess.Popen, sig: int) -> tuple[int, str, float]:
-    """Send ``sig`` to the ccl-opt process; wait for it and its whole group; returns
-    (exit code, stderr, seconds from the signal until no process of the group is left)."""
-    t_kill = time.monotonic()
-    os.kill(proc.pid, sig)
-    try:
-        _, err = proc.communicate(timeout=30)
-    except subprocess.TimeoutExpired:
-        os.kill(proc.pid, signal.SIGABRT)  # faulthandler (survive_helpers.env) prints every thread's stack
-        try:
-            _, err = proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            err = "(no stack dump)"
-        os.killpg(proc.pid, signal.SIGKILL)
-        raise AssertionError(f"ccl-opt did not exit within 30 s of {signal.Signals(sig).name}; its threads:\n"
-                             f"{err[-6000:]}")
-    wait_group_gone(proc.pid, timeout=10.0)
-    return proc.returncode, err, time.monotonic() - t_kill
 
 
 def _check_no_strays(results, name: str) -> None:
@@ -81,7 +62,7 @@ def test_signals_at_random_moments_leave_no_process_no_stray_file_and_the_old_re
             wait_for(lambda: len(chunk_files(partial)) >= k or proc.poll() is not None, 40)
             time.sleep(rng.uniform(0.0, 0.5))
         assert proc.poll() is None, proc.communicate()
-        rc, err, stop_s = _kill_and_check(proc, sig)
+        rc, err, stop_s = kill_and_check(proc, sig)
         stops.append(stop_s)
         what = f"{signal.Signals(sig).name} with --workers {workers}: rc {rc}, stderr {err!r}"
         if rc == -sig:  # killed before ccl-opt had installed its handlers (importing): nothing was started
@@ -117,7 +98,7 @@ def test_resume_after_kills_gives_the_uninterrupted_summary(tmp_path, workers, k
         proc = start(args + (["--resume"] if j else []))
         assert wait_for(lambda: len(chunk_files(partial)) >= have + more or proc.poll() is not None, 60)
         assert proc.poll() is None, proc.communicate()
-        rc, err, _ = _kill_and_check(proc, sig)
+        rc, err, _ = kill_and_check(proc, sig)
         assert rc == 128 + sig, err
         n = len(chunk_files(partial))
         assert n >= have + more and "--resume" in err
@@ -162,7 +143,7 @@ def test_sigterm_inside_ipopt_stops_a_size_study_at_once(tmp_path, mode):
                 break
     else:  # no output to wait for: by then it is deep in IPOPT's 100000 iterations
         time.sleep(9.0)
-    rc, err, stop_s = _kill_and_check(proc, signal.SIGTERM)
+    rc, err, stop_s = kill_and_check(proc, signal.SIGTERM)
     assert rc == 143, "".join(seen) + err
     assert err.strip().splitlines()[-1].startswith("ccl-opt: interrupted by SIGTERM")
     assert stop_s < 2.0, (err, stop_s)
