@@ -64,10 +64,10 @@ SAME_OPTIMUM_RTOL = 1e-4
 #: exceeds the limit by this factor: no local solve is started
 INFEASIBLE_RATIO = 1.5
 #: before the sampled stage, its stiffest corner is simulated alone: when even it exceeds the
-#: limit by this factor (twice INFEASIBLE_RATIO: the asynchronous angle falls as 1/(k s^2)
-#: quasi-statically, Eq. 50, and no softer point of a scan beat the corner by 2x), the limit is
-#: declared infeasible at once, without the scan (max_async 0.01 deg on the locked wing:
-#: corner 0.0986 deg, the least of its 2,734 scanned points, which took 66 s)
+#: limit by this factor (twice INFEASIBLE_RATIO, room for a softer point whose vibration
+#: happens to be smaller: quasi-statically the asynchronous angle falls as 1/(k s^2), Eq. 50),
+#: the limit is declared infeasible at once, without the scan (max_async 0.01 deg on the
+#: locked wing: corner 0.0986 deg, the least of its 2,734 scanned points, which took 66 s)
 EARLY_INFEASIBLE_RATIO = 3.0
 
 
