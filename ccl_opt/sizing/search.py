@@ -472,9 +472,9 @@ def _quick_objective(prob: SizingProblem, r: dict) -> float:
 #: solve leaves up to about 1e-6 between them (measured on the locked wing: 1.0e-6, on both
 #: sides of a 1e-6 tolerance for two optima: the lighter, 52.36 N, was discarded for 150.58 N).
 #: 1e-5 is ten times that, and far inside the discretization margin (5e-3 by default) that the
-#: re-simulated verification then checks. 1e-4 was too loose: unpolished quick solves, which
-#: leave more between the windows, were picked (paper n = 3: 7.5898 N instead of 7.5883 N on
-#: a finer grid and on the smooth law, and a rounded design that failed its verification).
+#: re-simulated verification then checks. 1e-4 was too loose: optima further outside their
+#: rows were picked (paper n = 3: 7.5898 N instead of 7.5883 N on a finer grid and on the
+#: smooth law, and a rounded design that failed its verification).
 FEASIBLE_TOL = 1e-5
 
 
