@@ -3,7 +3,7 @@ what is done of what total and the time left, as ``{"kind": "stage", ...}`` even
 
 :class:`StageReporter` is also the ``progress`` factory of an
 :class:`ccl_opt.executor.Executor`: the Monte Carlos of the current stage report their
-finished samples through it (at most one event every ``EVERY_S`` seconds, and the last)."""
+finished tasks (a task: a batch of samples) through it (at most one event every ``EVERY_S`` seconds, and the last)."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ class StageReporter:
 
 
 class _Bar:
-    """The executor's bar of one Monte Carlo: samples done of total, time left."""
+    """The executor's bar of one Monte Carlo: tasks done of total, time left."""
 
     def __init__(self, rep: StageReporter, total: int, initial: int):
         self.rep, self.total, self.done, self.start = rep, total, initial, initial
