@@ -16,7 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _calibration():
-    spec = importlib.util.spec_from_file_location("estimate_calibration", ROOT / "benchmarks" / "estimate_calibration.py")
+    path = ROOT / "benchmarks" / "estimate_calibration.py"
+    spec = importlib.util.spec_from_file_location("estimate_calibration", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod

@@ -68,4 +68,5 @@ def test_a_robust_size_study_killed_at_random_moments_stops_at_once_and_resumes_
         b = (out / f).read_text().splitlines()
         assert a == b, f
     assert not _strays(tmp_path)
-    print(f"\nuninterrupted {wall:.1f} s; {killed} kills, stop times after the signal (s): {', '.join(f'{s:.2f}' for s in stops)}")
+    times = ", ".join(f"{s:.2f}" for s in stops)
+    print(f"\nuninterrupted {wall:.1f} s; {killed} kills, stop times after the signal (s): {times}")

@@ -548,7 +548,8 @@ def _first_scenarios(nominal: Design, array: Array, opt: SizingOptions, ropt: Ro
     t0 = time.perf_counter()
     seed = search_seed(ropt.scenario_seed, 0)
     sized = nominal.array
-    rep.stage("robust: first scenarios", f"search Monte Carlo of {r['scenario_samples']} samples at the nominal optimum")
+    rep.stage("robust: first scenarios",
+              f"search Monte Carlo of {r['scenario_samples']} samples at the nominal optimum")
     res = monte_carlo(sized, ropt.tolerances, r["scenario_samples"], seed, opt.max_async_deg, r["loss"], **mc,
                       cable_law="linear", store=_store(ropt, "search", sized, seed, r["scenario_samples"], r["loss"],
                                                        "linear"))

@@ -3,7 +3,8 @@ what is done of what total and the time left, as ``{"kind": "stage", ...}`` even
 
 :class:`StageReporter` is also the ``progress`` factory of an
 :class:`ccl_opt.executor.Executor`: the Monte Carlos of the current stage report their
-finished tasks (a task: a batch of samples) through it (at most one event every ``EVERY_S`` seconds, and the last)."""
+finished tasks (a task: a batch of samples) through it (at most one event every
+``EVERY_S`` seconds, and the last)."""
 
 from __future__ import annotations
 

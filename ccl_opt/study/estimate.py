@@ -6,7 +6,8 @@ from the committed results, 2 cores) are per number of CCLs m: the nominal globa
 of a paper array, what robust sizing adds before its verification, and one verification
 sample. An array with hinge locks multiplies each by the locked wing's measured factor
 (nominal sizing, robust stages, one sample: results/size_locked_wing and
-results/robust_locked_wing against the paper array with as many CCLs); the verification scales with its sample count (which the failure target sets);
+results/robust_locked_wing against the paper array with as many CCLs); the verification
+scales with its sample count (which the failure target sets);
 the whole with 2 / workers. Between the measured m the costs are interpolated in log-log,
 outside extrapolated with the end slope. Machines vary 1.5-2.5x from day to day, so the
 estimate is a range: half to twice the central value.
