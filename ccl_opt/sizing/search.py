@@ -67,7 +67,9 @@ INFEASIBLE_RATIO = 1.5
 #: limit by this factor (twice INFEASIBLE_RATIO, room for a softer point whose vibration
 #: happens to be smaller: quasi-statically the asynchronous angle falls as 1/(k s^2), Eq. 50),
 #: the limit is declared infeasible at once, without the scan (max_async 0.01 deg on the
-#: locked wing: corner 0.0986 deg, the least of its 2,734 scanned points, which took 66 s)
+#: locked wing: corner 0.0986 deg, the least of its 2,734 scanned points, which took 66 s).
+#: Measured with the full scan at 0.01 deg on the paper arrays n = 2..6, the locked wing and
+#: the unequal panels: the corner was the least asynchronous point of every scan.
 EARLY_INFEASIBLE_RATIO = 3.0
 
 
