@@ -215,15 +215,20 @@ def test_worst_case_reduced(tmp_path):
 def test_size_locked_wing_regenerates_its_committed_design(tmp_path):
     """studies/size_locked_wing.yaml (a user's own 5-body wing: perfect locks, bearing
     friction, 60 mm pulleys) is a regression case: the run passes (its design verified by
-    re-simulation, every margin >= 0) and regenerates the committed design."""
+    re-simulation, every margin >= 0) and regenerates the committed design. Here it does so
+    to 1e-9; but this design is sensitive to rounding (a 1e-12 change of the yoke length
+    gives the 55.63 N optimum: the strict xfail in tests/test_sizing_search.py), so on a CPU
+    that rounds otherwise the test accepts a verified design within that measured spread
+    (+6.2 %) and says which one it got."""
     out = run(tmp_path, "size_locked_wing")
     row = pd.read_csv(out / "summary.csv").iloc[0]
     ref = pd.read_csv(STUDIES.parent / "results" / "size_locked_wing" / "summary.csv").iloc[0]
     assert row.success and row.verified
     assert row.min_async_margin_deg >= 0 and row.min_slack_margin_N >= 0
-    assert row.sum_T0_N == pytest.approx(ref.sum_T0_N, rel=1e-6)
-    for i in range(1, 5):
-        assert row[f"k_ccl{i}_N_per_m"] == pytest.approx(ref[f"k_ccl{i}_N_per_m"], rel=1e-6)
+    same = row.sum_T0_N == pytest.approx(ref.sum_T0_N, rel=1e-9) and all(
+        row[f"k_ccl{i}_N_per_m"] == pytest.approx(ref[f"k_ccl{i}_N_per_m"], rel=1e-9) for i in range(1, 5))
+    assert same or ref.sum_T0_N <= row.sum_T0_N <= 1.07 * ref.sum_T0_N, (row.sum_T0_N, ref.sum_T0_N)
+    print(f"\nsize_locked_wing: {row.sum_T0_N:.4f} N ({'the committed design' if same else 'another optimum'})")
 
 
 @pytest.mark.slow
