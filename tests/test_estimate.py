@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from ccl_opt.cli import main
-from ccl_opt.study.estimate import COSTS_FILE, describe, size_estimate
+from ccl_opt.study.estimate import COSTS_FILE, describe, size_estimate, study_estimate
 from ccl_opt.study.schema.loader import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,18 +38,8 @@ def test_the_costs_are_what_the_script_computes_from_the_committed_results():
 def test_the_range_holds_the_committed_run(name):
     st = load_study(ROOT / "studies" / f"{name}.yaml")
     wall = json.loads((ROOT / "results" / name / "meta.json").read_text())["wall_time_s"]
-    line = describe(st)
-    arr, _ = st.array.build()
-    from ccl_opt.sizing.options import DEFAULT_VERIFICATION_FAILURES
-    from ccl_opt.sizing.tolerances import samples_for_failures
-
-    robust = st.tolerances is not None
-    v = (st.verification_samples or samples_for_failures(st.max_failure_probability, DEFAULT_VERIFICATION_FAILURES)) \
-        if robust else None
-    tp = st.tolerance_prices
-    prices = 0 if not tp else (len(tp) if isinstance(tp, (list, tuple)) else 4)
-    e = size_estimate(arr, robust=robust, verification_samples=v, workers=st.worker_count(), resizes=1 + prices)
-    assert e["low_s"] <= wall <= e["high_s"], (name, wall, e, line)
+    e = study_estimate(st)
+    assert e["low_s"] <= wall <= e["high_s"], (name, wall, e, describe(st))
 
 
 def test_the_estimate_grows_with_the_failure_target_and_halves_with_twice_the_workers():

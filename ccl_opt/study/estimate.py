@@ -68,25 +68,34 @@ def _duration(s: float) -> str:
     return f"{s:.0f} s" if s < 90 else f"{s / 60:.0f} min" if s < 5400 else f"{s / 3600:.1f} h"
 
 
-def describe(study) -> str | None:
-    """One line for ``ccl-opt validate``: the estimate of a size study, or None for
-    another kind."""
-    if study.kind != "size":
-        return None
+def study_estimate(study) -> dict:
+    """:func:`size_estimate` of a size study: its array, its verification sample count (the
+    default one for its failure target), its workers, and one robust design plus one per
+    tolerance price (the listed items, or TOP_ITEMS and the pulley bound with ``true``)."""
+    from ccl_opt.sizing.decisions import TOP_ITEMS
     from ccl_opt.sizing.options import DEFAULT_VERIFICATION_FAILURES
     from ccl_opt.sizing.tolerances import samples_for_failures
 
     arr, _ = study.array.build()
     robust = study.tolerances is not None
-    v = None
-    prices = 0
+    v, prices = None, 0
     if robust:
         v = study.verification_samples or samples_for_failures(study.max_failure_probability,
                                                                DEFAULT_VERIFICATION_FAILURES)
         tp = study.tolerance_prices
-        prices = 0 if not tp else (len(tp) if isinstance(tp, (list, tuple)) else 4)
+        prices = 0 if not tp else (len(tp) if isinstance(tp, (list, tuple)) else TOP_ITEMS + 1)
+    return size_estimate(arr, robust=robust, verification_samples=v, workers=study.worker_count(),
+                         resizes=1 + prices)
+
+
+def describe(study) -> str | None:
+    """One line for ``ccl-opt validate``: the estimate of a size study, or None for
+    another kind."""
+    if study.kind != "size":
+        return None
+    robust = study.tolerances is not None
     w = study.worker_count()
-    e = size_estimate(arr, robust=robust, verification_samples=v, workers=w, resizes=1 + prices)
+    e = study_estimate(study)
     what = ", ".join(f"{k} {_duration(s)}" for k, s in e["parts"].items())
     extra = "; the worst-case search is not in it" if robust and study.worst_case else ""
     return (f"estimated run time {_duration(e['low_s'])} to {_duration(e['high_s'])} on {w} worker(s) ({what}; "
