@@ -1,6 +1,9 @@
 """The run-time estimate ``ccl-opt validate`` prints for size studies: calibrated from
 the committed results (the JSON is what its script computes from them), and its range
-holds the measured wall of every committed size study it covers."""
+holds the measured wall of every committed size study it covers. size_unequal_panels and
+tolerance_prices_n4 are not among the calibration's sources (independent checks); the two
+locked wings are (their lock factors come from them: a check that the estimate reproduces
+its own calibration)."""
 
 import importlib.util
 import json
