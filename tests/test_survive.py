@@ -202,3 +202,33 @@ def test_a_plain_script_killed_during_a_pool_leaves_no_worker(tmp_path, sig):
     os.kill(proc.pid, sig)
     proc.wait(10)
     wait_group_gone(proc.pid, timeout=5.0)  # raises, naming what is left
+
+
+_CTRL_C_IN_IPOPT = """
+import os, signal, sys, time
+from ccl_opt import paper_array, size_ccl
+seen = []
+def progress(info):
+    if info.get("kind") == "iteration":
+        seen.append(info["iteration"])
+        if len(seen) == 3:  # a Ctrl-C while IPOPT iterates (handled at the next bytecode)
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+try:
+    size_ccl(paper_array(3), 2.5, search="local", progress=progress)
+except KeyboardInterrupt:
+    print(f"interrupted after {len(seen)} iterations")
+    sys.exit(0)
+print(f"not interrupted: {len(seen)} iterations")
+sys.exit(1)
+"""
+
+
+def test_an_api_users_ctrl_c_inside_ipopt_stops_the_sizing_with_no_casadi_warning():
+    """A Ctrl-C lands where the main thread runs, which during a sizing is mostly inside
+    CasADi and IPOPT: the solve defers it (no KeyboardInterruptException warning of CasADi,
+    no swallowed interrupt and a finished design) and raises it once IPOPT has stopped."""
+    r = subprocess.run([os.sys.executable, "-c", _CTRL_C_IN_IPOPT], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.strip() == "interrupted after 3 iterations", r.stdout
+    assert "CasADi" not in r.stderr and "KeyboardInterrupt" not in r.stderr, r.stderr

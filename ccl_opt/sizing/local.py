@@ -18,6 +18,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
+from ccl_opt.processes import raise_deferred, shielded
 from ccl_opt.sizing.problem import LABELS, Rows, SizingProblem, scenario_array
 from ccl_opt.sizing.transcription import steps_for
 
@@ -257,7 +258,8 @@ WINDOW_ALPHA = 0.3
 class _Iterations(ca.Callback):
     """CasADi's ``iteration_callback`` of nlpsol: once per IPOPT iteration, a plain dict to
     ``SizingOptions.progress`` (iteration, objective, inf_pr the largest row violation,
-    round, N, stage). Never stops IPOPT."""
+    round, N, stage). Stops IPOPT only on a signal (or an error of the progress function),
+    which the solve raises once IPOPT returns."""
 
     def __init__(self, prob: SizingProblem, lay: dict, stats: dict):
         ca.Callback.__init__(self)
@@ -296,7 +298,13 @@ class _Iterations(ca.Callback):
                 "grid": st["grid_refinements"], "nodes": st["node_refinements"],
                 "N": int(sum(sum(sc.steps) for sc in self.prob.scenarios)), "stage": st.get("stage", "solve")}
         self.iteration += 1
-        self.prob.opt.progress(info)
+        try:
+            self.prob.opt.progress(info)
+            raise_deferred()  # a signal received during the iteration: IPOPT stops here
+        except BaseException as exc:
+            if self.prob.interrupted is None:
+                self.prob.interrupted = exc
+            return [1]
         return [0]
 
 
@@ -316,15 +324,19 @@ def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=N
     lo, hi = lo[: prob.nw], hi[: prob.nw]
     t0 = time.perf_counter()
     prob.interrupted = None
-    try:
-        res = solver(x0=np.clip(w, lo, hi), lbx=lo, ubx=hi, lbg=lay["lbg"], ubg=lay["ubg"])
-    except RuntimeError:
-        if prob.interrupted is None:
-            raise
-        res = None
-    if prob.interrupted is not None:  # a signal inside a callback: out of IPOPT, raised here
-        exc, prob.interrupted = prob.interrupted, None
-        raise exc
+    # shielded: a signal's handler defers its exception instead of raising it inside
+    # CasADi's C++ code (which would print a KeyboardInterruptException warning and go on);
+    # the next row evaluation finds it and stops IPOPT (Problem.stop_with), raised below
+    with shielded():
+        try:
+            res = solver(x0=np.clip(w, lo, hi), lbx=lo, ubx=hi, lbg=lay["lbg"], ubg=lay["ubg"])
+        except RuntimeError:
+            if prob.interrupted is None:
+                raise
+            res = None
+        if prob.interrupted is not None:  # a signal inside a callback: out of IPOPT, raised here
+            exc, prob.interrupted = prob.interrupted, None
+            raise exc
     stats["solve_s"] += time.perf_counter() - t0
     st = solver.stats()
     stats["iterations"] += int(st.get("iter_count", 0))

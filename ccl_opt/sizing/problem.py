@@ -46,6 +46,7 @@ import numpy as np
 
 from ccl_opt.array import DEG, Array
 from ccl_opt.model import build_model
+from ccl_opt.processes import raise_deferred
 from ccl_opt.sizing.options import SizingOptions
 from ccl_opt.sizing.transcription import (CHUNK, OUTPUT_ENTRIES, Structure, dynamic_entries, steps_for,
                                           transcription)
@@ -806,6 +807,7 @@ class _Jac(ca.Callback):
     def eval(self, arg):
         w = np.array(arg[0]).ravel()
         try:
+            raise_deferred()  # a signal that arrived inside IPOPT's own code stops it here
             _, J = self.prob.rows(w, self.lay, jac=True)
         except BaseException as exc:  # a signal (or an error): kept, and IPOPT stopped by a NaN
             return [self.prob.stop_with(exc, (self.lay["ng"], self.prob.nw))]
@@ -837,6 +839,7 @@ class Rows(ca.Callback):
     def eval(self, arg):
         w = np.array(arg[0]).ravel()
         try:
+            raise_deferred()
             g, _ = self.prob.rows(w, self.lay, jac=False)
         except BaseException as exc:
             return [self.prob.stop_with(exc, (self.lay["ng"], 1))]
