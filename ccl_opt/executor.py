@@ -64,7 +64,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
-from ccl_opt.processes import POLL_S, finished, mp_context, raise_deferred, shielded, stop_workers, worker_start
+from ccl_opt.processes import (POLL_S, finished, main_script_hint, mp_context, raise_deferred, shielded, stop_workers,
+                               worker_start)
 
 #: Chunks per worker by default: small enough to balance, large enough to amortize.
 CHUNKS_PER_WORKER = 8
@@ -440,7 +441,7 @@ class Executor:
             self._pool = None
             _stop_pool(ex)
             raise ExecutionError(f"a worker process of the local pool died ({exc}); rerun with --workers 1 to see "
-                                 "the case that kills it") from None
+                                 f"the case that kills it{main_script_hint()}") from None
         except BaseException:
             self._pool = None
             _stop_pool(ex)

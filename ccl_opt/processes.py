@@ -132,6 +132,19 @@ def check_main_importable() -> None:
             "'if __name__ == \"__main__\":', and run 'python script.py', or use one worker (workers=1)")
 
 
+def main_script_hint() -> str:
+    """The way out of a worker that died while it started, for a program run as a script
+    (``python script.py``): each worker runs that script again, so a script whose calls
+    into ccl_opt are not under ``if __name__ == "__main__":`` starts a pool inside every
+    worker, which multiprocessing stops. "" for a program run with ``-m``, ``-c`` or
+    interactively (its workers do not run it again)."""
+    main = sys.modules.get("__main__")
+    if main is None or getattr(main, "__spec__", None) is not None or getattr(main, "__file__", None) is None:
+        return ""
+    return (f"; if {os.path.basename(main.__file__)!r} calls ccl_opt at its top level, put that under "
+            "'if __name__ == \"__main__\":' (each worker process runs the script again)")
+
+
 #: Seconds between two looks of a worker at the process that started its pool.
 WATCH_S = 0.5
 

@@ -1,7 +1,8 @@
 """A program read from standard input (``python - <<EOF``) that asks for worker processes
 gets one line saying why they cannot start and what to do, at once, before any work
 (its workers would run the main script '<stdin>' again and die: a bare BrokenProcessPool);
-the same program saved to a file runs on its workers."""
+the same program saved to a file runs on its workers; a script file whose calls are not
+under a main guard is told to add one."""
 
 from __future__ import annotations
 
@@ -49,3 +50,23 @@ def test_the_same_script_from_a_file_runs_on_its_workers(tmp_path):
     p, _ = _python([str(f)], "", ROOT)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "[1, 2, 3]"
+
+
+def test_a_script_file_without_a_main_guard_is_told_to_add_one(tmp_path):
+    # each worker runs the script again: unguarded, it starts a pool inside every worker,
+    # multiprocessing stops that worker, and the pool breaks; the error names the way out
+    f = tmp_path / "unguarded.py"
+    f.write_text(POOL, encoding="utf-8")
+    p, _ = _python([str(f)], "", ROOT)
+    assert p.returncode == 1
+    err = [ln for ln in p.stderr.splitlines() if ln.startswith("ccl_opt.executor.ExecutionError")]
+    assert len(err) == 1, p.stderr
+    assert "a worker process of the local pool died" in err[0]
+    assert "if 'unguarded.py' calls ccl_opt at its top level" in err[0] and 'if __name__ == "__main__":' in err[0]
+
+
+def test_the_main_guard_hint_is_only_for_scripts():
+    # a program given with -c is not run again by its workers: no hint
+    p = subprocess.run([sys.executable, "-c", "from ccl_opt.processes import main_script_hint as h; print(repr(h()))"],
+                       capture_output=True, text=True, cwd=ROOT, env=env(), timeout=120)
+    assert p.returncode == 0 and p.stdout.strip() == "''", p.stderr
