@@ -599,8 +599,7 @@ CLAIMS: list[Claim] = [
                         js(B + "sizing.json", f"{SIZ6}.ccl_opt.wall_cold_s")),
            "tr": js(B + "sizing.json", "config.target_warm_ratio"),
            "vr": js(B + "sizing.json", f"{SIZ6}.comparison.met_warm_target", _met)}),
-    Claim("| robust sizing, paper's n = 4 / n = 6 (`bench_robust.py`, run at {rev}: the robust sizing before the one "
-          "sizing problem) | {w4:.1f} s / {w6:.1f} s, {acc} | - | "
+    Claim("| robust sizing, paper's n = 4 / n = 6 (`bench_robust.py`, run at {rev}) | {w4:.1f} s / {w6:.1f} s, {acc} | - | "
           "< {t4:,.0f} s / < {t6:,.0f} s: {v} |",
           {"rev": js(B + "robust.json", "environment.git_revision", lambda r: r[:7]),
            "w4": js(B + "robust.json", "cases.4.wall_s"), "w6": js(B + "robust.json", "cases.6.wall_s"),
