@@ -141,7 +141,8 @@ class SizingOptions:
     #: the local solve's start: a DataFrame (or dict of lists) with per-CCL columns
     #: k_N_per_m, T0_N, pulley_scale; None: the paper's warm start
     start: Any = None
-    #: points of the global search's sampled stage (None: 192 per stiffness dimension, at least 256)
+    #: Sobol points of the global search's sampled stage (None: search.POINTS_PER_DIM per
+    #: stiffness dimension, at least search.MIN_POINTS)
     search_points: int | None = None
     #: local solves of the global search (None: 4 + 2 per stiffness dimension)
     search_solves: int | None = None

@@ -249,7 +249,8 @@ class SizingFields(_Limits):
         "'global' (default): the deterministic global search (a Sobol sampled stage, then boxed local IPOPT solves "
         "of the best starts, the best polished); 'local': one IPOPT solve from the paper's warm start."))
     search_points: Optional[Annotated[StrictInt, Field(ge=1, le=100_000)]] = Field(None, description=(
-        "Points of the global search's sampled stage. Default (null): 192 per free stiffness, at least 256."))
+        "Sobol points of the global search's sampled stage. Default (null): 683 per free stiffness, at least "
+        "1,024."))
     search_solves: Optional[Annotated[StrictInt, Field(ge=1, le=1000)]] = Field(None, description=(
         "Local solves of the global search. Default (null): 4 + 2 per free stiffness."))
     search_seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = Field(0, description=(
