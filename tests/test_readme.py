@@ -429,9 +429,6 @@ CLAIMS: list[Claim] = [
     # -- the first commands
     Claim("runs the flagship study: robust sizing of the paper's n = {n} array,",
           {"n": js("studies/robust_sizing_n4.yaml", "n_values", lambda v: _one(*v))}),
-    Claim("`results/robust_sizing_n4/` with `report.html` (about {m} minutes of study on {cpu} cores, plus the install",
-          {"m": js("results/robust_sizing_n4/meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
-           "cpu": js("results/robust_sizing_n4/meta.json", "cpu_count")}),
     # -- Main results: the flagship
     Claim("**The flagship: a robust n = {n} design** (`studies/robust_sizing_n4.yaml`, the first command): the "
           "paper's n = {n} array under the tolerances below, the same three designs on one independent Monte Carlo "
@@ -784,7 +781,7 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     # a cell of a results table and one of the Performance table
     ("| 4 | paper rule | 110.51 |", "| 4 | paper rule | 110.52 |"),
     ("| robust NLP (accepted) | 41.99 | 2 of 6279", "| robust NLP (accepted) | 41.99 | 3 of 6279"),
-    ("3 minutes of study on 2 cores", "2 minutes of study on 2 cores"),
+    ("(a few\nminutes of study, plus the install", "(a few\nminutes (3) of study, plus the install"),
     ("| 37.17 | 4.82 | 11.5 % |", "| 37.17 | 4.82 | 11.6 % |"),
     ("are 4.3 times as frequent", "are 4.4 times as frequent"),
     ("17.8 ms median", "11.3 ms median"),
