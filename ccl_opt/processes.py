@@ -113,15 +113,21 @@ class WorkerStartError(RuntimeError):
     """Worker processes cannot start from this program (the message says why, and the way out)."""
 
 
+def _main_script() -> str | None:
+    """The path of the main script a worker process runs again (``python script.py``, or
+    '<stdin>'); None for a program run with ``-m``, ``-c`` or interactively."""
+    main = sys.modules.get("__main__")
+    if main is None or getattr(main, "__spec__", None) is not None:
+        return None
+    return getattr(main, "__file__", None)
+
+
 def check_main_importable() -> None:
     """Raise :class:`WorkerStartError` when a worker process could not run this
     program's main script again: it names a file that does not exist, as a script read
     from standard input does (``<stdin>``). A program run with ``-m``, ``-c`` or
     interactively is fine (its workers import the module by name, or nothing)."""
-    main = sys.modules.get("__main__")
-    if main is None or getattr(main, "__spec__", None) is not None:
-        return
-    path = getattr(main, "__file__", None)
+    path = _main_script()
     if path is None:
         return
     full = path if os.path.isabs(path) else os.path.join(mp.process.ORIGINAL_DIR or os.getcwd(), path)
@@ -138,10 +144,10 @@ def main_script_hint() -> str:
     into ccl_opt are not under ``if __name__ == "__main__":`` starts a pool inside every
     worker, which multiprocessing stops. "" for a program run with ``-m``, ``-c`` or
     interactively (its workers do not run it again)."""
-    main = sys.modules.get("__main__")
-    if main is None or getattr(main, "__spec__", None) is not None or getattr(main, "__file__", None) is None:
+    path = _main_script()
+    if path is None:
         return ""
-    return (f"; if {os.path.basename(main.__file__)!r} calls ccl_opt at its top level, put that under "
+    return (f"; if {os.path.basename(path)!r} calls ccl_opt at its top level, put that under "
             "'if __name__ == \"__main__\":' (each worker process runs the script again)")
 
 

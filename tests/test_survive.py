@@ -15,6 +15,7 @@ import random
 import re
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
@@ -228,7 +229,7 @@ def test_an_api_users_ctrl_c_inside_ipopt_stops_the_sizing_with_no_casadi_warnin
     """A Ctrl-C lands where the main thread runs, which during a sizing is mostly inside
     CasADi and IPOPT: the solve defers it (no KeyboardInterruptException warning of CasADi,
     no swallowed interrupt and a finished design) and raises it once IPOPT has stopped."""
-    r = subprocess.run([os.sys.executable, "-c", _CTRL_C_IN_IPOPT], capture_output=True, text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-c", _CTRL_C_IN_IPOPT], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.strip() == "interrupted after 3 iterations", r.stdout
     assert "CasADi" not in r.stderr and "KeyboardInterrupt" not in r.stderr, r.stderr
