@@ -208,6 +208,9 @@ def test_a_plain_script_killed_during_a_pool_leaves_no_worker(tmp_path, sig):
 _CTRL_C_IN_IPOPT = """
 import os, signal, sys, time
 from ccl_opt import paper_array, size_ccl
+# Python's own Ctrl-C handler, as in a user's interactive session (a job started in the
+# background by a shell inherits SIGINT ignored, and Python then installs no handler)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 seen = []
 def progress(info):
     if info.get("kind") == "iteration":
