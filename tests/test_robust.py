@@ -87,6 +87,7 @@ def test_scenario_map_reproduces_the_nominal_and_the_perturbed_array():
         assert np.max(np.abs(got["async"][:, -1] - nominal["async"][:, -1])) > 1e-6  # another deployment
 
 
+@pytest.mark.slow
 def test_robust_n3_meets_its_target_on_an_independent_monte_carlo():
     """n = 3, p_max = 5 %: the robust design, heavier than the nominal optimum, passes the
     verification MC (seed never used in the solve; by default enough samples
@@ -160,6 +161,7 @@ def test_cp_upper_is_the_binomial_bound(level):
         assert cp_upper(n, n, level) == 1.0
 
 
+@pytest.mark.slow
 def test_infeasible_robust_problem_reports_instead_of_raising():
     """Stiffness capped far below what the async limit needs under tolerances: no raise;
     status, the design, its failure probability and the failing family by CCL."""

@@ -101,6 +101,7 @@ def test_smooth_law_error_is_bounded_by_its_width():
     assert np.max(errs[far]) <= w * np.exp(-20) * 1.01
 
 
+@pytest.mark.slow
 def test_nlp_on_the_smooth_law_matches_the_linear_optimum(paper3_design):
     lin = paper3_design
     smo = size_ccl(ccl_opt.paper_array(3), 2.5, cable_law="smooth")

@@ -11,6 +11,7 @@ import pytest
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_default_simulate.py"
 
 
+@pytest.mark.slow
 def test_bench_default_simulate_quick(tmp_path, capsys):
     pytest.importorskip("mujoco")
     spec = importlib.util.spec_from_file_location("_bench_default_simulate", SCRIPT)

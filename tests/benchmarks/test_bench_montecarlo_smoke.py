@@ -15,6 +15,7 @@ pytest.importorskip("distributed")
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_montecarlo.py"
 
 
+@pytest.mark.slow
 def test_bench_montecarlo_quick(tmp_path, capsys):
     spec = importlib.util.spec_from_file_location("_bench_montecarlo", SCRIPT)
     mod = importlib.util.module_from_spec(spec)

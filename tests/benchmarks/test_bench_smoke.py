@@ -41,6 +41,7 @@ def test_bench_ideal_quick(tmp_path, capsys):
     assert "target" in out and "ideal_sync_torques" in out
 
 
+@pytest.mark.slow
 def test_bench_simulation_quick(tmp_path, capsys):
     pytest.importorskip("mujoco")
     pytest.importorskip("scipy")
