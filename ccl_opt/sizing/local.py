@@ -26,8 +26,6 @@ from ccl_opt.sizing.transcription import steps_for
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: the status of a solve whose node refinement ran out of rounds with rows still violated
 NODES_NOT_CONVERGED = "Node_Refinement_Not_Converged"
-#: status of a solve stopped because its objective rose above its ``objective_cap``
-OBJECTIVE_ABOVE_CAP = "Objective_Above_Cap"
 #: scaled violation below which a node counts as meeting its rows
 FEAS_TOL = 1e-7
 #: node-refinement rounds of one solve
@@ -260,15 +258,13 @@ WINDOW_ALPHA = 0.3
 class _Iterations(ca.Callback):
     """CasADi's ``iteration_callback`` of nlpsol: once per IPOPT iteration, a plain dict to
     ``SizingOptions.progress`` (iteration, objective, inf_pr the largest row violation,
-    round, N, stage). Stops IPOPT on a signal (or an error of the progress function),
-    which the solve raises once IPOPT returns, and, given an ``objective_cap``, once the
-    objective exceeds it (``capped`` is then True)."""
+    round, N, stage). Stops IPOPT only on a signal (or an error of the progress function),
+    which the solve raises once IPOPT returns."""
 
-    def __init__(self, prob: SizingProblem, lay: dict, stats: dict, objective_cap: float | None = None):
+    def __init__(self, prob: SizingProblem, lay: dict, stats: dict):
         ca.Callback.__init__(self)
         self.prob, self.lay, self.stats = prob, lay, stats
         self.iteration = 0
-        self.objective_cap, self.capped = objective_cap, False
         self.construct("ccl_sizing_progress", {})
 
     def get_n_in(self):
@@ -303,22 +299,16 @@ class _Iterations(ca.Callback):
                 "N": int(sum(sum(sc.steps) for sc in self.prob.scenarios)), "stage": st.get("stage", "solve")}
         self.iteration += 1
         try:
-            if self.prob.opt.progress is not None:
-                self.prob.opt.progress(info)
+            self.prob.opt.progress(info)
             raise_deferred()  # a signal received during the iteration: IPOPT stops here
         except BaseException as exc:
             if self.prob.interrupted is None:
                 self.prob.interrupted = exc
             return [1]
-        st["objective_peak"] = max(st.get("objective_peak", -math.inf), info["objective"])
-        if self.objective_cap is not None and info["objective"] > self.objective_cap:
-            self.capped = True
-            return [1]
         return [0]
 
 
-def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=None, extra=None,
-           objective_cap: float | None = None) -> Solved:
+def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=None, extra=None) -> Solved:
     lay = prob.layout(subsets)
     rows = Rows(prob, lay)
     x = ca.MX.sym("w", prob.nw)
@@ -327,9 +317,8 @@ def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=N
     # print an evaluation warning on the user's terminal; a genuine evaluation failure is
     # reported by IPOPT's status (Invalid_Number_Detected, a restoration failure)
     opts = {"ipopt": ipopt_options(prob.opt, extra), "print_time": False, "show_eval_warnings": False}
-    cb = None
-    if prob.opt.progress is not None or objective_cap is not None:
-        opts["iteration_callback"] = cb = _Iterations(prob, lay, stats, objective_cap)
+    if prob.opt.progress is not None:
+        opts["iteration_callback"] = cb = _Iterations(prob, lay, stats)
     solver = ca.nlpsol("ccl_sizing", "ipopt", nlp, opts)
     lo, hi = box if box is not None else (prob.lbw, prob.ubw)
     lo, hi = lo[: prob.nw], hi[: prob.nw]
@@ -358,27 +347,21 @@ def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=N
     res = {k: np.array(v).ravel() for k, v in res.items()}
     # IPOPT relaxes its bounds by 1e-8 (bound_relax_factor): the design kept inside them
     x = np.clip(res["x"], lo, hi)
-    status = OBJECTIVE_ABOVE_CAP if cb is not None and cb.capped else st.get("return_status", "unknown")
-    if cb is not None and cb.capped:
-        stats["objective_capped"] = stats.get("objective_capped", 0) + 1
-    return Solved(x, status, res, lay, [np.array(S) for S in subsets])
+    return Solved(x, st.get("return_status", "unknown"), res, lay, [np.array(S) for S in subsets])
 
 
 def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, grid: bool = True,
-                tol: float = FEAS_TOL, box=None, node_rounds: int = MAX_NODE_ROUNDS, ipopt: dict | None = None,
-                objective_cap: float | None = None) -> Solved:
+                tol: float = FEAS_TOL, box=None, node_rounds: int = MAX_NODE_ROUNDS, ipopt: dict | None = None) -> Solved:
     """Solve from w (see the module docstring): node refinement until every node of every
     scenario meets its rows; then, with ``grid``, the grid checked against the solution's
     stiffness (refined and re-solved if too coarse) and the lock order against its motion
-    (re-planned and re-solved if it changed). ``objective_cap``: an IPOPT run whose
-    objective exceeds it is stopped (status OBJECTIVE_ABOVE_CAP). Never raises on a
-    failed solve."""
+    (re-planned and re-solved if it changed). Never raises on a failed solve."""
     stats = new_stats() if stats is None else stats
     subsets = [prob.windows_at(w, j, WINDOW_ALPHA) for j in range(len(prob.scenarios))]
     sol = Solved(w, "not solved", None, None)
     for _ in range(MAX_PLAN_ROUNDS + prob.opt.max_refinements + 1):
         for _r in range(node_rounds):
-            sol = _ipopt(prob, w, subsets, stats, _box(prob, box), ipopt, objective_cap)
+            sol = _ipopt(prob, w, subsets, stats, _box(prob, box), ipopt)
             w = sol.w
             if not sol.ok:
                 return sol
