@@ -22,8 +22,8 @@ import pytest
 
 from ccl_opt.study.execution.run import execute
 from ccl_opt.study.schema.loader import load_study
-from tests.survive_helpers import (chunk_files, folder_digest, kill_and_check, mc_study, start, wait_for,
-                                   wait_group_gone)
+from tests.survive_helpers import (_default_signals, chunk_files, folder_digest, kill_and_check, mc_study, start,
+                                   wait_for, wait_group_gone)
 
 STOP_LIMIT_S = 5.0
 ALLOWED_PARTIAL = re.compile(r"^(study\.json|samples-\d+-\d+\.json)$")
@@ -208,9 +208,6 @@ def test_a_plain_script_killed_during_a_pool_leaves_no_worker(tmp_path, sig):
 _CTRL_C_IN_IPOPT = """
 import os, signal, sys, time
 from ccl_opt import paper_array, size_ccl
-# Python's own Ctrl-C handler, as in a user's interactive session (a job started in the
-# background by a shell inherits SIGINT ignored, and Python then installs no handler)
-signal.signal(signal.SIGINT, signal.default_int_handler)
 seen = []
 def progress(info):
     if info.get("kind") == "iteration":
@@ -232,7 +229,10 @@ def test_an_api_users_ctrl_c_inside_ipopt_stops_the_sizing_with_no_casadi_warnin
     """A Ctrl-C lands where the main thread runs, which during a sizing is mostly inside
     CasADi and IPOPT: the solve defers it (no KeyboardInterruptException warning of CasADi,
     no swallowed interrupt and a finished design) and raises it once IPOPT has stopped."""
-    r = subprocess.run([sys.executable, "-c", _CTRL_C_IN_IPOPT], capture_output=True, text=True, timeout=300)
+    # the default signal dispositions, as from a terminal (a background job's child would
+    # inherit SIGINT ignored, and Python would install no Ctrl-C handler)
+    r = subprocess.run([sys.executable, "-c", _CTRL_C_IN_IPOPT], capture_output=True, text=True, timeout=300,
+                       preexec_fn=_default_signals)
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.strip() == "interrupted after 3 iterations", r.stdout
     assert "CasADi" not in r.stderr and "KeyboardInterrupt" not in r.stderr, r.stderr
