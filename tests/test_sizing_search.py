@@ -195,6 +195,33 @@ def test_replanning_gives_the_plan_from_scratch_with_every_hinge_once():
 
 
 # -- stability --------------------------------------------------------------------------------
+def test_a_solve_whose_objective_rises_above_its_cap_stops_there_with_its_status():
+    """``objective_cap``: IPOPT is stopped at the first iteration whose objective exceeds
+    it, and the solve says so (status, stats) and hands back that iterate; without a cap
+    the same solve runs to its optimum."""
+    from ccl_opt.sizing.nominal import local_start
+
+    prob, w = sizing_problem(ccl_opt.paper_array(3))
+    w = local_start(prob, w[: prob.nz])  # T0 from its peak tensions, as a local solve starts
+    f0 = prob.objective(w)
+    free = L.solve_local(prob, w, L.new_stats(), grid=False)
+    assert free.ok and prob.objective(free.w) < f0
+    stats = L.new_stats()
+    capped = L.solve_local(prob, w, stats, grid=False, objective_cap=0.5 * f0)  # the start is above it
+    assert capped.status == L.OBJECTIVE_ABOVE_CAP and not capped.ok
+    assert stats["objective_capped"] == 1 and stats["iterations"] <= 1
+    assert stats["objective_peak"] > 0.5 * f0
+    assert np.all(np.isfinite(capped.w))
+
+
+def test_the_search_stops_no_quick_solve_of_a_paper_array_at_its_objective_cap(paper3_design):
+    """The cap (SEARCH_OBJECTIVE_CAP x the start's objective) stops only runaways: on paper
+    n = 3 no quick solve meets it, and every quick solve's peak objective is recorded."""
+    lo = paper3_design.local_optima
+    assert L.OBJECTIVE_ABOVE_CAP not in set(lo.status)
+    assert paper3_design.stats["search_capped"] == 0
+
+
 def _body(arr, i, **rel):
     b = arr.bodies[i]
     nb = replace(b, **{k: getattr(b, k) * (1 + v) for k, v in rel.items()})

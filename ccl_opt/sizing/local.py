@@ -26,12 +26,21 @@ from ccl_opt.sizing.transcription import steps_for
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: the status of a solve whose node refinement ran out of rounds with rows still violated
 NODES_NOT_CONVERGED = "Node_Refinement_Not_Converged"
+#: status of a solve stopped because its objective rose above its ``objective_cap``
+OBJECTIVE_ABOVE_CAP = "Objective_Above_Cap"
 #: scaled violation below which a node counts as meeting its rows
 FEAS_TOL = 1e-7
 #: node-refinement rounds of one solve
 MAX_NODE_ROUNDS = 8
 #: re-plannings of the lock order in one solve
 MAX_PLAN_ROUNDS = 4
+#: node rounds after the first start from the previous round's solution with its row and
+#: bound multipliers (:func:`carried_multipliers`, WARM_ROUND_IPOPT) instead of a fresh
+#: IPOPT run, whose adaptive barrier first pushes the pretension up (docs/findings.md).
+#: Measured, default search on paper n = 3..6, warm against fresh rounds: 7.59 N both (294
+#: IPOPT iterations against 438); 13.73 N against 14.29 N (1,258; 1,493); 10.88 N both
+#: (931; 1,226); 15.74 N against 17.62 N (1,572; 2,376)
+WARM_ROUNDS = True
 #: grid headroom: a refined grid takes this much more than the solution needs
 GRID_HEADROOM = 1.1
 
@@ -258,13 +267,15 @@ WINDOW_ALPHA = 0.3
 class _Iterations(ca.Callback):
     """CasADi's ``iteration_callback`` of nlpsol: once per IPOPT iteration, a plain dict to
     ``SizingOptions.progress`` (iteration, objective, inf_pr the largest row violation,
-    round, N, stage). Stops IPOPT only on a signal (or an error of the progress function),
-    which the solve raises once IPOPT returns."""
+    round, N, stage). Stops IPOPT on a signal (or an error of the progress function),
+    which the solve raises once IPOPT returns, and, given an ``objective_cap``, once the
+    objective exceeds it (``capped`` is then True)."""
 
-    def __init__(self, prob: SizingProblem, lay: dict, stats: dict):
+    def __init__(self, prob: SizingProblem, lay: dict, stats: dict, objective_cap: float | None = None):
         ca.Callback.__init__(self)
         self.prob, self.lay, self.stats = prob, lay, stats
         self.iteration = 0
+        self.objective_cap, self.capped = objective_cap, False
         self.construct("ccl_sizing_progress", {})
 
     def get_n_in(self):
@@ -299,16 +310,50 @@ class _Iterations(ca.Callback):
                 "N": int(sum(sum(sc.steps) for sc in self.prob.scenarios)), "stage": st.get("stage", "solve")}
         self.iteration += 1
         try:
-            self.prob.opt.progress(info)
+            if self.prob.opt.progress is not None:
+                self.prob.opt.progress(info)
             raise_deferred()  # a signal received during the iteration: IPOPT stops here
         except BaseException as exc:
             if self.prob.interrupted is None:
                 self.prob.interrupted = exc
             return [1]
+        st["objective_peak"] = max(st.get("objective_peak", -math.inf), info["objective"])
+        if self.objective_cap is not None and info["objective"] > self.objective_cap:
+            self.capped = True
+            return [1]
         return [0]
 
 
-def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=None, extra=None) -> Solved:
+def carried_multipliers(prev: Solved, lay: dict) -> np.ndarray:
+    """The row multipliers of ``prev`` carried to the rows of layout ``lay``: an event row
+    by its scenario and place, a window row by its scenario, window (signal, sign, first
+    and last node) and family, a design row by its place; zero for a row ``prev`` did not
+    have."""
+    old, lam = prev.layout, prev.res["lam_g"]
+    out = np.zeros(lay["ng"])
+    for bo, bn in zip(old["blocks"], lay["blocks"]):
+        if bo["n_events"] == bn["n_events"]:
+            out[bn["start"]:bn["start"] + bn["n_events"]] = lam[bo["start"]:bo["start"] + bo["n_events"]]
+        keyed = {}
+        for r, (wi, fam) in enumerate(zip(bo["row_window"], bo["row_family"])):
+            keyed[(tuple(bo["windows"][wi]), fam)] = lam[bo["path_start"] + r]
+        for r, (wi, fam) in enumerate(zip(bn["row_window"], bn["row_family"])):
+            out[bn["path_start"] + r] = keyed.get((tuple(bn["windows"][wi]), fam), 0.0)
+    a, b = old["design"]["start"], lay["design"]["start"]
+    if old["ng"] - a == lay["ng"] - b:
+        out[b:] = lam[a:]
+    return out
+
+
+#: IPOPT options of a node round warm-started from the previous round's solution: its
+#: multipliers kept, the start not pushed inside
+WARM_ROUND_IPOPT = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
+                    "warm_start_mult_bound_push": 1e-9, "warm_start_slack_bound_push": 1e-9,
+                    "warm_start_slack_bound_frac": 1e-9, "mu_init": 1e-6}
+
+
+def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=None, extra=None,
+           objective_cap: float | None = None, prev: Solved | None = None) -> Solved:
     lay = prob.layout(subsets)
     rows = Rows(prob, lay)
     x = ca.MX.sym("w", prob.nw)
@@ -316,9 +361,12 @@ def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=N
     # show_eval_warnings off: a signal that stops a solve inside the Python rows makes CasADi
     # print an evaluation warning on the user's terminal; a genuine evaluation failure is
     # reported by IPOPT's status (Invalid_Number_Detected, a restoration failure)
-    opts = {"ipopt": ipopt_options(prob.opt, extra), "print_time": False, "show_eval_warnings": False}
-    if prob.opt.progress is not None:
-        opts["iteration_callback"] = cb = _Iterations(prob, lay, stats)
+    warm = prev is not None and prev.res is not None and prev.layout is not None
+    opts = {"ipopt": ipopt_options(prob.opt, {**(extra or {}), **(WARM_ROUND_IPOPT if warm else {})}),
+            "print_time": False, "show_eval_warnings": False}
+    cb = None
+    if prob.opt.progress is not None or objective_cap is not None:
+        opts["iteration_callback"] = cb = _Iterations(prob, lay, stats, objective_cap)
     solver = ca.nlpsol("ccl_sizing", "ipopt", nlp, opts)
     lo, hi = box if box is not None else (prob.lbw, prob.ubw)
     lo, hi = lo[: prob.nw], hi[: prob.nw]
@@ -329,7 +377,10 @@ def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=N
     # the next row evaluation finds it and stops IPOPT (Problem.stop_with), raised below
     with shielded():
         try:
-            res = solver(x0=np.clip(w, lo, hi), lbx=lo, ubx=hi, lbg=lay["lbg"], ubg=lay["ubg"])
+            args = dict(x0=np.clip(w, lo, hi), lbx=lo, ubx=hi, lbg=lay["lbg"], ubg=lay["ubg"])
+            if warm:
+                args.update(lam_x0=prev.res["lam_x"], lam_g0=carried_multipliers(prev, lay))
+            res = solver(**args)
         except RuntimeError:
             if prob.interrupted is None:
                 raise
@@ -347,21 +398,31 @@ def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=N
     res = {k: np.array(v).ravel() for k, v in res.items()}
     # IPOPT relaxes its bounds by 1e-8 (bound_relax_factor): the design kept inside them
     x = np.clip(res["x"], lo, hi)
-    return Solved(x, st.get("return_status", "unknown"), res, lay, [np.array(S) for S in subsets])
+    status = OBJECTIVE_ABOVE_CAP if cb is not None and cb.capped else st.get("return_status", "unknown")
+    if cb is not None and cb.capped:
+        stats["objective_capped"] = stats.get("objective_capped", 0) + 1
+    return Solved(x, status, res, lay, [np.array(S) for S in subsets])
 
 
 def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, grid: bool = True,
-                tol: float = FEAS_TOL, box=None, node_rounds: int = MAX_NODE_ROUNDS, ipopt: dict | None = None) -> Solved:
+                tol: float = FEAS_TOL, box=None, node_rounds: int = MAX_NODE_ROUNDS, ipopt: dict | None = None,
+                objective_cap: float | None = None) -> Solved:
     """Solve from w (see the module docstring): node refinement until every node of every
-    scenario meets its rows; then, with ``grid``, the grid checked against the solution's
+    scenario meets its rows (each round after the first warm-started from the last, with
+    WARM_ROUNDS); then, with ``grid``, the grid checked against the solution's
     stiffness (refined and re-solved if too coarse) and the lock order against its motion
-    (re-planned and re-solved if it changed). Never raises on a failed solve."""
+    (re-planned and re-solved if it changed). ``objective_cap``: an IPOPT run whose
+    objective exceeds it is stopped (status OBJECTIVE_ABOVE_CAP). Never raises on a
+    failed solve."""
     stats = new_stats() if stats is None else stats
     subsets = [prob.windows_at(w, j, WINDOW_ALPHA) for j in range(len(prob.scenarios))]
     sol = Solved(w, "not solved", None, None)
     for _ in range(MAX_PLAN_ROUNDS + prob.opt.max_refinements + 1):
+        prev = None
         for _r in range(node_rounds):
-            sol = _ipopt(prob, w, subsets, stats, _box(prob, box), ipopt)
+            sol = _ipopt(prob, w, subsets, stats, _box(prob, box), ipopt, objective_cap,
+                         prev if WARM_ROUNDS else None)
+            prev = sol
             w = sol.w
             if not sol.ok:
                 return sol

@@ -471,6 +471,11 @@ def _with_pretension(prob: SizingProblem, w: np.ndarray, T0: np.ndarray, mode: s
 
 #: nominal local optima added to the robust sampled stage's points (the best distinct feasible ones)
 ROBUST_CANDIDATES = 8
+#: ... those within this many times the nominal design's sum T0: a nominal solve that ran
+#: away to soft cables and hundreds of times the optimum's pretension (bearing friction: a
+#: higher T0 also slows the panels) does not seed the robust stage, whether or not the
+#: search's objective cap stopped it first (a robust design sits at 1.3-3x its nominal one)
+ROBUST_CANDIDATE_RATIO = 10.0
 #: points of the robust sampled stage per free stiffness dimension (at least
 #: ROBUST_MIN_POINTS), each simulated on the nominal hardware and on every first-round scenario
 ROBUST_POINTS_PER_DIM = 128
@@ -488,11 +493,13 @@ RERANK_PENALTY = 100.0
 
 
 def _candidates(nominal: Design) -> list[tuple]:
-    """(k, T0, s) of the nominal design and of the next best distinct feasible local optima."""
+    """(k, T0, s) of the nominal design and of the next best distinct feasible local optima
+    (at most ROBUST_CANDIDATE_RATIO times its sum T0)."""
     rows = [(nominal.table.k_N_per_m.to_numpy(), nominal.table.T0_N.to_numpy(), nominal.table.pulley_scale.to_numpy())]
+    top = ROBUST_CANDIDATE_RATIO * float(np.sum(rows[0][1]))
     if nominal.local_optima is not None:
         for r in nominal.local_optima.itertuples():
-            if r.feasible and len(rows) < ROBUST_CANDIDATES:
+            if r.feasible and len(rows) < ROBUST_CANDIDATES and r.sum_T0_N <= top:
                 k = np.array(r.k_N_per_m)
                 if all(np.max(np.abs(np.log10(k) - np.log10(x[0]))) >= 0.05 for x in rows):
                     rows.append((k, np.array(r.T0_N), np.array(r.pulley_scale)))

@@ -50,6 +50,14 @@ SEARCH_NODE_ROUNDS = 3
 POLISHED = 3
 #: IPOPT iterations of a search-stage solve
 SEARCH_MAX_ITER = 150
+#: a quick solve whose objective rises above this many times its start's is stopped: with
+#: bearing friction a higher pretension also slows the panels, and such a solve heads for
+#: designs of hundreds of times its start's pretension (the locked wing: 7 of its 12 quick
+#: solves rose to 250-1,480x and ended at 79-1,460x, against a 52 N optimum) until its
+#: iteration limit. Solves that end light rise far too on their way (IPOPT's first steps
+#: raise T0; measured on paper n = 3..6 and the locked wing: up to 74x for a solve that
+#: ended at 1.3x its start), so the cap is well above that.
+SEARCH_OBJECTIVE_CAP = 200.0
 #: points of the sampled stage per free stiffness dimension (at least MIN_POINTS). The
 #: sampled stage is cheap (a few ms a point on the ensemble engine) and the NLP's feasible
 #: basins in log k are narrow: at n = 4, 577 points (192 per dimension) led to a 15.23 N
@@ -286,8 +294,11 @@ def _solve_one(arg) -> dict:
         w = L.set_plan(prob, w[: prob.nz], 0, tuple(plan), list(steps), h)
         for k in range(len(plan)):
             w = L.solve_phase_duration(prob, w, 0, k)
+        stats["objective_start"] = float(prob.objective(w))
         sol = boxed_solve(prob, w, stats, recentres=0, grid=False, node_rounds=SEARCH_NODE_ROUNDS,
-                          ipopt={"max_iter": SEARCH_MAX_ITER})
+                          ipopt={"max_iter": SEARCH_MAX_ITER},
+                          objective_cap=SEARCH_OBJECTIVE_CAP * stats["objective_start"]
+                          if stats["objective_start"] > 0 else None)
     return {"w": sol.w, "status": sol.status, "stats": stats, "plan": list(prob.scenarios[0].plan),
             "steps": list(prob.scenarios[0].steps), "wall_s": time.perf_counter() - t0, "res": sol.res,
             "layout": sol.layout}
@@ -295,17 +306,19 @@ def _solve_one(arg) -> dict:
 
 def boxed_solve(prob: SizingProblem, w: np.ndarray, stats: dict, decades: float = BOX_DECADES,
                 recentres: int = BOX_RECENTRES, grid: bool = True, node_rounds: int = L.MAX_NODE_ROUNDS,
-                ipopt: dict | None = None) -> L.Solved:
+                ipopt: dict | None = None, objective_cap: float | None = None) -> L.Solved:
     """A local solve inside a box of ``decades`` around w's free log-stiffnesses (the other
     design entries within their bounds), re-centred (at most ``recentres`` times) while the
-    solution sits on an edge of the box that is not a bound of the problem."""
+    solution sits on an edge of the box that is not a bound of the problem; stopped where
+    its objective exceeds ``objective_cap`` (:func:`ccl_opt.sizing.local.solve_local`)."""
     dims = search_dims(prob)
     sol = None
     for _ in range(recentres + 1):
         lo, hi = prob.lbz.copy(), prob.ubz.copy()
         lo[dims] = np.maximum(prob.lbz[dims], w[dims] - decades)
         hi[dims] = np.minimum(prob.ubz[dims], w[dims] + decades)
-        sol = L.solve_local(prob, w, stats, box=(lo, hi), grid=grid, node_rounds=node_rounds, ipopt=ipopt)
+        sol = L.solve_local(prob, w, stats, box=(lo, hi), grid=grid, node_rounds=node_rounds, ipopt=ipopt,
+                            objective_cap=objective_cap)
         if not sol.ok:
             return sol
         w = sol.w
@@ -462,6 +475,7 @@ def global_search(array: Array, opt: SizingOptions, refs: dict, z0: np.ndarray, 
     prob.set_scenarios([replace(prob.scenarios[0], plan=tuple(best["plan"]), steps=tuple(best["steps"]))])
     stats["search_s"] = time.perf_counter() - t0
     stats["search_solves"] = len(results)
+    stats["search_capped"] = sum(int(r["stats"].get("objective_capped", 0)) for r in results)
     return best, table, prob, scored
 
 
