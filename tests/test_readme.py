@@ -795,7 +795,7 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     ("(Eqs. 1-29)", "(Eqs. 1-28)"),
     ("10x: not met", "10x: met"),
     ("robust: 155.61 N, 7 of 6279 fail", "robust: 155.61 N, 6 of 6279 fail"),
-    ("Nominal: 52.36 N, verified", "Nominal: 52.36 N, NOT verified"),
+    ("Nominal: 47.34 N, verified", "Nominal: 47.34 N, NOT verified"),
 ])
 def test_planted_changes_are_caught(old, new):
     assert old in README, old

@@ -222,6 +222,78 @@ def test_the_search_stops_no_quick_solve_of_a_paper_array_at_its_objective_cap(p
     assert paper3_design.stats["search_capped"] == 0
 
 
+# -- warm-started node rounds ------------------------------------------------------------------
+def _converged_subset_solve(n=3):
+    from ccl_opt.sizing.nominal import local_start
+
+    prob, w = sizing_problem(ccl_opt.paper_array(n))
+    w = local_start(prob, w[: prob.nz])
+    subsets = [prob.windows_at(w, 0, L.WINDOW_ALPHA)]
+    stats = L.new_stats()
+    sol = L._ipopt(prob, w, subsets, stats)
+    assert sol.ok, sol.status
+    return prob, subsets, sol, stats
+
+
+def test_carried_multipliers_keep_every_row_by_its_window_and_family_and_start_new_rows_at_zero():
+    """carried_multipliers: on the same layout the multipliers come back exactly; with a
+    window added (and the rows in another order) every old row keeps its own multiplier
+    and the new window's rows start at zero."""
+    prob, subsets, sol, _ = _converged_subset_solve()
+    lam = sol.res["lam_g"]
+    assert np.array_equal(L.carried_multipliers(sol, sol.layout), lam)
+    assert np.count_nonzero(np.abs(lam) > 1e-8) > 0  # some rows are active: the check has content
+    win = subsets[0]
+    extra = win[:1].copy()
+    extra[0, 2:] = [0, 1]  # a window over the first step of the first window's signal
+    assert not any(np.array_equal(extra[0], r) for r in win)
+    new = np.vstack([extra, win[::-1]])
+    lay = prob.layout([new])
+    got = L.carried_multipliers(sol, lay)
+    bo, bn = sol.layout["blocks"][0], lay["blocks"][0]
+    assert np.array_equal(got[:bn["path_start"]], lam[:bo["path_start"]])  # the event rows
+    old = {(tuple(bo["windows"][wi]), f): lam[bo["path_start"] + r]
+           for r, (wi, f) in enumerate(zip(bo["row_window"], bo["row_family"]))}
+    for r, (wi, f) in enumerate(zip(bn["row_window"], bn["row_family"])):
+        key = (tuple(bn["windows"][wi]), f)
+        assert got[bn["path_start"] + r] == (old[key] if key in old else 0.0)
+    assert sum(key not in old for key in zip(map(tuple, bn["windows"][bn["row_window"]]), bn["row_family"])) >= 1
+
+
+def test_a_warm_round_from_a_converged_subset_solve_stays_there_in_fewer_iterations_than_a_fresh_run():
+    """A node round warm-started (WARM_ROUND_IPOPT, the carried multipliers) from a
+    converged solve of the same rows ends at the same design in at most half the iterations
+    of a fresh IPOPT run from the same point, which first moves away (its adaptive barrier)."""
+    prob, subsets, sol, _ = _converged_subset_solve()
+    warm_stats, fresh_stats = L.new_stats(), L.new_stats()
+    warm = L._ipopt(prob, sol.w, subsets, warm_stats, prev=sol)
+    fresh = L._ipopt(prob, sol.w, subsets, fresh_stats)
+    assert warm.ok and fresh.ok
+    # measured on paper n = 3: 5 iterations warm, 16 fresh (59 for the first solve)
+    assert 2 * warm_stats["iterations"] <= fresh_stats["iterations"], (warm_stats, fresh_stats)
+    assert prob.objective(warm.w) == pytest.approx(prob.objective(sol.w), rel=1e-6)
+
+
+def test_the_robust_stage_takes_no_nominal_optimum_heavier_than_its_candidate_ratio():
+    """robust._candidates: the nominal design, then the distinct feasible local optima up to
+    ROBUST_CANDIDATE_RATIO x its sum T0 (a runaway quick solve's heavy optimum is left out)."""
+    import pandas as pd
+
+    from ccl_opt.sizing import robust as R
+
+    class Nominal:
+        table = pd.DataFrame({"k_N_per_m": [2e3, 3e3], "T0_N": [2.0, 3.0], "pulley_scale": [2.0, 2.0]})
+        local_optima = pd.DataFrame({
+            "feasible": [True, True, False, True],
+            "sum_T0_N": [5.0, 40.0, 12.0, 51.0],
+            "k_N_per_m": [(2e3, 3e3), (9e3, 9e3), (5e4, 5e4), (1e5, 1e5)],
+            "T0_N": [(2.0, 3.0), (20.0, 20.0), (6.0, 6.0), (25.0, 26.0)],
+            "pulley_scale": [(2.0, 2.0)] * 4})
+
+    got = R._candidates(Nominal())
+    assert [tuple(c[0]) for c in got] == [(2e3, 3e3), (9e3, 9e3)]  # 51 N > 10 x 5 N: left out
+
+
 def _body(arr, i, **rel):
     b = arr.bodies[i]
     nb = replace(b, **{k: getattr(b, k) * (1 + v) for k, v in rel.items()})
@@ -260,11 +332,6 @@ def test_a_1e_12_change_of_any_input_keeps_the_design(paper3_design, change):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "the locked wing's design is not stable: both designs verify, but a 1e-12 relative change of the yoke length "
-    "gives sum T0 55.63 N against the default's 52.36 N (measured): the global search's quick solves from the same "
-    "starts end in other local optima of the multi-phase problem (start 698: 52.36 N, perturbed 2389 N; with 50 "
-    "iterations instead of 150 they diverge too)"))
 def test_the_locked_wing_is_stable_under_a_1e_12_change_of_its_yoke_length():
     """studies/size_locked_wing.yaml (5 bodies, perfect locks, bearing friction, 60 mm
     pulleys): its default design is verified, and a 1e-12 relative change of the yoke

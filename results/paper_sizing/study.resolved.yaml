@@ -19,7 +19,9 @@ scenario_samples: null
 scenarios_per_round: null
 max_rounds: 12
 search_margin: 0.05
-robust_starts: 1
+robust_starts: 4
+tolerance_prices: false
+worst_case: false
 workers: null
 max_async: 2.5 deg
 allowable_load: null

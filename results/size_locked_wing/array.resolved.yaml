@@ -72,32 +72,32 @@ array:
   ccls:
   - radius_a_m: 0.06
     radius_b_m: 0.03
-    stiffness_N_per_m: 9927.900205458714
-    pretension_N: 12.995590389447221
+    stiffness_N_per_m: 11537.260051914303
+    pretension_N: 14.967638016510506
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
     bearing_radius_b_m: 0.005
   - radius_a_m: 0.045
     radius_b_m: 0.045
-    stiffness_N_per_m: 2177.845336343805
-    pretension_N: 4.240213871659525
+    stiffness_N_per_m: 2934.3431690870907
+    pretension_N: 5.761568729879895
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
     bearing_radius_b_m: 0.005
   - radius_a_m: 0.045
     radius_b_m: 0.045
-    stiffness_N_per_m: 13886.814338656326
-    pretension_N: 16.60075683366315
+    stiffness_N_per_m: 1446.1539870766323
+    pretension_N: 2.6933623275926704
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
     bearing_radius_b_m: 0.005
   - radius_a_m: 0.045
     radius_b_m: 0.045
-    stiffness_N_per_m: 9433.539291612087
-    pretension_N: 18.522710499823976
+    stiffness_N_per_m: 13014.887185991209
+    pretension_N: 23.92067000957956
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
