@@ -59,24 +59,24 @@ array:
   ccls:
   - radius_a_m: 0.1
     radius_b_m: 0.05
-    stiffness_N_per_m: 69307.10995596049
-    pretension_N: 22.889470731608657
+    stiffness_N_per_m: 61703.42211231239
+    pretension_N: 21.305791966570396
     damping_Ns_per_m: 0.0
     bearing_friction: 0.0
     bearing_radius_a_m: 0.0
     bearing_radius_b_m: 0.0
   - radius_a_m: 0.05
     radius_b_m: 0.05
-    stiffness_N_per_m: 4111.97528097275
-    pretension_N: 9.538689670058893
+    stiffness_N_per_m: 4691.842559001722
+    pretension_N: 12.247548713723983
     damping_Ns_per_m: 0.0
     bearing_friction: 0.0
     bearing_radius_a_m: 0.0
     bearing_radius_b_m: 0.0
   - radius_a_m: 0.05
     radius_b_m: 0.05
-    stiffness_N_per_m: 74758.48177886083
-    pretension_N: 74.45062870946909
+    stiffness_N_per_m: 43570.94943286506
+    pretension_N: 68.81317273539155
     damping_Ns_per_m: 0.0
     bearing_friction: 0.0
     bearing_radius_a_m: 0.0
