@@ -480,6 +480,10 @@ CLAIMS: list[Claim] = [
           {"r": column(WC + "summary.csv", lambda d: d.sum_T0_N.iloc[0] / d.probabilistic_sum_T0_N.iloc[0],
                        "sum T0 over the probabilistic design's"),
            "p": cell(WC + "summary.csv", "probabilistic_max_failure_probability", worst_case=True)}),
+    Claim("This study's committed run was made at {rev}, from the flagship's design of that revision; it has not been "
+          "re-run with warm-started node rounds.", {"rev": js(TP + "meta.json", "git_revision", lambda v: v[:7])}),
+    Claim("The target rows' committed run was made at {rev}, from the flagship's design of that revision, and has not "
+          "been re-run", {"rev": js(PT + "meta.json", "git_revision", lambda v: v[:7])}),
     # -- Main results: a user's own wing
     Claim("**A user's own wing** (`studies/size_locked_wing.yaml`, {a} minutes; `studies/robust_locked_wing.yaml`, {b} "
           "minutes): a yoke and {p} panels",
@@ -787,7 +791,7 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     ("| robust NLP (accepted) | 41.99 | 2 of 6279", "| robust NLP (accepted) | 41.99 | 3 of 6279"),
     ("(a few\nminutes of study, plus the install", "(a few\nminutes (3) of study, plus the install"),
     ("| 37.17 | 4.82 | 11.5 % |", "| 37.17 | 4.82 | 11.6 % |"),
-    ("are 4.3 times as frequent", "are 4.4 times as frequent"),
+    ("4.3 times as frequent when", "4.4 times as frequent when"),
     ("17.8 ms median", "11.3 ms median"),
     ("(1.62x, rows within 3.2e-16)", "(1.62x, rows within 3.2e-15)"),
     ("(0.58x; another local optimum", "(0.85x; another local optimum"),

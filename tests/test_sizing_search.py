@@ -335,7 +335,8 @@ def test_a_1e_12_change_of_any_input_keeps_the_design(paper3_design, change):
 def test_the_locked_wing_is_stable_under_a_1e_12_change_of_its_yoke_length():
     """studies/size_locked_wing.yaml (5 bodies, perfect locks, bearing friction, 60 mm
     pulleys): its default design is verified, and a 1e-12 relative change of the yoke
-    length moves its sum T0 by at most 0.5 %."""
+    length moves its sum T0 by at most 0.5 % (measured: 47.3432390836 N both, 5.2e-13,
+    in 580 and 504 IPOPT iterations)."""
     from ccl_opt.array import DEG
     from ccl_opt.study.schema.loader import load_study
 
