@@ -484,6 +484,10 @@ CLAIMS: list[Claim] = [
           "re-run with warm-started node rounds.", {"rev": js(TP + "meta.json", "git_revision", lambda v: v[:7])}),
     Claim("The target rows' committed run was made at {rev}, from the flagship's design of that revision, and has not "
           "been re-run", {"rev": js(PT + "meta.json", "git_revision", lambda v: v[:7])}),
+    Claim("This table's committed run was made at {rev} and has not been re-run with warm-started node rounds (its "
+          "n = {n} rows are the flagship's of that revision).",
+          {"rev": js("results/robust_sizing/meta.json", "git_revision", lambda v: v[:7]),
+           "n": js("studies/robust_sizing_n4.yaml", "n_values", lambda v: v[0])}),
     # -- Main results: a user's own wing
     Claim("**A user's own wing** (`studies/size_locked_wing.yaml`, {a} minutes; `studies/robust_locked_wing.yaml`, {b} "
           "minutes): a yoke and {p} panels",
