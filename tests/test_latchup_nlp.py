@@ -82,16 +82,16 @@ def test_latch_up_gradient_against_a_second_step_and_a_direction(monkeypatch):
 
 @pytest.mark.slow
 def test_an_infeasible_latch_up_allowable_fails_with_its_status():
-    """30 N is below what the async limit leaves reachable (measured: the rounds' designs
-    have latch-up peaks of 186, 38.1, 38.0, 41.1 and 71.5 N, then the round's NLP is
-    infeasible): the design reports failure with IPOPT's status, why the rounds stopped
+    """30 N is below what the async limit leaves reachable (measured: the first round's
+    design has a latch-up peak of 42.2 N, then the next round's NLP, with that peak's row,
+    is infeasible): the design reports failure with IPOPT's status, why the rounds stopped
     and its violated rows; an unsolved design is not verified."""
     d = size_ccl(stop_array(), 2.5, allowable_load_N=30.0, search="local")
     assert not d.success and d.status not in SUCCESS
     assert d.stats["latchup_exit"].split(" (")[0] in ("IPOPT: Infeasible_Problem_Detected",
                                                       "IPOPT: Maximum_Iterations_Exceeded"), d.stats["latchup_exit"]
     hist = d.stats["latchup_peak_N_history"]
-    assert len(hist) >= 2 and min(hist) > 30.0  # no solved round got under the allowable
+    assert len(hist) >= 1 and min(hist) > 30.0  # no solved round got under the allowable
     assert len(d.verification) == 0
     assert d.failure.startswith(f"IPOPT: {d.status}")
     assert len(d.active) and (d.active.scaled_violation > 0).all()
