@@ -474,7 +474,8 @@ ROBUST_CANDIDATES = 8
 #: ... those within this many times the nominal design's sum T0: a nominal solve that ran
 #: away to soft cables and hundreds of times the optimum's pretension (bearing friction: a
 #: higher T0 also slows the panels) does not seed the robust stage, whether or not the
-#: search's objective cap stopped it first (a robust design sits at 1.3-3x its nominal one)
+#: search's objective cap stopped it first (the committed robust designs sit at 3.0-6.2x their
+#: nominal ones: paper n = 3..6 and the locked wing)
 ROBUST_CANDIDATE_RATIO = 10.0
 #: points of the robust sampled stage per free stiffness dimension (at least
 #: ROBUST_MIN_POINTS), each simulated on the nominal hardware and on every first-round scenario

@@ -52,11 +52,12 @@ POLISHED = 3
 SEARCH_MAX_ITER = 150
 #: a quick solve whose objective rises above this many times its start's is stopped: with
 #: bearing friction a higher pretension also slows the panels, and such a solve heads for
-#: designs of hundreds of times its start's pretension (the locked wing: 7 of its 12 quick
-#: solves rose to 250-1,480x and ended at 79-1,460x, against a 52 N optimum) until its
-#: iteration limit. Solves that end light rise far too on their way (IPOPT's first steps
-#: raise T0; measured on paper n = 3..6 and the locked wing: up to 74x for a solve that
-#: ended at 1.3x its start), so the cap is well above that.
+#: designs of hundreds of times its start's pretension until its iteration limit (measured
+#: with fresh node rounds on the locked wing: 7 of its 12 quick solves rose to 250-1,480x
+#: and ended at 79-1,460x, against a 52 N optimum; with warm rounds 7 of 12 meet the cap).
+#: Solves that end light rise far too on their way (IPOPT's first steps raise T0; measured
+#: with fresh rounds on paper n = 3..6 and the locked wing: up to 83x), so the cap is well
+#: above that.
 SEARCH_OBJECTIVE_CAP = 200.0
 #: points of the sampled stage per free stiffness dimension (at least MIN_POINTS). The
 #: sampled stage is cheap (a few ms a point on the ensemble engine) and the NLP's feasible
