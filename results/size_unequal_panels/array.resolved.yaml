@@ -1,4 +1,5 @@
-units: SI; keys carry the unit (stowed angles in deg)
+units: SI; keys carry the unit (stowed_angle_deg repeats stowed_angle_rad for the
+  reader)
 array:
   n: 4
   bodies:
@@ -21,39 +22,69 @@ array:
   hinges:
   - stiffness_Nm_per_rad: 0.1546986046853223
     residual_torque_Nm: -0.081
+    stowed_angle_rad: 1.5707963267948966
     stowed_angle_deg: 90.0
     damping_Nms_per_rad: 0.0
+    friction_torque_Nm: 0.0
+    latch_stiffness_Nm_per_rad: 0.0
+    latch_damping_Nms_per_rad: 0.0
+    latch_lock: false
   - stiffness_Nm_per_rad: 0.07734930234266114
     residual_torque_Nm: 0.081
+    stowed_angle_rad: -3.141592653589793
     stowed_angle_deg: -180.0
     damping_Nms_per_rad: 0.0
+    friction_torque_Nm: 0.0
+    latch_stiffness_Nm_per_rad: 0.0
+    latch_damping_Nms_per_rad: 0.0
+    latch_lock: false
   - stiffness_Nm_per_rad: 0.07734930234266114
     residual_torque_Nm: -0.081
+    stowed_angle_rad: 3.141592653589793
     stowed_angle_deg: 180.0
     damping_Nms_per_rad: 0.0
+    friction_torque_Nm: 0.0
+    latch_stiffness_Nm_per_rad: 0.0
+    latch_damping_Nms_per_rad: 0.0
+    latch_lock: false
   - stiffness_Nm_per_rad: 0.07734930234266114
     residual_torque_Nm: 0.081
+    stowed_angle_rad: -3.141592653589793
     stowed_angle_deg: -180.0
     damping_Nms_per_rad: 0.0
+    friction_torque_Nm: 0.0
+    latch_stiffness_Nm_per_rad: 0.0
+    latch_damping_Nms_per_rad: 0.0
+    latch_lock: false
   ccls:
-  - radius_a_m: 0.060000000599960794
-    radius_b_m: 0.030000000299980397
-    stiffness_N_per_m: 12018.975017260247
-    pretension_N: 10.99941996021648
+  - radius_a_m: 0.06
+    radius_b_m: 0.03
+    stiffness_N_per_m: 6984.232979164335
+    pretension_N: 8.260205437729596
     damping_Ns_per_m: 0.0
-  - radius_a_m: 0.05000000049991378
-    radius_b_m: 0.05000000049991378
-    stiffness_N_per_m: 27242.828596089148
-    pretension_N: 4.0373493923263135
+    bearing_friction: 0.0
+    bearing_radius_a_m: 0.0
+    bearing_radius_b_m: 0.0
+  - radius_a_m: 0.05
+    radius_b_m: 0.05
+    stiffness_N_per_m: 29604.997553857902
+    pretension_N: 4.268716309564722
     damping_Ns_per_m: 0.0
-  - radius_a_m: 0.050000000499991884
-    radius_b_m: 0.050000000499991884
-    stiffness_N_per_m: 21099.63853054672
-    pretension_N: 44.90119110948766
+    bearing_friction: 0.0
+    bearing_radius_a_m: 0.0
+    bearing_radius_b_m: 0.0
+  - radius_a_m: 0.05
+    radius_b_m: 0.05
+    stiffness_N_per_m: 18537.065597437704
+    pretension_N: 40.44160335684417
     damping_Ns_per_m: 0.0
+    bearing_friction: 0.0
+    bearing_radius_a_m: 0.0
+    bearing_radius_b_m: 0.0
   rhda:
     torque_Nm: 0.0
     damping_Nms_per_rad: 0.0
+  friction_width_rad_s: 0.001
 cable_values:
   stiffness: 'Eq. 50 on CCL-1 (exact ideal max tau_11 = 24.4246 N*m, R_a = 0.05 m,
     R_b = 0.025 m, dtheta = 2.5 deg): k = 223908 N/m for CCL 1, 2, 3'

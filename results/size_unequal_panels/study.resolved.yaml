@@ -9,11 +9,17 @@ tolerances: null
 pretension_loss: 0.0
 max_failure_probability: 0.0027
 verification_samples: null
-verification_seed: 20250101
+verification_seed: 881203517
 scenario_seed: 1
 pretension_seed: 2
 pretension_samples: 4000
-multistart: 0
+scenario_samples: null
+scenarios_per_round: null
+max_rounds: 12
+search_margin: 0.05
+robust_starts: 4
+tolerance_prices: false
+worst_case: false
 workers: null
 max_async: 2.5 deg
 allowable_load: null
@@ -37,7 +43,17 @@ n_steps: null
 warm_start: paper
 max_refinements: 3
 verify: true
+verify_rounds: 3
 ipopt: {}
+search: global
+search_points: null
+search_solves: null
+search_seed: 0
+min_pretension: 0.0 N
+radius_step: null
+stiffness_step: null
+stiffness_catalogue: null
+motorization: null
 array:
   pulley_scale: 1.0
   rhda: null
