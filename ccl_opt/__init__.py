@@ -22,13 +22,43 @@ Synchronous Torque During the Solar Array Deployment Using the Closed Cable Loop
 """
 
 from ccl_opt._version import __version__
-from ccl_opt.array import CCL, RHDA, Array, Body, Hinge, paper_array
-from ccl_opt.ideal import eq50_stiffness, ideal_sync_torques, max_sync_torque
-from ccl_opt.model import ParamLayout, build_model
-from ccl_opt.simulation import Deployment, simulate
-from ccl_opt.sizing import Design, paper_design, size_ccl
-from ccl_opt.study import RunOutcome, StudyError, execute, load_study, run_study
-from ccl_opt import paper as _paper  # noqa: F401,E402  (registers the paper's study kinds)
+
+
+def _load() -> None:
+    """Import the facade's names (and :mod:`ccl_opt.paper`, which registers the paper's
+    study kinds). Done on the first use of a name, not at ``import ccl_opt``: the command
+    line (:mod:`ccl_opt.cli`) installs its signal handlers before these imports (about
+    1.4 s), so a Ctrl-C or SIGTERM at any moment of a run gets its exit code."""
+    global Array, Body, Hinge, CCL, RHDA, paper_array, build_model, ParamLayout
+    global ideal_sync_torques, max_sync_torque, eq50_stiffness, simulate, Deployment
+    global size_ccl, paper_design, Design, load_study, execute, run_study, RunOutcome, StudyError
+    from ccl_opt.array import CCL, RHDA, Array, Body, Hinge, paper_array
+    from ccl_opt.ideal import eq50_stiffness, ideal_sync_torques, max_sync_torque
+    from ccl_opt.model import ParamLayout, build_model
+    from ccl_opt.simulation import Deployment, simulate
+    from ccl_opt.sizing import Design, paper_design, size_ccl
+    from ccl_opt.study import RunOutcome, StudyError, execute, load_study, run_study
+    from ccl_opt import paper as _paper  # noqa: F401  (registers the paper's study kinds)
+
+
+def __getattr__(name: str):
+    if name in __all__ and name != "__version__":
+        _load()
+        return globals()[name]
+    if name in _SUBPACKAGES:  # ``ccl_opt.sizing`` etc. without importing it first
+        import importlib
+
+        return importlib.import_module(f"ccl_opt.{name}")
+    raise AttributeError(f"module 'ccl_opt' has no attribute {name!r}")
+
+
+_SUBPACKAGES = ("array", "model", "integrator", "compile", "ideal", "laws", "simulation", "sizing", "study",
+                "paper", "peers", "executor", "processes", "cli")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "__version__",

@@ -162,17 +162,18 @@ def _report(folder: str) -> int:
     return EXIT_OK
 
 
-def _interrupted(exc: BaseException, signum: int | None, target) -> int:
-    """One line on stderr: which signal, what was kept; the exit code 128 + signal."""
+def _interrupted(exc: BaseException, signum: int | None, target, written=None) -> int:
+    """One line on stderr: which signal, what was kept (``written``: the results folder,
+    when the signal came after it was written); the exit code 128 + signal."""
     import signal as _signal
-
-    from ccl_opt.study.execution.interrupt import EXIT_CODES
 
     signum = signum or int(_signal.SIGINT)
     name = _signal.Signals(signum).name
     ck = getattr(exc, "checkpoint", None)
     kept = f"previous results in {target} left intact" if target is not None else "previous results left intact"
-    if ck is not None:
+    if written is not None:
+        kept = f"after the results were written to {written}"
+    elif ck is not None:
         n = ck.loaded + ck.saved
         kept += f"; {n} finished case{'s' if n != 1 else ''} kept in {ck.folder} (continue with --resume)"
     else:
@@ -181,11 +182,59 @@ def _interrupted(exc: BaseException, signum: int | None, target) -> int:
         print(f"ccl-opt: interrupted by {name}: {kept}", file=sys.stderr)
     except (OSError, ValueError):  # SIGHUP: the terminal may be gone
         pass
-    return EXIT_CODES.get(signum, 128 + signum)
+    return 128 + signum  # as ccl_opt.study.execution.interrupt.EXIT_CODES (not imported: it is heavy)
+
+
+class _Signal(KeyboardInterrupt):
+    """A signal outside the study's own handling: during the imports, the loading of the
+    study file, or after the results are written."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = int(signum)
+
+
+_first_signal: list[int] = []
+
+
+def _raise_signal(signum, frame):  # noqa: ARG001 - signal handler signature
+    if _first_signal:  # already on the way out: a second signal does not break the exit
+        return
+    _first_signal.append(int(signum))
+    raise _Signal(signum)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit code (see module docstring)."""
+    """Entry point; returns the exit code (see module docstring).
+
+    SIGINT, SIGTERM and SIGHUP get their exit code (128 + signal) and one line on stderr
+    from the first statement on, the imports included (``import ccl_opt`` loads nothing
+    heavy; see :mod:`ccl_opt`); the study itself handles them in
+    :mod:`ccl_opt.study.execution.interrupt`."""
+    import signal
+
+    old = {}
+    try:
+        for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+            s = getattr(signal, name, None)
+            if s is not None:
+                old[s] = signal.signal(s, _raise_signal)
+    except ValueError:  # not the main thread (main() called from a thread): leave them alone
+        for s, h in old.items():
+            signal.signal(s, h)
+        old = {}
+    state: dict = {}
+    _first_signal.clear()
+    try:
+        return _main(argv, state)
+    except _Signal as exc:
+        return _interrupted(exc, exc.signum, state.get("target"), written=state.get("written"))
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _main(argv: list[str] | None, state: dict) -> int:
     command = ["ccl-opt", *(sys.argv[1:] if argv is None else argv)]
     ap = _parser()
     try:
@@ -194,6 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_INPUT
     debug = getattr(args, "debug", False)
 
+    from ccl_opt import paper as _paper  # noqa: F401  (registers the paper's study kinds)
     from ccl_opt.study.schema.loader import StudyError, load_study, study_json_schema
     from ccl_opt.study.execution.parallel import ExecutionError
     from ccl_opt.study.output.folders import ResultsConflictError, ResultsWriteError
@@ -233,6 +283,7 @@ def main(argv: list[str] | None = None) -> int:
 
         progress.set_verbosity(progress.QUIET if args.quiet else progress.VERBOSE if args.verbose else progress.NORMAL)
         target = args.out or study.out_dir
+        state["target"] = target
         try:
             with interrupt.raise_on_signals():
                 outcome = execute(study, args.out, scheduler=args.scheduler, workers=args.workers,
@@ -242,8 +293,9 @@ def main(argv: list[str] | None = None) -> int:
                 # a signal, even when it surfaced as another exception (e.g. through CasADi)
                 if debug:
                     traceback.print_exc()
-                return _interrupted(exc, interrupt.received(), target)
+                return _interrupted(exc, interrupt.received() or getattr(exc, "signum", None), target)
             raise
+        state["written"] = outcome.path
         if not args.quiet:
             print(f"{study.name}: results in {outcome.path}")
         if not outcome.passed:
@@ -261,6 +313,8 @@ def main(argv: list[str] | None = None) -> int:
         if debug:
             traceback.print_exc()
         return _fail(EXIT_INPUT, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    except _Signal:
+        raise
     except KeyboardInterrupt:
         return _fail(130, "interrupted; previous results left intact")
     except BrokenPipeError:  # e.g. `ccl-opt schema | head`: the reader left, nothing is wrong

@@ -126,6 +126,17 @@ def kill_and_check(proc: subprocess.Popen, sig: int) -> tuple[int, str, float]:
     return proc.returncode, err, time.monotonic() - t_kill
 
 
+def catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler installed for ``sig`` (/proc SigCgt)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (int(sig) - 1) & 1)
+    except OSError:
+        pass
+    return False
+
+
 def folder_digest(folder: Path) -> dict[str, str]:
     """{relative path: sha256} of every file under ``folder``."""
     return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()

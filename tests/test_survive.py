@@ -17,13 +17,14 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
 from ccl_opt.study.execution.run import execute
 from ccl_opt.study.schema.loader import load_study
-from tests.survive_helpers import (_default_signals, chunk_files, folder_digest, kill_and_check, mc_study, start,
-                                   wait_for, wait_group_gone)
+from tests.survive_helpers import (_default_signals, catches, chunk_files, folder_digest, kill_and_check, mc_study,
+                                   start, wait_for, wait_group_gone)
 
 STOP_LIMIT_S = 5.0
 ALLOWED_PARTIAL = re.compile(r"^(study\.json|samples-\d+-\d+\.json)$")
@@ -63,10 +64,12 @@ def test_signals_at_random_moments_leave_no_process_no_stray_file_and_the_old_re
             wait_for(lambda: len(chunk_files(partial)) >= k or proc.poll() is not None, 40)
             time.sleep(rng.uniform(0.0, 0.5))
         assert proc.poll() is None, proc.communicate()
+        caught = catches(proc.pid, signal.SIGTERM)  # main() installed its handlers (see below)
         rc, err, stop_s = kill_and_check(proc, sig)
         stops.append(stop_s)
         what = f"{signal.Signals(sig).name} with --workers {workers}: rc {rc}, stderr {err!r}"
-        if rc == -sig:  # killed before ccl-opt had installed its handlers (importing): nothing was started
+        if rc == -sig:  # killed before the interpreter had reached ccl-opt's main(): nothing was started
+            assert not caught, what + " (the handler was installed)"
             assert chunk_files(partial) == earlier, what
         else:
             assert rc == 128 + sig, what
@@ -81,6 +84,27 @@ def test_signals_at_random_moments_leave_no_process_no_stray_file_and_the_old_re
         _check_no_strays(results, "mc")
         assert folder_digest(results / "mc") == before, what
     print(f"\nstop times after the signal (s): {', '.join(f'{s:.2f}' for s in stops)}")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_during_the_imports_gets_its_exit_code_and_one_line(tmp_path, sig):
+    """The moment ccl-opt's main() catches the signal, before the heavy imports (CasADi,
+    pandas, pydantic: about 1.4 s; ``import ccl_opt`` loads none of them): exit 128 +
+    signal, one line on stderr, no traceback, nothing written."""
+    study = mc_study(tmp_path, samples=60, name="early")
+    proc = start(["run", str(study)])
+    # SIGTERM: only main() catches it (SIGINT has Python's own handler from the start)
+    assert wait_for(lambda: catches(proc.pid, signal.SIGTERM) or proc.poll() is not None, 20, poll=0.001)
+    assert proc.poll() is None, proc.communicate()
+    maps = Path(f"/proc/{proc.pid}/maps").read_text()
+    rc, err, _ = kill_and_check(proc, sig)
+    what = f"rc {rc}, stderr {err!r}"
+    assert "casadi" not in maps, "the handlers were installed after CasADi's import"
+    assert rc == 128 + sig, what
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"ccl-opt: interrupted by {signal.Signals(sig).name}: "), what
+    assert "Traceback" not in err, what
+    assert not (tmp_path / "results").exists()
 
 
 def _summary(folder):

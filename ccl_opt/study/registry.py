@@ -5,7 +5,8 @@ A leaf of the study layer (it imports nothing of ccl_opt), so that the schema, t
 execution and the output modules can all look a kind up without importing each other.
 Kinds register themselves where they are defined: the design studies in
 :mod:`ccl_opt.study.execution.runners`, the paper's reproductions in :mod:`ccl_opt.paper`.
-Nothing here imports a runner: importing :mod:`ccl_opt` loads both.
+Nothing here imports a runner: the first use of a name of the :mod:`ccl_opt` facade, or the
+command line, loads both.
 
 A runner ``runner(study, results_folder) -> list[str]`` writes its files into the
 temporary results folder and returns the criteria the study failed (empty: passed).
