@@ -194,6 +194,29 @@ def test_replanning_gives_the_plan_from_scratch_with_every_hinge_once():
     assert replanned == fresh.scenarios[0].plan
 
 
+def test_a_replanning_keeps_the_grid_of_a_plan_with_a_short_phase():
+    """A lock a few ms after the one before makes a phase shorter than CHUNK steps, so its
+    step is finer than the grid's: the re-planning after a solve (solve_local) takes the
+    coarsest phase's step, the one the grid was built for, and keeps the grid's size (on
+    the finest, the robust locked wing's scenarios grew from 2,400 steps to 31,500-65,100)."""
+    from ccl_opt.sizing.transcription import CHUNK
+
+    arr = locked_array()
+    prob, w = sizing_problem(arr, dk=-0.5)
+    plan = prob.scenarios[0].plan
+    taus = list(w[prob.tau_index[0]] * prob.ref[2])
+    h = min(taus) / (4 * CHUNK)  # a grid on which every phase has at least 4 CHUNK steps
+    taus_short = list(taus)
+    taus_short[0] = 0.5 * CHUNK * h  # but one phase, shorter than CHUNK steps of h
+    w = L.set_plan(prob, w, 0, plan, taus_short, h)
+    steps = prob.scenarios[0].steps
+    assert steps[0] == CHUNK and taus_short[0] / steps[0] < 0.6 * h
+    assert L._phase_step(prob, w, 0) == pytest.approx(max(t / N for t, N in zip(taus_short, steps)))
+    assert h * 0.9 < L._phase_step(prob, w, 0) <= h
+    L.set_plan(prob, w, 0, plan, taus_short, L._phase_step(prob, w, 0))
+    assert sum(prob.scenarios[0].steps) <= sum(steps) + CHUNK * len(plan)
+
+
 # -- stability --------------------------------------------------------------------------------
 def test_a_solve_whose_objective_rises_above_its_cap_stops_there_with_its_status():
     """``objective_cap``: IPOPT is stopped at the first iteration whose objective exceeds

@@ -455,12 +455,16 @@ def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, g
         # the lock order: the solution's own motion must engage no lock before its event
         if prob.lock_hinges:
             for j in range(len(prob.scenarios)):
-                old = tuple(prob.scenarios[j].plan)
+                old = prob.scenarios[j]
                 w2 = plan_scenario(prob, w, j, h_target=_phase_step(prob, w, j))
-                if tuple(prob.scenarios[j].plan) != old:
+                if tuple(prob.scenarios[j].plan) != tuple(old.plan):
                     stats["plan_changes"] += 1
                     changed = True
-                w = w2
+                    w = w2
+                else:  # the same plan: the solved grid and durations stay (sol's rows index them)
+                    scs = list(prob.scenarios)
+                    scs[j] = old
+                    prob.set_scenarios(scs)
         stats["N_history"].append([tuple(sc.steps) for sc in prob.scenarios])
         if not changed:
             return sol
@@ -488,8 +492,13 @@ def _box(prob: SizingProblem, box):
 
 
 def _phase_step(prob: SizingProblem, w: np.ndarray, j: int) -> float:
+    """The step scenario j's grid was built for: its coarsest phase's step. Not the finest:
+    a phase shorter than CHUNK steps of it (a lock a few ms after the one before) has a
+    finer step, and a re-planning on that step multiplied every phase's steps (measured on
+    the robust locked wing: 2,400 steps of a scenario became 31,500-65,100 at one re-planning,
+    an NLP of 930,000 steps, 25-50 s per IPOPT iteration)."""
     taus = w[prob.tau_index[j]] * prob.ref[2]
-    return float(min(t / N for t, N in zip(taus, prob.scenarios[j].steps)))
+    return float(max(t / N for t, N in zip(taus, prob.scenarios[j].steps)))
 
 
 def active_table(prob: SizingProblem, sol: Solved, tol: float = 1e-6):
