@@ -494,16 +494,13 @@ CLAIMS: list[Claim] = [
           {"a": js(LW + "meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
            "b": js(RL + "meta.json", "wall_time_s", lambda s: math.ceil(s / 60)),
            "p": js("studies/size_locked_wing.yaml", "array.n", lambda n: n - 1)}),
-    Claim("bearing friction, pulleys of at most {r}, the flagship's tolerances. Nominal: {nom:.2f} N, {ver}. Robust, "
-          "the committed run (made at {rev}, before the node rounds were warm-started; a re-run with the current "
-          "optimizer did not finish in 30 minutes, docs/findings.md): {rob:.2f} N, {k:.0f} of {nv:.0f} fail (upper "
-          "{up:%.2f} %), {acc}, against its nominal design's {rn:.2f} N, which fails in {pn:%.2f} % of those samples; "
-          "the paper's rule: {paper:.2f} N.",
+    Claim("bearing friction, pulleys of at most {r}, the flagship's tolerances. Nominal: {nom:.2f} N, {ver}. Robust: "
+          "{rob:.2f} N, {k:.0f} of {nv:.0f} fail (upper {up:%.2f} %), {acc}, against its nominal design's {rn:.2f} N, "
+          "which fails in {pn:%.2f} % of those samples; the paper's rule: {paper:.2f} N.",
           {"r": js("studies/size_locked_wing.yaml", "max_radius"),
            "nom": column(LW + "summary.csv", lambda d: d.sum_T0_N.iloc[0], "sum_T0_N"),
            "ver": column(LW + "summary.csv", lambda d: "verified" if bool(d.verified.iloc[0]) else "NOT verified",
                          "verified"),
-           "rev": js(RL + "meta.json", "git_revision", lambda v: v[:7]),
            "rn": column(RL + "summary.csv", lambda d: d.nominal_nlp_sum_T0_N.iloc[0], "nominal_nlp_sum_T0_N"),
            "pn": column(RL + "summary.csv", lambda d: d.nominal_nlp_p_any.iloc[0], "nominal_nlp_p_any"),
            "rob": column(RL + "summary.csv", lambda d: d.sum_T0_N.iloc[0], "sum_T0_N"),
@@ -806,7 +803,7 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     # a non-claim number and a verdict word tied to a JSON flag
     ("(Eqs. 1-29)", "(Eqs. 1-28)"),
     ("10x: not met", "10x: met"),
-    ("docs/findings.md): 155.61 N, 7 of 6279", "docs/findings.md): 155.61 N, 6 of 6279"),
+    ("Robust: 155.67 N, 7 of 6279", "Robust: 155.67 N, 6 of 6279"),
     ("Nominal: 47.34 N, verified.", "Nominal: 47.34 N, NOT verified."),
 ])
 def test_planted_changes_are_caught(old, new):

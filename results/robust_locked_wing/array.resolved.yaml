@@ -73,7 +73,7 @@ array:
   - radius_a_m: 0.06
     radius_b_m: 0.03
     stiffness_N_per_m: 27238.710802514157
-    pretension_N: 40.189609960678936
+    pretension_N: 40.1983100474248
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
@@ -81,7 +81,7 @@ array:
   - radius_a_m: 0.045
     radius_b_m: 0.045
     stiffness_N_per_m: 10994.206668028608
-    pretension_N: 16.895708600205417
+    pretension_N: 16.90349721052049
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
@@ -89,7 +89,7 @@ array:
   - radius_a_m: 0.045
     radius_b_m: 0.045
     stiffness_N_per_m: 42114.08953878594
-    pretension_N: 50.01779101132996
+    pretension_N: 50.033725204340975
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
@@ -97,7 +97,7 @@ array:
   - radius_a_m: 0.045
     radius_b_m: 0.045
     stiffness_N_per_m: 22851.4556846931
-    pretension_N: 48.50451039722106
+    pretension_N: 48.52962142100669
     damping_Ns_per_m: 0.0
     bearing_friction: 0.004
     bearing_radius_a_m: 0.005
