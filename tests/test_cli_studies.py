@@ -90,6 +90,7 @@ def test_sweep_tension_reduced(tmp_path):
     assert (out / "sweep_map.png").is_file()
 
 
+@pytest.mark.slow  # a reduced study run (11 s)
 def test_paper_sizing_reduced(tmp_path):
     out = run(tmp_path, "paper_sizing", n_values=[3])
     summ = pd.read_csv(out / "summary.csv")

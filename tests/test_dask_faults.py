@@ -56,6 +56,7 @@ def nap(s):
     return os.getpid()
 
 
+@pytest.mark.slow  # fault injection on a cluster (9 s)
 def test_a_worker_killed_mid_study_changes_no_row(client, tmp_path):
     # long enough (several seconds on 2 workers) that the kill lands mid-study
     p = mc_study(tmp_path, samples=1200, name="mck", chunk_size=20)

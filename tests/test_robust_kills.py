@@ -16,7 +16,7 @@ import pytest
 
 from tests.survive_helpers import kill_and_check, robust_study, start
 
-#: the issue's target for a robust size study: stopped within 2 s of the signal
+#: the target for a robust size study: stopped within 2 s of the signal
 STOP_LIMIT_S = 2.0
 KILLS = 10
 

@@ -54,6 +54,7 @@ def test_n2_optimum_beats_dense_grid_search(paper2_design):
     assert f_nlp <= best * (1 + GRID_GAP)
 
 
+@pytest.mark.slow  # two global searches (7 s)
 def test_global_search_does_not_depend_on_the_warm_start(paper3_design):
     """n = 3. The default global search samples the stiffness box, so the paper's warm start
     and a cold start (the middle of the box) give the same design bit for bit. A single
@@ -131,6 +132,7 @@ def test_verification_margins_and_mujoco_resimulation(paper2_design):
     assert np.max(np.abs(asyn)) / DEG <= 2.5
 
 
+@pytest.mark.slow  # three sizings (13 s)
 def test_shared_stiffness_and_EA_and_fixed_modes(paper3_design):
     arr = ccl_opt.paper_array(3)
     shared = size_ccl(arr, 2.5, stiffness="shared")

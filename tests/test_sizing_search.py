@@ -145,7 +145,7 @@ def test_the_design_is_grid_converged(paper3_design):
 
 @pytest.mark.slow
 def test_doubling_the_nlp_grid_changes_the_design_by_at_most_half_a_percent(paper3_design, monkeypatch):
-    """Issue target: doubling the NLP's grid changes sum T0 by at most 0.5 %. The NLP's
+    """The grid target: doubling the NLP's grid changes sum T0 by at most 0.5 %. The NLP's
     steps per period of the fastest mode doubled; the sampled stage's own grid kept (its
     steps per period are NLP_STEPS / SCAN_STEPS_PER_PERIOD of the NLP's step)."""
     monkeypatch.setattr(P, "NLP_STEPS_PER_FASTEST_PERIOD", 2 * P.NLP_STEPS_PER_FASTEST_PERIOD)
@@ -329,8 +329,9 @@ def _hinge(arr, i, **rel):
     return replace(arr, hinges=arr.hinges[:i] + (nh,) + arr.hinges[i + 1:])
 
 
+@pytest.mark.slow  # two global searches (8 s)
 def test_a_1e_12_change_of_the_yoke_length_keeps_the_design(paper3_design):
-    """Issue target: a 1e-12 relative change of one input moves the default design's sum T0
+    """The stability target: a 1e-12 relative change of one input moves the default design's sum T0
     by at most 0.5 % (measured on paper n = 3: 1.3e-13)."""
     d = size_ccl(_body(ccl_opt.paper_array(3), 0, length_m=1e-12), 2.5)
     assert d.success

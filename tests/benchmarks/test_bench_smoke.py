@@ -99,6 +99,7 @@ def test_bench_simulation_quick(tmp_path, capsys):
     assert "HEADLINE" in out and "vs MuJoCo rollout" in out and "tuned" in out
 
 
+@pytest.mark.slow  # a benchmark's run (15 s, cold)
 def test_bench_physics_quick():
     """The physics benchmark's quick mode: the lock model on the paper's n = 6 array against
     the default call; its ratio is the ratio of the times it reports, and the

@@ -39,6 +39,12 @@ def _cases():
     return [(group, key, case) for group in ("paper", "held_out") for key, case in doc.get(group, {}).items()]
 
 
+def _params():
+    # n >= 5: a verification of several seconds each, in the slow set
+    return [pytest.param(*c, id=c[1], marks=[pytest.mark.slow] if c[1][:2] in ("n5", "n6") else [])
+            for c in _cases()]
+
+
 def test_reference_file_says_what_it_holds():
     """Every case the script plans is in the file, each with the methods it planned; a case
     whose methods did not all finish (the 32-start SLSQP takes about an hour per case at
@@ -58,7 +64,7 @@ def test_reference_file_says_what_it_holds():
     assert {k for k, c in got.items() if c["complete"]} == {"n3_free", "n3_fixed", "n4_free", "n4_fixed", "n5_fixed"}
 
 
-@pytest.mark.parametrize("group,key,case", _cases(), ids=[c[1] for c in _cases()])
+@pytest.mark.parametrize("group,key,case", _params())
 def test_reference_designs_verify(group, key, case):
     peers = _load("sizing_peers")
     refs = _load("sizing_references")
