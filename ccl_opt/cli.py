@@ -162,9 +162,10 @@ def _report(folder: str) -> int:
     return EXIT_OK
 
 
-def _interrupted(exc: BaseException, signum: int | None, target, written=None) -> int:
+def _interrupted(exc: BaseException, signum: int | None, target, written=None, started: bool = True) -> int:
     """One line on stderr: which signal, what was kept (``written``: the results folder,
-    when the signal came after it was written); the exit code 128 + signal."""
+    when the signal came after it was written; ``started`` False: before the study
+    started, e.g. during the imports, so nothing was changed); the exit code 128 + signal."""
     import signal as _signal
 
     signum = signum or int(_signal.SIGINT)
@@ -173,6 +174,8 @@ def _interrupted(exc: BaseException, signum: int | None, target, written=None) -
     kept = f"previous results in {target} left intact" if target is not None else "previous results left intact"
     if written is not None:
         kept = f"after the results were written to {written}"
+    elif not started:
+        kept = f"before the study started: {kept}; nothing changed"
     elif ck is not None:
         n = ck.loaded + ck.saved
         kept += f"; {n} finished case{'s' if n != 1 else ''} kept in {ck.folder} (continue with --resume)"
@@ -228,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _main(argv, state)
     except _Signal as exc:
-        return _interrupted(exc, exc.signum, state.get("target"), written=state.get("written"))
+        return _interrupted(exc, exc.signum, state.get("target"), written=state.get("written"),
+                            started=state.get("started", False))
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -285,6 +289,7 @@ def _main(argv: list[str] | None, state: dict) -> int:
         target = args.out or study.out_dir
         state["target"] = target
         try:
+            state["started"] = True
             with interrupt.raise_on_signals():
                 outcome = execute(study, args.out, scheduler=args.scheduler, workers=args.workers,
                                   progress=False if args.quiet else None, resume=args.resume, command=command)

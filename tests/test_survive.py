@@ -78,7 +78,9 @@ def test_signals_at_random_moments_leave_no_process_no_stray_file_and_the_old_re
             lines = [x for x in err.strip().splitlines() if "discarded the checkpoint" not in x]
             assert len(lines) == 1 and lines[0].startswith(f"ccl-opt: interrupted by {signal.Signals(sig).name}: "), what
             assert "left intact" in lines[0]
-            if chunk_files(partial):
+            if "before the study started" in lines[0]:  # during the imports or the loading: nothing changed
+                assert chunk_files(partial) == earlier, what
+            elif chunk_files(partial):
                 assert "--resume" in lines[0] and str(partial) in lines[0], what
         assert stop_s < STOP_LIMIT_S, what + f", stopped after {stop_s:.2f} s"
         _check_no_strays(results, "mc")
@@ -103,6 +105,7 @@ def test_a_signal_during_the_imports_gets_its_exit_code_and_one_line(tmp_path, s
     assert rc == 128 + sig, what
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"ccl-opt: interrupted by {signal.Signals(sig).name}: "), what
+    assert "before the study started" in lines[0] and "nothing changed" in lines[0], what
     assert "Traceback" not in err, what
     assert not (tmp_path / "results").exists()
 
