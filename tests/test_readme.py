@@ -691,7 +691,7 @@ CLAIMS: list[Claim] = [
 #: Phrases whose numbers claim nothing, by reason. Each must occur in the README.
 NON_CLAIMS: dict[str, list[str]] = {
     "hand-measured durations of the commands (no committed record)": [
-        "runs the test suite (6-9 minutes on 2 cores)",
+        "runs the test suite (6-8 minutes on 2 cores)",
     ],
     "equation and table numbers of the seed paper": [
         "(Eqs. 1-29)", "(Eqs. 30-50)", "# Eqs. 40-45 (or \"cubic\", Eqs. 46-49)", "# Eq. 50", "*Paper*: Eq. 50 on CCL-1",
