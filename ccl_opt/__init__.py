@@ -29,9 +29,6 @@ def _load() -> None:
     study kinds). Done on the first use of a name, not at ``import ccl_opt``: the command
     line (:mod:`ccl_opt.cli`) installs its signal handlers before these imports (about
     1.4 s), so a Ctrl-C or SIGTERM at any moment of a run gets its exit code."""
-    global Array, Body, Hinge, CCL, RHDA, paper_array, build_model, ParamLayout
-    global ideal_sync_torques, max_sync_torque, eq50_stiffness, simulate, Deployment
-    global size_ccl, paper_design, Design, load_study, execute, run_study, RunOutcome, StudyError
     from ccl_opt.array import CCL, RHDA, Array, Body, Hinge, paper_array
     from ccl_opt.ideal import eq50_stiffness, ideal_sync_torques, max_sync_torque
     from ccl_opt.model import ParamLayout, build_model
@@ -40,20 +37,19 @@ def _load() -> None:
     from ccl_opt.study import RunOutcome, StudyError, execute, load_study, run_study
     from ccl_opt import paper as _paper  # noqa: F401  (registers the paper's study kinds)
 
+    globals().update({k: v for k, v in locals().items() if k in __all__})
+
 
 def __getattr__(name: str):
+    import importlib
+    import importlib.util
+
     if name in __all__ and name != "__version__":
         _load()
         return globals()[name]
-    if name in _SUBPACKAGES:  # ``ccl_opt.sizing`` etc. without importing it first
-        import importlib
-
-        return importlib.import_module(f"ccl_opt.{name}")
-    raise AttributeError(f"module 'ccl_opt' has no attribute {name!r}")
-
-
-_SUBPACKAGES = ("array", "model", "integrator", "compile", "ideal", "laws", "simulation", "sizing", "study",
-                "paper", "peers", "executor", "processes", "cli")
+    if not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        return importlib.import_module(f"{__name__}.{name}")  # ``ccl_opt.sizing`` without importing it first
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:

@@ -42,6 +42,8 @@ import os
 import sys
 import traceback
 
+from ccl_opt.processes import EXIT_CODES, handling_stop_signals  # stdlib only: nothing heavy before main()
+
 EXIT_OK, EXIT_CRITERIA, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 
 
@@ -185,7 +187,7 @@ def _interrupted(exc: BaseException, signum: int | None, target, written=None, s
         print(f"ccl-opt: interrupted by {name}: {kept}", file=sys.stderr)
     except (OSError, ValueError):  # SIGHUP: the terminal may be gone
         pass
-    return 128 + signum  # as ccl_opt.study.execution.interrupt.EXIT_CODES (not imported: it is heavy)
+    return EXIT_CODES.get(signum, 128 + signum)
 
 
 class _Signal(KeyboardInterrupt):
@@ -214,28 +216,14 @@ def main(argv: list[str] | None = None) -> int:
     from the first statement on, the imports included (``import ccl_opt`` loads nothing
     heavy; see :mod:`ccl_opt`); the study itself handles them in
     :mod:`ccl_opt.study.execution.interrupt`."""
-    import signal
-
-    old = {}
-    try:
-        for name in ("SIGINT", "SIGTERM", "SIGHUP"):
-            s = getattr(signal, name, None)
-            if s is not None:
-                old[s] = signal.signal(s, _raise_signal)
-    except ValueError:  # not the main thread (main() called from a thread): leave them alone
-        for s, h in old.items():
-            signal.signal(s, h)
-        old = {}
     state: dict = {}
     _first_signal.clear()
-    try:
-        return _main(argv, state)
-    except _Signal as exc:
-        return _interrupted(exc, exc.signum, state.get("target"), written=state.get("written"),
-                            started=state.get("started", False))
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+    with handling_stop_signals(_raise_signal):  # also while the exit's line is printed
+        try:
+            return _main(argv, state)
+        except _Signal as exc:
+            return _interrupted(exc, exc.signum, state.get("target"), written=state.get("written"),
+                                started=state.get("started", False))
 
 
 def _main(argv: list[str] | None, state: dict) -> int:

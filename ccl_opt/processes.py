@@ -49,6 +49,30 @@ POLL_S = 0.05
 
 _deferred: dict[int, list[BaseException]] = {}  # thread id -> exceptions handed over inside shielded()
 
+#: the signals that stop a run (SIGINT, SIGTERM, SIGHUP where the platform has them)
+STOP_SIGNALS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
+#: exit code of ccl-opt per stop signal: 128 + signal number, as a shell reports a process killed by it
+EXIT_CODES = {int(s): 128 + int(s) for s in STOP_SIGNALS}
+
+
+@contextmanager
+def handling_stop_signals(handler) -> Iterator[None]:
+    """Inside: ``handler`` for every one of STOP_SIGNALS; the previous handlers restored on
+    leaving. Off the main thread (where Python allows no handler) the signals are left alone."""
+    old = {}
+    try:
+        for s in STOP_SIGNALS:
+            old[s] = signal.signal(s, handler)
+    except ValueError:  # not the main thread
+        for s, h in old.items():
+            signal.signal(s, h)
+        old = {}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
 
 @contextmanager
 def shielded() -> Iterator[None]:

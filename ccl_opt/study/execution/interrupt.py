@@ -25,11 +25,9 @@ import signal
 from contextlib import contextmanager
 from typing import Iterator
 
-from ccl_opt.processes import defer
+from ccl_opt.processes import EXIT_CODES, STOP_SIGNALS, defer, handling_stop_signals  # noqa: F401  (EXIT_CODES)
 
-SIGNALS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
-#: exit code of ccl-opt per signal: 128 + signal number
-EXIT_CODES = {int(s): 128 + int(s) for s in SIGNALS}
+SIGNALS = STOP_SIGNALS
 
 _received: int | None = None
 
@@ -71,19 +69,8 @@ def _handler(signum, frame):  # noqa: ARG001 - signal handler signature
 def raise_on_signals() -> Iterator[None]:
     """Turn SIGINT, SIGTERM and SIGHUP into :class:`Interrupted` (main thread only)."""
     reset()
-    old = {}
-    try:
-        for s in SIGNALS:
-            old[s] = signal.signal(s, _handler)
-    except ValueError:  # not the main thread: leave the signals alone
-        for s, h in old.items():
-            signal.signal(s, h)
-        old = {}
-    try:
+    with handling_stop_signals(_handler):
         yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
 
 
 def check() -> None:
