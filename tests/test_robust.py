@@ -6,6 +6,7 @@ independent Monte Carlo, the robust global search choosing the lightest of its s
 scenario rows: tests/test_sizing_derivatives.py.)"""
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy.stats import binom
 
@@ -129,15 +130,59 @@ def test_robust_n3_meets_its_target_on_an_independent_monte_carlo():
 @pytest.mark.slow
 def test_robust_global_search_takes_the_lightest_of_its_starts():
     """With robust_starts=3 the scenario rounds start from the three best
-    distinct nominal optima and the lightest design is the one verified (measured: 19.16,
-    21.46, 28.99 N; the first, from the best nominal optimum, is chosen and accepted)."""
+    distinct nominal optima and the lightest design is the one verified (measured: 21.21,
+    19.66, 21.09 N; the second is chosen and accepted). No start is given up: each is
+    within GIVE_UP_RATIO of the best finished one."""
     arr = ccl_opt.paper_array(3)
     d = size_ccl(arr, tolerances=TOL, max_failure_probability=0.05, scenario_seed=4, search_margin=0.05,
                  scenario_samples=200, verification_seed=99, pretension_samples=400, robust_starts=3)
     st = d.robustness.starts
     assert len(st) == 3 and st.chosen.sum() == 1
     assert st.sum_T0_N[st.chosen].iloc[0] == st.sum_T0_N.min() == pytest.approx(d.sum_T0_N, rel=1e-12)
+    assert st.usable.all() and not st.given_up.any()
     assert d.robustness.accepted and d.success
+
+
+class _MemoryStore:
+    """A checkpoint store in memory (what ``RobustOptions.checkpoint`` hands out)."""
+
+    def __init__(self):
+        self.done = {}
+
+    def save(self, items):
+        self.done.update(dict(items))
+
+
+@pytest.mark.slow
+def test_a_start_given_up_is_not_used_and_a_resumed_run_gives_it_up_again(monkeypatch):
+    """A start whose converged solve needs more than its ``give_up_above`` stops there
+    (status ABOVE_BEST_START): no pretension stage, never chosen, the other starts' designs
+    unchanged. Forced here on the first start (the only one of this problem with a scenario
+    solve, see the test above); a run resumed from the same checkpoint gives it up again
+    without solving anything."""
+    from ccl_opt.sizing import robust
+
+    real = robust._rounds
+
+    def forced(*a, **kw):
+        if kw.get("label", "").startswith("start 1 "):
+            kw["give_up_above"] = 1e-9
+        return real(*a, **kw)
+
+    monkeypatch.setattr(robust, "_rounds", forced)
+    stores: dict = {}
+    kw = dict(tolerances=TOL, max_failure_probability=0.05, scenario_seed=4, search_margin=0.05, scenario_samples=200,
+              verification_seed=99, pretension_samples=400, robust_starts=3,
+              checkpoint=lambda name: stores.setdefault(name, _MemoryStore()))
+    d = size_ccl(ccl_opt.paper_array(3), **kw)
+    st = d.robustness.starts
+    assert st.given_up.tolist() == [True, False, False] and st.usable.tolist() == [False, True, True]
+    assert st.status.iloc[0] == robust.ABOVE_BEST_START and not st.chosen.iloc[0]
+    assert d.sum_T0_N == pytest.approx(st.sum_T0_N.iloc[1:].min(), rel=1e-12) and d.robustness.accepted
+    assert d.robustness.timing["solve_s"] > 0
+    again = size_ccl(ccl_opt.paper_array(3), **kw)
+    pd.testing.assert_frame_equal(again.robustness.starts, st)
+    assert again.robustness.timing["solve_s"] == 0 and again.sum_T0_N == d.sum_T0_N
 
 
 @pytest.mark.parametrize("level", [0.95, 0.90])

@@ -237,6 +237,29 @@ def test_a_solve_whose_objective_rises_above_its_cap_stops_there_with_its_status
     assert np.all(np.isfinite(capped.w))
 
 
+def test_a_solve_whose_converged_round_is_above_its_converged_cap_stops_after_that_round():
+    """``converged_cap`` (N of total pretension): checked on converged node rounds only, so
+    a cap below the optimum stops the solve after its first round, with that round's
+    converged iterate, and a cap above the optimum changes nothing (same iterate, same
+    status)."""
+    from ccl_opt.sizing.nominal import local_start
+
+    prob, w = sizing_problem(ccl_opt.paper_array(3))
+    w = local_start(prob, w[: prob.nz])
+    free_stats = L.new_stats()
+    free = L.solve_local(prob, w, free_stats, grid=False)
+    t_opt = float(np.sum(prob.design(free.w)["T0"]))
+    assert free.ok and free_stats["node_refinements"] >= 1  # a solve with more than one round
+    stats = L.new_stats()
+    low = L.solve_local(prob, w, stats, grid=False, converged_cap=0.5 * t_opt)
+    assert low.status == L.CONVERGED_ABOVE_CAP and not low.ok
+    assert stats["node_refinements"] == 0 and 0 < stats["iterations"] < free_stats["iterations"]
+    assert float(np.sum(prob.design(low.w)["T0"])) > 0.5 * t_opt
+    high = L.solve_local(prob, w, L.new_stats(), grid=False, converged_cap=1.01 * t_opt)
+    assert high.status == free.status
+    np.testing.assert_array_equal(high.w, free.w)
+
+
 def test_the_search_stops_no_quick_solve_of_a_paper_array_at_its_objective_cap(paper3_design):
     """The cap (SEARCH_OBJECTIVE_CAP x the start's objective) stops only runaways: on paper
     n = 3 no quick solve meets it, and every quick solve's peak objective is recorded."""

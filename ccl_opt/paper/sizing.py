@@ -385,7 +385,7 @@ def run_paper_sizing(study, rf: ResultsFolder) -> list[str]:
                 fr = res["nlp_robust"]["frames"]
                 rf.write_csv(f"verification_mc_nlp_robust_n{n}.csv", fr["verification_mc"])
                 rf.write_csv(f"round_history_nlp_robust_n{n}.csv", fr["round_history"])
-                for name in ("attribution", "attribution_items"):
+                for name in ("attribution", "attribution_items", "robust_starts"):
                     if fr.get(name) is not None:
                         rf.write_csv(f"{name}_nlp_robust_n{n}.csv", fr[name])
                 if fr.get("attribution_items") is not None:

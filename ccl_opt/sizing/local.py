@@ -28,6 +28,9 @@ SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 NODES_NOT_CONVERGED = "Node_Refinement_Not_Converged"
 #: status of a solve stopped because its objective rose above its ``objective_cap``
 OBJECTIVE_ABOVE_CAP = "Objective_Above_Cap"
+#: status of a solve stopped because a converged node round already needs more total
+#: pretension than its ``converged_cap`` (the later rounds only add rows)
+CONVERGED_ABOVE_CAP = "Converged_Above_Cap"
 #: scaled violation below which a node counts as meeting its rows
 FEAS_TOL = 1e-7
 #: node-refinement rounds of one solve
@@ -406,14 +409,16 @@ def _ipopt(prob: SizingProblem, w: np.ndarray, subsets: list, stats: dict, box=N
 
 def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, grid: bool = True,
                 tol: float = FEAS_TOL, box=None, node_rounds: int = MAX_NODE_ROUNDS, ipopt: dict | None = None,
-                objective_cap: float | None = None) -> Solved:
+                objective_cap: float | None = None, converged_cap: float | None = None) -> Solved:
     """Solve from w (see the module docstring): node refinement until every node of every
     scenario meets its rows (each round after the first warm-started from the last, with
     WARM_ROUNDS); then, with ``grid``, the grid checked against the solution's
     stiffness (refined and re-solved if too coarse) and the lock order against its motion
     (re-planned and re-solved if it changed). ``objective_cap``: an IPOPT run whose
-    objective exceeds it is stopped (status OBJECTIVE_ABOVE_CAP). Never raises on a
-    failed solve."""
+    objective exceeds it is stopped (status OBJECTIVE_ABOVE_CAP). ``converged_cap`` (N):
+    a solve whose converged node round has a total pretension above it stops there (status
+    CONVERGED_ABOVE_CAP): its refinements only add rows, so they would not bring it below.
+    Never raises on a failed solve."""
     stats = new_stats() if stats is None else stats
     subsets = [prob.windows_at(w, j, WINDOW_ALPHA) for j in range(len(prob.scenarios))]
     sol = Solved(w, "not solved", None, None)
@@ -426,6 +431,8 @@ def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, g
             w = sol.w
             if not sol.ok:
                 return sol
+            if converged_cap is not None and float(np.sum(prob.design(w)["T0"])) > converged_cap:
+                return replace(sol, status=CONVERGED_ABOVE_CAP)
             added = 0
             for j in range(len(prob.scenarios)):
                 # the windows rebuilt at the new point (its peaks, the rows IPOPT held active,

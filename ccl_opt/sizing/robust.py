@@ -91,6 +91,15 @@ SEARCH_SEED_STRIDE = 1_000_003
 #: start is kept as the round's design
 FEASIBLE_START = "Feasible_Start_Kept"
 ROUND_OK = (*L.SUCCESS, FEASIBLE_START)
+#: a start is given up once one of its rounds' converged solves needs more than this many
+#: times the best finished start's total pretension: later rounds and node refinements
+#: only add rows, and the pretension stage lowered a start's round T0 by 2.9-9.9 % in the
+#: committed runs (robust_sizing n = 3..6 at e7b9071; the robust locked wing: 163.35 ->
+#: 155.67 N). On the robust locked wing, a start 46 % above the best then spent 6 min 29 s
+#: on a node refinement that failed.
+GIVE_UP_RATIO = 1.25
+#: status of a start given up by GIVE_UP_RATIO
+ABOVE_BEST_START = "Above_Best_Start"
 #: common stiffness factors tried by :func:`lift_stiffness`, in order
 LIFT_FACTORS = (1.0, 1.15, 1.3, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 13.0, 16.0, 20.0)
 
@@ -298,10 +307,12 @@ def grid_for_all(prob: SizingProblem, w: np.ndarray) -> np.ndarray:
 
 
 def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict, ropt: RobustOptions, mc: dict,
-            timing: dict, init: list[dict] | None = None, rep: StageReporter | None = None, label: str = "") -> dict:
-    """The scenario rounds from the design z (module docstring, stage 2); ``init``: the
+            timing: dict, init: list[dict] | None = None, rep: StageReporter | None = None, label: str = "",
+            give_up_above: float | None = None) -> dict:
+    """The scenario rounds from the design z (module docstring, stage 3); ``init``: the
     factors of the first round's scenarios (the robust sampled stage's), else that round
-    selects its own from its search Monte Carlo."""
+    selects its own from its search Monte Carlo. ``give_up_above`` (N): the rounds stop
+    with status ABOVE_BEST_START once a converged solve needs more total pretension."""
     m = array.n - 1
     tol, loss = ropt.tolerances, r["loss"]
     thr = 1.0 / (1.0 + ropt.search_margin)
@@ -326,8 +337,8 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         w = np.asarray(stt["w"], dtype=float)
         best = (w.copy(), list(prob.scenarios), None, status) if status in ROUND_OK else None
         sol = L.Solved(w, status, None, None)
-        first = last + 1
-        history = history[: first]
+        first = last + 1 if status != ABOVE_BEST_START else ropt.max_rounds + 1
+        history = history[: last + 1]
     else:
         w = L.plan_scenario(prob, np.r_[z, 1.0], 0)
         w = grid_for_all(prob, w)
@@ -379,10 +390,20 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         lo, hi = prob.lbz.copy(), prob.ubz.copy()
         lo[kdims] = np.maximum(prob.lbz[kdims], z[kdims] - BOX_DECADES)
         hi[kdims] = np.minimum(prob.ubz[kdims], np.maximum(z[kdims], w[kdims]) + BOX_DECADES)
-        sol = L.solve_local(prob, w, stats, box=(lo, hi))
+        sol = L.solve_local(prob, w, stats, box=(lo, hi), converged_cap=give_up_above)
         timing["solve_s"] += time.perf_counter() - t1
         status = sol.status
         w = sol.w
+        if status == L.CONVERGED_ABOVE_CAP or (status in L.SUCCESS and give_up_above is not None
+                                               and float(np.sum(prob.design(w)["T0"])) > give_up_above):
+            history[-1]["solve_status"] = status = ABOVE_BEST_START
+            rep.stage(f"robust: {label}given up", f"round {rnd} needs {np.sum(prob.design(w)['T0']):.2f} N, "
+                      f"above {GIVE_UP_RATIO} x the best start's")
+            if store is not None:
+                store.save([(rnd, {"w": w, "scenarios": scen_factors, "history": history, "status": status,
+                                   "rounds": rounds, "solved_any": solved_any,
+                                   "plans": [(list(sc.plan), list(sc.steps)) for sc in prob.scenarios]})])
+            break
         if status not in L.SUCCESS and feasible(prob, w_start):
             w, status, sol = w_start, FEASIBLE_START, L.Solved(w_start, FEASIBLE_START, None, None)
         history[-1]["solve_status"] = status
@@ -396,8 +417,10 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
             store.save([(rnd, {"w": w, "scenarios": scen_factors, "history": history, "status": status,
                                "rounds": rounds, "solved_any": solved_any,
                                "plans": [(list(sc.plan), list(sc.steps)) for sc in prob.scenarios]})])
+    given_up = status == ABOVE_BEST_START
     return {"prob": prob, "w": w, "sol": sol, "status": status, "stats": stats, "history": history,
-            "scenarios": scen_factors, "rounds": rounds, "solved_any": solved_any or rounds == 0}
+            "scenarios": scen_factors, "rounds": rounds, "given_up": given_up,
+            "solved_any": not given_up and (solved_any or rounds == 0)}
 
 
 def pretension_from_samples(sized: Array, samples: pd.DataFrame, tol: Tolerances, loss: float,
@@ -677,7 +700,9 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions, nominal: 
         tried = []
         for j, z in enumerate(zs):
             label = f"start {j + 1} of {len(zs)}, "
-            out = _rounds(array, opt, refs, z, r, ropt, mc, timing, init=facts, rep=rep, label=label)
+            done = [o["sum_T0"] for o in tried if o["solved_any"]]
+            out = _rounds(array, opt, refs, z, r, ropt, mc, timing, init=facts, rep=rep, label=label,
+                          give_up_above=GIVE_UP_RATIO * min(done) if done else None)
             prob, w = out["prob"], out["w"]
             pre_info = None
             if r["pre_stage"] and out["solved_any"]:
@@ -719,8 +744,9 @@ def size_robust(array: Array, opt: SizingOptions, ropt: RobustOptions, nominal: 
         flat = [(int(row[fam]), fam, int(row.ccl)) for _, row in by.iterrows() for fam in ("slack", "async")]
         cnt, fam, ccl = max(flat)
         worst = f"{fam}, CCL-{ccl} ({cnt} of {ver.n_samples} samples)"
-    starts = pd.DataFrame([{"start": i, "sum_T0_N": o["sum_T0"], "rounds": o["rounds"], "status": o["status"],
-                            "n_scenarios": len(o["scenarios"]), "chosen": o is chosen} for i, o in enumerate(tried)])
+    starts = pd.DataFrame([{"start": i + 1, "sum_T0_N": o["sum_T0"], "rounds": o["rounds"], "status": o["status"],
+                            "n_scenarios": len(o["scenarios"]), "given_up": o["given_up"],
+                            "usable": o["solved_any"], "chosen": o is chosen} for i, o in enumerate(tried)])
     probs = {k: dict(v) for k, v in ver.probabilities.items()}
     attr = attribute(ver.samples, tol, array.n) if len(ver.samples) >= MIN_SAMPLES else None
     rob = Robustness(

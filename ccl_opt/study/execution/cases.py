@@ -323,7 +323,7 @@ def robustness_frames(d, array: Array, max_async_deg: float, options: dict) -> d
     return {"robustness": probs, "verification_mc": rb["verification_mc"], "round_history": rb["round_history"],
             "scenarios": rb["scenarios"], "failing_by_ccl": rb["failing_by_ccl"], "price_of_robustness": price,
             "attribution": rb["attribution"], "attribution_items": rb["attribution_items"],
-            "tolerance_prices": rb["tolerance_prices"],
+            "tolerance_prices": rb["tolerance_prices"], "robust_starts": rb.get("starts"),
             "pretension_stage": (pd.DataFrame({"ccl": np.arange(1, len(pre["T0_after_N"]) + 1),
                                                "T0_before_N": pre["T0_before_N"], "T0_after_N": pre["T0_after_N"]})
                                  if pre else None)}
