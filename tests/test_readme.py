@@ -372,6 +372,19 @@ def _scheme_orders() -> Source:
     return code("ccl_opt.integrator.scheme_order of rk4, rk6, gl4", get)
 
 
+def _same_robust_design(d):
+    """The n of robust_sizing's rows whose designs are the flagship's, bit for bit (sum T0
+    of the nominal and robust NLP); None (a claim that fails) when they differ."""
+    flag = pd.read_csv(ROOT / RS4)
+    n = int(flag.n.iloc[0])
+    for method in ("nlp", "nlp_robust"):
+        a = d[(d.n == n) & (d.method == method)].sum_T0_N
+        b = flag[flag.method == method].sum_T0_N
+        if len(a) != 1 or len(b) != 1 or float(a.iloc[0]) != float(b.iloc[0]):
+            return None
+    return n
+
+
 def _cp_level() -> Source:
     def get():
         from ccl_opt.sizing.tolerances import cp_upper
@@ -484,10 +497,8 @@ CLAIMS: list[Claim] = [
           "re-run with warm-started node rounds.", {"rev": js(TP + "meta.json", "git_revision", lambda v: v[:7])}),
     Claim("The target rows' committed run was made at {rev}, from the flagship's design of that revision, and has not "
           "been re-run", {"rev": js(PT + "meta.json", "git_revision", lambda v: v[:7])}),
-    Claim("This table's committed run was made at {rev} and has not been re-run with warm-started node rounds (its "
-          "n = {n} rows are the flagship's of that revision).",
-          {"rev": js("results/robust_sizing/meta.json", "git_revision", lambda v: v[:7]),
-           "n": js("studies/robust_sizing_n4.yaml", "n_values", lambda v: v[0])}),
+    Claim("Its n = {n} rows are the flagship's design.",
+          {"n": column("results/robust_sizing/summary.csv", lambda d: _same_robust_design(d), "n, sum_T0_N")}),
     # -- Main results: a user's own wing
     Claim("**A user's own wing** (`studies/size_locked_wing.yaml`, {a} minutes; `studies/robust_locked_wing.yaml`, {b} "
           "minutes): a yoke and {p} panels",
@@ -789,7 +800,8 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     ("(a strand goes slack); the nominal optimum", "(a strand goes slack, 5.2 % more); the nominal optimum"),
     # a cell of a results table and one of the Performance table
     ("| 4 | paper rule | 110.51 |", "| 4 | paper rule | 110.52 |"),
-    ("| robust NLP (accepted) | 41.99 | 2 of 6279", "| robust NLP (accepted) | 41.99 | 3 of 6279"),
+    ("| 4 | robust NLP (accepted) | 42.58 | 4 of 6279", "| 4 | robust NLP (accepted) | 42.58 | 5 of 6279"),
+    ("Its n = 4 rows are the flagship's design.", "Its n = 4 rows are the flagship's design (42.58 N)."),
     ("(a few\nminutes of study, plus the install", "(a few\nminutes (3) of study, plus the install"),
     ("| 37.17 | 4.82 | 11.5 % |", "| 37.17 | 4.82 | 11.6 % |"),
     ("4.3 times as frequent when", "4.4 times as frequent when"),

@@ -3,7 +3,7 @@ kind: size
 description: The robust CCL design of a 5-body wing with perfect locks at every hinge,
   bearing friction and pulleys of at most 60 mm radius, 2.5 deg limit, 1-sigma tolerances,
   P(any failure) <= 0.27 % accepted by an independent Monte Carlo.
-out: results/robust_locked_wing
+out: /tmp/rlw_out
 distribution: normal
 truncate_sigma: 3.0
 tolerances:

@@ -4,7 +4,7 @@ description: 'Nominal NLP, robust NLP and the paper''s rule for the paper''s arr
   n = 3..6, 2.5 deg, under 1-sigma tolerances (mass 3 %, inertia 5 %, spring 10 %,
   cable stiffness 10 %, pretension 10 %): sum of pretensions and the probability of
   any failure on one shared independent Monte Carlo per n.'
-out: results/robust_sizing
+out: /tmp/rs_out
 distribution: normal
 truncate_sigma: 3.0
 tolerances:
