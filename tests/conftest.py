@@ -1,9 +1,12 @@
 """Shared fixtures: the default designs several sizing test files read (each computed once
-per test run)."""
+per test run). The paper's study kinds are registered up front, as the command line and
+the first use of a name of the :mod:`ccl_opt` facade do: a test file run alone then sees
+the same kinds as the whole suite."""
 
 import pytest
 
 import ccl_opt
+import ccl_opt.paper  # noqa: F401  (registers the paper's study kinds)
 from ccl_opt.sizing import size_ccl
 
 
