@@ -29,7 +29,7 @@ NODES_NOT_CONVERGED = "Node_Refinement_Not_Converged"
 #: status of a solve stopped because its objective rose above its ``objective_cap``
 OBJECTIVE_ABOVE_CAP = "Objective_Above_Cap"
 #: status of a solve stopped because a converged node round already needs more total
-#: pretension than its ``converged_cap`` (the later rounds only add rows)
+#: pretension than its ``converged_cap`` (the later node rounds only add rows)
 CONVERGED_ABOVE_CAP = "Converged_Above_Cap"
 #: scaled violation below which a node counts as meeting its rows
 FEAS_TOL = 1e-7
@@ -417,8 +417,9 @@ def solve_local(prob: SizingProblem, w: np.ndarray, stats: dict | None = None, g
     (re-planned and re-solved if it changed). ``objective_cap``: an IPOPT run whose
     objective exceeds it is stopped (status OBJECTIVE_ABOVE_CAP). ``converged_cap`` (N):
     a solve whose converged node round has a total pretension above it stops there (status
-    CONVERGED_ABOVE_CAP): its refinements only add rows, so they would not bring it below.
-    Never raises on a failed solve."""
+    CONVERGED_ABOVE_CAP): the node refinements only add rows, so they would not bring it
+    below (a grid or lock-plan change could move it either way; the cap is a heuristic
+    there). Never raises on a failed solve."""
     stats = new_stats() if stats is None else stats
     subsets = [prob.windows_at(w, j, WINDOW_ALPHA) for j in range(len(prob.scenarios))]
     sol = Solved(w, "not solved", None, None)

@@ -38,7 +38,9 @@ Stages (:func:`size_robust`):
    and the scenario rows carry that margin too. With the pretension stage to follow, the
    search counts only the failures no pretension can cure (async, no latch, an error)
    against (1 - PRETENSION_STAGE_SHARE) p_max. The rounds stop when the one-sided 95 %
-   Clopper-Pearson bound of the counted failures meets that target.
+   Clopper-Pearson bound of the counted failures meets that target. A start is given up
+   (status ABOVE_BEST_START, never chosen) once a converged solve of one of its rounds
+   needs more than GIVE_UP_RATIO times the best finished start's total pretension.
 4. **Pretension stage**: T0 from a larger Monte Carlo of the final k and pulleys
    (:func:`pretension_from_samples`: a conditional Monte Carlo, exact in the pretension
    factor), so that P(slack) <= PRETENSION_STAGE_SHARE p_max.
@@ -92,11 +94,12 @@ SEARCH_SEED_STRIDE = 1_000_003
 FEASIBLE_START = "Feasible_Start_Kept"
 ROUND_OK = (*L.SUCCESS, FEASIBLE_START)
 #: a start is given up once one of its rounds' converged solves needs more than this many
-#: times the best finished start's total pretension: later rounds and node refinements
-#: only add rows, and the pretension stage lowered a start's round T0 by 2.9-9.9 % in the
-#: committed runs (robust_sizing n = 3..6 at e7b9071; the robust locked wing: 163.35 ->
-#: 155.67 N). On the robust locked wing, a start 46 % above the best then spent 6 min 29 s
-#: on a node refinement that failed.
+#: times the best finished start's total pretension: later scenario rounds and node
+#: refinements only add rows (a heuristic, not a bound: a re-planned lock order or grid
+#: can move the optimum either way, and the pretension stage re-sizes T0; that stage
+#: lowered a start's round T0 by 2.9-9.9 % in the committed runs: robust_sizing n = 3..6
+#: at e7b9071, the robust locked wing 163.35 -> 155.67 N). On the robust locked wing, a
+#: start 46 % above the best then spent 6 min 29 s on a node refinement that failed.
 GIVE_UP_RATIO = 1.25
 #: status of a start given up by GIVE_UP_RATIO
 ABOVE_BEST_START = "Above_Best_Start"
