@@ -493,8 +493,10 @@ CLAIMS: list[Claim] = [
           {"r": column(WC + "summary.csv", lambda d: d.sum_T0_N.iloc[0] / d.probabilistic_sum_T0_N.iloc[0],
                        "sum T0 over the probabilistic design's"),
            "p": cell(WC + "summary.csv", "probabilistic_max_failure_probability", worst_case=True)}),
-    Claim("This study's committed run was made at {rev}, from the flagship's design of that revision; it has not been "
-          "re-run with warm-started node rounds.", {"rev": js(TP + "meta.json", "git_revision", lambda v: v[:7])}),
+    Claim("not a price. Its design is {who}.",
+          {"who": column(TP + "summary.csv", lambda d: "the flagship's" if float(d.sum_T0_N.iloc[0]) == float(
+              pd.read_csv(ROOT / RS4).query("method == 'nlp_robust'").sum_T0_N.iloc[0]) else "another design",
+                         "sum_T0_N against the flagship's robust design")}),
     Claim("The target rows' committed run was made at {rev}, from the flagship's design of that revision, and has not "
           "been re-run", {"rev": js(PT + "meta.json", "git_revision", lambda v: v[:7])}),
     Claim("Its n = {n} rows are the flagship's design.",
@@ -803,8 +805,8 @@ def test_every_number_in_the_readme_is_tied_to_its_source_or_listed():
     ("| 4 | robust NLP (accepted) | 42.58 | 4 of 6279", "| 4 | robust NLP (accepted) | 42.58 | 5 of 6279"),
     ("Its n = 4 rows are the flagship's design.", "Its n = 4 rows are the flagship's design (42.58 N)."),
     ("(a few\nminutes of study, plus the install", "(a few\nminutes (3) of study, plus the install"),
-    ("| 37.17 | 4.82 | 11.5 % |", "| 37.17 | 4.82 | 11.6 % |"),
-    ("4.3 times as frequent when", "4.4 times as frequent when"),
+    ("| 37.17 | 5.41 | 12.7 % |", "| 37.17 | 5.41 | 12.8 % |"),
+    ("4.4 times as frequent when", "4.5 times as frequent when"),
     ("17.8 ms median", "11.3 ms median"),
     ("(1.62x, rows within 3.2e-16)", "(1.62x, rows within 3.2e-15)"),
     ("(0.58x; another local optimum", "(0.85x; another local optimum"),

@@ -59,24 +59,24 @@ array:
   ccls:
   - radius_a_m: 0.1
     radius_b_m: 0.05
-    stiffness_N_per_m: 16341.992679590992
-    pretension_N: 7.017441444516338
+    stiffness_N_per_m: 17676.39925771812
+    pretension_N: 8.31728161560743
     damping_Ns_per_m: 0.0
     bearing_friction: 0.0
     bearing_radius_a_m: 0.0
     bearing_radius_b_m: 0.0
   - radius_a_m: 0.05
     radius_b_m: 0.05
-    stiffness_N_per_m: 3125.5731497438137
-    pretension_N: 7.196873062949459
+    stiffness_N_per_m: 2315.041619349108
+    pretension_N: 5.641772402871914
     damping_Ns_per_m: 0.0
     bearing_friction: 0.0
     bearing_radius_a_m: 0.0
     bearing_radius_b_m: 0.0
   - radius_a_m: 0.05
     radius_b_m: 0.05
-    stiffness_N_per_m: 11390.853419108169
-    pretension_N: 27.778605884583133
+    stiffness_N_per_m: 11911.099157987392
+    pretension_N: 28.619160355493076
     damping_Ns_per_m: 0.0
     bearing_friction: 0.0
     bearing_radius_a_m: 0.0

@@ -3,7 +3,7 @@ kind: size
 description: The robust design of the paper's n = 4 array at 0.27 %, its attribution
   by tolerance item, and the total pretension saved by halving each of the three first
   items or by a 25 % larger pulley envelope.
-out: results/tolerance_prices_n4
+out: /tmp/tp_out
 distribution: normal
 truncate_sigma: 3.0
 tolerances:
