@@ -346,6 +346,13 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         w = L.plan_scenario(prob, np.r_[z, 1.0], 0)
         w = grid_for_all(prob, w)
     rep = rep or StageReporter(None)
+
+    def save_state(rnd: int) -> None:  # the round's state, for a resumed run
+        if store is not None:
+            store.save([(rnd, {"w": w, "scenarios": scen_factors, "history": history, "status": status,
+                               "rounds": rounds, "solved_any": solved_any,
+                               "plans": [(list(sc.plan), list(sc.steps)) for sc in prob.scenarios]})])
+
     for rnd in range(first, ropt.max_rounds + 1):
         sized = prob.sized_array(w)
         t0 = time.perf_counter()
@@ -397,15 +404,13 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         timing["solve_s"] += time.perf_counter() - t1
         status = sol.status
         w = sol.w
+        need = float(np.sum(prob.design(w)["T0"]))
         if status == L.CONVERGED_ABOVE_CAP or (status in L.SUCCESS and give_up_above is not None
-                                               and float(np.sum(prob.design(w)["T0"])) > give_up_above):
+                                               and need > give_up_above):
             history[-1]["solve_status"] = status = ABOVE_BEST_START
-            rep.stage(f"robust: {label}given up", f"round {rnd} needs {np.sum(prob.design(w)['T0']):.2f} N, "
+            rep.stage(f"robust: {label}given up", f"round {rnd} needs {need:.2f} N, "
                       f"above {GIVE_UP_RATIO} x the best start's")
-            if store is not None:
-                store.save([(rnd, {"w": w, "scenarios": scen_factors, "history": history, "status": status,
-                                   "rounds": rounds, "solved_any": solved_any,
-                                   "plans": [(list(sc.plan), list(sc.steps)) for sc in prob.scenarios]})])
+            save_state(rnd)
             break
         if status not in L.SUCCESS and feasible(prob, w_start):
             w, status, sol = w_start, FEASIBLE_START, L.Solved(w_start, FEASIBLE_START, None, None)
@@ -416,10 +421,7 @@ def _rounds(array: Array, opt: SizingOptions, refs: dict, z: np.ndarray, r: dict
         elif best is not None:
             w = best[0].copy()
             prob.set_scenarios(best[1])
-        if store is not None:  # the round's state, for a resumed run
-            store.save([(rnd, {"w": w, "scenarios": scen_factors, "history": history, "status": status,
-                               "rounds": rounds, "solved_any": solved_any,
-                               "plans": [(list(sc.plan), list(sc.steps)) for sc in prob.scenarios]})])
+        save_state(rnd)
     given_up = status == ABOVE_BEST_START
     return {"prob": prob, "w": w, "sol": sol, "status": status, "stats": stats, "history": history,
             "scenarios": scen_factors, "rounds": rounds, "given_up": given_up,
